@@ -40,8 +40,14 @@ _transcriptions: OrderedDict[str, Transcription] = OrderedDict()
 _solvers: OrderedDict[tuple[Any, ...], ca.Function] = OrderedDict()
 _libraries: dict[str, Path] = {}
 _MAX_CACHED = 64
-#: Iteration budget of a warm-started solve before falling back to the generic guess.
+#: Iteration budget of a warm start from a gait of another structure (and of the
+#: restart from a neighbour's primal solution) before falling back to the generic guess.
 WARM_MAX_ITER = 150
+#: Iteration budget of Ipopt's primal-dual warm start from a neighbour (on the
+#: five_link sweeps of ``benchmarks/bench_library.py`` a converging warm start takes 5
+#: to 40 iterations, and one that has not converged by then rarely does; it is then
+#: restarted from the neighbour's primal solution alone).
+NEIGHBOUR_MAX_ITER = 40
 
 _STATUS = {
     "Solve_Succeeded": ("optimal", "optimal solution found"),
@@ -110,7 +116,13 @@ def _ipopt_options(spec: GaitSpec, mode: str) -> dict[str, Any]:
         and initial barrier 1e-6, adaptive barrier (on a 20-point five_link
         speed sweep: 1.4x fewer iterations than cold starts; the primal
         alone with the probing oracle, 1.1x; a secant predictor from two
-        neighbours, or the rates rescaled to the new duration, did worse);
+        neighbours, or the rates rescaled to the new duration, did worse),
+        with at most :data:`NEIGHBOUR_MAX_ITER` iterations;
+    ``"restart"``
+        the neighbour's primal solution alone, a monotone barrier from
+        mu = 0.1: the fallback where the primal-dual warm start fails, as it
+        does when the optimum jumps between neighbours (a 10-gait sweep of
+        0.15 ... 1.05 m/s with free step length and duration);
     ``"resolve"``
         the same problem again (only solver options may differ): Ipopt's
         warm start with the previous multipliers and tiny pushes.
@@ -138,6 +150,8 @@ def _ipopt_options(spec: GaitSpec, mode: str) -> dict[str, Any]:
     }
     if mode == "primal":
         opts.update({"ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-2})
+    elif mode == "restart":
+        opts.update({"ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-1})
     elif mode in ("neighbour", "resolve"):
         # Ipopt's primal-dual warm start: tiny pushes off the bounds, and a
         # barrier parameter near the neighbour's final one (the adaptive
@@ -159,7 +173,8 @@ def _ipopt_options(spec: GaitSpec, mode: str) -> dict[str, Any]:
     if mode != "cold":
         # A warm start that has not converged by then is abandoned for the
         # generic guess (see optimize_gait).
-        opts["ipopt.max_iter"] = min(s.max_iter, WARM_MAX_ITER)
+        budget = NEIGHBOUR_MAX_ITER if mode == "neighbour" else WARM_MAX_ITER
+        opts["ipopt.max_iter"] = min(s.max_iter, budget)
     return opts
 
 
@@ -412,9 +427,13 @@ def optimize_gait(model: BipedModel, spec: GaitSpec, guess: Gait | None = None) 
         The gait problem.
     guess : Gait, optional
         Warm start from a previous gait (any mesh or scheme; with the same
-        problem structure its multipliers are reused too). A warm start gets
-        at most :data:`WARM_MAX_ITER` iterations; if it fails, the problem is
-        solved again from the generic guess (the result's message says so).
+        problem structure its multipliers are reused too: Ipopt's
+        primal-dual warm start, at most :data:`NEIGHBOUR_MAX_ITER`
+        iterations, and where that fails a restart from its primal solution
+        alone). A warm start gets at most :data:`WARM_MAX_ITER` iterations;
+        if it fails, the problem is solved again from the generic guess. The
+        result's message names every fallback taken, and its iterations and
+        times cover all attempts.
         Without a guess, the generic guess of :mod:`gaitopt.guess` is used; for a problem with
         virtual constraints (HZD) the free-trajectory problem is solved first
         from that guess and the HZD problem is then started from its
@@ -445,6 +464,15 @@ def optimize_gait(model: BipedModel, spec: GaitSpec, guess: Gait | None = None) 
         gait = _solve(model, spec, guess)
         if gait.success:
             return gait
+        if gait.solver_state.get("mode") == "neighbour":
+            # The primal-dual warm start led nowhere: restart from the
+            # neighbour's primal solution with a larger barrier.
+            again = _solve(model, spec, guess, restart=True)
+            gait = _merge_stages(
+                gait, again, time.perf_counter() - t0, "a failed primal-dual warm start"
+            )
+            if gait.success:
+                return gait
         # The warm start led nowhere: start again from the generic guess.
         retry = optimize_gait(model, spec)
         return _merge_stages(gait, retry, time.perf_counter() - t0, "a failed warm start")
@@ -466,7 +494,7 @@ def prepare(model: BipedModel, spec: GaitSpec) -> None:
     _check_against_model(model, spec)
     specs = [spec] if spec.hzd is None else [spec.replace(hzd=None), spec]
     for sp in specs:
-        for mode in ("cold", "neighbour"):
+        for mode in ("cold", "neighbour", "restart"):
             _solver(model, sp, mode)
 
 
@@ -481,15 +509,16 @@ def _merge_stages(first: Gait, second: Gait, total: float, what: str) -> Gait:
         "stage1_solve": first.timing["solve"],
     }
     message = (
-        f"{second.message} (after a free-trajectory stage: {first.status}, "
-        f"{first.iterations} iterations)"
+        f"{second.message} (after {what}: {first.status}, {first.iterations} iterations)"
     )
     return dataclasses.replace(
         second, iterations=first.iterations + second.iterations, timing=timing, message=message
     )
 
 
-def _solve(model: BipedModel, spec: GaitSpec, guess: Gait | None) -> Gait:
+def _solve(
+    model: BipedModel, spec: GaitSpec, guess: Gait | None, restart: bool = False
+) -> Gait:
     t0 = time.perf_counter()
     key = structure_hash(model, spec)
     same_structure = (
@@ -501,6 +530,8 @@ def _solve(model: BipedModel, spec: GaitSpec, guess: Gait | None) -> Gait:
         mode = "cold"
     elif not same_structure:
         mode = "primal"
+    elif restart:
+        mode = "restart"
     elif _same_problem(guess.spec, spec) and guess.model_hash == model.hash:
         mode = "resolve"
     else:
@@ -511,11 +542,13 @@ def _solve(model: BipedModel, spec: GaitSpec, guess: Gait | None) -> Gait:
     p = np.concatenate([p_robot, [spec.mu if spec.mu is not None else 1.0]])
     b = _bounds(tr, model, spec)
     args: dict[str, Any] = {"p": p, **b}
-    if mode in ("resolve", "neighbour"):
-        # The neighbour's solution and multipliers (Ipopt's warm start).
+    if mode in ("resolve", "neighbour", "restart"):
+        # The neighbour's solution and multipliers (Ipopt's warm start; a
+        # restart uses the solution alone).
         args["x0"] = np.clip(guess.solver_state["w"], b["lbx"], b["ubx"])  # type: ignore[union-attr]
-        args["lam_x0"] = guess.solver_state["lam_x"]  # type: ignore[union-attr]
-        args["lam_g0"] = guess.solver_state["lam_g"]  # type: ignore[union-attr]
+        if mode != "restart":
+            args["lam_x0"] = guess.solver_state["lam_x"]  # type: ignore[union-attr]
+            args["lam_g0"] = guess.solver_state["lam_g"]  # type: ignore[union-attr]
     else:
         blocks = (
             generic_guess(tr, spec, p_robot)
@@ -569,7 +602,7 @@ def _solve(model: BipedModel, spec: GaitSpec, guess: Gait | None) -> Gait:
         message,
         timing,
         cv,
-        {"w": w, "lam_x": lam_x, "lam_g": lam_g, "structure": key},
+        {"w": w, "lam_x": lam_x, "lam_g": lam_g, "structure": key, "mode": mode},
         p_robot,
     )
 

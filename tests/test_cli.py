@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -30,7 +31,10 @@ def test_unknown_problem_lists_the_known_ones(capsys, tmp_path) -> None:
 
 
 def test_console_script_is_installed() -> None:
-    out = subprocess.run(["gaitopt", "--version"], capture_output=True, text=True, check=True)
+    # The installer puts the script beside the interpreter (the venv's bin/).
+    script = Path(sys.executable).parent / "gaitopt"
+    assert script.exists(), f"no console script at {script}"
+    out = subprocess.run([str(script), "--version"], capture_output=True, text=True, check=True)
     assert gaitopt.__version__ in out.stdout
 
 

@@ -194,6 +194,31 @@ def test_warm_starts_reuse_the_solution_and_change_mesh() -> None:
     assert other.success and other.intervals == 12
 
 
+def test_failed_warm_start_falls_back_and_still_solves() -> None:
+    # Free step length and duration: the optimum jumps from 0.25 to 0.35 m/s
+    # (step 0.10 -> 0.25 m, duration 0.39 -> 0.72 s), where Ipopt's primal-dual
+    # warm start from the neighbour does not converge in its budget.
+    import gaitopt.optimize as opt
+
+    robot, spec = problems.default_problem("five_link")
+    model = gaitopt.build_model(robot)
+    free = spec.replace(
+        step_length=None, duration=None, speed=0.25, duration_bounds=(0.25, 1.2)
+    )
+    slow = optimize_gait(model, free.replace(speed=0.25))
+    assert slow.success
+    fast = free.replace(speed=0.35)
+    warm = optimize_gait(model, fast, guess=slow)
+    cold = optimize_gait(model, fast)
+    assert warm.success and cold.success
+    assert "failed primal-dual warm start" in warm.message
+    # The iterations count every attempt, the failed one included.
+    assert warm.iterations > opt.NEIGHBOUR_MAX_ITER
+    assert warm.metrics["speed"] == pytest.approx(0.35, rel=1e-6)
+    assert warm.metrics["periodicity_residual"] < 1e-6
+    assert warm.cost == pytest.approx(cold.cost, rel=1e-3)
+
+
 def test_cost_options() -> None:
     robot, spec = problems.default_problem("compass_gait")
     model = gaitopt.build_model(robot)
