@@ -80,6 +80,19 @@ class CompileError(RuntimeError):
     """The C compiler failed on generated code."""
 
 
+def _note_fallback() -> None:
+    """Count a no-compiler fallback; warn once per process."""
+    global _warned_no_compiler
+    with _lock:
+        stats["fallbacks"] += 1
+        if not _warned_no_compiler:
+            logger.warning(
+                "gaitopt.codegen: no C compiler found (set GAITOPT_CC or CC); "
+                "running CasADi functions in the virtual machine, which is slower"
+            )
+            _warned_no_compiler = True
+
+
 def cache_dir() -> Path:
     """The folder that holds compiled libraries (created on demand)."""
     env = os.environ.get("GAITOPT_CACHE_DIR")
@@ -245,21 +258,13 @@ def compile_functions(
         original functions (CasADi virtual machine) when no compiler is found,
         with one logged warning per process.
     """
-    global _warned_no_compiler
     functions = list(functions)
     names = [f.name() for f in functions]
     if len(set(names)) != len(names):
         raise ValueError(f"functions: names must be distinct, got {names}")
     cc = compiler()
     if cc is None:
-        with _lock:
-            stats["fallbacks"] += 1
-            if not _warned_no_compiler:
-                logger.warning(
-                    "gaitopt.codegen: no C compiler found (set GAITOPT_CC or CC); "
-                    "running CasADi functions in the virtual machine, which is slower"
-                )
-                _warned_no_compiler = True
+        _note_fallback()
         return functions
     flags = _cflags()
     label = name or names[0]
@@ -306,17 +311,9 @@ def cached_library(key_parts: Sequence[str], label: str, source: Callable[[], st
     pathlib.Path or None
         The library, or ``None`` when no compiler is found (one warning).
     """
-    global _warned_no_compiler
     cc = compiler()
     if cc is None:
-        with _lock:
-            stats["fallbacks"] += 1
-            if not _warned_no_compiler:
-                logger.warning(
-                    "gaitopt.codegen: no C compiler found (set GAITOPT_CC or CC); "
-                    "running CasADi functions in the virtual machine, which is slower"
-                )
-                _warned_no_compiler = True
+        _note_fallback()
         return None
     flags = _cflags()
     h = hashlib.sha256()

@@ -140,10 +140,13 @@ def _ipopt_options(spec: GaitSpec, mode: str) -> dict[str, Any]:
         "ipopt.print_level": s.print_level,
         "ipopt.mu_strategy": s.mu_strategy,
         "ipopt.sb": "yes",
-        # Quasi-dense approximate minimum degree ordering: the Bezier
-        # coefficients and the duration are dense columns of the KKT matrix,
-        # which QAMD orders well (twice as fast as MUMPS's default on HZD gaits).
-        "ipopt.mumps_pivot_order": 6,
+        # HZD: quasi-dense approximate minimum degree ordering. The Bezier
+        # coefficients are dense columns of the KKT matrix, which QAMD orders
+        # well (on RABBIT's default gait 0.21 s against 0.58 s with MUMPS's
+        # automatic choice, which also needs more inertia corrections). Free
+        # trajectories: MUMPS's automatic choice (the five_link default gait
+        # 0.10 s against 0.13 s with QAMD).
+        "ipopt.mumps_pivot_order": 6 if spec.hzd is not None else 7,
         "print_time": False,
         "error_on_fail": False,
         "calc_lam_p": False,
