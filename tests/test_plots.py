@@ -202,6 +202,15 @@ def test_animation_and_filmstrip_files(runs, tmp_path) -> None:
     fig = animate.filmstrip(run, tmp_path / "strip.png", model=model, n=6)
     gids = {ln.get_gid() for ln in fig.axes[0].lines if ln.get_gid().startswith("frame")}
     assert gids == {f"frame{j}" for j in range(6)}
+    # Time labels: the first figure's is the run's start, later ones are the
+    # sampled frames' times, and no two labels stand closer than 0.3 m.
+    t = animate.frames(run, model, fps=1000.0)["t"]
+    labels = fig.axes[0].texts
+    assert labels and labels[0].get_text() == f"{t[0]:.2f} s"
+    sampled = {f"{t[i]:.2f} s" for i in np.linspace(0, len(t) - 1, 6).round().astype(int)}
+    assert {lb.get_text() for lb in labels} <= sampled
+    xs = [lb.xy[0] for lb in labels]
+    assert np.all(np.diff(xs) >= 0.3)
     with Image.open(tmp_path / "strip.png") as im:
         assert im.format == "PNG"
     with pytest.raises(ValueError, match="n: need at least 2"):
