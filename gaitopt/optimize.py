@@ -105,7 +105,7 @@ def _ipopt_options(spec: GaitSpec, mode: str) -> dict[str, Any]:
     ``mode`` is
 
     ``"cold"``
-        the generic guess: the spec's barrier strategy;
+        the generic guess: the spec's barrier strategy and oracle;
     ``"primal"``
         a guess from a gait of another structure (another mesh, scheme, or
         the free-trajectory stage of an HZD solve): a monotone barrier from
@@ -151,6 +151,8 @@ def _ipopt_options(spec: GaitSpec, mode: str) -> dict[str, Any]:
         "error_on_fail": False,
         "calc_lam_p": False,
     }
+    if mode == "cold" and s.mu_strategy == "adaptive":
+        opts["ipopt.mu_oracle"] = s.mu_oracle
     if mode == "primal":
         opts.update({"ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-2})
     elif mode == "restart":

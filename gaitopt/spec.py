@@ -123,6 +123,15 @@ class SolverOptions:
         Ipopt's print level, 0 to 12 (default 0: silent).
     mu_strategy : {"adaptive", "monotone"}
         Ipopt's barrier update (default ``"adaptive"``).
+    mu_oracle : {"loqo", "quality-function", "probing"}
+        How the adaptive barrier update picks the barrier parameter in a
+        solve from the generic guess (default ``"loqo"``; warm starts keep
+        Ipopt's ``"quality-function"``). Measured on eight cold-start
+        families (the three presets' default gaits, the five_link HZD gait,
+        and coarse and fine speed sweeps of five_link and RABBIT): LOQO took
+        6 % less wall time in total than Ipopt's default and a third less on
+        the five_link default gait (23 iterations instead of 27); probing
+        was faster on single gaits but 3.3x slower on a coarse sweep.
     """
 
     tol: float = 1e-8
@@ -133,6 +142,7 @@ class SolverOptions:
     compile: str = "auto"
     print_level: int = 0
     mu_strategy: str = "adaptive"
+    mu_oracle: str = "loqo"
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -171,6 +181,11 @@ class SolverOptions:
         if self.mu_strategy not in ("adaptive", "monotone"):
             raise ValueError(
                 f"solver.mu_strategy: must be 'adaptive' or 'monotone', got {self.mu_strategy!r}"
+            )
+        if self.mu_oracle not in ("loqo", "quality-function", "probing"):
+            raise ValueError(
+                "solver.mu_oracle: must be 'loqo', 'quality-function' or 'probing', "
+                f"got {self.mu_oracle!r}"
             )
 
 
