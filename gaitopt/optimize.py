@@ -113,10 +113,12 @@ def _ipopt_options(spec: GaitSpec, mode: str) -> dict[str, Any]:
     ``"neighbour"``
         a gait of the same structure but other numbers (a sweep): Ipopt's
         primal-dual warm start from its solution and multipliers, pushes
-        and initial barrier 1e-6, adaptive barrier (on a 20-point five_link
-        speed sweep: 1.4x fewer iterations than cold starts; the primal
-        alone with the probing oracle, 1.1x; a secant predictor from two
-        neighbours, or the rates rescaled to the new duration, did worse),
+        and initial barrier 1e-6, adaptive barrier (on the 20-point five_link
+        speed sweeps of ``benchmarks/bench_library.py``: 1.9x fewer
+        iterations than cold starts for free trajectories, 6x for HZD; in an
+        earlier comparison the primal alone with the probing oracle gave
+        1.1x, and a secant predictor from two neighbours, or the rates
+        rescaled to the new duration, did worse),
         with at most :data:`NEIGHBOUR_MAX_ITER` iterations;
     ``"restart"``
         the neighbour's primal solution alone, a monotone barrier from
