@@ -195,26 +195,24 @@ def filmstrip(obj: Any, path: str | os.PathLike[str] | None = None, model: Any =
     ax = fig.add_subplot(1, 1, 1)
     x0, x1, y0, y1 = _limits(segs)
     _draw_ground(ax, x0, x1, fr["slope"])
+    times = fr["t"][k]
+    last = -np.inf  # where the last time label stands
     for j, frame in enumerate(segs):
         shade = 0.3 + 0.7 * j / max(n - 1, 1)
         for seg, r in zip(frame, fr["role"]):
             ax.plot(seg[:, 0], seg[:, 1], "-", alpha=shade, gid=f"frame{j}", **_STYLE[r])
+        # The figure's time above its highest point, unless it would collide.
+        pts = frame.reshape(-1, 2)
+        top = pts[np.argmax(pts[:, 1])]
+        if top[0] - last >= 0.3:
+            last = top[0]
+            ax.annotate(f"{times[j]:.2f} s", (top[0], top[1]), xytext=(0, 4),
+                        textcoords="offset points", ha="center", fontsize=7)
     ax.set_aspect("equal")
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1 + 0.1)  # room for the time labels
     ax.set_xlabel("x [m]")
-    times = fr["t"][k]
     ax.set_title(f"{n} figures, {times[0]:.2f} ... {times[-1]:.2f} s", fontsize=8)
-    # Each figure's time above its highest point, where the labels do not collide.
-    last = -np.inf
-    for j, frame in enumerate(segs):
-        pts = np.concatenate(list(frame))
-        top = pts[np.argmax(pts[:, 1])]
-        if top[0] - last < 0.3:
-            continue
-        last = top[0]
-        ax.annotate(f"{times[j]:.2f} s", (top[0], top[1]), xytext=(0, 4),
-                    textcoords="offset points", ha="center", fontsize=7)
     fig.tight_layout()
     if path is not None:
         p = Path(path)

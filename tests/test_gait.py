@@ -205,7 +205,7 @@ def test_failed_warm_start_falls_back_and_still_solves() -> None:
     free = spec.replace(
         step_length=None, duration=None, speed=0.25, duration_bounds=(0.25, 1.2)
     )
-    slow = optimize_gait(model, free.replace(speed=0.25))
+    slow = optimize_gait(model, free)
     assert slow.success
     fast = free.replace(speed=0.35)
     warm = optimize_gait(model, fast, guess=slow)
