@@ -356,6 +356,32 @@ class LoopStructure:
             raise ValueError(f"controller: dz has {dz.numel()} entries, expected {self.nz}")
         return u, dz, {k: ca.vec(ca.SX(v)) for k, v in law.signals.items()}
 
+    def _uncertainty(
+        self,
+        q: ca.SX,
+        dq: ca.SX,
+        u: ca.SX,
+        ddq: ca.SX,
+        stage: ca.SX,
+        syms: dict[str, ca.SX],
+    ) -> ca.SX:
+        """The true uncertainty of the outputs' acceleration at the true state.
+
+        ``delta = J (ddq - ddq_nom)``: what the plant does (its parameters,
+        the disturbances) minus what the controller's nominal model predicts
+        for the same state and the same applied torques, in the coordinates
+        of the reference's outputs (``d2y/dt2 = A u + b + delta``, the
+        paper's lumped uncertainty). Empty without a controller or a
+        reference.
+        """
+        if self._controller is None or self._reference is None:
+            return ca.SX(0, 1)
+        rdata = {k[4:]: v for k, v in syms.items() if k.startswith("ref_")}
+        ref = self._reference.outputs(self.model, q, dq, stage, rdata)
+        P = self.model.parametric
+        ddq_nom = P["forward_dynamics_ext"](q, dq, u, ca.SX.zeros(self.model.nq), self._p_nom())
+        return ca.mtimes(ref.J, ddq - ddq_nom)
+
     def _core(self) -> ca.Function:
         """The RK4 step as one SX function, with the reference's per-stage data as inputs."""
         model = self.model
@@ -436,9 +462,11 @@ class LoopStructure:
             else ca.SX(0, 1)
         )
         upper = ca.vertcat(*[ca.fabs(qn[i]) for i in self._upper]) if self._upper else ca.SX(0, 1)
+        delta = self._uncertainty(q0, dq0, u0, ddq0, st0, syms)
         diag = [
             ("u", u0),
             ("tau_d", tau_d0),
+            ("delta", delta),
             ("normal_force", cf["normal"]),
             ("tangential_force", cf["tangential"]),
             ("energy", energy),

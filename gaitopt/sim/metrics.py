@@ -12,10 +12,13 @@ controller reports the tracking error of its outputs as the signal ``y``
     event (``t < event_time``); ``rms_error_post``, ``peak_error_post`` from
     the event to the end of the run;
 ``recovery_time``
-    time from the event until ``||y||`` stays inside the pre-event band
-    ``max(band_factor * peak_error_pre, band_floor)`` for the rest of the run
+    time from the event until ``||y||`` stays inside a fixed physical band,
+    ``recovery_band`` (default 0.01 rad, 0.57 degrees: about 2 % of the
+    five-link walker's swing-hip excursion per step), for the rest of the run
     (0 if it never left it; ``inf`` if it had not come back when the run
-    ended, or the robot fell);
+    ended, or the robot fell). The band is the same for every controller:
+    a band scaled by a controller's own pre-event error would make a precise
+    controller look slow to recover from a small excursion;
 ``peak_torque``, ``rms_torque``
     ``max |u_j|`` and ``sqrt(mean_j,t u_j^2)`` over the whole run, N m;
 ``chattering``
@@ -35,6 +38,8 @@ import math
 from typing import Any
 
 import numpy as np
+
+from .._util.validate import number
 
 __all__ = ["METRIC_NAMES", "step_index", "tracking_metrics"]
 
@@ -78,8 +83,7 @@ def tracking_metrics(
     model: Any,
     event_time: float = math.inf,
     steps_required: int = 20,
-    band_factor: float = 2.0,
-    band_floor: float = 1e-3,
+    recovery_band: float = 0.01,
 ) -> dict[str, Any]:
     """The comparison metrics of one run (see the module docstring).
 
@@ -94,14 +98,15 @@ def tracking_metrics(
         post-event values are then NaN).
     steps_required : int
         Steps the robot must walk for ``walked``.
-    band_factor, band_floor : float
-        The recovery band, ``max(band_factor * peak_error_pre, band_floor)``.
+    recovery_band : float
+        The recovery band of ``||y||``, rad (> 0).
 
     Returns
     -------
     dict
         The values named in :data:`METRIC_NAMES`.
     """
+    recovery_band = number("recovery_band", recovery_band, lo=0.0, lo_open=True)
     if "signal_y" not in run.signals:
         raise ValueError("run: the controller reports no tracking error (signal 'y')")
     t = np.asarray(run.t, float)
@@ -121,7 +126,7 @@ def tracking_metrics(
     if post.any():
         out["rms_error_post"] = _rms(t[post], err[post], seg[post])
         out["peak_error_post"] = float(err[post].max())
-        band = max(band_factor * out["peak_error_pre"], band_floor) if pre.any() else band_floor
+        band = recovery_band
         outside = np.nonzero(post & (err > band))[0]
         if outside.size == 0:
             out["recovery_time"] = 0.0

@@ -90,7 +90,11 @@ class SimResult:
         stance foot).
     signals : dict
         Per-sample diagnostics: ``normal_force``, ``tangential_force`` (N),
-        ``tau_d`` (joint-torque disturbance, N m), ``swing_height`` (m),
+        ``tau_d`` (joint-torque disturbance, N m), ``delta`` (the true
+        uncertainty of the outputs' acceleration, rad/s^2: what the plant
+        does minus what the controller's nominal model predicts for the same
+        state and torques, ``J (ddq - ddq_nom)``; with a controller and a
+        reference), ``swing_height`` (m),
         ``hip_height`` (m), and the controller's named signals
         (``signal_y``: tracking error of the actuated outputs, rad; ...).
     events : Events
