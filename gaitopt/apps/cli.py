@@ -22,7 +22,7 @@ from ..problems import scenarios
 from ..sim.poincare import find_limit_cycle
 from ..sim.reference import reference_from_gait
 from ..sim.simulation import simulate
-from . import experiments
+from . import evaluation, experiments
 
 
 class CLIError(Exception):
@@ -224,9 +224,12 @@ def cmd_stability(args: argparse.Namespace) -> int:
     return 0 if lc.success else 1
 
 
-def cmd_experiment(args: argparse.Namespace) -> int:
-    """Run the paper's experiments and print and save the comparison table."""
-    model = gait = None
+def _experiment_inputs(args: argparse.Namespace) -> tuple:
+    """The five_link model and gait of an experiment (``--gait`` or the default)."""
+    if getattr(args, "problem", None) not in (None, "five_link"):
+        raise CLIError(
+            f"--problem: the experiments are set up for five_link only, got {args.problem!r}"
+        )
     if args.gait:
         try:
             gait = load_gait(args.gait)
@@ -236,7 +239,34 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             raise CLIError(
                 f"--gait: the paper's experiments need a five_link gait, got {gait.robot.name!r}"
             )
-        model = build_model(gait.robot)
+        return build_model(gait.robot), gait
+    model = build_model(problems.get("five_link"))
+    print("optimising the five_link HZD gait ...", flush=True)
+    return model, experiments.paper_gait(model)
+
+
+def _tuning(args: argparse.Namespace, model, gait):
+    """The tuning of ``--tuning FILE``, or the shipped one (re-tuned if it does not fit)."""
+    say = lambda line: print(f"  {line}", flush=True)  # noqa: E731
+    try:
+        if getattr(args, "tuning", None):
+            tuning = evaluation.load_tuning(args.tuning)
+            problem = evaluation.tuning_mismatch(tuning, model, gait)
+            if problem:
+                raise CLIError(f"--tuning {args.tuning}: {problem}")
+            return tuning
+        return evaluation.default_tuning(model, gait, progress=say)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    """The controller experiments: tune, paper (the comparison), robustness."""
+    if args.name == "tune":
+        return _cmd_tune(args)
+    if args.name == "robustness":
+        return _cmd_robustness(args)
+    model, gait = _experiment_inputs(args)
     letters = [s.strip().upper() for s in args.scenarios.split(",") if s.strip()]
     try:
         scales = [float(v) for v in args.mass_scales.split(",") if v.strip()]
@@ -244,23 +274,104 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         raise CLIError(
             f"--mass-scales: expected numbers separated by commas, got {args.mass_scales!r}"
         ) from None
+    tuning = _tuning(args, model, gait)
+    say = lambda line: print(f"  {line}", flush=True)  # noqa: E731
     try:
-        result = experiments.paper(
+        sample_time = None if args.continuous else args.sample_time
+        configs = [("as published", evaluation.as_published(sample_time))]
+        if sample_time is not None:
+            # The tuned gains are for the protocol's sampled controllers.
+            configs.append(("tuned", tuning.controllers(sample_time)))
+        results = {}
+        for conf, ctrls in configs:
+            results[conf] = experiments.paper(
+                model,
+                gait,
+                controllers=ctrls,
+                scenarios=letters,
+                mass_scales=scales,
+                steps=args.steps,
+                event_time=args.event_time,
+                sample_time=sample_time,
+                configuration=conf,
+                progress=say,
+            )
+        held = None
+        if not args.no_held_out:
+            held = experiments.comparison(model, gait, tuning, steps=args.steps, progress=say)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    print(tuning.table())
+    print()
+    if held is not None:
+        print(held.summary())
+        print()
+    for res in results.values():
+        print(res.table())
+        print()
+    if args.out:
+        out = Path(args.out)
+        written = [tuning.save(out / "tuning.json")]
+        merged = experiments.ExperimentResult.merge(list(results.values()))
+        written += list(merged.save(out))
+        if held is not None:
+            written += list(held.save(out))
+        print("saved " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    model, gait = _experiment_inputs(args)
+    families = [f.strip() for f in args.controllers.split(",") if f.strip()] or None
+    try:
+        protocol = evaluation.Protocol(budget=args.budget, seed=args.seed)
+        tuning = evaluation.tune(
             model,
             gait,
-            scenarios=letters,
-            mass_scales=scales,
+            families=families,
+            protocol=protocol,
+            progress=lambda line: print(f"  {line}", flush=True),
+        )
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    print(tuning.table())
+    if args.out:
+        path = Path(args.out)
+        if path.suffix != ".json":
+            path = path / "tuning.json"
+        print(f"saved {tuning.save(path)}")
+    return 0 if all(r.status == "tuned" for r in tuning.results.values()) else 1
+
+
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    from . import robustness as rob
+
+    model, gait = _experiment_inputs(args)
+    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    known = list(evaluation.FAMILIES)
+    for n in names:
+        if n not in known:
+            raise CLIError(f"--controllers: unknown controller {n!r}; known: {', '.join(known)}")
+    if args.configuration == "as-published":
+        pool = evaluation.as_published(args.sample_time)
+    else:
+        pool = _tuning(args, model, gait).controllers(args.sample_time)
+    try:
+        result = rob.robustness(
+            model,
+            gait,
+            {n: pool[n] for n in names},
+            sweeps=rob.default_sweeps(model, args.size),
             steps=args.steps,
-            event_time=args.event_time,
-            sample_time=None if args.continuous else args.sample_time,
+            threads=args.threads,
             progress=lambda line: print(f"  {line}", flush=True),
         )
     except ValueError as exc:
         raise CLIError(str(exc)) from None
     print(result.table())
     if args.out:
-        md, csv = result.save(args.out)
-        print(f"saved {md} and {csv}")
+        paths = result.save(args.out)
+        print("saved " + ", ".join(str(p) for p in paths.values()))
     return 0
 
 
@@ -433,18 +544,46 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jacobian", default="fd", choices=["fd", "sensitivity"])
     p.set_defaults(func=cmd_stability)
 
-    p = sub.add_parser("experiment", help="the paper's experiments (controller comparison)")
-    p.add_argument("name", choices=["paper"], help="which experiment")
-    p.add_argument("--gait", help="a five_link gait file (default: the optimised HZD gait)")
-    p.add_argument("--scenarios", default="A,B,C", help="any of A,B,C (default all)")
-    p.add_argument(
-        "--mass-scales", default="1.1,1.2,1.3,1.4,1.5", help="mass factors of scenario B"
+    p = sub.add_parser(
+        "experiment",
+        help="controller experiments: tune the gains, the paper's comparison, robustness maps",
     )
+    p.add_argument(
+        "name",
+        choices=["paper", "tune", "robustness"],
+        help="paper: both configurations on the paper's and held-out scenarios; tune: "
+        "re-tune every controller by the same protocol; robustness: survival maps",
+    )
+    p.add_argument("--gait", help="a five_link gait file (default: the optimised HZD gait)")
+    p.add_argument("--problem", default="five_link", help="the robot (five_link only)")
+    p.add_argument("--tuning", help="a tuning file (default: the shipped five_link tuning)")
+    p.add_argument(
+        "--controllers",
+        default=",".join(evaluation.FAMILIES),
+        help="controllers to tune or map (default: all five)",
+    )
+    p.add_argument("--budget", type=int, default=40, help="tune: evaluations per controller")
+    p.add_argument("--seed", type=int, default=0, help="tune: seed of the Sobol sample")
+    p.add_argument(
+        "--configuration",
+        choices=["tuned", "as-published"],
+        default="tuned",
+        help="robustness: which gains (default tuned)",
+    )
+    p.add_argument(
+        "--size", choices=["full", "small"], default="full", help="robustness: grid size"
+    )
+    p.add_argument("--threads", type=int, help="robustness: threads (default: every core)")
+    p.add_argument("--scenarios", default="A,B,C", help="paper: any of A,B,C (default all)")
+    p.add_argument(
+        "--mass-scales", default="1.1,1.2,1.3,1.4,1.5", help="paper: mass factors of scenario B"
+    )
+    p.add_argument("--no-held-out", action="store_true", help="paper: skip the held-out comparison")
     p.add_argument("--steps", type=int, default=20, help="steps to walk")
     p.add_argument("--event-time", type=float, default=2.5, help="when the event begins, s")
     p.add_argument("--sample-time", type=float, default=1e-3, help="controller period, s")
     p.add_argument("--continuous", action="store_true", help="continuous-time controllers")
-    p.add_argument("--out", help="directory for paper.md and paper.csv")
+    p.add_argument("--out", help="directory (or, for tune, a .json file) for the results")
     p.set_defaults(func=cmd_experiment)
 
     p = sub.add_parser("library", help="gait libraries: generate a grid of gaits, show one")

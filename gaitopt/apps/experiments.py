@@ -35,7 +35,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .. import controllers as ctrl_pkg
+import numpy as np
+
 from .. import problems
 from .._util.atomic import write_text
 from .._util.progress import Progress, line_sink
@@ -46,9 +47,17 @@ from ..optim.solve import optimize_gait
 from ..optim.spec import HZD
 from ..problems import scenarios as scenario_presets
 from ..sim.metrics import METRIC_NAMES, tracking_metrics
+from ..sim.plant import Plant
 from ..sim.simulation import simulate
 
-__all__ = ["SCENARIOS", "ExperimentResult", "paper", "paper_gait"]
+__all__ = [
+    "SCENARIOS",
+    "ComparisonResult",
+    "ExperimentResult",
+    "comparison",
+    "paper",
+    "paper_gait",
+]
 
 #: The paper's scenarios (letter to the scenario of :mod:`gaitopt.problems.scenarios`).
 SCENARIOS = {"A": "paper-disturbance", "B": "mass-fault", "C": "push"}
@@ -88,6 +97,7 @@ class ExperimentResult:
     runs: dict[tuple[str, str, str], Any] = field(default_factory=dict)
 
     COLUMNS = (
+        ("configuration", "configuration", None),
         ("scenario", "scenario", None),
         ("variant", "variant", None),
         ("controller", "controller", None),
@@ -103,17 +113,37 @@ class ExperimentResult:
         ("energy_per_step", "work/step [J]", ".2f"),
     )
 
-    def row(self, scenario: str, controller: str, variant: str = "") -> dict[str, Any]:
-        """The row of one scenario, variant and controller."""
+    def row(
+        self, scenario: str, controller: str, variant: str = "", configuration: str | None = None
+    ) -> dict[str, Any]:
+        """The row of one scenario, variant and controller (and configuration)."""
         for r in self.rows:
             if (r["scenario"], r["variant"], r["controller"]) == (scenario, variant, controller):
-                return r
+                if configuration is None or r.get("configuration") == configuration:
+                    return r
         raise KeyError(f"no row ({scenario!r}, {variant!r}, {controller!r})")
+
+    @classmethod
+    def merge(cls, results: Sequence[ExperimentResult]) -> ExperimentResult:
+        """The rows of several results (e.g. both configurations) as one."""
+        if not results:
+            raise ValueError("results: give at least one result")
+        rows = [r for res in results for r in res.rows]
+        runs = {
+            (str(res.settings.get("configuration", "")), *k): v
+            for res in results
+            for k, v in res.runs.items()
+        }
+        settings = dict(results[0].settings)
+        settings["configuration"] = ", ".join(
+            dict.fromkeys(str(res.settings.get("configuration", "")) for res in results)
+        )
+        return cls(rows=rows, settings=settings, runs=runs)
 
     def _cells(self) -> tuple[list[str], list[list[Any]], list[str | None]]:
         heads = [c[1] for c in self.COLUMNS]
         if self.rows:
-            heads[3] = f"walked {self.settings.get('steps', 20)}"
+            heads[4] = f"walked {self.settings.get('steps', 20)}"
         rows = []
         for r in self.rows:
             cells = []
@@ -141,7 +171,11 @@ class ExperimentResult:
             if s.get("sample_time") is None
             else f"controllers sampled at {1 / s['sample_time']:g} Hz"
         )
-        return f"The paper's experiments on five_link ({mode}, events at t = {s['event_time']} s)"
+        conf = s.get("configuration", "")
+        conf = f"{conf} gains, " if conf else ""
+        return (
+            f"The paper's scenarios on five_link ({conf}{mode}, events at t = {s['event_time']} s)"
+        )
 
     def markdown(self) -> str:
         """The comparison as a Markdown table."""
@@ -158,7 +192,15 @@ class ExperimentResult:
     def csv(self) -> str:
         """The rows as CSV (every metric at full precision)."""
         buf = io.StringIO()
-        keys = ["scenario", "variant", "controller", "status", "message", *METRIC_NAMES]
+        keys = [
+            "configuration",
+            "scenario",
+            "variant",
+            "controller",
+            "status",
+            "message",
+            *METRIC_NAMES,
+        ]
         w = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
         for r in self.rows:
@@ -197,6 +239,8 @@ def paper(
     h: float = 1e-3,
     keep_runs: bool = False,
     progress: Progress = False,
+    configuration: str = "as published",
+    torque_limit: float | None = 150.0,
 ) -> ExperimentResult:
     """Run the paper's experiments (see the module docstring).
 
@@ -207,8 +251,8 @@ def paper(
     gait : Gait, optional
         The gait to track (default :func:`paper_gait`).
     controllers : dict, optional
-        Name to controller (default :func:`gaitopt.controllers.paper_controllers`
-        with ``sample_time``).
+        Name to controller (default: the paper's own settings,
+        :func:`gaitopt.apps.evaluation.as_published` with ``sample_time``).
     scenarios : sequence of str
         Any of ``"A"``, ``"B"``, ``"C"``.
     mass_scales : sequence of float
@@ -227,6 +271,12 @@ def paper(
     progress : bool or callable
         ``True``: print a line before each run; ``False`` (default): nothing;
         a callable receives the lines instead (:mod:`gaitopt._util.progress`).
+    configuration : str
+        A label of the controllers' gains (``"as published"``, ``"tuned"``),
+        kept in every row.
+    torque_limit : float or None
+        The plant's actuator limit, N m (default 150, the five-link gait's
+        bound; the same for every controller); ``None``: unlimited.
     """
     say = line_sink(progress)
     for letter in scenarios:
@@ -246,7 +296,12 @@ def paper(
             say("optimising the five_link HZD gait")
         gait = paper_gait(model)
     if controllers is None:
-        controllers = ctrl_pkg.paper_controllers(sample_time=sample_time)
+        from .evaluation import as_published
+
+        controllers = as_published(sample_time)
+    plant = None
+    if torque_limit is not None:
+        plant = Plant(torque_limit=number("torque_limit", torque_limit, lo=0.0, lo_open=True))
     # A generous time limit: the run normally ends after ``steps`` steps.
     t_max = event_time + 3.0 * steps * max(float(gait.duration), 0.1)
     settings = {
@@ -256,6 +311,8 @@ def paper(
         "h": h,
         "gait": {k: float(gait.metrics[k]) for k in ("step_length", "duration", "speed")},
         "mass_scales": list(mass_scales),
+        "configuration": configuration,
+        "torque_limit": torque_limit,
     }
     rows = []
     runs = {}
@@ -272,10 +329,12 @@ def paper(
                     h=h,
                     max_steps=steps,
                     scenario=scenario,
+                    plant=plant,
                 )
                 m = tracking_metrics(run, model, event_time=event_time, steps_required=steps)
                 rows.append(
                     {
+                        "configuration": configuration,
                         "scenario": letter,
                         "variant": variant,
                         "controller": name,
@@ -287,3 +346,273 @@ def paper(
                 if keep_runs:
                     runs[(letter, variant, name)] = run
     return ExperimentResult(rows=rows, settings=settings, runs=runs)
+
+
+# ------------------------------------------------------------- comparison
+@dataclass
+class ComparisonResult:
+    """Both configurations of every controller on the held-out cases.
+
+    Attributes
+    ----------
+    rows : list of dict
+        ``configuration`` (``"as published"`` or ``"tuned"``), ``case``,
+        ``group``, ``controller``, ``status``, ``message``, the metrics of
+        :data:`gaitopt.sim.metrics.METRIC_NAMES` and ``rms_error`` (the RMS
+        of ``||y||`` over the whole run).
+    settings : dict
+    runs : dict
+        The runs by ``(configuration, case, controller)``, when ``keep_runs``.
+    """
+
+    rows: list[dict[str, Any]]
+    settings: dict[str, Any]
+    runs: dict[tuple[str, str, str], Any] = field(default_factory=dict)
+
+    def row(self, configuration: str, case: str, controller: str) -> dict[str, Any]:
+        for r in self.rows:
+            if (r["configuration"], r["case"], r["controller"]) == (
+                configuration,
+                case,
+                controller,
+            ):
+                return r
+        raise KeyError(f"no row ({configuration!r}, {case!r}, {controller!r})")
+
+    @property
+    def configurations(self) -> list[str]:
+        return list(dict.fromkeys(r["configuration"] for r in self.rows))
+
+    @property
+    def controllers(self) -> list[str]:
+        return list(dict.fromkeys(r["controller"] for r in self.rows))
+
+    @property
+    def cases(self) -> list[str]:
+        return list(dict.fromkeys(r["case"] for r in self.rows))
+
+    def summary_rows(self) -> list[dict[str, Any]]:
+        """Per configuration and controller: cases walked, median and worst errors,
+        the cases won (lowest post-event RMS error among the configuration's
+        controllers that walked)."""
+        out = []
+        wins: dict[tuple[str, str], int] = {}
+        for conf in self.configurations:
+            for case in self.cases:
+                rs = [
+                    r
+                    for r in self.rows
+                    if r["configuration"] == conf and r["case"] == case and r["walked"]
+                ]
+                if rs:
+                    best = min(rs, key=lambda r: r["rms_error_post"])
+                    wins[(conf, best["controller"])] = wins.get((conf, best["controller"]), 0) + 1
+        for conf in self.configurations:
+            for c in self.controllers:
+                rs = [r for r in self.rows if r["configuration"] == conf and r["controller"] == c]
+                walked = [r for r in rs if r["walked"]]
+                post = [r["rms_error_post"] for r in walked]
+                peak = [r["peak_error_post"] for r in walked]
+                rec = [r["recovery_time"] for r in walked]
+                out.append(
+                    {
+                        "configuration": conf,
+                        "controller": c,
+                        "walked": len(walked),
+                        "cases": len(rs),
+                        "median_rms_error_post": float(np.median(post)) if post else math.nan,
+                        "worst_peak_error_post": float(np.max(peak)) if peak else math.nan,
+                        "median_recovery_time": float(np.median(rec)) if rec else math.nan,
+                        "median_peak_torque": float(np.median([r["peak_torque"] for r in rs])),
+                        "wins": wins.get((conf, c), 0),
+                        "fell_in": ", ".join(r["case"] for r in rs if not r["walked"]),
+                    }
+                )
+        return out
+
+    def summary(self) -> str:
+        """The summary table (see :meth:`summary_rows`)."""
+        rows = []
+        for r in self.summary_rows():
+            rows.append(
+                [
+                    r["configuration"],
+                    r["controller"],
+                    f"{r['walked']}/{r['cases']}",
+                    r["median_rms_error_post"],
+                    r["worst_peak_error_post"],
+                    _inf(r["median_recovery_time"]),
+                    r["median_peak_torque"],
+                    r["wins"],
+                    r["fell_in"] or "-",
+                ]
+            )
+        return format_table(
+            [
+                "configuration",
+                "controller",
+                "walked",
+                "median RMS e post [rad]",
+                "worst peak e post",
+                "median recovery [s]",
+                "median peak u [N m]",
+                "best in",
+                "fell in",
+            ],
+            rows,
+            [None, None, None, ".2e", ".2e", ".3f", ".1f", None, None],
+            title=self.title(),
+        )
+
+    def title(self) -> str:
+        s = self.settings
+        return (
+            f"Held-out cases on five_link ({s.get('cases', '?')} cases, {s.get('steps')} steps, "
+            f"1/{s.get('sample_time')} Hz controllers, torque limit {s.get('torque_limit')} N m)"
+        )
+
+    def table(self) -> str:
+        """Every run: configuration, case, controller and its metrics."""
+        rows = []
+        for r in self.rows:
+            rows.append(
+                [
+                    r["configuration"],
+                    r["case"],
+                    r["controller"],
+                    "yes" if r["walked"] else "no",
+                    r["rms_error_post"] if r["walked"] else math.nan,
+                    r["peak_error_post"] if r["walked"] else math.nan,
+                    _inf(r["recovery_time"]),
+                    r["peak_torque"],
+                    r["chattering"],
+                ]
+            )
+        return format_table(
+            [
+                "configuration",
+                "case",
+                "controller",
+                "walked",
+                "RMS e post [rad]",
+                "peak e post",
+                "recovery [s]",
+                "peak u [N m]",
+                "TV(u)/T [N m/s]",
+            ],
+            rows,
+            [None, None, None, None, ".2e", ".2e", ".3f", ".1f", ".0f"],
+        )
+
+    def csv(self) -> str:
+        buf = io.StringIO()
+        keys = [
+            "configuration",
+            "case",
+            "group",
+            "controller",
+            "status",
+            "message",
+            "rms_error",
+            *METRIC_NAMES,
+        ]
+        w = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        for r in self.rows:
+            w.writerow(r)
+        return buf.getvalue()
+
+    def markdown(self) -> str:
+        return (
+            f"# {self.title()}\n\n```\n{self.summary()}\n```\n\n## Every run\n\n"
+            f"```\n{self.table()}\n```\n"
+        )
+
+    def save(self, directory: str | os.PathLike[str]) -> tuple[Path, Path]:
+        """Write ``comparison.md`` and ``comparison.csv`` into ``directory`` (atomically)."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        paths = (d / "comparison.md", d / "comparison.csv")
+        for path, text in zip(paths, (self.markdown(), self.csv())):
+            write_text(path, text)
+        return paths
+
+
+def _inf(v: float) -> Any:
+    if isinstance(v, float) and math.isinf(v):
+        return "never"
+    return v
+
+
+def comparison(
+    model: Any,
+    gait: Any,
+    tuning: Any,
+    cases: Sequence[Any] | None = None,
+    steps: int = 20,
+    configurations: Sequence[str] = ("as published", "tuned"),
+    keep_runs: bool = False,
+    progress: Progress = False,
+) -> ComparisonResult:
+    """Every controller, as published and tuned, on cases the tuning never saw.
+
+    Parameters
+    ----------
+    model, gait
+        The five_link model and the gait (:func:`paper_gait`).
+    tuning : Tuning
+        The tuned gains (:func:`gaitopt.apps.evaluation.tune` or
+        :func:`~gaitopt.apps.evaluation.load_tuning`); its protocol gives the
+        sample time and the plant's torque limit, the same for both
+        configurations.
+    cases : sequence of Case, optional
+        Default :func:`gaitopt.apps.evaluation.held_out_cases`.
+    steps : int
+        Steps each run must walk (>= 1, default 20).
+    configurations : sequence of str
+        Any of ``"as published"`` and ``"tuned"``.
+    """
+    from . import evaluation
+
+    say = line_sink(progress)
+    steps = integer("steps", steps, lo=1)
+    if not isinstance(tuning, evaluation.Tuning):
+        raise TypeError(f"tuning: expected a Tuning, got {type(tuning).__name__}")
+    for conf in configurations:
+        if conf not in ("as published", "tuned"):
+            raise ValueError(f"configurations: unknown {conf!r}; known: 'as published', 'tuned'")
+    protocol = tuning.protocol
+    cases = evaluation.held_out_cases() if cases is None else tuple(cases)
+    sets = {
+        "as published": evaluation.as_published(protocol.sample_time),
+        "tuned": tuning.controllers(),
+    }
+    items = []
+    keys = []
+    for conf in configurations:
+        for case in cases:
+            for name, c in sets[conf].items():
+                items.append((c, case))
+                keys.append((conf, case, name))
+    if say is not None:
+        say(f"{len(items)} runs: {len(configurations)} configurations x {len(cases)} cases")
+    rows_m = evaluation.run_cases(
+        model, gait, items, steps=steps, plant=protocol.plant(), keep=keep_runs
+    )
+    rows = []
+    runs = {}
+    for (conf, case, name), m in zip(keys, rows_m):
+        run = m.pop("run", None)
+        rows.append(
+            {"configuration": conf, "case": case.name, "group": case.group, "controller": name, **m}
+        )
+        if keep_runs:
+            runs[(conf, case.name, name)] = run
+    settings = {
+        "steps": steps,
+        "cases": len(cases),
+        "sample_time": protocol.sample_time,
+        "torque_limit": protocol.torque_limit,
+        "case_descriptions": {c.name: c.scenario.description for c in cases},
+    }
+    return ComparisonResult(rows=rows, settings=settings, runs=runs)

@@ -27,6 +27,8 @@ are vertical lines with the gid ``"impact"`` at the impact times.
                              one line per slope
 :func:`library_stability`    the largest Poincaré eigenvalue modulus against
                              speed
+:func:`survival_maps`        robustness maps: which runs of a two-parameter
+                             sweep walked, one panel per controller
 ===========================  ====================================================
 
 The world frame: the first stance foot is the origin; at each impact the new
@@ -467,5 +469,50 @@ def library_stability(lib: Any) -> Figure:
     ax.set_title(f"Stability under {lib.stability_controller or 'the stored controller'}")
     if len(ax.lines) > 2:
         ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def survival_maps(
+    grids: Mapping[str, np.ndarray],
+    first: Sequence[float],
+    second: Sequence[str],
+    first_label: str = "",
+    second_label: str = "",
+    title: str = "",
+) -> Figure:
+    """Survival maps of a two-parameter sweep, one panel per controller.
+
+    Parameters
+    ----------
+    grids : mapping
+        Controller name to a ``(len(first), len(second))`` array: 1 where the
+        run walked, 0 where it fell (NaN: not run).
+    first, second : sequence
+        The sweep's values (rows: ``first``, drawn upwards; columns:
+        ``second``), as tick labels.
+    first_label, second_label, title : str
+    """
+    from matplotlib.colors import ListedColormap
+
+    names = list(grids)
+    if not names:
+        raise ValueError("grids: give at least one controller's map")
+    shape = (len(first), len(second))
+    for n in names:
+        if np.shape(grids[n]) != shape:
+            raise ValueError(f"grids[{n!r}]: shape {np.shape(grids[n])}, expected {shape}")
+    fig, axes = _grid(len(names), width=3.0, height=2.6)
+    cmap = ListedColormap(["#d62728", "#2ca02c"])
+    for ax, n in zip(axes, names):
+        g = np.asarray(grids[n], float)
+        ax.imshow(g, origin="lower", cmap=cmap, vmin=0, vmax=1, aspect="auto", gid=f"map:{n}")
+        ax.set_xticks(range(len(second)), [str(v) for v in second], fontsize=6, rotation=45)
+        ax.set_yticks(range(len(first)), [f"{v:g}" for v in first], fontsize=6)
+        walked = np.nanmean(g) if np.isfinite(g).any() else float("nan")
+        ax.set_title(f"{n} ({walked:.0%} walked)", fontsize=8)
+        ax.set_xlabel(second_label, fontsize=7)
+        ax.set_ylabel(first_label, fontsize=7)
+    fig.suptitle(f"{title} (green: walked, red: fell)", fontsize=9)
     fig.tight_layout()
     return fig
