@@ -59,6 +59,7 @@ from ..model import codegen
 from ..model.biped import BipedModel
 from ..optim.gait import Gait
 from .disturbances import Disturbance, ParameterFault
+from .plant import LCG_MODULUS, LCG_MULTIPLIER, Plant, input_relabelling
 from .reference import Reference, reference_from_gait
 
 __all__ = [
@@ -125,8 +126,10 @@ def _pack(
     reference: Reference | None,
     disturbances: tuple[Disturbance, ...],
     faults: tuple[ParameterFault, ...],
+    plant: Plant | None = None,
 ) -> dict[str, np.ndarray]:
-    """The numeric inputs of the compiled functions, in input order."""
+    """The numeric inputs of the compiled functions, in input order (``plant``:
+    a non-ideal :class:`~gaitopt.sim.plant.Plant` or None)."""
     fdata = [v for f in faults for v in f.pack()]
     dist: list[float] = []
     for d in disturbances:
@@ -150,6 +153,8 @@ def _pack(
         for k, v in reference.data.items():
             # Column-major, as CasADi reshapes it back.
             out[f"ref_{k}"] = np.asarray(v, float).ravel(order="F")
+    if plant is not None:
+        out["plant"] = plant.pack(model)
     return out
 
 
@@ -161,11 +166,13 @@ def structure_key(
     faults: tuple[ParameterFault, ...] = (),
     *,
     n_ctrl: int | None = None,
+    plant: Plant | None = None,
 ) -> str:
     """What the generated code of a closed loop depends on (not the numbers).
 
     ``n_ctrl`` is the number of controller parameters (computed when not
-    given).
+    given); ``plant`` adds its :meth:`~gaitopt.sim.plant.Plant.structure`
+    (an ideal plant is no plant).
     """
     nz = 0 if controller is None else int(controller.state_size(model))
     if n_ctrl is None:
@@ -183,6 +190,8 @@ def structure_key(
         str(nz),
         str((n_ctrl,)),
     ]
+    if plant is not None and not plant.is_ideal:
+        parts.append(plant.structure())
     return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
 
 
@@ -204,6 +213,8 @@ class LoopStructure:
         The structure's :func:`structure_key`.
     data_sizes : dict
         Size of each numeric input, in input order.
+    plant : Plant, optional
+        The non-ideal plant options (structure only; an ideal plant is None).
     """
 
     def __init__(
@@ -215,6 +226,7 @@ class LoopStructure:
         faults: tuple[ParameterFault, ...],
         key: str,
         data_sizes: dict[str, int],
+        plant: Plant | None = None,
     ) -> None:
         self.model = model
         self.key = key
@@ -237,8 +249,17 @@ class LoopStructure:
             ("parity", 1),
             ("latch", self.n_faults),
         ]
+        self.plant = None if plant is None or plant.is_ideal else plant
+        pl = self.plant
+        self.measures = pl is not None and pl.measures
         if self.sampled:
             layout += [("u_held", nu), ("s_c", 1)]
+            if pl is not None and pl.measures:
+                layout.append(("x_meas", self.nx))
+            if pl is not None and pl.delay:
+                layout.append(("buf", pl.delay * self.nx))
+            if pl is not None and pl.noisy:
+                layout.append(("rng", 1))
         self.offsets: dict[str, slice] = {}
         k = 0
         for name, size in layout:
@@ -314,6 +335,83 @@ class LoopStructure:
         if nu:
             Q += ca.DM(model.B) @ tau_d
         return Q, tau_d
+
+    def _plant_data(self, syms: dict[str, ca.SX]) -> dict[str, ca.SX]:
+        """The plant's numbers (the ``plant`` input, see :meth:`Plant.pack`) by name."""
+        pl = self.plant
+        if pl is None:
+            return {}
+        nu = self.model.nu
+        d = syms["plant"]
+        out: dict[str, ca.SX] = {}
+        k = 0
+        if pl.saturates:
+            out["limit"], k = d[k : k + nu], k + nu
+        if pl.noisy:
+            out["noise_q"], out["noise_dq"], out["seed"] = d[k], d[k + 1], d[k + 2]
+            k += 3
+        if pl.quantized:
+            out["resolution"], k = d[k], k + 1
+        if pl.friction:
+            out["viscous"], out["coulomb"] = d[k : k + nu], d[k + nu : k + 2 * nu]
+            out["width"] = d[k + 2 * nu]
+        return out
+
+    def _saturate(self, u: ca.SX, pd: dict[str, ca.SX]) -> ca.SX:
+        """The applied torques for the commanded ``u`` (the actuators' saturation)."""
+        if "limit" not in pd:
+            return u
+        return ca.fmin(ca.fmax(u, -pd["limit"]), pd["limit"])
+
+    def _friction(self, dq: ca.SX, pd: dict[str, ca.SX]) -> ca.SX | None:
+        """Joint friction torques ``-viscous w - coulomb tanh(w / width)``, ``w = B^T dq``."""
+        if "viscous" not in pd:
+            return None
+        w = ca.mtimes(ca.DM(self.model.B).T, dq)
+        return -pd["viscous"] * w - pd["coulomb"] * ca.tanh(w / pd["width"])
+
+    def _measure(
+        self, x: ca.SX, X: ca.SX, pd: dict[str, ca.SX]
+    ) -> tuple[ca.SX, ca.SX | None, ca.SX | None]:
+        """What the controller samples now: ``(seen, buf_next, rng_next)``.
+
+        Sensor -> quantise (q) -> noise -> delay: the measurement of the true
+        state ``x``, and the state the controller sees (the measurement
+        ``delay`` samples ago), the shifted buffer and the generator's next
+        state (None when off).
+        """
+        pl = self.plant
+        assert pl is not None
+        nq, nx = self.model.nq, self.nx
+        o = self.offsets
+        q, dq = x[:nq], x[nq:]
+        if pl.quantized:
+            res = pd["resolution"]
+            q = res * ca.floor(q / res + 0.5)
+        rng_next = None
+        if pl.noisy:
+            # Park-Miller (exact in doubles: 16807 (2^31 - 1) < 2^53) and Box-Muller;
+            # a zero state is a generator not yet seeded.
+            r = X[o["rng"]][0]
+            r = ca.if_else(r < 0.5, pd["seed"], r)
+            uniforms = []
+            for _ in range(2 * ((nx + 1) // 2)):
+                r = ca.fmod(LCG_MULTIPLIER * r, LCG_MODULUS)
+                uniforms.append(r / LCG_MODULUS)
+            g = []
+            for i in range(0, len(uniforms), 2):
+                rad = ca.sqrt(-2 * ca.log(uniforms[i]))
+                ang = 2 * np.pi * uniforms[i + 1]
+                g += [rad * ca.cos(ang), rad * ca.sin(ang)]
+            gv = ca.vertcat(*g[:nx])
+            q = q + pd["noise_q"] * gv[:nq]
+            dq = dq + pd["noise_dq"] * gv[nq:]
+            rng_next = r
+        m_now = ca.vertcat(q, dq)
+        if pl.delay:
+            buf = X[o["buf"]]
+            return buf[:nx], ca.vertcat(buf[nx:], m_now), rng_next
+        return m_now, None, rng_next
 
     def _law(
         self, x: ca.SX, z: ca.SX, t: ca.SX, stage: ca.SX, syms: dict[str, ca.SX]
@@ -398,17 +496,31 @@ class LoopStructure:
         parity = X[o["parity"]]
         latch = X[o["latch"]]
         p_plant = self._plant_params(self._p_nom(), syms["faults"], parity, latch, t)
+        pd = self._plant_data(syms)
 
         def accel(xx: ca.SX, u: ca.SX, tt: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
             qq, dqq = xx[:nq], xx[nq:]
             Q, tau_d = self._external(qq, tt, p_plant, syms["dist"])
-            ddq = P["forward_dynamics_ext"](qq, dqq, u, Q, p_plant)
+            tau_f = self._friction(dqq, pd)
+            if tau_f is not None:
+                Q = Q + ca.mtimes(ca.DM(model.B), tau_f)
+            ddq = P["forward_dynamics_ext"](qq, dqq, self._saturate(u, pd), Q, p_plant)
             return ddq, Q, tau_d
 
+        plant_next: list[ca.SX] = []
         if self.sampled:
             Ts = float(self.sample_time)  # type: ignore[arg-type]
-            u_new, dz0, signals = self._law(x, z, t, st0, syms)
             sample = X[o["s_c"]] >= Ts - 0.5 * h
+            x_seen = x
+            if self.measures:
+                seen, buf_next, rng_next = self._measure(x, X, pd)
+                x_seen = ca.if_else(sample, seen, X[o["x_meas"]])
+                plant_next.append(x_seen)
+                if buf_next is not None:
+                    plant_next.append(ca.if_else(sample, buf_next, X[o["buf"]]))
+                if rng_next is not None:
+                    plant_next.append(ca.if_else(sample, rng_next, X[o["rng"]]))
+            u_new, dz0, signals = self._law(x_seen, z, t, st0, syms)
             u_use = ca.if_else(sample, u_new, X[o["u_held"]])
             z_next = ca.if_else(sample, z + Ts * dz0, z)
             s_next = ca.if_else(sample, 0, X[o["s_c"]]) + h
@@ -424,6 +536,7 @@ class LoopStructure:
                 ddq, _Q, tau_d = accel(xx, u, tt)
                 return ca.vertcat(xx[nq:], ddq), dz, u, ddq, tau_d, sig
 
+        # u0: the commanded torques at the step's start (the applied ones saturated).
         k1x, k1z, u0, ddq0, tau_d0, sig0 = f(x, z, t, st0)
         xa, za = x + h / 2 * k1x, z + h / 2 * k1z
         k2x, k2z, *_ = f(xa, za, t + h / 2, sth)
@@ -444,7 +557,7 @@ class LoopStructure:
             latch_next = latch
         parts = [x_next, z_out, tau + h, parity, latch_next]
         if self.sampled:
-            parts += [u_use, s_next]
+            parts += [u_use, s_next, *plant_next]
         X_next = ca.vertcat(*parts)
         # Diagnostics: at the start (dynamics) and the end (kinematics) of the step.
         q0, dq0 = x[:nq], x[nq:]
@@ -462,9 +575,11 @@ class LoopStructure:
             else ca.SX(0, 1)
         )
         upper = ca.vertcat(*[ca.fabs(qn[i]) for i in self._upper]) if self._upper else ca.SX(0, 1)
+        # At the true state, with the commanded torques: the saturation and the
+        # friction are uncertainty the controller does not model.
         delta = self._uncertainty(q0, dq0, u0, ddq0, st0, syms)
         diag = [
-            ("u", u0),
+            ("u", self._saturate(u0, pd)),
             ("tau_d", tau_d0),
             ("delta", delta),
             ("normal_force", cf["normal"]),
@@ -478,6 +593,13 @@ class LoopStructure:
             ("point_heights", heights),
             ("upper_angles", upper),
         ]
+        if "limit" in pd:
+            diag.append(("u_command", u0))
+        tau_f0 = self._friction(dq0, pd)
+        if tau_f0 is not None:
+            diag.append(("tau_f", tau_f0))
+        if self.sampled and self.measures:
+            diag.append(("x_meas", x_seen))
         for name, v in sorted(sig0.items()):
             diag.append((f"signal_{name}", v))
         self.diag_names = [(n, int(v.numel())) for n, v in diag]
@@ -523,8 +645,32 @@ class LoopStructure:
             X[o["latch"]],
         ]
         if self.sampled:
-            # The impact is an event the controller sees: it samples at once.
-            parts += [X[o["u_held"]], ca.SX(1e9)]
+            late = 0 if self.plant is None else self.plant.late_impact
+            if late:
+                # The controller learns of the impact ``late`` samples late: until
+                # then it holds its torques on the same physical motors.
+                Pu = ca.DM(input_relabelling(model))
+                Ts = float(self.sample_time)  # type: ignore[arg-type]
+                parts += [ca.mtimes(Pu, X[o["u_held"]]), ca.SX((1 - late) * Ts)]
+            else:
+                # The impact is an event the controller sees: it samples at once.
+                parts += [X[o["u_held"]], ca.SX(1e9)]
+            R = ca.DM(model.R)
+
+            def relabel(block: ca.SX) -> ca.SX:
+                """Measured states relabelled: the software knows the legs swapped."""
+                n = block.numel() // self.nx
+                out = []
+                for i in range(n):
+                    b = block[i * self.nx : (i + 1) * self.nx]
+                    out += [ca.mtimes(R, b[:nq]), ca.mtimes(R, b[nq:])]
+                return ca.vertcat(*out)
+
+            for name in ("x_meas", "buf"):
+                if name in o:
+                    parts.append(relabel(X[o[name]]))
+            if "rng" in o:
+                parts.append(X[o["rng"]])
         X_plus = ca.vertcat(*parts)
         ins = [X, t, syms["faults"]]
         return ca.Function(
@@ -590,9 +736,13 @@ class LoopStructure:
         ns = 0 if self._reference is None else self._reference.n_stage
         st = ca.SX.sym("stage", ns)
         x, z = Xc[: self.nx], Xc[self.nx : self.nx + self.nz]
+        pd = self._plant_data(syms)
         u, dz, _ = self._law(x, z, t, st, syms)
         Q, _ = self._external(x[:nq], t, pp, syms["dist"])
-        ddq = P["forward_dynamics_ext"](x[:nq], x[nq:], u, Q, pp)
+        tau_f = self._friction(x[nq:], pd)
+        if tau_f is not None:
+            Q = Q + ca.mtimes(ca.DM(model.B), tau_f)
+        ddq = P["forward_dynamics_ext"](x[:nq], x[nq:], self._saturate(u, pd), Q, pp)
         core = ca.Function(
             "rhs_core", [Xc, t, pp, *syms.values(), st], [ca.vertcat(x[nq:], ddq, dz, 1)]
         )
@@ -690,6 +840,10 @@ class ClosedLoop:
         Objects following the :class:`~gaitopt.sim.disturbances.Disturbance`
         protocol (:class:`JointTorque`, :class:`PushForce`, ...).
     faults : sequence of ParameterFault
+    plant : Plant, optional
+        Non-ideal actuators, sensors, friction and timing
+        (:class:`~gaitopt.sim.plant.Plant`); None or ``Plant()`` for the
+        ideal plant.
     """
 
     def __init__(
@@ -699,6 +853,7 @@ class ClosedLoop:
         reference: Reference | None = None,
         disturbances: tuple[Disturbance, ...] | list = (),
         faults: tuple[ParameterFault, ...] | list = (),
+        plant: Plant | None = None,
     ) -> None:
         if not isinstance(model, BipedModel):
             raise TypeError(f"model: expected a BipedModel, got {type(model).__name__}")
@@ -721,7 +876,14 @@ class ClosedLoop:
             f.check(model)
         if controller is not None and reference is None and _needs_reference(controller):
             raise ValueError("reference: this controller tracks a reference; give one")
-        self._data = _pack(model, controller, reference, self.disturbances, self.faults)
+        if plant is not None:
+            if not isinstance(plant, Plant):
+                raise TypeError(f"plant: expected a Plant, got {type(plant).__name__}")
+            plant.check(model, controller)
+        #: The plant as given; an ideal one is the same loop as none.
+        self.plant = plant
+        active = None if plant is None or plant.is_ideal else plant
+        self._data = _pack(model, controller, reference, self.disturbances, self.faults, active)
         sizes = {k: int(v.size) for k, v in self._data.items()}
         key = structure_key(
             model,
@@ -730,11 +892,12 @@ class ClosedLoop:
             self.disturbances,
             self.faults,
             n_ctrl=sizes["ctrl"],
+            plant=active,
         )
         self.loop = LOOP_CACHE.get_or_build(
             key,
             lambda: LoopStructure(
-                model, controller, reference, self.disturbances, self.faults, key, sizes
+                model, controller, reference, self.disturbances, self.faults, key, sizes, active
             ),
         )
         if self.loop.data_sizes != sizes:
@@ -760,6 +923,13 @@ class ClosedLoop:
             )
         if self.sampled:
             X[self.offsets["s_c"]] = 1e9  # sample at the first step
+            # Until the first samples reach the controller it sees the initial state.
+            if "x_meas" in self.offsets:
+                X[self.offsets["x_meas"]] = X[self.offsets["x"]]
+            if "buf" in self.offsets:
+                buf = self.offsets["buf"]
+                X[buf] = np.tile(X[self.offsets["x"]], (buf.stop - buf.start) // self.nx)
+            # "rng" stays 0: the generator seeds itself from the plant's data.
         return X
 
     def breakpoints(self, t_final: float) -> list[float]:
@@ -839,15 +1009,17 @@ def closed_loop(
     reference: Reference | Gait | None = None,
     disturbances: tuple[Disturbance, ...] | list = (),
     faults: tuple[ParameterFault, ...] | list = (),
+    plant: Plant | None = None,
 ) -> ClosedLoop:
     """The closed loop of one run, on a cached compiled structure.
 
     A :class:`~gaitopt.optim.gait.Gait` as ``reference`` becomes its default
-    reference (:func:`~gaitopt.sim.reference.reference_from_gait`).
+    reference (:func:`~gaitopt.sim.reference.reference_from_gait`); ``plant``
+    is a :class:`~gaitopt.sim.plant.Plant` (see :class:`ClosedLoop`).
     """
     if isinstance(reference, Gait):
         reference = reference_from_gait(model, reference)
-    return ClosedLoop(model, controller, reference, disturbances, faults)
+    return ClosedLoop(model, controller, reference, disturbances, faults, plant)
 
 
 def _fall_points(model: BipedModel) -> list[str]:

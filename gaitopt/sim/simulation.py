@@ -45,6 +45,7 @@ from . import integrators
 from .closed_loop import ClosedLoop, FallLimits, closed_loop
 from .disturbances import Disturbance, ParameterFault
 from .events import Events, ImpactRecord
+from .plant import Plant
 from .reference import Reference, reference_from_gait
 from .settings import SIM_STATUSES, SimSettings, SimStatus
 
@@ -277,6 +278,7 @@ def simulate(
     settings: SimSettings | None = None,
     scenario: Any = None,
     z0: Any = None,
+    plant: Plant | None = None,
 ) -> SimResult:
     """Simulate walking in closed loop (see the module docstring).
 
@@ -304,9 +306,18 @@ def simulate(
     settings : SimSettings, optional
         All of them at once (then leave those keywords at their defaults).
     scenario : problems.scenarios.Scenario, optional
-        Adds its disturbances and faults (and records its name).
+        Adds its disturbances and faults, and its plant (and records its
+        name).
     z0 : array, optional
         Initial controller states (default: the controller's).
+    plant : Plant, optional
+        Non-ideal actuators, sensors, friction and timing
+        (:class:`~gaitopt.sim.plant.Plant`); give it here or through the
+        scenario, not both. The controller sees only the measured state;
+        with a torque limit ``u`` is the applied torque and
+        ``signals["u_command"]`` the commanded one; with measurement options
+        ``signals["x_meas"]`` is what the controller saw; with friction
+        ``signals["tau_f"]`` the friction torques.
 
     Returns
     -------
@@ -350,9 +361,19 @@ def simulate(
         raise TypeError(f"reference: expected a Reference or Gait, got {type(reference).__name__}")
     disturbances = tuple(disturbances)
     faults = tuple(faults)
+    if plant is not None and not isinstance(plant, Plant):
+        raise TypeError(f"plant: expected a Plant, got {type(plant).__name__}")
     if scenario is not None:
         disturbances += tuple(scenario.disturbances)
         faults += tuple(scenario.faults)
+        scenario_plant = getattr(scenario, "plant", None)
+        if scenario_plant is not None:
+            if plant is not None:
+                raise ValueError(
+                    f"plant: the scenario {getattr(scenario, 'name', '?')!r} has a plant; "
+                    "give plant= or a scenario with a plant, not both"
+                )
+            plant = scenario_plant
     if controller is not None and controller.sample_time is not None:
         ratio = controller.sample_time / settings.h
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
@@ -369,7 +390,7 @@ def simulate(
     x0 = np.asarray(x0, float).ravel()
     if x0.size != model.nx or not np.all(np.isfinite(x0)):
         raise ValueError(f"x0: must be {model.nx} finite numbers (q, dq), got {x0.size}")
-    cl = closed_loop(model, controller, reference, disturbances, faults)
+    cl = closed_loop(model, controller, reference, disturbances, faults, plant)
     t_build = time.perf_counter()
     if z0 is not None:
         z0 = np.asarray(z0, float).ravel()
@@ -387,6 +408,7 @@ def simulate(
         "scenario": getattr(scenario, "name", "custom" if disturbances or faults else "nominal"),
         "disturbances": [repr(d) for d in disturbances],
         "faults": [repr(f) for f in faults],
+        "plant": repr(plant),
         "model_hash": model.hash,
         "robot": model.robot.name,
         "robot_spec": model.robot.to_dict(),
