@@ -14,7 +14,7 @@ gaits
     :func:`check_gait`, :func:`resimulate`
 closed loop
     :func:`simulate` -> :class:`SimResult`, :func:`load_sim`,
-    :class:`JointTorque`, :class:`PushForce`, :class:`ParameterFault`,
+    :class:`JointTorque`, :class:`PushForce`, :class:`ParameterFault`, :class:`Plant`,
     :class:`FallLimits`, :class:`SimSettings`, :class:`Events`,
     :func:`reference_from_gait`
 stability
@@ -68,6 +68,7 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
     "JointTorque": ("gaitopt.sim", "JointTorque"),
     "LimitCycle": ("gaitopt.sim", "LimitCycle"),
     "ParameterFault": ("gaitopt.sim", "ParameterFault"),
+    "Plant": ("gaitopt.sim", "Plant"),
     "PushForce": ("gaitopt.sim", "PushForce"),
     "RestrictedMap": ("gaitopt.sim", "RestrictedMap"),
     "SimResult": ("gaitopt.sim", "SimResult"),
@@ -123,6 +124,7 @@ if TYPE_CHECKING:  # what static tools see; tests/test_layout.py checks it match
         JointTorque,
         LimitCycle,
         ParameterFault,
+        Plant,
         PushForce,
         RestrictedMap,
         SimResult,
@@ -152,6 +154,7 @@ __all__ = [
     "LimitCycle",
     "Link",
     "ParameterFault",
+    "Plant",
     "PointMass",
     "PushForce",
     "Resimulation",

@@ -2,7 +2,7 @@
 
 >>> from problems import scenarios
 >>> scenarios.names()
-('nominal', 'paper-disturbance', 'mass-fault', 'push')
+('nominal', 'paper-disturbance', 'mass-fault', 'push', 'length-fault', 'com-fault', 'friction')
 >>> s = scenarios.get("mass-fault", scale=1.5)
 
 =====================  ========================================================
@@ -15,7 +15,18 @@
                        ``scale`` sweeps it)
 ``push``               50 N forward at the hip for 0.1 s from t = 2.5 s
                        (scenario C)
+``length-fault``       the stance thigh (at the time of the fault) 2 % longer
+                       from t = 2.5 s; the controller keeps the nominal
+                       lengths (``scale`` sweeps it)
+``com-fault``          the torso's centre of mass 10 % further from the hip
+                       from t = 2.5 s (``scale`` sweeps it)
+``friction``           joint friction on every actuated joint from the start:
+                       0.2 N m s/rad viscous and 0.2 N m Coulomb (a
+                       :class:`~gaitopt.sim.plant.Plant`)
 =====================  ========================================================
+
+A scenario may carry a :class:`~gaitopt.sim.plant.Plant` (actuators, sensors,
+friction, timing); ``simulate(scenario=...)`` uses it.
 """
 
 from __future__ import annotations
@@ -26,21 +37,28 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from gaitopt.sim.disturbances import Disturbance, JointTorque, ParameterFault, PushForce
+from gaitopt.sim.plant import Plant
 
 __all__ = ["Scenario", "get", "names"]
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """Disturbances and faults of one simulation.
+    """Disturbances, faults and plant of one simulation.
 
-    ``disturbances`` may hold any :class:`~gaitopt.sim.disturbances.Disturbance`.
+    ``disturbances`` may hold any :class:`~gaitopt.sim.disturbances.Disturbance`;
+    ``plant`` is a :class:`~gaitopt.sim.plant.Plant` or None (the ideal plant).
     """
 
     name: str
     description: str
     disturbances: tuple[Disturbance, ...] = ()
     faults: tuple[ParameterFault, ...] = field(default_factory=tuple)
+    plant: Plant | None = None
+
+    def __post_init__(self) -> None:
+        if self.plant is not None and not isinstance(self.plant, Plant):
+            raise TypeError(f"Scenario.plant: expected a Plant, got {type(self.plant).__name__}")
 
     @property
     def event_time(self) -> float:
@@ -83,11 +101,41 @@ def _push(
     )
 
 
+def _length_fault(
+    start: float = 2.5, scale: float = 1.02, param: str = "stance_thigh.length"
+) -> Scenario:
+    return Scenario(
+        "length-fault",
+        f"{param} x {scale} from t = {start} s (the controller keeps the nominal lengths)",
+        faults=(ParameterFault(param=param, scale=scale, start=start),),
+    )
+
+
+def _com_fault(start: float = 2.5, scale: float = 1.1, param: str = "torso.com") -> Scenario:
+    return Scenario(
+        "com-fault",
+        f"{param} x {scale} from t = {start} s (the controller keeps the nominal model)",
+        faults=(ParameterFault(param=param, scale=scale, start=start),),
+    )
+
+
+def _friction(viscous: float = 0.2, coulomb: float = 0.2, coulomb_width: float = 0.01) -> Scenario:
+    return Scenario(
+        "friction",
+        f"joint friction: {viscous} N m s/rad viscous, {coulomb} N m Coulomb on every "
+        "actuated joint",
+        plant=Plant(viscous=viscous, coulomb=coulomb, coulomb_width=coulomb_width),
+    )
+
+
 _SCENARIOS: dict[str, Callable[..., Scenario]] = {
     "nominal": _nominal,
     "paper-disturbance": _paper,
     "mass-fault": _mass_fault,
     "push": _push,
+    "length-fault": _length_fault,
+    "com-fault": _com_fault,
+    "friction": _friction,
 }
 
 

@@ -4,6 +4,8 @@
 :mod:`~gaitopt.sim.disturbances`       the disturbance protocol; joint torques,
                                        pushes, parameter faults
 :mod:`~gaitopt.sim.reference`          what a controller tracks
+:mod:`~gaitopt.sim.plant`              non-ideal actuators, sensors, friction
+                                       and impact timing
 :mod:`~gaitopt.sim.closed_loop`        plant + controller + reference as CasADi
                                        functions, compiled per structure (cached)
 :mod:`~gaitopt.sim.settings`           a run's settings; the status vocabulary
@@ -30,6 +32,7 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
         "disturbances": ("Disturbance", "JointTorque", "ParameterFault", "PushForce"),
         "events": ("Events",),
         "metrics": ("tracking_metrics",),
+        "plant": ("Plant",),
         "poincare": (
             "LimitCycle",
             "LimitCycleStatus",
@@ -50,6 +53,7 @@ if TYPE_CHECKING:  # what static tools see; tests/test_layout.py checks it match
     from .disturbances import Disturbance, JointTorque, ParameterFault, PushForce
     from .events import Events
     from .metrics import tracking_metrics
+    from .plant import Plant
     from .poincare import (
         LimitCycle,
         LimitCycleStatus,
@@ -73,6 +77,7 @@ __all__ = [
     "LoopStructure",
     "ParameterFault",
     "PhaseReference",
+    "Plant",
     "PushForce",
     "Reference",
     "RestrictedMap",
