@@ -77,10 +77,11 @@ def _coefficients(name: str, value: Any, *, positive: bool) -> float | tuple[flo
     return tuple(out)
 
 
-def _flag_number(name: str, value: Any, **kw: Any) -> float:
+def _flag_number(name: str, value: Any, *, lo: float, lo_open: bool = False) -> float:
+    """A number >= ``lo`` (> if ``lo_open``): a wrong type (a bool, a string) is a TypeError."""
     if not is_number(value):
-        raise TypeError(f"{name}: must be a number, got {value!r}")
-    return number(name, value, **kw)
+        raise TypeError(f"{name}: must be a number {'>' if lo_open else '>='} {lo}, got {value!r}")
+    return number(name, value, lo=lo, lo_open=lo_open)
 
 
 def _flag_integer(name: str, value: Any, lo: int) -> int:
@@ -112,7 +113,9 @@ def input_relabelling(model: Any) -> np.ndarray:
             "model: the leg relabelling does not map the actuated inputs onto each other "
             "(no P with B P = R B)"
         )
-    return np.where(np.abs(P) < 1e-12, 0.0, P)
+    # Exact integers where they are meant (a permutation, up to pinv's rounding).
+    snapped = np.round(P)
+    return np.where(np.abs(P - snapped) < 1e-9, snapped, P) + 0.0
 
 
 def seed_state(seed: int) -> float:
