@@ -33,13 +33,23 @@ The functions of a structure:
 The nominal robot parameters are constants of the generated code (the loop
 belongs to one model); the fault data, gains, reference tables and
 disturbance numbers are inputs (``data...``: ``faults``, ``dist``, ``ctrl``,
-then the reference's ``ref_<name>`` tables).
+then the reference's ``ref_<name>`` tables, then, with a non-ideal
+:class:`~gaitopt.sim.plant.Plant`, its numbers ``plant``).
 
-The closed-loop state is ``X = (x, z, tau, parity, latches, [u_held, s_c])``:
+The closed-loop state is
+``X = (x, z, tau, parity, latches, [u_held, s_c, [x_meas], [buf], [rng]])``:
 the robot state, the controller states, the time since the last impact, the
 number of impacts modulo 2, for every fault the parity when it began, and for
 sampled controllers the held torques and the time since the last sample
-(an impact makes the controller sample at once).
+(an impact makes the controller sample at once; with the plant's
+``late_impact`` it samples that many periods later). With the plant's
+measurement options (noise, quantisation, delay) a sampled loop also keeps
+the measured state the controller holds (``x_meas``, 2 nq), with a delay the
+``delay`` past measurements, oldest first (``buf``, 2 nq each), and with
+noise the state of the Park-Miller generator (``rng``; 0 until the first
+sample seeds it from the ``plant`` input). The law sees ``x_meas``, the
+plant integrates ``x``; at an impact the measurements are relabelled like
+the state.
 """
 
 from __future__ import annotations
