@@ -180,7 +180,7 @@ class Plant:
         sample periods after the impact.
 
     Notes
-    -------
+    -----
     Measurement noise, delay, quantisation and late impact need a sampled
     controller (``controller.sample_time`` set): :meth:`check` says so.
     """
