@@ -126,7 +126,7 @@ def test_every_tuned_controller_walks_its_training_cases(five_link_hzd, shipped)
     p = shipped.protocol
     cases = ev.training_cases(p.event_time)
     items = [(c, case) for c in shipped.controllers().values() for case in cases]
-    rows = ev.run_cases(model, gait, items, steps=p.steps, plant=p.plant())
+    rows = ev.run_cases(model, gait, items, steps=p.steps, plant=p.plant(held_out=False))
     names = [n for n in shipped.controllers() for _ in cases]
     for name, (_, case), row in zip(names, items, rows):
         status = shipped.results[name].status

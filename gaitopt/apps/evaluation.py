@@ -181,7 +181,8 @@ def held_out_cases(event_time: float = 2.5) -> tuple[Case, ...]:
                 "noise+delay, dist",
                 Scenario(
                     "noise+delay, dist",
-                    "sensor noise 1e-3 rad, 1e-2 rad/s, one-sample delay; the paper's "
+                    "sensor noise 1e-3 rad, 1e-2 rad/s (5x the tuning's), a one-sample "
+                    "delay; the paper's "
                     f"disturbance from t = {t} s",
                     disturbances=(d,),
                     plant=plant,
@@ -195,7 +196,7 @@ def held_out_cases(event_time: float = 2.5) -> tuple[Case, ...]:
 def _sensing_plant() -> Any:
     from ..sim.plant import Plant
 
-    return Plant(noise_q=1e-3, noise_dq=1e-2, seed=7, delay=1)
+    return Plant(noise_q=1e-3, noise_dq=1e-2, seed=7, delay=1)  # 5x the training noise
 
 
 # ------------------------------------------------------------ objective
@@ -433,6 +434,11 @@ class Protocol:
     torque_limit : float
         The plant's actuator limit, N m (> 0, default 150: the five-link
         gait's bound).
+    noise_q, noise_dq : float
+        Standard deviations of the sensors' white noise in the training runs,
+        rad and rad/s (>= 0; defaults 2e-4 and 2e-3: a 15-bit encoder's
+        resolution, and a filtered velocity). Without any noise the objective
+        rewards ever higher gains, which no real robot could use.
     objective : Objective
     """
 
@@ -443,6 +449,8 @@ class Protocol:
     event_time: float = 2.0
     sample_time: float = 1e-3
     torque_limit: float = 150.0
+    noise_q: float = 2e-4
+    noise_dq: float = 2e-3
     objective: Objective = field(default_factory=Objective)
 
     def __post_init__(self) -> None:
@@ -466,16 +474,27 @@ class Protocol:
             "torque_limit",
             number("Protocol.torque_limit", self.torque_limit, lo=0.0, lo_open=True),
         )
+        s(self, "noise_q", number("Protocol.noise_q", self.noise_q, lo=0.0))
+        s(self, "noise_dq", number("Protocol.noise_dq", self.noise_dq, lo=0.0))
         if not isinstance(self.objective, Objective):
             raise TypeError(
                 f"Protocol.objective: expected an Objective, got {type(self.objective).__name__}"
             )
 
-    def plant(self) -> Any:
-        """The plant of every run: the actuator torque limit."""
+    def plant(self, held_out: bool = True) -> Any:
+        """The plant of the runs: the torque limit and the sensors' noise.
+
+        The training runs and the held-out runs draw their noise from
+        different seeds (``seed + 1`` and ``seed + 1001``).
+        """
         from ..sim.plant import Plant
 
-        return Plant(torque_limit=self.torque_limit)
+        return Plant(
+            torque_limit=self.torque_limit,
+            noise_q=self.noise_q,
+            noise_dq=self.noise_dq,
+            seed=self.seed + (1001 if held_out else 1),
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -548,9 +567,11 @@ def _combine(base: Any, extra: Any) -> Any:
 
 
 def _rms_all(run: Any) -> float:
-    from ..sim.metrics import step_index
+    from ..sim.metrics import step_index, tracking_error
 
-    y = np.atleast_2d(run.signals["signal_y"])
+    y = tracking_error(run)
+    if y is None:
+        return math.nan
     t = np.asarray(run.t, float)
     if t.size < 2:
         return math.nan
@@ -581,7 +602,7 @@ def uncertainty_bound(
         gait,
         [(ct, c) for c in cases],
         steps=protocol.steps,
-        plant=protocol.plant(),
+        plant=protocol.plant(held_out=False),
         keep=True,
     )
     peak = np.zeros(model.nu)
@@ -863,7 +884,7 @@ def tune(
         say("measuring the uncertainty bound on the training cases")
     bound = tuple(float(b) for b in uncertainty_bound(model, gait, protocol, cases))
     ctx = Context(protocol.sample_time, bound)
-    plant = protocol.plant()
+    plant = protocol.plant(held_out=False)
     steps = protocol.steps
     obj = protocol.objective
 

@@ -472,23 +472,24 @@ class LoopStructure:
         ddq: ca.SX,
         stage: ca.SX,
         syms: dict[str, ca.SX],
-    ) -> ca.SX:
-        """The true uncertainty of the outputs' acceleration at the true state.
+    ) -> tuple[ca.SX, ca.SX]:
+        """The true tracking error and uncertainty of the outputs at the true state.
 
-        ``delta = J (ddq - ddq_nom)``: what the plant does (its parameters,
-        the disturbances) minus what the controller's nominal model predicts
-        for the same state and the same applied torques, in the coordinates
-        of the reference's outputs (``d2y/dt2 = A u + b + delta``, the
-        paper's lumped uncertainty). Empty without a controller or a
-        reference.
+        ``y_true``: the reference's output error at the true state (what the
+        controller's ``y`` would be with perfect sensors). ``delta = J (ddq
+        - ddq_nom)``: what the plant does (its parameters, the disturbances)
+        minus what the controller's nominal model predicts for the same state
+        and the same commanded torques, in the coordinates of the reference's
+        outputs (``d2y/dt2 = A u + b + delta``, the paper's lumped
+        uncertainty). Both empty without a controller or a reference.
         """
         if self._controller is None or self._reference is None:
-            return ca.SX(0, 1)
+            return ca.SX(0, 1), ca.SX(0, 1)
         rdata = {k[4:]: v for k, v in syms.items() if k.startswith("ref_")}
         ref = self._reference.outputs(self.model, q, dq, stage, rdata)
         P = self.model.parametric
         ddq_nom = P["forward_dynamics_ext"](q, dq, u, ca.SX.zeros(self.model.nq), self._p_nom())
-        return ca.mtimes(ref.J, ddq - ddq_nom)
+        return ca.vec(ref.y), ca.mtimes(ref.J, ddq - ddq_nom)
 
     def _core(self) -> ca.Function:
         """The RK4 step as one SX function, with the reference's per-stage data as inputs."""
@@ -587,11 +588,12 @@ class LoopStructure:
         upper = ca.vertcat(*[ca.fabs(qn[i]) for i in self._upper]) if self._upper else ca.SX(0, 1)
         # At the true state, with the commanded torques: the saturation and the
         # friction are uncertainty the controller does not model.
-        delta = self._uncertainty(q0, dq0, u0, ddq0, st0, syms)
+        y_true, delta = self._uncertainty(q0, dq0, u0, ddq0, st0, syms)
         diag = [
             ("u", self._saturate(u0, pd)),
             ("tau_d", tau_d0),
             ("delta", delta),
+            ("y_true", y_true),
             ("normal_force", cf["normal"]),
             ("tangential_force", cf["tangential"]),
             ("energy", energy),

@@ -1,8 +1,10 @@
 """Tracking and effort metrics of a closed-loop run (the paper's comparison table).
 
-Every metric is computed from a :class:`~gaitopt.simulate.SimResult` whose
-controller reports the tracking error of its outputs as the signal ``y``
-(every controller of :mod:`controllers` does). Definitions:
+Every metric is computed from a :class:`~gaitopt.sim.simulation.SimResult` of a
+controller tracking a reference. The tracking error ``y`` is that of the
+actuated outputs at the *true* state (the loop's ``y_true``, see
+:func:`tracking_error`), not the one the controller computes from its
+sensors, which includes their noise. Definitions:
 
 ``walked``
     the run ended walking (``completed`` or ``max_steps``) after at least
@@ -41,7 +43,7 @@ import numpy as np
 
 from .._util.validate import number
 
-__all__ = ["METRIC_NAMES", "step_index", "tracking_metrics"]
+__all__ = ["METRIC_NAMES", "step_index", "tracking_error", "tracking_metrics"]
 
 METRIC_NAMES = (
     "walked",
@@ -56,6 +58,20 @@ METRIC_NAMES = (
     "chattering",
     "energy_per_step",
 )
+
+
+def tracking_error(run: Any) -> np.ndarray | None:
+    """The tracking error of the actuated outputs at the true state, ``(nu, n)``, rad.
+
+    The loop's ``y_true`` diagnostic; for results without it (files of
+    earlier versions) the controller's ``signal_y`` (the same with ideal
+    sensors); ``None`` when neither is recorded.
+    """
+    for key in ("y_true", "signal_y"):
+        v = run.signals.get(key)
+        if v is not None and np.size(v):
+            return np.atleast_2d(v)
+    return None
 
 
 def step_index(t: np.ndarray, impacts: np.ndarray) -> np.ndarray:
@@ -107,10 +123,10 @@ def tracking_metrics(
         The values named in :data:`METRIC_NAMES`.
     """
     recovery_band = number("recovery_band", recovery_band, lo=0.0, lo_open=True)
-    if "signal_y" not in run.signals:
-        raise ValueError("run: the controller reports no tracking error (signal 'y')")
+    y = tracking_error(run)
+    if y is None:
+        raise ValueError("run: no tracking error recorded (no reference, or no controller)")
     t = np.asarray(run.t, float)
-    y = np.atleast_2d(run.signals["signal_y"])
     u = np.atleast_2d(run.u)
     impacts = np.asarray(run.events["t"], float)
     seg = step_index(t, impacts)

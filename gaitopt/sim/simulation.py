@@ -45,11 +45,19 @@ from . import integrators
 from .closed_loop import ClosedLoop, FallLimits, closed_loop
 from .disturbances import Disturbance, ParameterFault
 from .events import Events, ImpactRecord
+from .metrics import tracking_error
 from .plant import Plant
 from .reference import Reference, reference_from_gait
 from .settings import SIM_STATUSES, SimSettings, SimStatus
 
-__all__ = ["SIM_FORMAT_VERSION", "STATUSES", "Events", "SimResult", "load_sim", "simulate"]
+__all__ = [
+    "SIM_FORMAT_VERSION",
+    "STATUSES",
+    "Events",
+    "SimResult",
+    "load_sim",
+    "simulate",
+]
 
 SIM_FORMAT_VERSION = 1
 STATUSES = SIM_STATUSES
@@ -91,7 +99,10 @@ class SimResult:
         stance foot).
     signals : dict
         Per-sample diagnostics: ``normal_force``, ``tangential_force`` (N),
-        ``tau_d`` (joint-torque disturbance, N m), ``delta`` (the true
+        ``tau_d`` (joint-torque disturbance, N m), ``y_true`` (the
+        tracking error of the actuated outputs at the true state, rad: the
+        controller's ``signal_y`` is computed from what its sensors
+        measure), ``delta`` (the true
         uncertainty of the outputs' acceleration, rad/s^2: what the plant
         does minus what the controller's nominal model predicts for the same
         state and torques, ``J (ddq - ddq_nom)``; with a controller and a
@@ -158,8 +169,8 @@ class SimResult:
                 ["mean speed", f"{np.mean(ev['speed']):.4f} m/s"],
                 ["mean energy lost per impact", f"{np.mean(ev['energy_lost']):.4f} J"],
             ]
-        if "signal_y" in self.signals and self.signals["signal_y"].size:
-            y = self.signals["signal_y"]
+        y = tracking_error(self)
+        if y is not None and y.size:
             rows.append(["RMS tracking error", f"{np.sqrt(np.mean(y**2)):.3e} rad"])
         if self.u.size:
             rows.append(["peak torque", f"{np.abs(self.u).max():.2f} N m"])

@@ -49,7 +49,7 @@ from matplotlib.figure import Figure
 from ..model.biped import build_model
 from ..model.robot import RobotSpec
 from ..optim.gait import Gait
-from ..sim.metrics import step_index
+from ..sim.metrics import step_index, tracking_error
 
 __all__ = [
     "eigenvalues",
@@ -312,13 +312,14 @@ def _actuated(walk: Walk, model: Any) -> np.ndarray:
 
 def tracking(obj: Any, model: Any = None) -> Figure:
     """Desired and actual actuated angles (the paper's fig. 10): the actual ``B' q``
-    and the desired ``B' q - y``, ``y`` being the controller's tracking error."""
+    and the desired ``B' q - y``, ``y`` being the tracking error at the true state."""
     w = walk_of(obj)
     m = _model(w, model)
-    if "signal_y" not in w.signals:
-        raise ValueError("obj: the run's controller reports no tracking error (signal y)")
+    y = tracking_error(w)
+    if y is None:
+        raise ValueError("obj: the run records no tracking error (no controller or reference)")
     actual = _actuated(w, m)
-    desired = actual - w.signals["signal_y"]
+    desired = actual - y
     fig, axes = _grid(m.nu)
     for j, ax in enumerate(axes[: m.nu]):
         ax.plot(w.t, actual[j], color="C0", lw=1.2, label="actual", gid=f"actual{j}")
@@ -382,9 +383,10 @@ def tracking_errors(
     """Tracking errors of several runs, one panel per run (the paper's fig. 12)."""
 
     def errors(label: str, w: Walk) -> tuple[np.ndarray, np.ndarray]:
-        if "signal_y" not in w.signals:
-            raise ValueError(f"{label}: the run's controller reports no tracking error")
-        return w.t, w.signals["signal_y"]
+        y = tracking_error(w)
+        if y is None:
+            raise ValueError(f"{label}: the run records no tracking error")
+        return w.t, y
 
     return _per_run(runs, errors, "e", "error [rad]", "Tracking errors", event_time)
 
