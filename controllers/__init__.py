@@ -43,16 +43,24 @@ def paper_controllers(sample_time: float | None = None) -> dict[str, Controller]
 
     ``sample_time`` (s) makes them digital controllers with a zero-order hold
     (the network's recurrent delay is then one sample); ``None`` keeps them
-    continuous.
+    continuous. The adaptive laws' ``bound_max`` is the default (90 rad/s^2)
+    or, for sample times above 1 ms, 90 % of the sampled loop's stability
+    limit ``2 phi / sample_time`` (see :mod:`controllers.smc`). The network
+    is fitted to the reference when a closed loop is built.
     """
     delay = 1e-3 if sample_time is None else sample_time
+    phi = 0.05
+    bound_max = 90.0 if sample_time is None else min(90.0, 0.9 * 2.0 * phi / sample_time)
     return {
         "pd": PD(sample_time=sample_time),
         "computed-torque": ComputedTorque(sample_time=sample_time),
-        "smc": SlidingMode(sample_time=sample_time),
-        "adaptive-smc": AdaptiveSlidingMode(sample_time=sample_time),
+        "smc": SlidingMode(phi=phi, sample_time=sample_time),
+        "adaptive-smc": AdaptiveSlidingMode(phi=phi, bound_max=bound_max, sample_time=sample_time),
         "adaptive-smc+rnn": AdaptiveSlidingMode(
-            compensator=RecurrentRBF(delay=delay), sample_time=sample_time
+            phi=phi,
+            bound_max=bound_max,
+            compensator=RecurrentRBF(delay=delay),
+            sample_time=sample_time,
         ),
     }
 

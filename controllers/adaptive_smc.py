@@ -10,18 +10,44 @@ with a compensator (the paper's full method: a
     dI_hat/dt = K_I ||s||          outside the boundary layer (||s||_inf > Phi),
               - sigma K_I (I_hat - I_0),                        (sigma-modification)
 
-projected onto ``[0, I_max]``. The paper's pure integrator ``dI/dt = K ||s||``
-drifts upward forever with a boundary layer, since ``s`` never reaches zero;
-the dead zone stops the adaptation inside the layer (where the boundary
-layer's accuracy is reached anyway), and the optional sigma-modification and
-the projection keep the estimate bounded under persistent disturbances.
-The compensator adapts everywhere by default (``RecurrentRBF(dead_zone=
-False)``): inside the layer it keeps learning the residual uncertainty,
-which is what lowers the error below the boundary layer's; its projection
-keeps it bounded.
+projected onto ``[0, I_max]``, so that, with ``d2e/dt2 = A u + b + delta``,
+
+    ds/dt = delta - delta_hat - I_hat sat(s / Phi).
+
+*Signs (eqs. 23-24).* The paper prints eq. 23 with ``+alpha' E`` and ``+I_hat
+sgn(s)``, and ``ds/dt = -I_hat sgn(s) - (delta - delta_hat)`` after it: the
+signs of an error taken as desired minus actual. With gaitopt's ``e = h(q) -
+h_d`` and ``s = de/dt + alpha e`` the feedback terms must carry a minus sign
+(as for eq. 9, see :mod:`controllers.smc`), ``delta`` enters ``ds/dt`` with
+a plus sign, and ``delta_hat`` estimates ``+delta`` in the outputs'
+coordinates (rad/s^2, the simulator's diagnostic ``delta`` signal). The
+adaptive laws of eq. 24 then need plus signs (``dI_hat/dt = +K_I ||s||``,
+``dw_l/dt = +K_w s_l Phi``, see :mod:`controllers.rnn`) for the Lyapunov
+function of eq. 26 to decrease.
+
+*Departures.* The paper's pure integrator ``dI/dt = K ||s||`` drifts upward
+forever with a boundary layer, since ``s`` never reaches zero; the dead zone
+(``dead_zone``) stops the adaptation inside the layer (where the boundary
+layer's accuracy is reached anyway), and the sigma-modification (``sigma``)
+and the projection onto ``[0, I_max]`` keep the estimate bounded under
+persistent disturbances. The compensator has its own ``dead_zone`` (default
+False: it adapts everywhere; inside the layer it keeps learning the residual
+uncertainty, which is what lowers the error below the boundary layer's), and
+its own projections.
+
+*Stability limit.* Inside the boundary layer the law is the linear feedback
+``ds/dt = -(I_hat / Phi) s + ...``; a sampled controller (period ``T_s``)
+makes it ``s_{k+1} = (1 - T_s I_hat / Phi) s_k``, stable only for ``I_hat /
+Phi < 2 / T_s``. Since the projection lets ``I_hat`` reach ``I_max``, a
+sampled controller requires ``bound_max / phi < 2 / sample_time`` (a
+``ValueError`` at construction names ``bound_max`` and ``phi``); the default
+``bound_max`` = 90 with ``phi`` = 0.05 gives 1800 1/s, below the 2000 1/s of
+1 kHz.
 """
 
 from __future__ import annotations
+
+import copy
 
 import casadi as ca
 import numpy as np
@@ -50,7 +76,9 @@ class AdaptiveSlidingMode(SlidingMode):
     bound0 : float
         Initial bound ``I_0``, rad/s^2, >= 0 (default 1, the paper's).
     bound_max : float
-        Projection bound ``I_max``, > ``bound0`` (default 200).
+        Projection bound ``I_max``, rad/s^2, > ``bound0`` (default 90). A
+        sampled controller requires ``bound_max / phi < 2 / sample_time``
+        (see the module docstring).
     sigma : float
         sigma-modification, >= 0 (default 1e-5: a leak of ``K_I sigma`` =
         0.01 /s, a 100 s time constant). Without it the bound ratchets up:
@@ -62,12 +90,15 @@ class AdaptiveSlidingMode(SlidingMode):
     dead_zone : bool
         Stop adapting inside the boundary layer (default True).
     compensator : RecurrentRBF, optional
-        Learns ``delta_hat`` online (the paper's full method).
+        Learns ``delta_hat`` online (the paper's full method). A state-input
+        network is fitted to the reference when the closed loop is built
+        (:meth:`bind`), unless it was fitted already.
     alpha_i, torque_limit, sample_time
         As for :class:`~controllers.smc.SlidingMode`.
     """
 
     name = "adaptive-smc"
+    _checks_rho = False  # rho is unused; bound_max is checked instead
 
     def __init__(
         self,
@@ -75,7 +106,7 @@ class AdaptiveSlidingMode(SlidingMode):
         phi: float = 0.05,
         k_bound: float = 1000.0,
         bound0: float = 1.0,
-        bound_max: float = 200.0,
+        bound_max: float = 90.0,
         sigma: float = 1e-5,
         dead_zone: bool = True,
         compensator: RecurrentRBF | None = None,
@@ -96,13 +127,28 @@ class AdaptiveSlidingMode(SlidingMode):
         self.bound_max = float(check_positive("bound_max", bound_max))
         if self.bound_max <= self.bound0:
             raise ValueError(f"bound_max: must be > bound0 = {self.bound0}, got {bound_max}")
+        self.check_layer_gain("bound_max", self.bound_max)
         self.sigma = float(check_positive("sigma", sigma, allow_zero=True))
+        if not isinstance(dead_zone, (bool, np.bool_)):
+            raise ValueError(f"dead_zone: must be a bool, got {dead_zone!r}")
         self.dead_zone = bool(dead_zone)
         if compensator is not None and not isinstance(compensator, RecurrentRBF):
             raise ValueError(f"compensator: expected a RecurrentRBF, got {compensator!r}")
         self.compensator = compensator
         if compensator is not None:
             self.name = "adaptive-smc+rnn"
+
+    def bind(self, model: object, reference: object) -> AdaptiveSlidingMode:
+        """A copy whose compensator is fitted to ``reference``'s gait
+        (:meth:`RecurrentRBF.fitted <controllers.rnn.RecurrentRBF.fitted>`);
+        ``self`` when there is nothing to fit (no compensator, error inputs,
+        a compensator fitted already, or no reference)."""
+        comp = self.compensator
+        if comp is None or comp.is_fitted or reference is None:
+            return self
+        out = copy.copy(self)
+        out.compensator = comp.fitted(model, reference.gait)  # type: ignore[attr-defined]
+        return out
 
     @property
     def parameters(self) -> dict[str, np.ndarray]:
@@ -120,17 +166,15 @@ class AdaptiveSlidingMode(SlidingMode):
         return super().structure() + f":dz={self.dead_zone}:{comp}"
 
     def state_size(self, model: object) -> int:
-        nu = self._nu(model)
         n = 1 + super().state_size(model)
         if self.compensator is not None:
-            n += self.compensator.state_size(nu)
+            n += self.compensator.state_size(model)
         return n
 
     def initial_state(self, model: object) -> np.ndarray:
-        nu = self._nu(model)
         parts = [np.array([self.bound0]), np.zeros(super().state_size(model))]
         if self.compensator is not None:
-            parts.append(self.compensator.initial_state(nu))
+            parts.append(self.compensator.initial_state(model))
         return np.concatenate(parts)
 
     def law(self, ctx: ControlContext) -> ControlLaw:
@@ -160,8 +204,14 @@ class AdaptiveSlidingMode(SlidingMode):
         delta_hat = ca.SX.zeros(nu)
         if self.compensator is not None:
             zc = ctx.z[1 + n_int :]
-            cgate = gate if self.compensator.dead_zone else ca.SX(1)
-            delta_hat, dzc, extra = self.compensator.evaluate(e, de, s, zc, cgate, p)
+            where = self.compensator.adapt_where
+            if where == "outside":
+                cgate = ca.if_else(outside, 1, 0)
+            elif where == "inside":
+                cgate = ca.if_else(outside, 0, 1)
+            else:
+                cgate = ca.SX(1)
+            delta_hat, dzc, extra = self.compensator.evaluate(e, de, s, zc, cgate, p, ctx.x)
             dz.append(dzc)
             signals.update(extra)
         robust = bound * sat(s / p["phi"]) + delta_hat

@@ -37,6 +37,14 @@ once per sample and their torques held (zero-order hold); their states are
 updated by a forward-Euler step over the sample, ``z+ = z + T_s dz``, which
 makes ``dz = (v - z) / T_s`` an exact one-sample delay ``z+ = v``.
 
+Before the numbers of a run are packed, the closed loop calls
+:meth:`Controller.bind` with the model and the reference and uses the
+controller it returns: a controller whose numbers depend on the reference
+(the recurrent network's normalisation and centres, fitted to the gait)
+returns a fitted copy; the default returns the controller itself. The
+returned controller must have the same :meth:`Controller.structure` and
+state size for every gait of the same model (only numbers change).
+
 At an impact the simulator relabels the legs, resets the reference phase
 (the next step starts), and calls :meth:`Controller.reset` on the states
 (adaptive estimates continue by default).
@@ -159,6 +167,15 @@ class Controller(ABC):
     def initial_state(self, model: Any) -> np.ndarray:
         """Controller states at the start of a run."""
         return np.zeros(self.state_size(model))
+
+    def bind(self, model: Any, reference: Any) -> Controller:
+        """The controller to run with ``model`` and ``reference`` (a
+        :class:`~gaitopt.sim.reference.Reference`, or ``None``).
+
+        Called by the closed loop before the parameters are packed (see the
+        module docstring). Default: ``self``. Must not modify ``self``.
+        """
+        return self
 
     def reset(self, z: ca.SX, model: Any) -> ca.SX:
         """Controller states just after an impact (default: unchanged)."""

@@ -1,36 +1,80 @@
 """A recurrent Gaussian receptive-field network that learns the uncertainty online.
 
-The paper's compensator (eqs. 14-18, with its adaptive laws of eq. 24 as
-its Lyapunov argument, eqs. 25-27, requires them; see the method page of the docs,
-docs/method.md):
+The paper's compensator (eqs. 14-18, with the adaptive laws of eq. 24 as its
+Lyapunov argument, eqs. 25-27, requires them; see the method page of the
+docs, docs/method.md):
 
-* inputs ``x`` (``n_in``): the normalised output error and its rate,
-  ``(e / e_scale, de/dt / de_scale)``;
+* inputs ``x`` (``n_in``), chosen by ``inputs``:
+
+  - ``"state"`` (the default): the robot's state ``(q, dq)`` (``n_in = 2
+    nq``), the argument of the paper's uncertainty ``delta(x(t))`` (eqs. 13,
+    17-18), normalised by the reference gait's operating range, ``x_n = (x -
+    mid) / half_range`` per component (``mid`` and ``half_range`` of every
+    ``q_i`` and ``dq_i`` over the gait; the half-range is floored at
+    :data:`MIN_HALF_RANGE` = (0.05 rad, 0.5 rad/s) so that a nearly constant
+    coordinate does not blow up). Along the gait ``x_n`` stays in ``[-1,
+    1]``;
+  - ``"error"``: the normalised output error and its rate, ``(e / e_scale,
+    de/dt / de_scale)`` (``n_in = 2 nu``), kept for comparison. Along a
+    tracked gait these inputs stay near 0, every field's activation is
+    nearly constant, and the network degenerates into a leaky integrator of
+    ``s``: it cannot represent an uncertainty that changes with the gait's
+    phase;
+
 * receptive fields ``j = 1..n_R`` with centres ``m_ij``, widths
   ``sigma_ij`` and recurrent gains ``r_j``, fed back by the previous value of
-  their own output ``psi_j`` (eq. 15 with the exponent a square and the
-  minus sign of eq. 16):
+  their own output ``psi_j`` (eq. 15 with the exponent a square, and the
+  minus sign eq. 16 lacks):
 
       Phi_j = exp( -sum_i (x_i + r_j psi_j - m_ij)^2 / sigma_ij^2 );
 
-* the output ``delta_hat = W' Phi`` (``n_R x nu`` weights): the estimated
-  uncertainty in the outputs' acceleration, which the adaptive sliding-mode
-  law subtracts.
+* the output ``delta_hat = W' Phi`` (``n_R x nu`` weights, eq. 18 with the
+  transpose): the estimate of ``+delta``, the uncertainty in the outputs'
+  acceleration in the outputs' coordinates (rad/s^2), with the sign
+  convention ``d2y/dt2 = A u + b + delta`` (the simulator's diagnostic
+  ``delta`` signal, ``J (ddq_plant - ddq_nominal)``, in the same
+  coordinates). The adaptive sliding-mode law subtracts it.
 
-With ``ds/dt = delta - delta_hat - I_hat sat(s / Phi)`` and the Lyapunov
+*Centres on the gait.* With state inputs the network is fitted to the
+reference (:meth:`RecurrentRBF.fitted`, done by
+:meth:`AdaptiveSlidingMode.bind <controllers.adaptive_smc.AdaptiveSlidingMode.bind>`
+when the closed loop is built): the centres are ``n_R`` points of the gait's
+state trajectory evenly spaced in time (at ``t_j = (j + 1/2) T / n_R``), in
+normalised coordinates, and the widths are ``width_factor`` times the mean
+distance between neighbouring centres, so that neighbouring fields overlap
+and every field is active on some stretch of the gait. A grid or a Latin
+hypercube in the ``2 nq`` dimensions of the state would put almost every
+centre far from the one-dimensional orbit the robot follows (a grid of 3
+points per axis is 3^10 = 59049 fields for the five-link walker, of which
+a handful lie near the gait): the rest would never be active and never
+learn. The normalisation and the centres are numbers (parameters and
+initial states of the compiled loop), not structure: one compiled loop
+serves every gait of the same model.
+
+With ``ds/dt = delta - delta_hat - I_hat sat(s / Phi)`` (adaptive law and
+compensator, see :mod:`controllers.adaptive_smc`) and the Lyapunov
 function of eq. 26, every estimate follows the gradient of ``s' delta_hat``
 (the first-order expansion of eq. 20):
 
-    dW/dt = K_w Phi s'                    (the corrected eq. 24: dw_l/dt = K_w s_l Phi)
+    dW/dt = K_w (Phi s' - leak W)     (the corrected eq. 24: dw_l/dt = K_w s_l Phi)
     dm/dt = K_m d(s' delta_hat)/dm        (= K_m Phi_m' W s)
     dsigma/dt = K_sigma d(s' delta_hat)/dsigma
-    dr/dt = K_r d(s' delta_hat)/dr,
+    dr/dt = K_r d(s' delta_hat)/dr.
 
-everywhere by default (``dead_zone=True`` gates them by the adaptive law's
-dead zone: no adaptation inside the boundary layer), and kept bounded by
-projection: centres in ``m_bounds``, widths in
-``sigma_bounds``, ``|r_j| <= r_max``, ``||W|| <= w_max`` (Frobenius), with an
-optional leakage ``-leak K_w W`` (sigma-modification).
+*Signs.* The printed eq. 24 has ``dW/dt = -K_w s_l W`` and minus signs in
+the laws of ``m``, ``sigma`` and ``r``; with ``delta`` entering ``ds/dt``
+with a plus sign (as here) the proof (eq. 27) needs the plus signs above: a
+positive ``s_l`` means the plant accelerates output ``l`` more than the
+model predicts, and ``dw_l/dt = K_w s_l Phi`` raises ``delta_hat_l`` where
+the active fields are.
+
+*Where adaptation runs* is ``dead_zone``: with ``dead_zone=False`` (the
+default) the network adapts everywhere (inside the boundary layer it keeps
+learning the residual); with ``dead_zone=True`` it adapts only outside the
+boundary layer, like the bound ``I_hat``. The estimates are kept bounded by
+projection: centres in ``m_bounds``, widths in ``sigma_bounds``, ``|r_j| <=
+r_max``, ``||W|| <= w_max`` (Frobenius), and by the leakage ``-leak K_w W``
+(sigma-modification).
 
 The recurrent term ``phi_j(t - 1)`` of eq. 14 is the previous sample: the
 state ``psi`` follows ``dpsi/dt = (Phi - psi) / delay``, which for a sampled
@@ -41,17 +85,24 @@ continuous-time controller.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from gaitopt._util.validate import integer, interval
+from gaitopt._util.validate import integer, interval, number
 
 from .base import check_positive
 
-__all__ = ["RecurrentRBF"]
+__all__ = ["MIN_HALF_RANGE", "RecurrentRBF"]
+
+#: Floors of the normalisation's half-ranges of ``q`` (rad) and ``dq`` (rad/s).
+MIN_HALF_RANGE = (0.05, 0.5)
+#: Points per field at which the gait is sampled to fit the normalisation.
+_SAMPLES_PER_FIELD = 50
+_INPUTS = ("state", "error")
 
 
 def _box(rate: ca.SX, x: ca.SX, lo: float, hi: float) -> ca.SX:
@@ -67,20 +118,29 @@ class RecurrentRBF:
     Parameters
     ----------
     n_fields : int
-        Number of receptive fields ``n_R`` (>= 1, default 5).
+        Number of receptive fields ``n_R`` (>= 1, default 12).
+    inputs : {"state", "error"}
+        The network's inputs (default ``"state"``: the robot's state,
+        normalised by the gait's range; ``"error"``: the output error and
+        its rate, normalised by ``e_scale`` and ``de_scale``).
+    width_factor : float
+        State inputs: the initial widths are this times the mean distance
+        between neighbouring centres (> 0, default 1: a field's activation
+        is ``exp(-1)`` = 0.37 at its neighbours' centres). Clipped into
+        ``sigma_bounds``.
     e_scale, de_scale : float
-        Normalisation of the output error (rad) and its rate (rad/s), > 0
-        (defaults 0.05 and 0.5).
+        Error inputs: normalisation of the output error (rad) and its rate
+        (rad/s), > 0 (defaults 0.05 and 0.5).
     width : float
-        Initial widths ``sigma_ij`` (> 0, default 1).
+        Error inputs: initial widths ``sigma_ij`` (> 0, in ``sigma_bounds``,
+        default 1).
     k_w, k_m, k_sigma, k_r : float
-        Adaptation gains (> 0; defaults 10000, 0.5, 0.5, 0.5). ``k_w`` was
-        chosen from 500, 2000, 5000 and 10000 on the paper's scenarios
-        A-C (five_link, 1 kHz): the error fell with every increase.
+        Adaptation gains (> 0; defaults 10000, 0.5, 0.5, 0.5).
     w_max : float
         Bound of ``||W||`` (> 0, default 100).
     m_bounds, sigma_bounds : (float, float)
-        Boxes of the centres and widths (defaults (-3, 3) and (0.2, 5)).
+        Boxes of the centres and widths, in normalised inputs (defaults
+        (-3, 3) and (0.2, 5)).
     r_max : float
         Bound of ``|r_j|`` (> 0, default 1).
     delay : float
@@ -88,23 +148,27 @@ class RecurrentRBF:
         the controller's sample time for an exact one-sample delay).
     leak : float
         Leakage of the weights (sigma-modification), >= 0 (default 1e-4: the
-        weights decay at ``k_w leak`` = 1 /s when ``s`` is zero). Without it
-        the weights drift under a persistent fault (the network's inputs, the
-        errors, cannot represent an uncertainty that depends on the gait's
-        phase, so it keeps refitting): under the +30 % mass fault ``||W||``
-        grew 43 -> 85 over 90 s; with it it settles at 17 and the tracking
-        error drops by up to 12 %.
+        weights decay at ``k_w leak`` = 1 /s when ``s`` is zero).
     dead_zone : bool
-        Adapt only outside the sliding-mode law's boundary layer (default
-        False: adapt everywhere, bounded by the projections).
+        Adapt only outside the sliding-mode law's boundary layer (True) or
+        everywhere (default False), bounded by the projections.
     adapt_fields : bool
         Adapt the centres, widths and recurrent gains too (default True, as
         in the paper); False adapts the weights only.
+
+    Notes
+    -----
+    A state-input network must be fitted to the reference gait before it
+    runs (:meth:`fitted`); a closed loop does it when it is built (through
+    :meth:`Controller.bind <controllers.base.Controller.bind>`), so a
+    network given to :func:`~gaitopt.simulate` needs no explicit fitting.
     """
 
     def __init__(
         self,
-        n_fields: int = 5,
+        n_fields: int = 12,
+        inputs: str = "state",
+        width_factor: float = 1.5,
         e_scale: float = 0.05,
         de_scale: float = 0.5,
         width: float = 1.0,
@@ -117,14 +181,18 @@ class RecurrentRBF:
         sigma_bounds: tuple[float, float] = (0.2, 5.0),
         r_max: float = 1.0,
         delay: float = 1e-3,
-        leak: float = 1e-4,
-        dead_zone: bool = False,
+        leak: float = 1e-5,
+        dead_zone: bool | str = False,
         adapt_fields: bool = True,
     ) -> None:
         self.n_fields = integer("n_fields", n_fields, lo=1)
+        if not isinstance(inputs, str) or inputs not in _INPUTS:
+            raise ValueError(f"inputs: must be one of {_INPUTS}, got {inputs!r}")
+        self.inputs = inputs
+        self.width_factor = number("width_factor", width_factor, lo=0.0, lo_open=True)
         self.e_scale = float(check_positive("e_scale", e_scale))
         self.de_scale = float(check_positive("de_scale", de_scale))
-        self.width = float(check_positive("width", width))
+        self.width = number("width", width, lo=0.0, lo_open=True)
         self.k_w = float(check_positive("k_w", k_w))
         self.k_m = float(check_positive("k_m", k_m))
         self.k_sigma = float(check_positive("k_sigma", k_sigma))
@@ -142,24 +210,135 @@ class RecurrentRBF:
         self.r_max = float(check_positive("r_max", r_max))
         self.delay = float(check_positive("delay", delay))
         self.leak = float(check_positive("leak", leak, allow_zero=True))
-        self.dead_zone = bool(dead_zone)
+        if isinstance(dead_zone, (bool, np.bool_)):
+            where = "outside" if dead_zone else "everywhere"
+        elif isinstance(dead_zone, str) and dead_zone in ("outside", "inside"):
+            where = dead_zone
+        else:
+            raise ValueError(
+                f"dead_zone: must be False, True, 'outside' or 'inside', got {dead_zone!r}"
+            )
+        #: Where the network adapts: "everywhere", "outside" or "inside" the layer.
+        self.adapt_where = where
+        if not isinstance(adapt_fields, (bool, np.bool_)):
+            raise ValueError(f"adapt_fields: must be a bool, got {adapt_fields!r}")
+        self.dead_zone: bool | str = dead_zone if isinstance(dead_zone, str) else bool(dead_zone)
         self.adapt_fields = bool(adapt_fields)
+        # Set by fitted() (state inputs): normalisation, centres, widths.
+        self.mid: np.ndarray | None = None
+        self.half_range: np.ndarray | None = None
+        self.centres: np.ndarray | None = None
+        self.widths: np.ndarray | None = None
+
+    # ------------------------------------------------------------- fitting
+    @property
+    def is_fitted(self) -> bool:
+        """Whether the network is ready to run: error inputs, or fitted to a gait."""
+        return self.inputs == "error" or self.centres is not None
+
+    @staticmethod
+    def normalisation(model: Any, gait: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``(mid, half_range)`` of the gait's states ``(q, dq)`` (``2 nq`` each).
+
+        The gait is sampled densely in time; the half-ranges are floored at
+        :data:`MIN_HALF_RANGE` (q, then dq).
+        """
+        nq = int(model.nq)
+        X = RecurrentRBF._gait_states(gait, 400)
+        if X.shape[0] != 2 * nq:
+            raise ValueError(f"gait: states have {X.shape[0]} rows, the model has 2 nq = {2 * nq}")
+        lo, hi = X.min(axis=1), X.max(axis=1)
+        floor = np.concatenate([np.full(nq, MIN_HALF_RANGE[0]), np.full(nq, MIN_HALF_RANGE[1])])
+        return 0.5 * (lo + hi), np.maximum(0.5 * (hi - lo), floor)
+
+    @staticmethod
+    def _gait_states(gait: Any, n: int) -> np.ndarray:
+        T = float(gait.duration)
+        return np.asarray(gait.state(np.linspace(0.0, T, n)), float)
+
+    def normalise(self, x: np.ndarray) -> np.ndarray:
+        """Normalised state inputs ``(x - mid) / half_range`` (states in columns)."""
+        if self.mid is None or self.half_range is None:
+            raise ValueError("RecurrentRBF: not fitted to a gait (use fitted(model, gait))")
+        x = np.asarray(x, float)
+        if x.ndim == 1:
+            return (x - self.mid) / self.half_range
+        return (x - self.mid[:, None]) / self.half_range[:, None]
+
+    def fitted(self, model: Any, gait: Any) -> RecurrentRBF:
+        """A copy fitted to ``gait`` (state inputs; error inputs: an unchanged copy).
+
+        Normalisation by the gait's range (:meth:`normalisation`), centres at
+        ``n_fields`` points of the gait evenly spaced in time, ``t_j = (j +
+        1/2) T / n_R``, widths ``width_factor`` times the mean distance
+        between neighbouring centres (normalised; clipped into
+        ``sigma_bounds``, the centres into ``m_bounds``).
+        """
+        out = copy.copy(self)
+        if self.inputs == "error":
+            return out
+        mid, half = self.normalisation(model, gait)
+        nR = self.n_fields
+        T = float(gait.duration)
+        tc = np.linspace(0.0, T, nR) if nR > 1 else np.array([0.5 * T])
+        C = (np.asarray(gait.state(tc), float) - mid[:, None]) / half[:, None]
+        C = np.clip(C, *self.m_bounds)
+        if nR > 1:
+            gaps = np.linalg.norm(np.diff(C, axis=1), axis=0)
+            # Each field: the mean distance to its neighbour(s) along the gait.
+            spacing = np.r_[gaps[0], 0.5 * (gaps[:-1] + gaps[1:]), gaps[-1]]
+        else:
+            # One field: as wide as the gait's normalised extent.
+            spacing = np.array([np.sqrt(C.shape[0])])
+        w = np.clip(self.width_factor * spacing, *self.sigma_bounds)
+        out.mid, out.half_range = mid, half
+        out.centres = C
+        out.widths = np.tile(w[None, :], (C.shape[0], 1))
+        return out
+
+    def activations(self, x: np.ndarray) -> np.ndarray:
+        """The fields' initial activations ``Phi`` (``n_R`` rows) at states ``x``
+        (``2 nq`` rows, one state per column), with the fitted centres and
+        widths and no recurrent term."""
+        if self.centres is None or self.widths is None:
+            raise ValueError("RecurrentRBF: not fitted to a gait (use fitted(model, gait))")
+        xn = self.normalise(np.atleast_2d(np.asarray(x, float).T).T)
+        a = (xn[:, None, :] - self.centres[:, :, None]) / self.widths[:, :, None]
+        return np.exp(-(a**2).sum(axis=0))
 
     # ---------------------------------------------------------------- sizes
-    def sizes(self, nu: int) -> dict[str, int]:
-        n_in, nR = 2 * nu, self.n_fields
+    def n_inputs(self, model: Any) -> int:
+        """``2 nq`` (state inputs) or ``2 nu`` (error inputs)."""
+        return 2 * int(model.nq) if self.inputs == "state" else 2 * int(model.nu)
+
+    def sizes(self, model: Any) -> dict[str, int]:
+        """Sizes of the state blocks ``m``, ``sigma``, ``r``, ``W``, ``psi``."""
+        n_in, nR, nu = self.n_inputs(model), self.n_fields, int(model.nu)
         return {"m": n_in * nR, "sigma": n_in * nR, "r": nR, "W": nR * nu, "psi": nR}
 
-    def state_size(self, nu: int) -> int:
-        return sum(self.sizes(nu).values())
+    def state_size(self, model: Any) -> int:
+        return sum(self.sizes(model).values())
 
-    def initial_state(self, nu: int) -> np.ndarray:
-        n_in, nR = 2 * nu, self.n_fields
-        lo, hi = self.m_bounds
-        spread = np.linspace(-1.0, 1.0, nR) if nR > 1 else np.zeros(1)
-        spread = np.clip(spread, lo, hi)
-        m = np.tile(spread[None, :], (n_in, 1))  # fields along the diagonal of the inputs
-        sigma = np.full((n_in, nR), self.width)
+    def initial_state(self, model: Any) -> np.ndarray:
+        n_in, nR, nu = self.n_inputs(model), self.n_fields, int(model.nu)
+        if self.inputs == "state":
+            if self.centres is None or self.widths is None:
+                raise ValueError(
+                    "RecurrentRBF(inputs='state'): not fitted to a gait; use "
+                    "fitted(model, gait), or run it through a closed loop (which binds it)"
+                )
+            if self.centres.shape != (n_in, nR):
+                raise ValueError(
+                    f"RecurrentRBF: fitted centres have shape {self.centres.shape}, "
+                    f"this model needs {(n_in, nR)}"
+                )
+            m, sigma = self.centres, self.widths
+        else:
+            lo, hi = self.m_bounds
+            spread = np.linspace(-1.0, 1.0, nR) if nR > 1 else np.zeros(1)
+            spread = np.clip(spread, lo, hi)
+            m = np.tile(spread[None, :], (n_in, 1))  # along the diagonal of the inputs
+            sigma = np.full((n_in, nR), self.width)
         r = np.zeros(nR)
         W = np.zeros((nR, nu))
         psi = np.zeros(nR)
@@ -168,22 +347,30 @@ class RecurrentRBF:
         )
 
     def parameters(self) -> dict[str, np.ndarray]:
-        return {
+        out = {
             "rnn_gains": np.array([self.k_w, self.k_m, self.k_sigma, self.k_r, self.leak]),
             "rnn_bounds": np.array([*self.m_bounds, *self.sigma_bounds, self.r_max, self.w_max]),
             "rnn_scales": np.array([self.e_scale, self.de_scale, self.delay]),
         }
+        if self.inputs == "state":
+            # Empty until fitted (a closed loop binds the network first).
+            out["rnn_mid"] = np.zeros(0) if self.mid is None else np.asarray(self.mid, float)
+            out["rnn_half_range"] = (
+                np.zeros(0) if self.half_range is None else np.asarray(self.half_range, float)
+            )
+        return out
 
     def structure(self) -> str:
-        return f"rnn:{self.n_fields}:{self.adapt_fields}:{self.dead_zone}"
+        return f"rnn:{self.inputs}:{self.n_fields}:{self.adapt_fields}:{self.adapt_where}"
 
     # ------------------------------------------------------------ symbolic
-    def _unpack(self, z: ca.SX, nu: int) -> dict[str, ca.SX]:
+    def _unpack(self, z: ca.SX, n_in: int, nu: int) -> dict[str, ca.SX]:
         out = {}
         k = 0
-        n_in, nR = 2 * nu, self.n_fields
+        nR = self.n_fields
         shapes = {"m": (n_in, nR), "sigma": (n_in, nR), "r": (nR, 1), "W": (nR, nu), "psi": (nR, 1)}
-        for name, n in self.sizes(nu).items():
+        sizes = {name: shape[0] * shape[1] for name, shape in shapes.items()}
+        for name, n in sizes.items():
             out[name] = ca.reshape(z[k : k + n], *shapes[name])
             k += n
         return out
@@ -227,18 +414,43 @@ class RecurrentRBF:
             gr.append(-two_c * psi[j] * ca.sum1(b))
         return phi, delta_hat, ca.vertcat(*gm), ca.vertcat(*gs), ca.vertcat(*gr)
 
+    def network_inputs(
+        self, e: ca.SX, de: ca.SX, params: Mapping[str, Any], state: ca.SX | None
+    ) -> ca.SX:
+        """The normalised inputs ``x``: of the state ``(q, dq)`` or of the error."""
+        scales = params["rnn_scales"]
+        if self.inputs == "error":
+            return ca.vertcat(e / scales[0], de / scales[1])
+        if state is None:
+            raise ValueError("RecurrentRBF(inputs='state'): the law must pass the state")
+        mid, half = params["rnn_mid"], params["rnn_half_range"]
+        if mid.numel() != state.numel():
+            raise ValueError(
+                "RecurrentRBF(inputs='state'): not fitted to a gait; use fitted(model, gait), "
+                "or run it through a closed loop (which binds it)"
+            )
+        return (state - mid) / half
+
     def evaluate(
-        self, e: ca.SX, de: ca.SX, s: ca.SX, z: ca.SX, gate: ca.SX, params: Mapping[str, Any]
+        self,
+        e: ca.SX,
+        de: ca.SX,
+        s: ca.SX,
+        z: ca.SX,
+        gate: ca.SX,
+        params: Mapping[str, Any],
+        state: ca.SX | None = None,
     ) -> tuple[ca.SX, ca.SX, dict[str, ca.SX]]:
-        """``(delta_hat, dz, signals)`` for the error ``e``, its rate and the sliding
-        variable ``s``; ``gate`` (0 or 1) switches the adaptation (the dead zone)."""
+        """``(delta_hat, dz, signals)`` for the error ``e``, its rate, the sliding
+        variable ``s`` and (state inputs) the robot's state ``(q, dq)``;
+        ``gate`` (0 or 1) switches the adaptation (the dead zone)."""
         nu = e.numel()
         gains, bounds, scales = params["rnn_gains"], params["rnn_bounds"], params["rnn_scales"]
         k_w, k_m, k_s, k_r, leak = (gains[i] for i in range(5))
         m_lo, m_hi, s_lo, s_hi, r_max, w_max = (bounds[i] for i in range(6))
-        e_sc, de_sc, delay = scales[0], scales[1], scales[2]
-        x = ca.vertcat(e / e_sc, de / de_sc)
-        cur = self._unpack(z, nu)
+        delay = scales[2]
+        x = self.network_inputs(e, de, params, state)
+        cur = self._unpack(z, x.numel(), nu)
         phi, delta_hat, g_m, g_s, g_r = self.gradients(
             x, cur["m"], cur["sigma"], cur["r"], cur["psi"], cur["W"], s
         )

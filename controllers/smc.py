@@ -13,17 +13,39 @@ and the law makes ``ds/dt = -rho sat(s / Phi)`` for the nominal model::
     u = A^-1 [ -b - alpha de/dt - alpha_i e - rho sat(s / Phi) ].
 
 With an uncertainty ``delta`` in the output acceleration (``d2e/dt2 = A u + b
-+ delta``), ``V_s = s's / 2`` (eq. 12) decreases outside the boundary layer
-when ``||delta|| < rho`` (eq. 13, read as ``-||s|| (rho - ||delta||)``).
-``sat`` is applied per output. The paper's run uses ``rho = 1`` (its "error
-bound") and ``Phi = 0.01``; the default here keeps ``rho = 1`` but widens
-the layer to ``Phi = 0.05``: inside the layer the law is a linear feedback
-of gain ``rho / Phi`` (``I_hat / Phi`` for the adaptive law, whose bound
-grows to tens of rad/s^2 on the five-link walker), and at 1 kHz RK4 a layer
-of 0.01 makes that gain exceed the integrator's stability limit (about 2.8 /
-h), so the sliding variable chatters at the layer's edge and the dead zone
-never engages. For a fully actuated chain with ``y = q - q_d`` this is the
-paper's joint-space law with ``g^-1``.
++ delta``, the sign convention of the whole package: ``delta`` enters with a
+plus sign and is what the simulator records as the diagnostic ``delta``),
+``ds/dt = delta - rho sat(s / Phi)`` and ``V_s = s's / 2`` (eq. 12) decreases
+outside the boundary layer when ``||delta|| < rho`` (eq. 13, printed as
+``-||s|| (beta - delta)``, read as ``-||s|| (rho - ||delta||)``). ``sat`` is
+applied per output.
+
+*Signs (eq. 9).* The paper prints ``u = g^-1 [-f + x_d^(n) + alpha' E + rho
+sgn(s)]``, which gives ``x^(n) = x_d^(n) + alpha' E + rho sgn(s) + delta``
+(eq. 11). Its conclusion, ``ds/dt = -rho sgn(s) - delta``, holds only for an
+error taken as desired minus actual (``x_d - x``), although the paper defines
+``Delta q = q - q_d``. gaitopt's error is actual minus desired (``e = y =
+h(q) - h_d``) with ``s = de/dt + alpha e``; with the printed plus signs it
+would give ``ds/dt = +rho sgn(s) + 2 alpha de/dt + delta`` and push ``s``
+away from zero (no ``rho > 0`` makes ``V_s`` decrease). So the feedback
+terms carry a minus sign (``-alpha de/dt - rho sat(s / Phi)``), necessarily,
+and ``delta`` enters ``ds/dt`` with a plus sign (the paper's ``-delta`` is
+the same quantity in its opposite error convention).
+
+*Boundary layer and the sampled loop's stability limit.* The paper's run
+uses ``rho = 1`` (its "error bound") and ``Phi = 0.01``; the default here
+keeps ``rho = 1`` but widens the layer to ``Phi = 0.05``. Inside the layer
+the law is a linear feedback, ``ds/dt = -(rho / Phi) s + delta``, of gain
+``K = rho / Phi`` (``I_hat / Phi`` for the adaptive law). A sampled
+controller (period ``T_s``, zero-order hold) turns it into the discrete loop
+``s_{k+1} = (1 - T_s K) s_k``, stable only for ``|1 - T_s K| < 1``, that is
+``K < 2 / T_s`` (2000 1/s at 1 kHz); beyond it ``s`` chatters at the
+layer's edge with growing amplitude. A sampled :class:`SlidingMode`
+therefore requires ``max(rho) / phi < 2 / sample_time`` (a ``ValueError``
+at construction names ``rho`` and ``phi``). A continuous-time law has the
+similar limit of the integrator (RK4: about ``2.8 / h``), which depends on
+the simulator's step and is not checked here. For a fully actuated chain
+with ``y = q - q_d`` this is the paper's joint-space law with ``g^-1``.
 """
 
 from __future__ import annotations
@@ -60,7 +82,9 @@ class SlidingMode(Controller):
     torque_limit : float, optional
         Saturate ``|u_j|`` at this value, N m.
     sample_time : float, optional
-        Sample period with zero-order hold, s.
+        Sample period with zero-order hold, s. Requires ``max(rho) / phi <
+        2 / sample_time`` (the sampled loop's stability limit, see the module
+        docstring).
     """
 
     name = "smc"
@@ -86,6 +110,31 @@ class SlidingMode(Controller):
         if sample_time is not None:
             sample_time = float(check_positive("sample_time", sample_time))
         self.sample_time = sample_time
+        if self._checks_rho:
+            self.check_layer_gain("rho", float(np.max(self.rho)))
+
+    #: Whether ``rho`` is the switching gain (the adaptive law checks its bound).
+    _checks_rho = True
+
+    def check_layer_gain(self, field: str, gain: float) -> None:
+        """Raise ``ValueError`` unless ``gain / phi < 2 / sample_time`` (sampled laws).
+
+        ``gain / phi`` is the boundary layer's linear feedback gain ``K``;
+        the sampled loop ``s_{k+1} = (1 - T_s K) s_k`` is stable only for
+        ``K < 2 / T_s``. Continuous-time laws are not checked.
+        """
+        if self.sample_time is None:
+            return
+        phi = float(self.phi)
+        k = gain / phi
+        limit = 2.0 / self.sample_time
+        if not k < limit:
+            raise ValueError(
+                f"{field}, phi: the boundary layer's feedback gain {field}/phi = {gain:g}/{phi:g}"
+                f" = {k:g} 1/s must be < 2/sample_time = {limit:g} 1/s (the sampled loop "
+                f"s_k+1 = (1 - T_s K) s_k is unstable beyond); lower {field} to below "
+                f"{limit * phi:g} or widen phi"
+            )
 
     @property
     def integral(self) -> bool:

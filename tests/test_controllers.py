@@ -59,6 +59,12 @@ def _perturbed(model, gait, dq_kick: float = 0.05, q_kick: float = 0.005) -> np.
         (lambda: RecurrentRBF(delay=0), "delay"),
         (lambda: RecurrentRBF(r_max=-1), "r_max"),
         (lambda: RecurrentRBF(leak=-1), "leak"),
+        (lambda: RecurrentRBF(inputs="phase"), "inputs"),
+        (lambda: RecurrentRBF(inputs=1), "inputs"),
+        (lambda: RecurrentRBF(width_factor=0), "width_factor"),
+        (lambda: RecurrentRBF(dead_zone=1), "dead_zone"),
+        (lambda: RecurrentRBF(adapt_fields="yes"), "adapt_fields"),
+        (lambda: AdaptiveSlidingMode(dead_zone="no"), "dead_zone"),
     ],
 )
 def test_bad_parameters_are_rejected_naming_the_field(make, field) -> None:
@@ -67,18 +73,26 @@ def test_bad_parameters_are_rejected_naming_the_field(make, field) -> None:
 
 
 def test_state_layout_and_initial_state(five_link_hzd) -> None:
-    model, _ = five_link_hzd
-    rnn = RecurrentRBF(n_fields=4)
-    c = AdaptiveSlidingMode(compensator=rnn, bound0=2.0)
-    n_in, nR, nu = 2 * model.nu, 4, model.nu
-    # bound, centres, widths, recurrent gains, weights, recurrent states
-    assert c.state_size(model) == 1 + 2 * n_in * nR + nR + nR * nu + nR
-    z0 = c.initial_state(model)
-    assert z0[0] == 2.0
-    assert z0.size == c.state_size(model)
-    assert np.all(z0[1 + n_in * nR : 1 + 2 * n_in * nR] == rnn.width)
+    model, gait = five_link_hzd
+    nR, nu = 4, model.nu
+    for inputs, n_in in (("state", 2 * model.nq), ("error", 2 * model.nu)):
+        rnn = RecurrentRBF(n_fields=nR, inputs=inputs).fitted(model, gait)
+        c = AdaptiveSlidingMode(compensator=rnn, bound0=2.0)
+        # bound, centres, widths, recurrent gains, weights, recurrent states
+        assert c.state_size(model) == 1 + 2 * n_in * nR + nR + nR * nu + nR
+        z0 = c.initial_state(model)
+        assert z0[0] == 2.0
+        assert z0.size == c.state_size(model)
+        widths = z0[1 + n_in * nR : 1 + 2 * n_in * nR]
+        if inputs == "error":
+            assert np.all(widths == rnn.width)
+        else:
+            np.testing.assert_array_equal(widths, rnn.widths.ravel(order="F"))
     assert AdaptiveSlidingMode().state_size(model) == 1
     assert SlidingMode(alpha_i=5.0).state_size(model) == nu
+    # A state-input network needs its gait before it can start.
+    with pytest.raises(ValueError, match="not fitted"):
+        AdaptiveSlidingMode(compensator=RecurrentRBF()).initial_state(model)
 
 
 # ------------------------------------------------------ nominal convergence
@@ -226,7 +240,7 @@ def test_adaptive_states_stay_bounded_over_60_s(five_link_hzd, scenario) -> None
     assert res.status == "completed", res.message
     z = res.z
     assert np.all(np.isfinite(z))
-    sizes = rnn.sizes(model.nu)
+    sizes = rnn.sizes(model)
     parts = {}
     k = 1
     for name, n in sizes.items():

@@ -706,6 +706,9 @@ class ClosedLoop:
             raise TypeError(f"controller: expected a Controller, got {type(controller).__name__}")
         if reference is not None and not isinstance(reference, Reference):
             raise TypeError(f"reference: expected a Reference, got {type(reference).__name__}")
+        if controller is not None:
+            # Numbers fitted to the reference (e.g. the network's centres), before packing.
+            controller = controller.bind(model, reference)
         self.model = model
         self.controller = controller
         self.reference = reference

@@ -41,7 +41,7 @@ import numpy as np
 
 from .._util.validate import number
 
-__all__ = ["METRIC_NAMES", "step_index", "tracking_metrics"]
+__all__ = ["METRIC_NAMES", "learning_metrics", "step_index", "tracking_metrics"]
 
 METRIC_NAMES = (
     "walked",
@@ -149,3 +149,96 @@ def tracking_metrics(
     work = float(np.sum(0.5 * (power[1:] + power[:-1]) * dt * same))
     out["energy_per_step"] = work / run.n_steps if run.n_steps else math.nan
     return out
+
+
+def learning_metrics(
+    run: Any, after: float = 0.0, before: float = math.inf, skip_after_impact: float = 0.0
+) -> dict[str, Any]:
+    """How well a compensator's estimate ``delta_hat`` follows the true ``delta``.
+
+    ``delta`` is the simulator's diagnostic of the true uncertainty of the
+    outputs' acceleration, ``J (ddq_plant - ddq_nominal)`` (rad/s^2), and
+    ``delta_hat`` the controller's signal of the same name, an estimate of
+    ``+delta`` in the same coordinates. Over the samples with ``after <= t <
+    before`` (e.g. from the fault's onset plus a settling time), optionally
+    without the first ``skip_after_impact`` seconds of every step (to
+    separate the post-impact transient, see the method page):
+
+    ``correlation``
+        per output, Pearson's correlation of ``delta_hat_l`` with ``delta_l``
+        (NaN for a constant signal);
+    ``correlation_pooled``
+        the correlation of all outputs' samples pooled;
+    ``explained``
+        per output, the fraction of ``delta_l``'s variance explained,
+        ``1 - var(delta_l - delta_hat_l) / var(delta_l)`` (1: perfect; 0: no
+        better than a constant; negative: worse);
+    ``explained_pooled``
+        ``1 - sum_l var(delta_l - delta_hat_l) / sum_l var(delta_l)``;
+    ``rms_delta``, ``rms_error``
+        per output, the RMS of ``delta_l`` and of ``delta_l - delta_hat_l``;
+    ``samples``
+        the number of samples used.
+
+    Parameters
+    ----------
+    run : SimResult
+        A closed-loop run whose controller reports ``delta_hat``.
+    after, before : float
+        The time window, s (``after < before``).
+    skip_after_impact : float
+        Leave out the samples less than this long after an impact, s (>= 0,
+        default 0: none).
+
+    Returns
+    -------
+    dict
+    """
+    after = number("after", after, allow_inf=False)
+    before = number("before", before, allow_inf=True)
+    if not after < before:
+        raise ValueError(f"before: must be > after = {after}, got {before}")
+    signals = run.signals
+    if "signal_delta_hat" not in signals:
+        raise ValueError("run: the controller reports no estimate (signal 'delta_hat')")
+    if "delta" not in signals:
+        raise ValueError("run: no 'delta' signal (a run with a controller and a reference)")
+    skip = number("skip_after_impact", skip_after_impact, lo=0.0)
+    t = np.asarray(run.t, float)
+    keep = (t >= after) & (t < before)
+    if skip > 0:
+        impacts = np.asarray(run.events["t"], float)
+        seg = step_index(t, impacts)
+        starts = np.r_[t[0], impacts]
+        since = t - starts[np.minimum(seg, starts.size - 1)]
+        keep &= since >= skip
+    if keep.sum() < 3:
+        raise ValueError(f"after, before: fewer than 3 samples in [{after}, {before})")
+    d = np.atleast_2d(np.asarray(signals["delta"], float))[:, keep]
+    dh = np.atleast_2d(np.asarray(signals["signal_delta_hat"], float))[:, keep]
+    if d.shape != dh.shape:
+        raise ValueError(f"run: delta has shape {d.shape}, delta_hat {dh.shape}")
+    res = d - dh
+    var_d = d.var(axis=1)
+    var_r = res.var(axis=1)
+
+    def corr(a: np.ndarray, b: np.ndarray) -> float:
+        sa, sb = a.std(), b.std()
+        if sa == 0 or sb == 0:
+            return math.nan
+        return float(np.mean((a - a.mean()) * (b - b.mean())) / (sa * sb))
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        explained = np.where(var_d > 0, 1.0 - var_r / var_d, np.nan)
+    # Pooled: each output about its own mean (the outputs' offsets are not signal).
+    dc = d - d.mean(axis=1, keepdims=True)
+    hc = dh - dh.mean(axis=1, keepdims=True)
+    return {
+        "correlation": np.array([corr(d[i], dh[i]) for i in range(d.shape[0])]),
+        "correlation_pooled": corr(dc.ravel(), hc.ravel()),
+        "explained": explained,
+        "explained_pooled": float(1.0 - var_r.sum() / var_d.sum()) if var_d.sum() > 0 else math.nan,
+        "rms_delta": np.sqrt((d**2).mean(axis=1)),
+        "rms_error": np.sqrt((res**2).mean(axis=1)),
+        "samples": int(keep.sum()),
+    }

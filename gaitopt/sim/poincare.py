@@ -350,7 +350,7 @@ def find_limit_cycle(
     pm = _Map(model, controller, reference, rtol, atol)
     x = np.asarray(guess, float).ravel()
     if x.size == model.nx and pm.n > model.nx:
-        x = np.concatenate([x, controller.initial_state(model)])  # type: ignore[union-attr]
+        x = np.concatenate([x, pm.cl.controller.initial_state(model)])  # type: ignore[union-attr]
     if x.size != pm.n:
         raise ValueError(f"guess: expected {pm.n} values, got {x.size}")
     status: LimitCycleStatus = "not_converged"
