@@ -39,15 +39,18 @@ docs, docs/method.md):
 reference (:meth:`RecurrentRBF.fitted`, done by
 :meth:`AdaptiveSlidingMode.bind <controllers.adaptive_smc.AdaptiveSlidingMode.bind>`
 when the closed loop is built): the centres are ``n_R`` points of the gait's
-state trajectory evenly spaced in time (at ``t_j = (j + 1/2) T / n_R``), in
-normalised coordinates, and the widths are ``width_factor`` times the mean
-distance between neighbouring centres, so that neighbouring fields overlap
-and every field is active on some stretch of the gait. A grid or a Latin
-hypercube in the ``2 nq`` dimensions of the state would put almost every
-centre far from the one-dimensional orbit the robot follows (a grid of 3
-points per axis is 3^10 = 59049 fields for the five-link walker, of which
-a handful lie near the gait): the rest would never be active and never
-learn. The normalisation and the centres are numbers (parameters and
+state trajectory evenly spaced in time, ``t_j = j T / (n_R - 1)`` (the first
+and the last are the post- and pre-impact states), in normalised
+coordinates, and field ``j``'s width is ``width_factor`` times the mean
+distance from its centre to its neighbours' (the state moves fastest just
+after the impact, where the centres lie furthest apart: a width from the
+local spacing leaves no stretch of the gait uncovered), so that neighbouring
+fields overlap and every field is active on some stretch of the gait. A
+grid or a Latin hypercube in the ``2 nq`` dimensions of the state would put
+almost every centre far from the one-dimensional orbit the robot follows (a
+grid of 3 points per axis is 3^10 = 59049 fields for the five-link walker,
+of which a handful lie near the gait): the rest would never be active and
+never learn. The normalisation and the centres are numbers (parameters and
 initial states of the compiled loop), not structure: one compiled loop
 serves every gait of the same model.
 
@@ -70,11 +73,39 @@ the active fields are.
 
 *Where adaptation runs* is ``dead_zone``: with ``dead_zone=False`` (the
 default) the network adapts everywhere (inside the boundary layer it keeps
-learning the residual); with ``dead_zone=True`` it adapts only outside the
-boundary layer, like the bound ``I_hat``. The estimates are kept bounded by
+learning the residual); with ``dead_zone=True`` (or ``"outside"``) it adapts
+only outside the boundary layer, like the bound ``I_hat``; with
+``dead_zone="inside"`` only inside it. Adapting everywhere tracks best, but
+in the first ~50 ms after every impact ``s`` is dominated by the transient
+that the impact's mismatch (the faulted plant's impact map) starts, not by
+``delta``, and the network learns to cancel that repeatable transient as
+well: under a leg-mass fault ``delta_hat`` then departs from ``delta`` there
+(measured in the docs' method page). ``"inside"`` learns ``delta`` more
+faithfully (``s`` inside the layer is ``(Phi / I_hat) (delta - delta_hat)``,
+quasi-statically) but tracks worse. The estimates are kept bounded by
 projection: centres in ``m_bounds``, widths in ``sigma_bounds``, ``|r_j| <=
 r_max``, ``||W|| <= w_max`` (Frobenius), and by the leakage ``-leak K_w W``
 (sigma-modification).
+
+*How the defaults were chosen* (five_link, its HZD gait, 1 kHz sampled
+adaptive SMC; never on the paper's scenarios A-C): on a +30 % torso-mass
+fault from t = 2 s, both shins +40 % from t = 1.5 s, and nominal runs, by
+the fraction of ``delta``'s variance that ``delta_hat`` explains from 3 s
+after the fault (:func:`~gaitopt.sim.metrics.learning_metrics`), the
+post-fault tracking error, and the return of the error to zero on a nominal
+run. With ``leak`` = 1e-5, on the torso fault: ``n_fields`` 8, 12, 16
+explained 0.986, 0.994, 0.995 (``width_factor`` 1.5); ``width_factor`` 1.0,
+1.5, 2.0, 3.0 explained 0.994, 0.994, 0.989, 0.980 (12 fields) while the
+tracking error fell from 0.8 to 0.4 mrad; ``k_w`` 3000 and 30000 explained
+0.979 and 0.995 (30000 learns the post-impact transient of the shin fault
+even more, explaining less of its ``delta``); fixed fields 0.993. The leak
+then decided between learning and forgetting: 1e-5 left 3.7e-5 rad of
+output error after eight steps of a nominal run from a perturbed start
+(what the network learnt from the start's transient decays at ``k_w leak``
+= 0.1 /s), 1e-4 left 8e-7 rad; with 1e-4 the torso fault's ``delta`` is
+explained to 0.903 (0.974 outside the 50 ms after the impacts), the shin
+fault's to 0.22 (0.96 outside them). The error-input network explained 0.42
+of the torso fault's ``delta``.
 
 The recurrent term ``phi_j(t - 1)`` of eq. 14 is the previous sample: the
 state ``psi`` follows ``dpsi/dt = (Phi - psi) / delay``, which for a sampled
@@ -124,10 +155,10 @@ class RecurrentRBF:
         normalised by the gait's range; ``"error"``: the output error and
         its rate, normalised by ``e_scale`` and ``de_scale``).
     width_factor : float
-        State inputs: the initial widths are this times the mean distance
-        between neighbouring centres (> 0, default 1: a field's activation
-        is ``exp(-1)`` = 0.37 at its neighbours' centres). Clipped into
-        ``sigma_bounds``.
+        State inputs: a field's initial width is this times the mean
+        distance from its centre to its neighbours' (> 0, default 1.5: a
+        field's activation is ``exp(-1/1.5^2)`` = 0.64 at a neighbour's
+        centre). Clipped into ``sigma_bounds``.
     e_scale, de_scale : float
         Error inputs: normalisation of the output error (rad) and its rate
         (rad/s), > 0 (defaults 0.05 and 0.5).
@@ -148,10 +179,14 @@ class RecurrentRBF:
         the controller's sample time for an exact one-sample delay).
     leak : float
         Leakage of the weights (sigma-modification), >= 0 (default 1e-4: the
-        weights decay at ``k_w leak`` = 1 /s when ``s`` is zero).
-    dead_zone : bool
-        Adapt only outside the sliding-mode law's boundary layer (True) or
-        everywhere (default False), bounded by the projections.
+        weights decay at ``k_w leak`` = 1 /s when ``s`` is zero, which
+        forgets what a transient taught; see "How the defaults were
+        chosen" in the module docstring).
+    dead_zone : bool or {"outside", "inside"}
+        Where the network adapts: everywhere (default False), only outside
+        the sliding-mode law's boundary layer (True or ``"outside"``), or
+        only inside it (``"inside"``); bounded by the projections in every
+        case.
     adapt_fields : bool
         Adapt the centres, widths and recurrent gains too (default True, as
         in the paper); False adapts the weights only.
@@ -181,7 +216,7 @@ class RecurrentRBF:
         sigma_bounds: tuple[float, float] = (0.2, 5.0),
         r_max: float = 1.0,
         delay: float = 1e-3,
-        leak: float = 1e-5,
+        leak: float = 1e-4,
         dead_zone: bool | str = False,
         adapt_fields: bool = True,
     ) -> None:
@@ -269,10 +304,11 @@ class RecurrentRBF:
         """A copy fitted to ``gait`` (state inputs; error inputs: an unchanged copy).
 
         Normalisation by the gait's range (:meth:`normalisation`), centres at
-        ``n_fields`` points of the gait evenly spaced in time, ``t_j = (j +
-        1/2) T / n_R``, widths ``width_factor`` times the mean distance
-        between neighbouring centres (normalised; clipped into
-        ``sigma_bounds``, the centres into ``m_bounds``).
+        ``n_fields`` points of the gait evenly spaced in time, ``t_j = j T /
+        (n_R - 1)`` (one field: ``T / 2``), field ``j``'s widths
+        ``width_factor`` times the mean distance from its centre to its
+        neighbours' (normalised; clipped into ``sigma_bounds``, the centres
+        into ``m_bounds``).
         """
         out = copy.copy(self)
         if self.inputs == "error":

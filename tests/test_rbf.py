@@ -141,17 +141,17 @@ def test_the_state_network_learns_a_held_out_state_dependent_uncertainty(
 ) -> None:
     """delta_hat against the true delta (J (ddq_plant - ddq_nominal)) on the held-out
     run, from 3 s after the fault: the default state-input network explains at least
-    75 % of delta's variance (measured 0.845, correlation 0.93) and 90 % between the
-    impacts' first 50 ms (measured 0.97); the error-input network explains far less
-    (measured 0.44)."""
+    80 % of delta's variance (measured 0.873, correlation 0.936), and 88 % outside
+    the first 50 ms after every impact (measured 0.942); the error-input network
+    explains far less (measured 0.543, correlation 0.760)."""
     state, error = held_out_runs["state"], held_out_runs["error"]
     assert state["samples"] > 3000
-    assert state["explained_pooled"] >= 0.75, state
-    assert state["correlation_pooled"] >= 0.88, state
-    # Every output is learnt.
-    assert np.all(state["explained"] >= 0.5), state
+    assert state["explained_pooled"] >= 0.80, state
+    assert state["correlation_pooled"] >= 0.90, state
+    # Every output is learnt (measured 0.73 ... 0.97).
+    assert np.all(state["explained"] >= 0.6), state
     between = held_out_runs["state-between"]
-    assert between["explained_pooled"] >= 0.90, between
+    assert between["explained_pooled"] >= 0.88, between
     assert state["explained_pooled"] > error["explained_pooled"] + 0.2, (state, error)
     assert state["correlation_pooled"] > error["correlation_pooled"], (state, error)
 
