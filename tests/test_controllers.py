@@ -327,10 +327,12 @@ def test_controllers_are_compared_with_the_same_settings() -> None:
     assert isinstance(ctrls["pd"], PD) and isinstance(ctrls["computed-torque"], ComputedTorque)
 
 
-def test_closed_form_gradients_match_automatic_differentiation() -> None:
-    """The network's adaptive laws use closed-form derivatives of s' delta_hat."""
+@pytest.mark.parametrize("n_in, nR", [(8, 5), (10, 12)])
+def test_closed_form_gradients_match_automatic_differentiation(n_in, nR) -> None:
+    """The network's adaptive laws use closed-form derivatives of s' delta_hat (error
+    inputs: 2 nu = 8; state inputs of the five-link walker: 2 nq = 10, 12 fields)."""
     rng = np.random.default_rng(3)
-    n_in, nR, nu = 8, 5, 4
+    nu = 4
     x, psi, r = rng.normal(size=n_in), rng.uniform(0, 1, nR), rng.normal(size=nR) * 0.3
     m, sig = rng.normal(size=(n_in, nR)), rng.uniform(0.5, 2, (n_in, nR))
     W, s = rng.normal(size=(nR, nu)), rng.normal(size=nu)

@@ -244,3 +244,38 @@ def test_the_compiled_fields_are_the_fitted_activations(five_link_hzd) -> None:
         RecurrentRBF().evaluate(
             e, de, s, z, ca.SX(1), {k: ca.DM(v) for k, v in RecurrentRBF().parameters().items()}, x
         )
+
+
+def test_the_state_network_law_matches_automatic_differentiation(five_link_hzd) -> None:
+    """Through the whole law (normalisation, fields, weights): the centres' and widths'
+    rates are K times the automatic gradient of s' delta_hat with respect to them,
+    at a state off the gait with nonzero weights and recurrent terms."""
+    model, gait = five_link_hzd
+    rnn = RecurrentRBF(n_fields=12).fitted(model, gait)
+    nu, n_in, nR = model.nu, 2 * model.nq, 12
+    # Inside the projection boxes (at a bound the projection stops outward motion).
+    assert rnn.sigma_bounds[0] < rnn.widths.min() and rnn.widths.max() < rnn.sigma_bounds[1]
+    params = {k: ca.DM(v) for k, v in rnn.parameters().items()}
+    rng = np.random.default_rng(7)
+    x = np.asarray(gait.state(np.array([0.2])), float).ravel() + 0.05 * rng.normal(size=n_in)
+    z0 = rnn.initial_state(model)
+    sizes = rnn.sizes(model)
+    k_r, k_W = 2 * n_in * nR, 2 * n_in * nR + nR
+    z0[k_r : k_r + nR] = 0.2 * rng.normal(size=nR)
+    z0[k_W : k_W + nR * nu] = rng.normal(size=nR * nu)
+    z0[k_W + nR * nu :] = rng.uniform(0.1, 0.9, nR)
+    s_val = rng.normal(size=nu) * 0.01
+    z = ca.SX.sym("z", rnn.state_size(model))
+    s = ca.SX.sym("s", nu)
+    dh, dz, _ = rnn.evaluate(ca.SX.zeros(nu), ca.SX.zeros(nu), s, z, ca.SX(1), params, ca.DM(x))
+    grad = ca.gradient(ca.dot(s, dh), z)
+    f = ca.Function("f", [z, s], [dz, grad])
+    dz0, g0 = (np.asarray(v).ravel() for v in f(z0, s_val))
+    n_m = sizes["m"]
+    np.testing.assert_allclose(dz0[:n_m], rnn.k_m * g0[:n_m], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        dz0[n_m : 2 * n_m], rnn.k_sigma * g0[n_m : 2 * n_m], rtol=1e-9, atol=1e-12
+    )
+    np.testing.assert_allclose(
+        dz0[k_r : k_r + nR], rnn.k_r * g0[k_r : k_r + nR], rtol=1e-9, atol=1e-12
+    )
