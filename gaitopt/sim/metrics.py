@@ -69,7 +69,7 @@ def tracking_error(run: Any) -> np.ndarray | None:
     """
     for key in ("y_true", "signal_y"):
         v = run.signals.get(key)
-        if v is not None and np.size(v):
+        if v is not None and (np.size(v) or np.ndim(v) == 2 and np.shape(v)[0]):
             return np.atleast_2d(v)
     return None
 
