@@ -103,14 +103,14 @@ class RunContext:
         kinetic_plus, step_length, v_liftoff)`` (views of buffers: copy to keep)."""
         return self._impact(X_minus, t)
 
-    def first_event(
-        self, X: np.ndarray, D: np.ndarray, guard: np.ndarray | None = None
-    ) -> tuple[int, str] | None:
-        """The first sample (column) with an event, and its kind, or None.
+    def event_flags(
+        self, X: np.ndarray, D: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per sample: non-finite (``bad``), contact lost (``lost``), fall (``falls``).
 
-        At one sample the order is: non-finite (``"diverged"``), contact lost
-        (``"fell"``), touchdown (``"impact"``, when ``guard`` is given: the
-        impact comes before the end-of-step fall check), fall (``"fell"``).
+        ``X`` and ``D`` hold states and diagnostics along their first axis;
+        the flags have the shape of the remaining axes (samples, or runs by
+        samples for a batch of runs of one structure).
         """
         ds, fall = self.ds, self.fall
         with np.errstate(invalid="ignore"):
@@ -123,6 +123,18 @@ class RunContext:
             up = D[ds["upper_angles"]]
             if up.size:
                 falls |= np.any(up > fall.torso_angle, axis=0)
+        return bad, lost, falls
+
+    def first_event(
+        self, X: np.ndarray, D: np.ndarray, guard: np.ndarray | None = None
+    ) -> tuple[int, str] | None:
+        """The first sample (column) with an event, and its kind, or None.
+
+        At one sample the order is: non-finite (``"diverged"``), contact lost
+        (``"fell"``), touchdown (``"impact"``, when ``guard`` is given: the
+        impact comes before the end-of-step fall check), fall (``"fell"``).
+        """
+        bad, lost, falls = self.event_flags(X, D)
         any_event = bad | lost | falls
         if guard is not None:
             any_event = any_event | guard
@@ -180,34 +192,58 @@ class FixedStepRK4:
             ds["swing_height_rate"].start,
         )
 
-    def advance(self, X: np.ndarray, t: float) -> Segment:
-        ctx, h, chunk = self.ctx, self.h, self.chunk
-        n_X = ctx.cl.n_X
-        tk = t + h * np.arange(chunk)
-        Xflat, Dflat = self._chunk(X, tk, h, *(() if self._bound else ctx.data))
-        self._bound = True
-        Xn = Xflat.reshape(n_X, chunk, order="F").copy()
-        D = Dflat.reshape(ctx.n_d, chunk, order="F").copy()
-        n_rhs = 4 * chunk
-        n_valid = int(np.searchsorted(tk, ctx.t_final - 0.5 * h, side="right"))
-        m = min(chunk, n_valid)
+    def times(self, t: float) -> np.ndarray:
+        """The start times of the steps of the chunk from ``t``."""
+        return t + self.h * np.arange(self.chunk)
+
+    def n_valid(self, tk: np.ndarray) -> int:
+        """How many steps of a chunk with start times ``tk`` start before ``t_final``."""
+        n = int(np.searchsorted(tk, self.ctx.t_final - 0.5 * self.h, side="right"))
+        return min(self.chunk, n)
+
+    def guard(self, D: np.ndarray) -> np.ndarray:
+        """Per sample, whether the swing foot crossed the ground in the step (the
+        touchdown guard); ``D`` holds diagnostics along its first axis."""
         hs0, hs, dist, rate = self._rows
         with np.errstate(invalid="ignore"):
-            guard = (
-                (D[hs0, :m] > 0) & (D[hs, :m] <= 0) & (D[dist, :m] > ctx.guard) & (D[rate, :m] < 0)
-            )
-        event = ctx.first_event(Xn[:, :m], D[:, :m], guard)
+            return (D[hs0] > 0) & (D[hs] <= 0) & (D[dist] > self.ctx.guard) & (D[rate] < 0)
+
+    def advance(self, X: np.ndarray, t: float) -> Segment:
+        ctx, chunk = self.ctx, self.chunk
+        tk = self.times(t)
+        Xflat, Dflat = self._chunk(X, tk, self.h, *(() if self._bound else ctx.data))
+        self._bound = True
+        Xn = Xflat.reshape(ctx.cl.n_X, chunk, order="F").copy()
+        D = Dflat.reshape(ctx.n_d, chunk, order="F").copy()
+        return self.segment(X, t, tk, Xn, D)
+
+    def continued(
+        self, X: np.ndarray, tk: np.ndarray, Xn: np.ndarray, D: np.ndarray, m: int
+    ) -> Segment:
+        """The segment of a chunk without an event in its first ``m`` steps."""
+        # The samples are the steps' start states: X, then Xn[:, :m-1].
+        return Segment(
+            "continue",
+            Xn[:, m - 1],
+            float(tk[m - 1] + self.h),
+            [tk[:m]],
+            [X[:, None], Xn[:, : m - 1]],
+            [D[:, :m]],
+            n_rhs=4 * self.chunk,
+        )
+
+    def segment(
+        self, X: np.ndarray, t: float, tk: np.ndarray, Xn: np.ndarray, D: np.ndarray
+    ) -> Segment:
+        """The segment of one computed chunk: from ``X`` at ``t``, steps at the
+        times ``tk`` ending in the states ``Xn`` with the diagnostics ``D``
+        (``(n_X, chunk)`` and ``(n_d, chunk)``, owned by the segment)."""
+        ctx, h, chunk = self.ctx, self.h, self.chunk
+        n_rhs = 4 * chunk
+        m = self.n_valid(tk)
+        event = ctx.first_event(Xn[:, :m], D[:, :m], self.guard(D[:, :m]))
         if event is None:
-            # The samples are the steps' start states: X, then Xn[:, :m-1].
-            return Segment(
-                "continue",
-                Xn[:, m - 1],
-                float(tk[m - 1] + h),
-                [tk[:m]],
-                [X[:, None], Xn[:, : m - 1]],
-                [D[:, :m]],
-                n_rhs=n_rhs,
-            )
+            return self.continued(X, tk, Xn, D, m)
         k, kind = event
         n_keep = k + (kind == "impact")
         seg = Segment(
@@ -229,6 +265,7 @@ class FixedStepRK4:
         # Locate the touchdown within step k.
         Xk = X if k == 0 else Xn[:, k - 1]
         tkk = float(tk[k])
+        hs = self._rows[1]
         step = ctx.step
         calls = [0]
 

@@ -336,6 +336,43 @@ def simulate(
             raise TypeError(
                 f"settings: give either settings= or the keywords {', '.join(both)}, not both"
             )
+    disturbances = tuple(disturbances)
+    faults = tuple(faults)
+    if scenario is not None:
+        disturbances += tuple(scenario.disturbances)
+        faults += tuple(scenario.faults)
+    reference, t_final, x0 = _check_run(model, controller, reference, x0, t_final, settings)
+    cl = closed_loop(model, controller, reference, disturbances, faults)
+    t_build = time.perf_counter()
+    z0 = _check_z0(cl, z0)
+    out = _run(cl, settings, x0, z0, t_final)
+    t_end = time.perf_counter()
+    info = _info(
+        model,
+        controller,
+        reference,
+        settings,
+        t_final,
+        disturbances,
+        faults,
+        getattr(scenario, "name", "custom" if disturbances or faults else "nominal"),
+        out,
+        build=t_build - t_start,
+        wall=t_end - t_start,
+        compiled=cl.is_compiled,
+    )
+    return SimResult(info=info, **out)
+
+
+def _check_run(
+    model: BipedModel,
+    controller: Controller | None,
+    reference: Reference | Gait | None,
+    x0: Any,
+    t_final: Any,
+    settings: SimSettings,
+) -> tuple[Reference | None, float, np.ndarray]:
+    """Check one run's parts; the reference (a Gait's default), ``t_final`` and ``x0``."""
     if not isinstance(model, BipedModel):
         raise TypeError(f"model: expected a BipedModel, got {type(model).__name__}")
     if controller is not None and not isinstance(controller, Controller):
@@ -348,11 +385,6 @@ def simulate(
         reference = reference_from_gait(model, reference)
     if reference is not None and not isinstance(reference, Reference):
         raise TypeError(f"reference: expected a Reference or Gait, got {type(reference).__name__}")
-    disturbances = tuple(disturbances)
-    faults = tuple(faults)
-    if scenario is not None:
-        disturbances += tuple(scenario.disturbances)
-        faults += tuple(scenario.faults)
     if controller is not None and controller.sample_time is not None:
         ratio = controller.sample_time / settings.h
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
@@ -369,34 +401,54 @@ def simulate(
     x0 = np.asarray(x0, float).ravel()
     if x0.size != model.nx or not np.all(np.isfinite(x0)):
         raise ValueError(f"x0: must be {model.nx} finite numbers (q, dq), got {x0.size}")
-    cl = closed_loop(model, controller, reference, disturbances, faults)
-    t_build = time.perf_counter()
-    if z0 is not None:
-        z0 = np.asarray(z0, float).ravel()
-        if z0.size != cl.nz:
-            raise ValueError(f"z0: the controller has {cl.nz} states, got {z0.size}")
-    out = _run(cl, settings, x0, z0, t_final)
-    t_end = time.perf_counter()
-    info = {
+    return reference, float(t_final), x0
+
+
+def _check_z0(cl: ClosedLoop, z0: Any) -> np.ndarray | None:
+    """The initial controller states as an array of the loop's size (or None)."""
+    if z0 is None:
+        return None
+    z0 = np.asarray(z0, float).ravel()
+    if z0.size != cl.nz:
+        raise ValueError(f"z0: the controller has {cl.nz} states, got {z0.size}")
+    return z0
+
+
+def _info(
+    model: BipedModel,
+    controller: Controller | None,
+    reference: Reference | None,
+    settings: SimSettings,
+    t_final: float,
+    disturbances: tuple[Disturbance, ...],
+    faults: tuple[ParameterFault, ...],
+    scenario: str,
+    out: dict[str, Any],
+    *,
+    build: float,
+    wall: float,
+    compiled: bool,
+) -> dict[str, Any]:
+    """A result's ``info`` (pops the timing entries of :func:`_collect`'s ``out``)."""
+    return {
         "integrator": settings.integrator,
         "h": settings.h,
         "t_final": t_final,
         "chunk": settings.chunk,
         "controller": "passive" if controller is None else repr(controller),
         "reference": "none" if reference is None else reference.kind,
-        "scenario": getattr(scenario, "name", "custom" if disturbances or faults else "nominal"),
+        "scenario": scenario,
         "disturbances": [repr(d) for d in disturbances],
         "faults": [repr(f) for f in faults],
         "model_hash": model.hash,
         "robot": model.robot.name,
         "robot_spec": model.robot.to_dict(),
-        "build": out.pop("build_time") + (t_build - t_start),
+        "build": out.pop("build_time") + build,
         "run": out.pop("run_time"),
-        "wall": t_end - t_start,
+        "wall": wall,
         "rhs_evaluations": out.pop("rhs_evaluations"),
-        "compiled": cl.is_compiled,
+        "compiled": compiled,
     }
-    return SimResult(info=info, **out)
 
 
 class _Book:
@@ -459,6 +511,60 @@ class _Book:
         return X_plus, None
 
 
+class RunLoop:
+    """One run's loop, fed the integrator's segments one at a time.
+
+    :func:`_run` feeds it ``integ.advance(loop.X, loop.t)`` until ``done``;
+    the batched runner (:mod:`gaitopt.sim.batch`) feeds it segments of chunks
+    it computed for many runs at once, through the same integrator's
+    :meth:`~gaitopt.sim.integrators.FixedStepRK4.segment`.
+    """
+
+    def __init__(
+        self,
+        cl: ClosedLoop,
+        settings: SimSettings,
+        fns: dict[str, Any],
+        x0: np.ndarray,
+        z0: np.ndarray | None,
+        t_final: float,
+    ) -> None:
+        self.cl = cl
+        self.t_final = t_final
+        self.ctx = integrators.RunContext(cl, settings, fns, t_final)
+        self.integ = integrators.make(self.ctx)
+        self.book = _Book(self.ctx)
+        self.X = cl.initial_state(x0, z0)
+        self.t = 0.0
+        self.status: SimStatus = "completed"
+        self.message = f"reached t_final = {t_final} s"
+        self.n_rhs = 0
+        self.done = not self.t < t_final - self.integ.t_margin
+
+    def feed(self, seg: integrators.Segment) -> None:
+        """Record a segment from the current state and move on (or end the run)."""
+        self.book.add(seg)
+        self.n_rhs += seg.n_rhs
+        if seg.end == "fell" or seg.end == "diverged":
+            self.status, self.message = seg.end, seg.message
+            self.done = True
+            return
+        if seg.end == "impact":
+            X_plus, ended = self.book.impact(seg.X_end, seg.t_end)
+            if ended is not None:
+                self.status, self.message = ended
+                self.done = True
+                return
+            self.X, self.t = X_plus, seg.t_end
+        else:
+            self.X, self.t = seg.X_end, seg.t_end
+        self.done = not self.t < self.t_final - self.integ.t_margin
+
+    def collect(self, build: float, run: float) -> dict[str, Any]:
+        """The run's arrays (see :func:`_collect`)."""
+        return _collect(self.cl, self.book, self.status, self.message, build, self.n_rhs, run)
+
+
 def _run(
     cl: ClosedLoop, settings: SimSettings, x0: np.ndarray, z0: np.ndarray | None, t_final: float
 ) -> dict[str, Any]:
@@ -466,30 +572,10 @@ def _run(
     t0 = time.perf_counter()
     fns = cl.compiled(settings.chunk)
     build = time.perf_counter() - t0
-    ctx = integrators.RunContext(cl, settings, fns, t_final)
-    integ = integrators.make(ctx)
-    book = _Book(ctx)
-    X = cl.initial_state(x0, z0)
-    t = 0.0
-    status: SimStatus = "completed"
-    message = f"reached t_final = {t_final} s"
-    n_rhs = 0
-    while t < t_final - integ.t_margin:
-        seg = integ.advance(X, t)
-        book.add(seg)
-        n_rhs += seg.n_rhs
-        if seg.end == "fell" or seg.end == "diverged":
-            status, message = seg.end, seg.message
-            break
-        if seg.end == "impact":
-            X_plus, ended = book.impact(seg.X_end, seg.t_end)
-            if ended is not None:
-                status, message = ended
-                break
-            X, t = X_plus, seg.t_end
-            continue
-        X, t = seg.X_end, seg.t_end
-    return _collect(cl, book, status, message, build, n_rhs, time.perf_counter() - t0)
+    loop = RunLoop(cl, settings, fns, x0, z0, t_final)
+    while not loop.done:
+        loop.feed(loop.integ.advance(loop.X, loop.t))
+    return loop.collect(build, time.perf_counter() - t0)
 
 
 def _collect(
