@@ -1,0 +1,670 @@
+"""Many independent closed-loop runs at once: ``rollouts(model, reference, runs)``.
+
+A :class:`Rollout` is one run: a controller, disturbances, faults, initial
+states, a duration and a ``label`` (the scenario's parameters, carried into
+the output table). :func:`rollouts` evaluates many of them and returns a
+:class:`RolloutResult`: one row per run, in the order of ``runs``, with the
+label, the run's status and message and its metrics.
+
+How the runs are evaluated
+--------------------------
+Runs are grouped by the structure of their closed loop
+(:func:`~gaitopt.sim.closed_loop.structure_key`: the controller's type, the
+kinds of disturbances and faults, not their numbers), so runs that differ in
+gains, amplitudes, onsets, fault sizes or push forces share one compiled
+loop. A group advances in lock-step rounds over a window of at most
+``batch_size`` active runs: one call of the group's compiled chunk function,
+mapped over the window (CasADi's ``map`` with ``threads`` threads), computes
+the next ``chunk`` RK4 steps of every active run; the event checks of the
+round run vectorised across the window, and each run's chunk then becomes a
+segment of its own loop exactly as in :func:`~gaitopt.sim.simulation.simulate`:
+the same :meth:`~gaitopt.sim.integrators.FixedStepRK4.segment` (touchdown
+located by Brent's method, falls, divergence) and the same
+:class:`~gaitopt.sim.simulation.RunLoop` (impacts, statuses). A run's samples
+are therefore those of ``simulate`` with the same parameters, to the bit.
+A finished run leaves the window, the next run of the group enters it.
+
+Memory
+------
+Only the runs in the window hold samples. When a run ends, its
+:class:`~gaitopt.sim.simulation.SimResult` (identical to ``simulate``'s but
+for the timing in ``info``) is reduced to its metrics and dropped, unless
+``keep=True``. A 10 s run at 1 kHz holds about ``10,000 x (n_X + n_d)``
+numbers: 5 MB for the five-link walker with computed torque, 15 MB with the
+recurrent network's 110 states, so the default window of 32 runs stays
+under 0.5 GB.
+"""
+
+from __future__ import annotations
+
+import csv
+import inspect
+import io
+import math
+import os
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .._util import atomic
+from .._util.validate import integer, is_number, number
+from ..controllers.base import Controller
+from ..model.biped import BipedModel
+from ..optim.gait import Gait
+from .closed_loop import ClosedLoop, closed_loop
+from .disturbances import Disturbance, ParameterFault
+from .metrics import tracking_metrics
+from .reference import Reference, reference_from_gait
+from .settings import SimSettings
+from .simulation import RunLoop, SimResult, _check_run, _check_z0, _info
+
+__all__ = ["Rollout", "RolloutResult", "rollouts"]
+
+#: Columns of every row besides the label and the metrics.
+_RESERVED = ("status", "message")
+
+
+def _label_value(key: str, v: Any) -> Any:
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if is_number(v):
+        return float(v)
+    if isinstance(v, str):
+        return v
+    raise TypeError(f"label[{key!r}]: expected a str, bool, int or float, got {type(v).__name__}")
+
+
+def _state(name: str, value: Any) -> np.ndarray | None:
+    if value is None:
+        return None
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise TypeError(f"{name}: expected an array of numbers, got {type(value).__name__}")
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "iuf" or arr.ndim != 1:
+        raise TypeError(f"{name}: expected a 1-D array of numbers, got {arr.dtype} {arr.shape}")
+    arr = arr.astype(float)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: must be finite numbers")
+    arr.flags.writeable = False
+    return arr
+
+
+@dataclass(frozen=True, init=False, eq=False)
+class Rollout:
+    """One closed-loop run of :func:`rollouts`.
+
+    Parameters
+    ----------
+    controller : Controller or None
+        ``None`` for a passive robot.
+    t_final : float
+        Duration of the run, s (> 0).
+    disturbances : sequence of Disturbance
+    faults : sequence of ParameterFault
+    x0 : array, optional
+        Initial robot state ``(q, dq)``; default: the reference gait's.
+    z0 : array, optional
+        Initial controller states; default: the controller's.
+    max_steps : int, optional
+        Stop after this many impacts (>= 1; default: the settings').
+    label : mapping, optional
+        The run's scenario parameters (``str`` keys; ``str``, ``bool``,
+        ``int`` or ``float`` values), the first columns of its row.
+    **extra
+        Further options of :func:`~gaitopt.sim.closed_loop.closed_loop`,
+        passed through as keywords when not ``None``.
+    """
+
+    controller: Controller | None
+    t_final: float
+    disturbances: tuple[Disturbance, ...]
+    faults: tuple[ParameterFault, ...]
+    x0: np.ndarray | None
+    z0: np.ndarray | None
+    max_steps: int | None
+    label: Mapping[str, Any]
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def __init__(
+        self,
+        controller: Controller | None,
+        t_final: float = 10.0,
+        *,
+        disturbances: Sequence[Disturbance] = (),
+        faults: Sequence[ParameterFault] = (),
+        x0: Any = None,
+        z0: Any = None,
+        max_steps: int | None = None,
+        label: Mapping[str, Any] | None = None,
+        **extra: Any,
+    ) -> None:
+        s = object.__setattr__
+        if controller is not None and not isinstance(controller, Controller):
+            raise TypeError(f"controller: expected a Controller, got {type(controller).__name__}")
+        s(self, "controller", controller)
+        try:
+            s(self, "t_final", number("t_final", t_final, lo=0.0, lo_open=True))
+        except (TypeError, ValueError):
+            raise ValueError(f"t_final: must be a finite number > 0, got {t_final!r}") from None
+        for name, value, kind in (
+            ("disturbances", disturbances, Disturbance),
+            ("faults", faults, ParameterFault),
+        ):
+            if not isinstance(value, (list, tuple)):
+                raise TypeError(f"{name}: expected a list or tuple, got {type(value).__name__}")
+            for i, v in enumerate(value):
+                if not isinstance(v, kind):
+                    raise TypeError(f"{name}[{i}]: expected a {kind.__name__}, got {v!r}")
+            s(self, name, tuple(value))
+        s(self, "x0", _state("x0", x0))
+        s(self, "z0", _state("z0", z0))
+        s(self, "max_steps", None if max_steps is None else integer("max_steps", max_steps, lo=1))
+        if label is None:
+            label = {}
+        if not isinstance(label, Mapping):
+            raise TypeError(f"label: expected a mapping, got {type(label).__name__}")
+        lab = {}
+        for k, v in label.items():
+            if not isinstance(k, str):
+                raise TypeError(f"label: keys must be str, got {k!r}")
+            if k in _RESERVED:
+                raise ValueError(f"label[{k!r}]: the names {', '.join(_RESERVED)} are reserved")
+            lab[k] = _label_value(k, v)
+        s(self, "label", MappingProxyType(lab))
+        s(self, "extra", MappingProxyType({k: v for k, v in extra.items() if v is not None}))
+
+    @property
+    def event_time(self) -> float:
+        """When the first disturbance or fault begins: its first breakpoint
+        (``inf`` for none)."""
+        times = [b for d in self.disturbances for b in d.breakpoints()]
+        times += [b for f in self.faults for b in f.breakpoints()]
+        return min(times) if times else math.inf
+
+    def __repr__(self) -> str:
+        lab = ", ".join(f"{k}={v!r}" for k, v in self.label.items())
+        return f"Rollout({self.controller!r}, t_final={self.t_final}, label={{{lab}}})"
+
+
+@dataclass(frozen=True, eq=False)
+class RolloutResult:
+    """The outcome of :func:`rollouts`.
+
+    Attributes
+    ----------
+    rows : tuple of dict
+        One per run, in the order of the runs: the label's fields, ``status``
+        and ``message`` (see :mod:`gaitopt.sim.settings`), and the metrics.
+    columns : tuple of str
+        The rows' keys, in table order.
+    info : dict
+        ``wall`` (s), ``runs_per_s``, ``build`` (compilation, s), ``groups``
+        (runs per closed-loop structure), ``threads``, ``batch_size``,
+        ``chunk``, ``h``.
+    results : tuple of SimResult or None
+        Every run's full result, in order, with ``keep=True``.
+    """
+
+    rows: tuple[dict[str, Any], ...]
+    columns: tuple[str, ...]
+    info: dict[str, Any]
+    results: tuple[SimResult, ...] | None = None
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    @property
+    def statuses(self) -> dict[str, int]:
+        """How many runs ended with each status."""
+        out: dict[str, int] = {}
+        for r in self.rows:
+            out[r["status"]] = out.get(r["status"], 0) + 1
+        return out
+
+    def column(self, name: str) -> list[Any]:
+        """One column's values (``None`` where a row lacks it)."""
+        if name not in self.columns:
+            raise KeyError(f"name: no column {name!r}; columns: {', '.join(self.columns)}")
+        return [r.get(name) for r in self.rows]
+
+    def records(self) -> np.ndarray:
+        """The rows as a numpy structured array (numbers as ``float64`` with NaN
+        for missing values, bools as ``bool``, the rest as text)."""
+        dtypes = []
+        cols = []
+        for name in self.columns:
+            vals = self.column(name)
+            present = [v for v in vals if v is not None]
+            if present and all(isinstance(v, bool) for v in vals):
+                dtypes.append((name, "?"))
+                cols.append(vals)
+            elif (
+                present
+                and all(isinstance(v, (int, np.integer)) for v in vals)
+                and not any(isinstance(v, bool) for v in vals)
+            ):
+                dtypes.append((name, "i8"))
+                cols.append(vals)
+            elif all(v is None or (is_number(v) and not isinstance(v, bool)) for v in vals):
+                dtypes.append((name, "f8"))
+                cols.append([math.nan if v is None else float(v) for v in vals])
+            else:
+                text = ["" if v is None else str(v) for v in vals]
+                dtypes.append((name, f"U{max([1, *map(len, text)])}"))
+                cols.append(text)
+        out = np.empty(len(self.rows), dtype=dtypes)
+        for (name, _), c in zip(dtypes, cols, strict=True):
+            out[name] = c
+        return out
+
+    def to_dataframe(self) -> Any:
+        """The rows as a :class:`pandas.DataFrame` (needs pandas)."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError(
+                "to_dataframe: needs pandas (pip install pandas); records() gives a numpy "
+                "structured array without it"
+            ) from None
+        return pd.DataFrame.from_records(list(self.rows), columns=list(self.columns))
+
+    def csv(self) -> str:
+        """The rows as CSV text with a header line (floats written exactly)."""
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(self.columns)
+        for r in self.rows:
+            w.writerow(
+                [
+                    "" if r.get(c) is None else (repr(v) if isinstance(v := r[c], float) else v)
+                    for c in self.columns
+                ]
+            )
+        return buf.getvalue()
+
+    def save_csv(self, path: str | os.PathLike[str]) -> Path:
+        """Write :meth:`csv` to ``path`` atomically; returns the path."""
+        return atomic.write_text(path, self.csv())
+
+
+# ---------------------------------------------------------------- the runner
+class _Prepared:
+    """One run, checked, with its closed loop."""
+
+    __slots__ = ("cl", "event_time", "index", "reference", "run", "settings", "x0", "z0")
+
+    def __init__(
+        self,
+        index: int,
+        run: Rollout,
+        cl: ClosedLoop,
+        reference: Reference | None,
+        settings: SimSettings,
+        x0: np.ndarray,
+        z0: np.ndarray | None,
+    ) -> None:
+        self.index = index
+        self.run = run
+        self.cl = cl
+        self.reference = reference
+        self.settings = settings
+        self.x0 = x0
+        self.z0 = z0
+        self.event_time = run.event_time
+
+
+class _Mapped:
+    """A group's chunk function mapped over ``n`` runs, on preallocated buffers."""
+
+    def __init__(self, chunk_fn: ca.Function, n: int, threads: int) -> None:
+        f = chunk_fn.map(n, "thread", threads) if threads > 1 and n > 1 else chunk_fn.map(n)
+        self.f = f
+        self.n = n
+        self._buf, self._run = f.buffer()
+        self.ins = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
+        self.outs = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+        for i, a in enumerate(self.ins):
+            self._buf.set_arg(i, memoryview(a))  # type: ignore[arg-type]  # numpy's buffer
+        for i, a in enumerate(self.outs):
+            self._buf.set_res(i, memoryview(a))  # type: ignore[arg-type]  # numpy's buffer
+
+    def __call__(self) -> None:
+        self._run()
+
+
+class _Group:
+    """The runs of one closed-loop structure, advanced in lock-step rounds."""
+
+    def __init__(
+        self,
+        runs: list[_Prepared],
+        fns: dict[str, ca.Function],
+        build: float,
+        threads: int,
+        batch_size: int,
+        finish: Callable[[_Prepared, RunLoop, float, float], None],
+    ) -> None:
+        self.runs = runs
+        self.fns = fns
+        self.build = build
+        self.threads = threads
+        self.batch_size = batch_size
+        self.finish = finish
+        self._mapped: dict[int, _Mapped] = {}
+
+    def mapped(self, n: int) -> _Mapped:
+        m = self._mapped.get(n)
+        if m is None:
+            m = self._mapped[n] = _Mapped(self.fns["chunk"], n, min(self.threads, n))
+        return m
+
+    def run(self) -> None:
+        queue = deque(self.runs)
+        active: list[tuple[_Prepared, RunLoop, list[np.ndarray], float]] = []
+        changed = True
+        while queue or active:
+            while queue and len(active) < self.batch_size:
+                p = queue.popleft()
+                t0 = time.perf_counter()
+                loop = RunLoop(p.cl, p.settings, self.fns, p.x0, p.z0, p.run.t_final)
+                if loop.done:
+                    self.finish(p, loop, self.build, t0)
+                    continue
+                active.append((p, loop, loop.ctx.data, t0))
+                changed = True
+            if not active:
+                break
+            self._round(active, changed)
+            changed = False
+            still = []
+            for entry in active:
+                if entry[1].done:
+                    self.finish(entry[0], entry[1], self.build, entry[3])
+                    changed = True
+                else:
+                    still.append(entry)
+            active = still
+
+    def _round(
+        self, active: list[tuple[_Prepared, RunLoop, list[np.ndarray], float]], changed: bool
+    ) -> None:
+        n = len(active)
+        mp = self.mapped(n)
+        loop0 = active[0][1]
+        integ0 = loop0.integ
+        ctx0 = loop0.ctx
+        n_X, n_d = ctx0.cl.n_X, ctx0.n_d
+        chunk, h = integ0.chunk, integ0.h  # type: ignore[attr-defined]
+        Xin, tin, hin, *din = mp.ins
+        if changed:
+            hin[:] = h
+            for j, (_, _, data, _) in enumerate(active):
+                for buf, d in zip(din, data, strict=True):
+                    k = d.size
+                    buf[j * k : (j + 1) * k] = d
+        tks = []
+        for j, (_, loop, _, _) in enumerate(active):
+            Xin[j * n_X : (j + 1) * n_X] = loop.X
+            tk = loop.integ.times(loop.t)  # type: ignore[attr-defined]
+            tin[j * chunk : (j + 1) * chunk] = tk
+            tks.append(tk)
+        mp()
+        Xo = mp.outs[0].reshape((n_X, chunk, n), order="F")
+        Do = mp.outs[1].reshape((n_d, chunk, n), order="F")
+        # The event checks of the whole window at once (the same predicates as
+        # FixedStepRK4.segment); the runs with an event in their valid steps
+        # go through segment(), the others are continued directly.
+        Xv, Dv = Xo.transpose(0, 2, 1), Do.transpose(0, 2, 1)
+        bad, lost, falls = ctx0.event_flags(Xv, Dv)
+        ev = bad | lost | falls | integ0.guard(Dv)  # type: ignore[attr-defined]
+        ms = np.array([loop.integ.n_valid(tk) for (_, loop, _, _), tk in zip(active, tks)])  # type: ignore[attr-defined]
+        ev &= np.arange(chunk)[None, :] < ms[:, None]
+        has_event = np.any(ev, axis=1)
+        for j, (_, loop, _, _) in enumerate(active):
+            integ = loop.integ
+            Xn = Xo[:, :, j].copy()
+            D = Do[:, :, j].copy()
+            if has_event[j]:
+                seg = integ.segment(loop.X, loop.t, tks[j], Xn, D)  # type: ignore[attr-defined]
+            else:
+                seg = integ.continued(loop.X, tks[j], Xn, D, int(ms[j]))  # type: ignore[attr-defined]
+            loop.feed(seg)
+
+
+def _default_threads() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _closed_loop_options() -> set[str] | None:
+    """The keyword options of closed_loop beyond the parts (None: any keyword)."""
+    params = inspect.signature(closed_loop).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return None
+    return set(params) - {"model", "controller", "reference", "disturbances", "faults"}
+
+
+def rollouts(
+    model: BipedModel,
+    reference: Reference | Gait | None,
+    runs: Sequence[Rollout],
+    *,
+    settings: SimSettings | None = None,
+    threads: int | None = None,
+    batch_size: int = 32,
+    metrics: Callable[[SimResult], Mapping[str, Any]] | None = None,
+    steps_required: int | None = None,
+    keep: bool = False,
+    progress: bool = False,
+) -> RolloutResult:
+    """Evaluate many closed-loop runs with compiled, batched RK4 (see the module docstring).
+
+    Parameters
+    ----------
+    model : BipedModel
+        The robot (and the controllers' nominal model).
+    reference : Reference or Gait or None
+        What the controllers track (a Gait becomes its default reference);
+        also the default initial state.
+    runs : sequence of Rollout
+        The runs (at least one).
+    settings : SimSettings, optional
+        Shared by every run (``integrator="rk4"`` only); a run's
+        ``max_steps`` overrides the settings'.
+    threads : int, optional
+        Threads of the mapped chunk function (>= 1; default: the CPUs this
+        process may use).
+    batch_size : int
+        Runs advanced together per structure (>= 1; the window whose samples
+        are held in memory).
+    metrics : callable, optional
+        ``metrics(result) -> dict`` of a finished run's
+        :class:`~gaitopt.sim.simulation.SimResult`. Default:
+        :func:`~gaitopt.sim.metrics.tracking_metrics` with the run's first
+        disturbance or fault breakpoint as the event time (only ``walked``
+        and ``steps`` for a run without a controller).
+    steps_required : int, optional
+        Steps for the default metrics' ``walked`` (>= 1; default: the run's
+        ``max_steps``, else 1).
+    keep : bool
+        Keep every run's full result (``RolloutResult.results``).
+    progress : bool
+        Report progress on standard error.
+
+    Returns
+    -------
+    RolloutResult
+        One row per run, in order; a run that falls or diverges is a row
+        with that status and its message.
+    """
+    t_start = time.perf_counter()
+    if not isinstance(model, BipedModel):
+        raise TypeError(f"model: expected a BipedModel, got {type(model).__name__}")
+    if isinstance(reference, Gait):
+        reference = reference_from_gait(model, reference)
+    if reference is not None and not isinstance(reference, Reference):
+        raise TypeError(f"reference: expected a Reference or Gait, got {type(reference).__name__}")
+    if reference is not None and np.asarray(reference.x0).size != model.nx:
+        raise ValueError(
+            f"reference: its states have {np.asarray(reference.x0).size} entries, the model "
+            f"{model.nx} (a reference of another model)"
+        )
+    if not isinstance(runs, (list, tuple)):
+        raise TypeError(f"runs: expected a list or tuple of Rollout, got {type(runs).__name__}")
+    if not runs:
+        raise ValueError("runs: give at least one Rollout")
+    for i, r in enumerate(runs):
+        if not isinstance(r, Rollout):
+            raise TypeError(f"runs[{i}]: expected a Rollout, got {type(r).__name__}")
+    if settings is None:
+        settings = SimSettings()
+    if not isinstance(settings, SimSettings):
+        raise TypeError(f"settings: expected a SimSettings, got {type(settings).__name__}")
+    if settings.integrator != "rk4":
+        raise ValueError(
+            f"settings.integrator: rollouts run fixed-step RK4 only ('rk4'), got "
+            f"{settings.integrator!r}"
+        )
+    threads = _default_threads() if threads is None else integer("threads", threads, lo=1)
+    batch_size = integer("batch_size", batch_size, lo=1)
+    if metrics is not None and not callable(metrics):
+        raise TypeError(f"metrics: expected a callable, got {type(metrics).__name__}")
+    if steps_required is not None:
+        steps_required = integer("steps_required", steps_required, lo=1)
+    for name, flag in (("keep", keep), ("progress", progress)):
+        if not isinstance(flag, bool):
+            raise TypeError(f"{name}: expected a bool, got {type(flag).__name__}")
+    options = _closed_loop_options()
+
+    # Check every run and build its closed loop before running any.
+    prepared: list[_Prepared] = []
+    groups: dict[str, list[_Prepared]] = {}
+    for i, r in enumerate(runs):
+        if options is not None:
+            unknown = sorted(set(r.extra) - options)
+            if unknown:
+                raise TypeError(
+                    f"runs[{i}].{unknown[0]}: closed_loop has no option {unknown[0]!r}"
+                    + (f" (its options: {', '.join(sorted(options))})" if options else "")
+                )
+        s = settings if r.max_steps is None else replace(settings, max_steps=r.max_steps)
+        try:
+            ref, _, x0 = _check_run(model, r.controller, reference, r.x0, r.t_final, s)
+            cl = closed_loop(model, r.controller, ref, r.disturbances, r.faults, **r.extra)
+            z0 = _check_z0(cl, r.z0)
+        except (TypeError, ValueError) as exc:
+            raise type(exc)(f"runs[{i}].{exc}") from None
+        p = _Prepared(i, r, cl, ref, s, x0, z0)
+        prepared.append(p)
+        groups.setdefault(cl.structure(), []).append(p)
+
+    n_runs = len(prepared)
+    rows: list[dict[str, Any] | None] = [None] * n_runs
+    kept: list[SimResult | None] = [None] * n_runs
+    done = [0]
+    every = max(1, n_runs // 20)
+    metric_names: dict[str, None] = {}
+
+    def finish(p: _Prepared, loop: RunLoop, build: float, t0: float) -> None:
+        t1 = time.perf_counter()
+        out = loop.collect(build, t1 - t0 + build)
+        r = p.run
+        scenario = "custom" if r.disturbances or r.faults else "nominal"
+        info = _info(
+            model,
+            r.controller,
+            p.reference,
+            p.settings,
+            r.t_final,
+            r.disturbances,
+            r.faults,
+            scenario,
+            out,
+            build=0.0,
+            wall=t1 - t0,
+            compiled=p.cl.is_compiled,
+        )
+        result = SimResult(info=info, **out)
+        row: dict[str, Any] = dict(r.label)
+        row["status"], row["message"] = result.status, result.message
+        try:
+            m = (
+                dict(metrics(result))
+                if metrics is not None
+                else _default_metrics(result, model, p, steps_required)
+            )
+        except Exception as exc:
+            raise RuntimeError(f"metrics: failed on runs[{p.index}] ({r!r}): {exc}") from exc
+        for k, v in m.items():
+            if k in row:
+                raise ValueError(
+                    f"metrics: the metric {k!r} of runs[{p.index}] clashes with a column"
+                )
+            row[k] = v
+            metric_names.setdefault(k)
+        rows[p.index] = row
+        if keep:
+            kept[p.index] = result
+        done[0] += 1
+        if progress and (done[0] % every == 0 or done[0] == n_runs):
+            el = time.perf_counter() - t_start
+            print(
+                f"rollouts: {done[0]}/{n_runs} runs ({done[0] / el:.1f} runs/s)",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    build_total = 0.0
+    for members in groups.values():
+        t0 = time.perf_counter()
+        fns = members[0].cl.compiled(settings.chunk)
+        build = time.perf_counter() - t0
+        build_total += build
+        _Group(members, fns, build, threads, batch_size, finish).run()
+
+    wall = time.perf_counter() - t_start
+    columns: dict[str, None] = {}
+    for r in runs:
+        for k in r.label:
+            columns.setdefault(k)
+    for k in (*_RESERVED, *metric_names):
+        columns.setdefault(k)
+    info = {
+        "wall": wall,
+        "runs_per_s": n_runs / wall if wall > 0 else math.inf,
+        "build": build_total,
+        "groups": [len(m) for m in groups.values()],
+        "threads": threads,
+        "batch_size": batch_size,
+        "chunk": settings.chunk,
+        "h": settings.h,
+    }
+    return RolloutResult(
+        rows=tuple(r for r in rows if r is not None),
+        columns=tuple(columns),
+        info=info,
+        results=tuple(k for k in kept if k is not None) if keep else None,
+    )
+
+
+def _default_metrics(
+    result: SimResult, model: BipedModel, p: _Prepared, steps_required: int | None
+) -> dict[str, Any]:
+    steps = steps_required
+    if steps is None:
+        steps = p.settings.max_steps if p.settings.max_steps is not None else 1
+    if "signal_y" not in result.signals:
+        return {"walked": bool(result.success and result.n_steps >= steps), "steps": result.n_steps}
+    return tracking_metrics(result, model, event_time=p.event_time, steps_required=steps)
