@@ -68,6 +68,8 @@ from .simulation import RunLoop, SimResult, _check_run, _check_z0, _info
 
 __all__ = ["Rollout", "RolloutResult", "rollouts"]
 
+#: How the workers run: threads of the mapped chunk, or forked processes.
+_PARALLEL = ("threads", "processes")
 #: Columns of every row besides the label and the metrics.
 _RESERVED = ("status", "message")
 
@@ -208,9 +210,11 @@ class RolloutResult:
     columns : tuple of str
         The rows' keys, in table order.
     info : dict
-        ``wall`` (s), ``runs_per_s``, ``build`` (compilation, s), ``groups``
-        (runs per closed-loop structure), ``threads``, ``batch_size``,
-        ``chunk``, ``h``.
+        ``wall`` (s), ``runs_per_s``, ``build`` (compilation, s),
+        ``compiled_time`` (s in the compiled chunk calls, summed over the
+        workers; the rest of ``wall`` is Python), ``rounds``, ``groups``
+        (runs per closed-loop structure), ``threads``, ``parallel``,
+        ``batch_size``, ``chunk``, ``h``.
     results : tuple of SimResult or None
         Every run's full result, in order, with ``keep=True``.
     """
@@ -361,6 +365,9 @@ class _Group:
         self.batch_size = batch_size
         self.finish = finish
         self._mapped: dict[int, _Mapped] = {}
+        #: Seconds in the compiled chunk calls, and rounds.
+        self.c_time = 0.0
+        self.rounds = 0
 
     def mapped(self, n: int) -> _Mapped:
         m = self._mapped.get(n)
@@ -418,7 +425,10 @@ class _Group:
             tk = loop.integ.times(loop.t)  # type: ignore[attr-defined]
             tin[j * chunk : (j + 1) * chunk] = tk
             tks.append(tk)
+        tc = time.perf_counter()
         mp()
+        self.c_time += time.perf_counter() - tc
+        self.rounds += 1
         Xo = mp.outs[0].reshape((n_X, chunk, n), order="F")
         Do = mp.outs[1].reshape((n_d, chunk, n), order="F")
         # The event checks of the whole window at once (the same predicates as
@@ -456,6 +466,130 @@ def _closed_loop_options() -> set[str] | None:
     return set(params) - {"model", "controller", "reference", "disturbances", "faults"}
 
 
+class _Job:
+    """What every worker needs to finish runs: the model and the metrics."""
+
+    def __init__(
+        self,
+        model: BipedModel,
+        metrics: Callable[[SimResult], Mapping[str, Any]] | None,
+        steps_required: int | None,
+        keep: bool,
+        progress: bool,
+        n_runs: int,
+        t_start: float,
+    ) -> None:
+        self.model = model
+        self.metrics = metrics
+        self.steps_required = steps_required
+        self.keep = keep
+        self.progress = progress
+        self.n_runs = n_runs
+        self.t_start = t_start
+        self.outcomes: list[tuple[int, dict[str, Any], SimResult | None, list[str]]] = []
+        self.every = max(1, n_runs // 20)
+        self.share = 1
+        self.c_time = 0.0
+        self.rounds = 0
+
+    def execute(
+        self,
+        compiled: list[tuple[list[_Prepared], dict[str, ca.Function], float]],
+        threads: int,
+        batch_size: int,
+    ) -> list[tuple[int, dict[str, Any], SimResult | None, list[str]]]:
+        """Run the groups; the outcomes ``(index, row, result or None, metric names)``."""
+        self.outcomes = []
+        for members, fns, build in compiled:
+            g = _Group(members, fns, build, threads, batch_size, self.finish)
+            g.run()
+            self.c_time += g.c_time
+            self.rounds += g.rounds
+        return self.outcomes
+
+    def finish(self, p: _Prepared, loop: RunLoop, build: float, t0: float) -> None:
+        """A run ended: its result, then its row."""
+        t1 = time.perf_counter()
+        out = loop.collect(build, t1 - t0 + build)
+        r = p.run
+        info = _info(
+            self.model,
+            r.controller,
+            p.reference,
+            p.settings,
+            r.t_final,
+            r.disturbances,
+            r.faults,
+            "custom" if r.disturbances or r.faults else "nominal",
+            out,
+            build=0.0,
+            wall=t1 - t0,
+            compiled=p.cl.is_compiled,
+        )
+        result = SimResult(info=info, **out)
+        row: dict[str, Any] = dict(r.label)
+        row["status"], row["message"] = result.status, result.message
+        try:
+            if self.metrics is not None:
+                m = dict(self.metrics(result))
+            else:
+                m = _default_metrics(result, self.model, p, self.steps_required)
+        except Exception as exc:
+            raise RuntimeError(f"metrics: failed on runs[{p.index}] ({r!r}): {exc}") from exc
+        for k, v in m.items():
+            if k in row:
+                raise ValueError(
+                    f"metrics: the metric {k!r} of runs[{p.index}] clashes with a column"
+                )
+            row[k] = v
+        self.outcomes.append((p.index, row, result if self.keep else None, list(m)))
+        done = len(self.outcomes)
+        if self.progress and (done % self.every == 0 or done * self.share >= self.n_runs):
+            el = time.perf_counter() - self.t_start
+            who = "" if self.share == 1 else f" (one of {self.share} workers)"
+            print(
+                f"rollouts: {done}/{self.n_runs // self.share} runs{who}, {done / el:.1f} runs/s",
+                file=sys.stderr,
+                flush=True,
+            )
+
+
+#: The job of the forked workers (inherited, never pickled).
+_FORKED: tuple[_Job, list[Any], int, int] | None = None
+
+
+def _forked_worker(
+    w: int,
+) -> tuple[list[tuple[int, dict[str, Any], SimResult | None, list[str]]], float, int]:
+    assert _FORKED is not None
+    job, compiled, workers, batch_size = _FORKED
+    job.share = workers
+    share = [(members[w::workers], fns, build) for members, fns, build in compiled]
+    out = job.execute([c for c in share if c[0]], 1, batch_size)
+    return out, job.c_time, job.rounds
+
+
+def _in_processes(
+    job: _Job,
+    compiled: list[tuple[list[_Prepared], dict[str, ca.Function], float]],
+    workers: int,
+    batch_size: int,
+) -> list[tuple[int, dict[str, Any], SimResult | None, list[str]]]:
+    """Split every group's runs over forked worker processes (interleaved)."""
+    import multiprocessing
+
+    global _FORKED
+    _FORKED = (job, compiled, workers, batch_size)
+    try:
+        with multiprocessing.get_context("fork").Pool(workers) as pool:
+            parts = pool.map(_forked_worker, range(workers))
+    finally:
+        _FORKED = None
+    job.c_time = sum(p[1] for p in parts)
+    job.rounds = sum(p[2] for p in parts)
+    return [o for part in parts for o in part[0]]
+
+
 def rollouts(
     model: BipedModel,
     reference: Reference | Gait | None,
@@ -468,6 +602,7 @@ def rollouts(
     steps_required: int | None = None,
     keep: bool = False,
     progress: bool = False,
+    parallel: str = "threads",
 ) -> RolloutResult:
     """Evaluate many closed-loop runs with compiled, batched RK4 (see the module docstring).
 
@@ -502,6 +637,11 @@ def rollouts(
         Keep every run's full result (``RolloutResult.results``).
     progress : bool
         Report progress on standard error.
+    parallel : {"threads", "processes"}
+        ``"threads"``: one process, the mapped chunk function evaluated by
+        ``threads`` threads (the Python per run stays on one core);
+        ``"processes"``: every group's runs split over ``threads`` forked
+        worker processes, each running its share serially (POSIX only).
 
     Returns
     -------
@@ -546,6 +686,8 @@ def rollouts(
     for name, flag in (("keep", keep), ("progress", progress)):
         if not isinstance(flag, bool):
             raise TypeError(f"{name}: expected a bool, got {type(flag).__name__}")
+    if parallel not in _PARALLEL:
+        raise ValueError(f"parallel: must be one of {', '.join(_PARALLEL)}, got {parallel!r}")
     options = _closed_loop_options()
 
     # Check every run and build its closed loop before running any.
@@ -571,69 +713,27 @@ def rollouts(
         groups.setdefault(cl.structure(), []).append(p)
 
     n_runs = len(prepared)
-    rows: list[dict[str, Any] | None] = [None] * n_runs
-    kept: list[SimResult | None] = [None] * n_runs
-    done = [0]
-    every = max(1, n_runs // 20)
-    metric_names: dict[str, None] = {}
-
-    def finish(p: _Prepared, loop: RunLoop, build: float, t0: float) -> None:
-        t1 = time.perf_counter()
-        out = loop.collect(build, t1 - t0 + build)
-        r = p.run
-        scenario = "custom" if r.disturbances or r.faults else "nominal"
-        info = _info(
-            model,
-            r.controller,
-            p.reference,
-            p.settings,
-            r.t_final,
-            r.disturbances,
-            r.faults,
-            scenario,
-            out,
-            build=0.0,
-            wall=t1 - t0,
-            compiled=p.cl.is_compiled,
-        )
-        result = SimResult(info=info, **out)
-        row: dict[str, Any] = dict(r.label)
-        row["status"], row["message"] = result.status, result.message
-        try:
-            m = (
-                dict(metrics(result))
-                if metrics is not None
-                else _default_metrics(result, model, p, steps_required)
-            )
-        except Exception as exc:
-            raise RuntimeError(f"metrics: failed on runs[{p.index}] ({r!r}): {exc}") from exc
-        for k, v in m.items():
-            if k in row:
-                raise ValueError(
-                    f"metrics: the metric {k!r} of runs[{p.index}] clashes with a column"
-                )
-            row[k] = v
-            metric_names.setdefault(k)
-        rows[p.index] = row
-        if keep:
-            kept[p.index] = result
-        done[0] += 1
-        if progress and (done[0] % every == 0 or done[0] == n_runs):
-            el = time.perf_counter() - t_start
-            print(
-                f"rollouts: {done[0]}/{n_runs} runs ({done[0] / el:.1f} runs/s)",
-                file=sys.stderr,
-                flush=True,
-            )
-
     build_total = 0.0
+    compiled = []
     for members in groups.values():
         t0 = time.perf_counter()
         fns = members[0].cl.compiled(settings.chunk)
         build = time.perf_counter() - t0
         build_total += build
-        _Group(members, fns, build, threads, batch_size, finish).run()
-
+        compiled.append((members, fns, build))
+    job = _Job(model, metrics, steps_required, keep, progress, n_runs, t_start)
+    workers = min(threads, n_runs)
+    if parallel == "processes" and workers > 1:
+        outcomes = _in_processes(job, compiled, workers, batch_size)
+    else:
+        outcomes = job.execute(compiled, threads if parallel == "threads" else 1, batch_size)
+    rows: list[dict[str, Any] | None] = [None] * n_runs
+    kept: list[SimResult | None] = [None] * n_runs
+    metric_names: dict[str, None] = {}
+    for i, row, result, names in outcomes:
+        rows[i], kept[i] = row, result
+        for k in names:
+            metric_names.setdefault(k)
     wall = time.perf_counter() - t_start
     columns: dict[str, None] = {}
     for r in runs:
@@ -645,8 +745,11 @@ def rollouts(
         "wall": wall,
         "runs_per_s": n_runs / wall if wall > 0 else math.inf,
         "build": build_total,
+        "compiled_time": job.c_time,
+        "rounds": job.rounds,
         "groups": [len(m) for m in groups.values()],
         "threads": threads,
+        "parallel": parallel if threads > 1 else "serial",
         "batch_size": batch_size,
         "chunk": settings.chunk,
         "h": settings.h,
