@@ -14,6 +14,7 @@ gaits
     :func:`check_gait`, :func:`resimulate`
 closed loop
     :func:`simulate` -> :class:`SimResult`, :func:`load_sim`,
+    :func:`rollouts` (many runs, batched) -> :class:`RolloutResult`, :class:`Rollout`,
     :class:`JointTorque`, :class:`PushForce`, :class:`ParameterFault`,
     :class:`FallLimits`, :class:`SimSettings`, :class:`Events`,
     :func:`reference_from_gait`
@@ -70,12 +71,15 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
     "ParameterFault": ("gaitopt.sim", "ParameterFault"),
     "PushForce": ("gaitopt.sim", "PushForce"),
     "RestrictedMap": ("gaitopt.sim", "RestrictedMap"),
+    "Rollout": ("gaitopt.sim", "Rollout"),
+    "RolloutResult": ("gaitopt.sim", "RolloutResult"),
     "SimResult": ("gaitopt.sim", "SimResult"),
     "SimSettings": ("gaitopt.sim.settings", "SimSettings"),
     "find_limit_cycle": ("gaitopt.sim", "find_limit_cycle"),
     "load_sim": ("gaitopt.sim", "load_sim"),
     "reference_from_gait": ("gaitopt.sim", "reference_from_gait"),
     "restricted_map": ("gaitopt.sim", "restricted_map"),
+    "rollouts": ("gaitopt.sim", "rollouts"),
     "simulate": ("gaitopt.sim", "simulate"),
     # libraries
     "GaitLibrary": ("gaitopt.library", "GaitLibrary"),
@@ -125,11 +129,14 @@ if TYPE_CHECKING:  # what static tools see; tests/test_layout.py checks it match
         ParameterFault,
         PushForce,
         RestrictedMap,
+        Rollout,
+        RolloutResult,
         SimResult,
         find_limit_cycle,
         load_sim,
         reference_from_gait,
         restricted_map,
+        rollouts,
         simulate,
     )
     from .sim.events import Events
@@ -157,6 +164,8 @@ __all__ = [
     "Resimulation",
     "RestrictedMap",
     "RobotSpec",
+    "Rollout",
+    "RolloutResult",
     "SimResult",
     "SimSettings",
     "SolverOptions",
@@ -178,6 +187,7 @@ __all__ = [
     "reference_from_gait",
     "resimulate",
     "restricted_map",
+    "rollouts",
     "simulate",
 ]
 

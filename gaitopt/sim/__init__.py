@@ -10,6 +10,8 @@
 :mod:`~gaitopt.sim.integrators`        RK4 in compiled chunks, adaptive DOP853
 :mod:`~gaitopt.sim.events`             the impacts of a run
 :mod:`~gaitopt.sim.simulation`         :func:`simulate`: one loop, two integrators
+:mod:`~gaitopt.sim.batch`              :func:`rollouts`: many runs, batched in
+                                       compiled code
 :mod:`~gaitopt.sim.poincare`           limit cycles, Poincare maps, the zero
                                        dynamics' restricted map
 :mod:`~gaitopt.sim.metrics`            tracking metrics
@@ -26,6 +28,7 @@ from .._util.lazy import lazy_exports
 _EXPORTS: dict[str, tuple[str, str | None]] = {
     name: (f"{__name__}.{module}", name)
     for module, names in {
+        "batch": ("Rollout", "RolloutResult", "rollouts"),
         "closed_loop": ("ClosedLoop", "FallLimits", "LoopStructure"),
         "disturbances": ("Disturbance", "JointTorque", "ParameterFault", "PushForce"),
         "events": ("Events",),
@@ -46,6 +49,7 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
 }
 
 if TYPE_CHECKING:  # what static tools see; tests/test_layout.py checks it matches _EXPORTS
+    from .batch import Rollout, RolloutResult, rollouts
     from .closed_loop import ClosedLoop, FallLimits, LoopStructure
     from .disturbances import Disturbance, JointTorque, ParameterFault, PushForce
     from .events import Events
@@ -76,6 +80,8 @@ __all__ = [
     "PushForce",
     "Reference",
     "RestrictedMap",
+    "Rollout",
+    "RolloutResult",
     "SimResult",
     "SimSettings",
     "SimStatus",
@@ -85,6 +91,7 @@ __all__ = [
     "reference_from_gait",
     "restricted_map",
     "return_map",
+    "rollouts",
     "simulate",
     "tracking_metrics",
 ]
