@@ -72,7 +72,7 @@ def mixed(setup):
     model, gait, ct, smc = setup
     runs = _mix(ct, smc)
     # A small window so that runs leave and enter it, on two threads.
-    res = rollouts(model, gait, runs, keep=True, batch_size=3, threads=2)
+    res = rollouts(model, gait, runs, keep=True, batch_size=3, threads=2, parallel="threads")
     singles = [
         simulate(
             model,
@@ -152,6 +152,7 @@ def test_rows_follow_the_order_of_runs(mixed) -> None:
 
 def test_runs_are_grouped_by_structure(mixed) -> None:
     _, res, _ = mixed
+    assert res.info["parallel"] == "threads"
     # ct nominal, max3 and the softer gains share one structure (the gains are
     # numbers); the two joint-torque runs of a controller share one.
     groups = sorted(res.info["groups"], reverse=True)

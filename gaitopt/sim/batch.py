@@ -69,7 +69,7 @@ from .simulation import RunLoop, SimResult, _check_run, _check_z0, _info
 __all__ = ["Rollout", "RolloutResult", "rollouts"]
 
 #: How the workers run: threads of the mapped chunk, or forked processes.
-_PARALLEL = ("threads", "processes")
+_PARALLEL = ("auto", "processes", "threads")
 #: Columns of every row besides the label and the metrics.
 _RESERVED = ("status", "message")
 
@@ -429,8 +429,9 @@ class _Group:
         mp()
         self.c_time += time.perf_counter() - tc
         self.rounds += 1
-        Xo = mp.outs[0].reshape((n_X, chunk, n), order="F")
-        Do = mp.outs[1].reshape((n_d, chunk, n), order="F")
+        Xflat, Dflat = mp.outs
+        Xo = Xflat.reshape((n_X, chunk, n), order="F")
+        Do = Dflat.reshape((n_d, chunk, n), order="F")
         # The event checks of the whole window at once (the same predicates as
         # FixedStepRK4.segment); the runs with an event in their valid steps
         # go through segment(), the others are continued directly.
@@ -442,8 +443,10 @@ class _Group:
         has_event = np.any(ev, axis=1)
         for j, (_, loop, _, _) in enumerate(active):
             integ = loop.integ
-            Xn = Xo[:, :, j].copy()
-            D = Do[:, :, j].copy()
+            # Each run's block is contiguous in the mapped outputs.
+            Xn = Xflat[j * n_X * chunk : (j + 1) * n_X * chunk].reshape(n_X, chunk, order="F")
+            D = Dflat[j * n_d * chunk : (j + 1) * n_d * chunk].reshape(n_d, chunk, order="F")
+            Xn, D = Xn.copy(order="K"), D.copy(order="K")
             if has_event[j]:
                 seg = integ.segment(loop.X, loop.t, tks[j], Xn, D)  # type: ignore[attr-defined]
             else:
@@ -456,6 +459,12 @@ def _default_threads() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
         return max(1, os.cpu_count() or 1)
+
+
+def _can_fork() -> bool:
+    import multiprocessing
+
+    return "fork" in multiprocessing.get_all_start_methods()
 
 
 def _closed_loop_options() -> set[str] | None:
@@ -602,7 +611,7 @@ def rollouts(
     steps_required: int | None = None,
     keep: bool = False,
     progress: bool = False,
-    parallel: str = "threads",
+    parallel: str = "auto",
 ) -> RolloutResult:
     """Evaluate many closed-loop runs with compiled, batched RK4 (see the module docstring).
 
@@ -637,11 +646,15 @@ def rollouts(
         Keep every run's full result (``RolloutResult.results``).
     progress : bool
         Report progress on standard error.
-    parallel : {"threads", "processes"}
-        ``"threads"``: one process, the mapped chunk function evaluated by
-        ``threads`` threads (the Python per run stays on one core);
+    parallel : {"auto", "processes", "threads"}
         ``"processes"``: every group's runs split over ``threads`` forked
-        worker processes, each running its share serially (POSIX only).
+        worker processes, each running its share serially (POSIX only; a
+        ``metrics`` callable runs in the workers); ``"threads"``: one
+        process, the mapped chunk function evaluated by ``threads`` threads
+        (the Python part of every run stays on one core); ``"auto"``
+        (default): processes where the platform can fork, else threads.
+        Measured on 2 cores, processes are faster: the Python part of a run
+        (event handling, impacts, metrics) is about half its time.
 
     Returns
     -------
@@ -688,6 +701,8 @@ def rollouts(
             raise TypeError(f"{name}: expected a bool, got {type(flag).__name__}")
     if parallel not in _PARALLEL:
         raise ValueError(f"parallel: must be one of {', '.join(_PARALLEL)}, got {parallel!r}")
+    if parallel == "auto":
+        parallel = "processes" if _can_fork() else "threads"
     options = _closed_loop_options()
 
     # Check every run and build its closed loop before running any.
@@ -722,7 +737,7 @@ def rollouts(
         build_total += build
         compiled.append((members, fns, build))
     job = _Job(model, metrics, steps_required, keep, progress, n_runs, t_start)
-    workers = min(threads, n_runs)
+    workers = min(threads, n_runs) if parallel == "processes" else threads
     if parallel == "processes" and workers > 1:
         outcomes = _in_processes(job, compiled, workers, batch_size)
     else:
@@ -749,7 +764,7 @@ def rollouts(
         "rounds": job.rounds,
         "groups": [len(m) for m in groups.values()],
         "threads": threads,
-        "parallel": parallel if threads > 1 else "serial",
+        "parallel": "serial" if threads == 1 or workers == 1 else parallel,
         "batch_size": batch_size,
         "chunk": settings.chunk,
         "h": settings.h,

@@ -182,7 +182,7 @@ class FixedStepRK4:
         self.h = ctx.settings.h
         self.chunk = ctx.settings.chunk
         self.t_margin = 0.5 * self.h
-        self._chunk = FastFunction(ctx.fns["chunk"])
+        self._chunk: FastFunction | None = None  # made on the first advance
         self._bound = False  # the run's numbers in the chunk's input buffers yet
         ds = ctx.ds
         self._rows = (
@@ -211,6 +211,8 @@ class FixedStepRK4:
     def advance(self, X: np.ndarray, t: float) -> Segment:
         ctx, chunk = self.ctx, self.chunk
         tk = self.times(t)
+        if self._chunk is None:
+            self._chunk = FastFunction(ctx.fns["chunk"])
         Xflat, Dflat = self._chunk(X, tk, self.h, *(() if self._bound else ctx.data))
         self._bound = True
         Xn = Xflat.reshape(ctx.cl.n_X, chunk, order="F").copy()
