@@ -430,13 +430,18 @@ class _Group:
         self.c_time += time.perf_counter() - tc
         self.rounds += 1
         Xflat, Dflat = mp.outs
-        Xo = Xflat.reshape((n_X, chunk, n), order="F")
+        Xo = Xflat.reshape((n_X, chunk, n), order="F")  # (row, step, run)
         Do = Dflat.reshape((n_d, chunk, n), order="F")
-        # The event checks of the whole window at once (the same predicates as
-        # FixedStepRK4.segment); the runs with an event in their valid steps
-        # go through segment(), the others are continued directly.
-        Xv, Dv = Xo.transpose(0, 2, 1), Do.transpose(0, 2, 1)
-        bad, lost, falls = ctx0.event_flags(Xv, Dv)
+        # The event checks of the whole window at once: the same predicates as
+        # FixedStepRK4.segment for falls and touchdowns, and for non-finite
+        # values a conservative one (a sum is finite only if every term is;
+        # an overflow only sends a run through segment). The runs with a
+        # possible event in their valid steps go through segment(), which
+        # decides; the others are continued directly.
+        Dv = Do.transpose(0, 2, 1)
+        with np.errstate(invalid="ignore", over="ignore"):
+            bad = ~np.isfinite(Xo.sum(axis=0).T + Do.sum(axis=0).T)
+        lost, falls = ctx0.fall_flags(Dv)
         ev = bad | lost | falls | integ0.guard(Dv)  # type: ignore[attr-defined]
         ms = np.array([loop.integ.n_valid(tk) for (_, loop, _, _), tk in zip(active, tks)])  # type: ignore[attr-defined]
         ev &= np.arange(chunk)[None, :] < ms[:, None]

@@ -112,9 +112,16 @@ class RunContext:
         the flags have the shape of the remaining axes (samples, or runs by
         samples for a batch of runs of one structure).
         """
-        ds, fall = self.ds, self.fall
         with np.errstate(invalid="ignore"):
             bad = ~(np.all(np.isfinite(X), axis=0) & np.all(np.isfinite(D), axis=0))
+        lost, falls = self.fall_flags(D)
+        return bad, lost, falls
+
+    def fall_flags(self, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per sample: contact lost (``lost``), fall (``falls``), from the
+        diagnostics along the first axis of ``D`` (see :meth:`event_flags`)."""
+        ds, fall = self.ds, self.fall
+        with np.errstate(invalid="ignore"):
             lost = D[ds["normal_force"].start] < 0
             falls = D[ds["hip_height"].start] < self.hip_min
             hts = D[ds["point_heights"]]
@@ -123,7 +130,7 @@ class RunContext:
             up = D[ds["upper_angles"]]
             if up.size:
                 falls |= np.any(up > fall.torso_angle, axis=0)
-        return bad, lost, falls
+        return lost, falls
 
     def first_event(
         self, X: np.ndarray, D: np.ndarray, guard: np.ndarray | None = None
