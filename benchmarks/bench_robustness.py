@@ -14,7 +14,9 @@ measured side by side in one run (the machine is shared and noisy):
   ``--subset`` runs against the batched runner on the same subset (target
   >= 3x); the rows of both are compared value by value;
 * the parallelisation on the same subset: one thread, the mapped chunk
-  function on N threads, N forked worker processes.
+  function on N threads, N forked worker processes (the default).
+
+The subset's measurements alternate, best of ``--repeats`` (2) each.
 
 ``--quick``: 100 runs and a subset of 40, a smoke test. Also reported: runs
 per second, and the share of the wall time spent in the compiled chunk calls
@@ -95,6 +97,7 @@ def main() -> None:
     parser.add_argument("--subset", type=int, default=200)
     parser.add_argument("--t-final", type=float, default=10.0)
     parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--repeats", type=int, default=2, help="of the subset's measurements")
     parser.add_argument("--quick", action="store_true", help="100 runs, a subset of 40")
     args = parser.parse_args()
     if args.quick:
@@ -136,37 +139,49 @@ def main() -> None:
         )
         step = max(1, n // args.subset)
         sub = runs[::step][: args.subset]
-        sub_res = rollouts(model, gait, sub, threads=threads)
-        loop_wall, lrows = loop(model, gait, sub)
-        same = sum(same_row(a, b) for a, b in zip(lrows, sub_res.rows, strict=True))
-        ratio = loop_wall / sub_res.info["wall"]
+        # The subset's measurements alternate, best of --repeats each (the
+        # machine is shared: a neighbour's load lands on one of them).
+        modes = (
+            ("1 thread", 1, "threads"),
+            (f"{threads} threads (mapped chunk)", threads, "threads"),
+            (f"{threads} processes (fork, the default)", threads, "processes"),
+        )
+        best: dict[str, float] = {}
+        shares: dict[str, float] = {}
+        loop_wall = math.inf
+        default_rows: list[dict[str, Any]] = []
+        for _ in range(args.repeats):
+            w, lrows = loop(model, gait, sub)
+            loop_wall = min(loop_wall, w)
+            for label, th, par in modes:
+                r = rollouts(model, gait, sub, threads=th, parallel=par)
+                if r.info["wall"] < best.get(label, math.inf):
+                    best[label], shares[label] = r.info["wall"], share(r)
+                if par == "processes":
+                    default_rows = list(r.rows)
+        same = sum(same_row(a, b) for a, b in zip(lrows, default_rows, strict=True))
+        ours = best[modes[2][0]]
+        ratio = loop_wall / ours
         loop_rows.append(
             [
                 name,
-                f"{len(sub)} of {n} (every {step}th)",
+                f"{len(sub)} of {n} (1 in {step})",
                 loop_wall,
-                sub_res.info["wall"],
+                ours,
                 ratio,
                 f"{same}/{len(sub)}",
                 f">= 3x: {'met' if ratio >= 3 else 'NOT met'}",
             ]
         )
-        walls = {}
-        for label, th, par in (
-            ("1 thread", 1, "threads"),
-            (f"{threads} threads (mapped chunk)", threads, "threads"),
-            (f"{threads} processes (fork)", threads, "processes"),
-        ):
-            r = rollouts(model, gait, sub, threads=th, parallel=par)
-            walls[label] = r.info["wall"]
+        for label, _, _ in modes:
             par_rows.append(
                 [
                     name,
                     label,
-                    r.info["wall"],
-                    r.info["runs_per_s"],
-                    walls["1 thread"] / r.info["wall"],
-                    share(r),
+                    best[label],
+                    len(sub) / best[label],
+                    best["1 thread"] / best[label],
+                    shares[label],
                 ]
             )
 
@@ -196,7 +211,10 @@ def main() -> None:
             ],
             loop_rows,
             [None, None, ".2f", ".2f", ".2f", None, None],
-            title="The batched runner against a loop of simulate calls on the same runs",
+            title=(
+                f"The batched runner against a loop of simulate calls on the same runs "
+                f"(best of {args.repeats}, alternating)"
+            ),
         )
     )
     print()
@@ -205,7 +223,10 @@ def main() -> None:
             ["controller", "workers", "wall [s]", "runs/s", "speed-up", "compiled share"],
             par_rows,
             [None, None, ".2f", ".1f", ".2f", ".2f"],
-            title=f"Parallelisation on the same {len(sub)} runs (speed-up against 1 thread)",
+            title=(
+                f"Parallelisation on the same {len(sub)} runs (best of {args.repeats}; "
+                f"speed-up against 1 thread)"
+            ),
         )
     )
 
