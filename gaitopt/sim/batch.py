@@ -61,6 +61,7 @@ from ..model.biped import BipedModel
 from ..optim.gait import Gait
 from .closed_loop import ClosedLoop, closed_loop
 from .disturbances import Disturbance, ParameterFault
+from .integrators import FixedStepRK4
 from .metrics import tracking_metrics
 from .reference import Reference, reference_from_gait
 from .settings import SimSettings
@@ -408,10 +409,10 @@ class _Group:
         n = len(active)
         mp = self.mapped(n)
         loop0 = active[0][1]
-        integ0 = loop0.integ
+        integ0 = _rk4(loop0)
         ctx0 = loop0.ctx
         n_X, n_d = ctx0.cl.n_X, ctx0.n_d
-        chunk, h = integ0.chunk, integ0.h  # type: ignore[attr-defined]
+        chunk, h = integ0.chunk, integ0.h
         Xin, tin, hin, *din = mp.ins
         if changed:
             hin[:] = h
@@ -422,7 +423,7 @@ class _Group:
         tks = []
         for j, (_, loop, _, _) in enumerate(active):
             Xin[j * n_X : (j + 1) * n_X] = loop.X
-            tk = loop.integ.times(loop.t)  # type: ignore[attr-defined]
+            tk = _rk4(loop).times(loop.t)
             tin[j * chunk : (j + 1) * chunk] = tk
             tks.append(tk)
         tc = time.perf_counter()
@@ -442,21 +443,27 @@ class _Group:
         with np.errstate(invalid="ignore", over="ignore"):
             bad = ~np.isfinite(Xo.sum(axis=0).T + Do.sum(axis=0).T)
         lost, falls = ctx0.fall_flags(Dv)
-        ev = bad | lost | falls | integ0.guard(Dv)  # type: ignore[attr-defined]
-        ms = np.array([loop.integ.n_valid(tk) for (_, loop, _, _), tk in zip(active, tks)])  # type: ignore[attr-defined]
+        ev = bad | lost | falls | integ0.guard(Dv)
+        ms = np.array([_rk4(e[1]).n_valid(tk) for e, tk in zip(active, tks, strict=True)])
         ev &= np.arange(chunk)[None, :] < ms[:, None]
         has_event = np.any(ev, axis=1)
         for j, (_, loop, _, _) in enumerate(active):
-            integ = loop.integ
+            integ = _rk4(loop)
             # Each run's block is contiguous in the mapped outputs.
             Xn = Xflat[j * n_X * chunk : (j + 1) * n_X * chunk].reshape(n_X, chunk, order="F")
             D = Dflat[j * n_d * chunk : (j + 1) * n_d * chunk].reshape(n_d, chunk, order="F")
             Xn, D = Xn.copy(order="K"), D.copy(order="K")
             if has_event[j]:
-                seg = integ.segment(loop.X, loop.t, tks[j], Xn, D)  # type: ignore[attr-defined]
+                seg = integ.segment(loop.X, loop.t, tks[j], Xn, D)
             else:
-                seg = integ.continued(loop.X, tks[j], Xn, D, int(ms[j]))  # type: ignore[attr-defined]
+                seg = integ.continued(loop.X, tks[j], Xn, D, int(ms[j]))
             loop.feed(seg)
+
+
+def _rk4(loop: RunLoop) -> FixedStepRK4:
+    integ = loop.integ
+    assert isinstance(integ, FixedStepRK4)  # rollouts checks settings.integrator
+    return integ
 
 
 def _default_threads() -> int:
