@@ -461,6 +461,7 @@ class _Group:
 
 
 def _rk4(loop: RunLoop) -> FixedStepRK4:
+    """The run's integrator, the fixed-step RK4 one."""
     integ = loop.integ
     assert isinstance(integ, FixedStepRK4)  # rollouts checks settings.integrator
     return integ
@@ -715,6 +716,8 @@ def rollouts(
         raise ValueError(f"parallel: must be one of {', '.join(_PARALLEL)}, got {parallel!r}")
     if parallel == "auto":
         parallel = "processes" if _can_fork() else "threads"
+    elif parallel == "processes" and not _can_fork():
+        raise ValueError("parallel: 'processes' needs the fork start method; use 'threads'")
     options = _closed_loop_options()
 
     # Check every run and build its closed loop before running any.
