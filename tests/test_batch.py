@@ -267,3 +267,24 @@ def test_bad_inputs_name_the_field(setup) -> None:
         rollouts(model, gait, [Rollout(ct, 1.0, faults=[ParameterFault(param="hip.mass")])])
     with pytest.raises(TypeError, match=r"runs\[0\]\.plant"):
         rollouts(model, gait, [Rollout(ct, 1.0, plant=object())])
+
+
+def test_different_durations_and_a_passive_run(setup) -> None:
+    model, gait, ct, _ = setup
+    runs = [
+        Rollout(ct, 1.0, label={"t": 1.0}),
+        Rollout(ct, 1.7, label={"t": 1.7}),
+        Rollout(None, 1.0, x0=gait.x_plus, label={"t": 1.0}),
+    ]
+    res = rollouts(model, gait, runs, keep=True, threads=1, batch_size=2)
+    assert res.info["groups"] == [2, 1]
+    for r, got in zip(runs, res.results, strict=True):
+        _same(got, simulate(model, r.controller, gait, x0=r.x0, t_final=r.t_final))
+    assert res.rows[1]["status"] == "completed"
+    # The last sample starts the last step of h before t_final.
+    assert 1.7 - 1.5e-3 <= res.results[1].t[-1] < 1.7 - 0.5e-3
+    # Without a controller there is no tracking error: the default metrics are
+    # whether it walked and its steps.
+    passive = res.rows[2]
+    assert set(passive) == {"t", "status", "message", "walked", "steps"}
+    assert passive["status"] in ("completed", "fell", "max_steps", "diverged")
