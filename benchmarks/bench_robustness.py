@@ -13,8 +13,10 @@ measured side by side in one run (the machine is shared and noisy):
 * a loop of :func:`gaitopt.simulate` calls on an interleaved subset of
   ``--subset`` runs against the batched runner on the same subset (target
   >= 3x); the rows of both are compared value by value;
-* the parallelisation on the same subset: one thread, the mapped chunk
-  function on N threads, N forked worker processes (the default).
+* the parallelisation on the same subset: one thread; N threads (a
+  two-lane pipeline: one lane's compiled chunk call in a background thread
+  while Python processes the other lane); N forked worker processes (the
+  default).
 
 The subset's measurements alternate, best of ``--repeats`` (2) each.
 
@@ -143,7 +145,7 @@ def main() -> None:
         # machine is shared: a neighbour's load lands on one of them).
         modes = (
             ("1 thread", 1, "threads"),
-            (f"{threads} threads (mapped chunk)", threads, "threads"),
+            (f"{threads} threads (two-lane pipeline)", threads, "threads"),
             (f"{threads} processes (fork, the default)", threads, "processes"),
         )
         best: dict[str, float] = {}

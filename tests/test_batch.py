@@ -185,7 +185,14 @@ def test_records_csv_and_dataframe(mixed, tmp_path) -> None:
         assert list(df.columns) == list(res.columns)
 
 
-def test_processes_and_serial_give_the_same_rows(setup) -> None:
+def same_row(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(
+        a[k] == b[k] or (isinstance(a[k], float) and math.isnan(a[k]) and math.isnan(b[k]))
+        for k in a
+    )
+
+
+def test_processes_threads_and_serial_give_the_same_rows(setup) -> None:
     model, gait, ct, _ = setup
     runs = [
         Rollout(
@@ -199,9 +206,13 @@ def test_processes_and_serial_give_the_same_rows(setup) -> None:
     ]
     a = rollouts(model, gait, runs, threads=1)
     b = rollouts(model, gait, runs, threads=2, parallel="processes", keep=True)
+    # Three threads: the pipeline's chunk calls are thread maps over two threads.
+    c = rollouts(model, gait, runs, threads=3, parallel="threads", batch_size=4)
     assert a.info["parallel"] == "serial" and b.info["parallel"] == "processes"
+    assert c.info["parallel"] == "threads"
     assert a.info["groups"] == [4]
-    for ra, rb in zip(a.rows, b.rows, strict=True):
+    for ra, rb, rc in zip(a.rows, b.rows, c.rows, strict=True):
+        assert same_row(ra, rc)
         assert ra.keys() == rb.keys()
         for k in ra:
             va, vb = ra[k], rb[k]

@@ -347,8 +347,27 @@ class _Mapped:
         self._run()
 
 
+_Entry = tuple[_Prepared, RunLoop, list[np.ndarray], float]
+
+
+class _Lane:
+    """A window of active runs and the state of its round in flight."""
+
+    def __init__(self) -> None:
+        self.active: list[_Entry] = []
+        self.changed = True
+        self.mapped: _Mapped | None = None
+        self.tks: list[np.ndarray] = []
+
+
 class _Group:
-    """The runs of one closed-loop structure, advanced in lock-step rounds."""
+    """The runs of one closed-loop structure, advanced in lock-step rounds.
+
+    With ``threads > 1`` the window is split into two lanes in a pipeline:
+    while one lane's compiled chunk call runs in a background thread (the
+    call releases the GIL; its map uses ``threads - 1`` threads), the main
+    thread processes the other lane's previous chunk.
+    """
 
     def __init__(
         self,
@@ -365,72 +384,118 @@ class _Group:
         self.threads = threads
         self.batch_size = batch_size
         self.finish = finish
-        self._mapped: dict[int, _Mapped] = {}
+        self._mapped: dict[tuple[int, int], _Mapped] = {}
         #: Seconds in the compiled chunk calls, and rounds.
         self.c_time = 0.0
         self.rounds = 0
 
-    def mapped(self, n: int) -> _Mapped:
-        m = self._mapped.get(n)
+    def mapped(self, lane: int, n: int) -> _Mapped:
+        m = self._mapped.get((lane, n))
         if m is None:
-            m = self._mapped[n] = _Mapped(self.fns["chunk"], n, min(self.threads, n))
+            threads = self.threads if self.threads == 1 else self.threads - 1
+            m = self._mapped[lane, n] = _Mapped(self.fns["chunk"], n, min(threads, n))
         return m
+
+    def _refill(self, lane: _Lane, queue: deque[_Prepared], size: int) -> None:
+        while queue and len(lane.active) < size:
+            p = queue.popleft()
+            t0 = time.perf_counter()
+            loop = RunLoop(p.cl, p.settings, self.fns, p.x0, p.z0, p.run.t_final)
+            if loop.done:
+                self.finish(p, loop, self.build, t0)
+                continue
+            lane.active.append((p, loop, loop.ctx.data, t0))
+            lane.changed = True
+
+    def _retire(self, lane: _Lane) -> None:
+        still = []
+        for entry in lane.active:
+            if entry[1].done:
+                self.finish(entry[0], entry[1], self.build, entry[3])
+                lane.changed = True
+            else:
+                still.append(entry)
+        lane.active = still
 
     def run(self) -> None:
         queue = deque(self.runs)
-        active: list[tuple[_Prepared, RunLoop, list[np.ndarray], float]] = []
-        changed = True
-        while queue or active:
-            while queue and len(active) < self.batch_size:
-                p = queue.popleft()
-                t0 = time.perf_counter()
-                loop = RunLoop(p.cl, p.settings, self.fns, p.x0, p.z0, p.run.t_final)
-                if loop.done:
-                    self.finish(p, loop, self.build, t0)
-                    continue
-                active.append((p, loop, loop.ctx.data, t0))
-                changed = True
-            if not active:
-                break
-            self._round(active, changed)
-            changed = False
-            still = []
-            for entry in active:
-                if entry[1].done:
-                    self.finish(entry[0], entry[1], self.build, entry[3])
-                    changed = True
-                else:
-                    still.append(entry)
-            active = still
+        if self.threads == 1 or len(self.runs) == 1:
+            lane = _Lane()
+            while True:
+                self._refill(lane, queue, self.batch_size)
+                if not lane.active:
+                    return
+                self._prepare(lane, 0)
+                self._call(lane)
+                self._process(lane)
+                self._retire(lane)
+        from concurrent.futures import Future, ThreadPoolExecutor
 
-    def _round(
-        self, active: list[tuple[_Prepared, RunLoop, list[np.ndarray], float]], changed: bool
-    ) -> None:
+        lanes = (_Lane(), _Lane())
+        size = max(1, self.batch_size // 2)
+        pending: tuple[_Lane, Future[None]] | None = None
+        with ThreadPoolExecutor(1, thread_name_prefix="gaitopt-rollouts") as pool:
+            i = 0
+            while True:
+                lane = lanes[i]
+                self._refill(lane, queue, size)
+                fut = None
+                if lane.active:
+                    self._prepare(lane, i)
+                    fut = pool.submit(self._call, lane)
+                if pending is not None:
+                    done_lane, done_fut = pending
+                    done_fut.result()
+                    self._process(done_lane)
+                    self._retire(done_lane)
+                pending = None if fut is None else (lane, fut)
+                if pending is None and not queue and not any(ln.active for ln in lanes):
+                    return
+                i = 1 - i
+
+    def _prepare(self, lane: _Lane, index: int) -> None:
+        """Write the lane's states, times (and, when it changed, numbers) into
+        the input buffers of its mapped chunk."""
+        active = lane.active
         n = len(active)
-        mp = self.mapped(n)
-        loop0 = active[0][1]
-        integ0 = _rk4(loop0)
-        ctx0 = loop0.ctx
-        n_X, n_d = ctx0.cl.n_X, ctx0.n_d
-        chunk, h = integ0.chunk, integ0.h
+        mp = lane.mapped = self.mapped(index, n)
+        integ0 = _rk4(active[0][1])
+        n_X = integ0.ctx.cl.n_X
+        chunk = integ0.chunk
         Xin, tin, hin, *din = mp.ins
-        if changed:
-            hin[:] = h
+        if lane.changed:
+            hin[:] = integ0.h
             for j, (_, _, data, _) in enumerate(active):
                 for buf, d in zip(din, data, strict=True):
                     k = d.size
                     buf[j * k : (j + 1) * k] = d
-        tks = []
+            lane.changed = False
+        lane.tks = []
         for j, (_, loop, _, _) in enumerate(active):
             Xin[j * n_X : (j + 1) * n_X] = loop.X
             tk = _rk4(loop).times(loop.t)
             tin[j * chunk : (j + 1) * chunk] = tk
-            tks.append(tk)
+            lane.tks.append(tk)
+
+    def _call(self, lane: _Lane) -> None:
+        """The compiled chunk of every run of the lane (thread-safe: own buffers)."""
+        assert lane.mapped is not None
         tc = time.perf_counter()
-        mp()
+        lane.mapped()
         self.c_time += time.perf_counter() - tc
         self.rounds += 1
-        Xflat, Dflat = mp.outs
+
+    def _process(self, lane: _Lane) -> None:
+        """Turn each run's chunk into a segment of its loop."""
+        active, tks = lane.active, lane.tks
+        assert lane.mapped is not None
+        n = len(active)
+        loop0 = active[0][1]
+        integ0 = _rk4(loop0)
+        ctx0 = loop0.ctx
+        n_X, n_d = ctx0.cl.n_X, ctx0.n_d
+        chunk = integ0.chunk
+        Xflat, Dflat = lane.mapped.outs
         Xo = Xflat.reshape((n_X, chunk, n), order="F")  # (row, step, run)
         Do = Dflat.reshape((n_d, chunk, n), order="F")
         # The event checks of the whole window at once: the same predicates as
@@ -663,11 +728,13 @@ def rollouts(
         ``"processes"``: every group's runs split over ``threads`` forked
         worker processes, each running its share serially (POSIX only; a
         ``metrics`` callable runs in the workers); ``"threads"``: one
-        process, the mapped chunk function evaluated by ``threads`` threads
-        (the Python part of every run stays on one core); ``"auto"``
-        (default): processes where the platform can fork, else threads.
-        Measured on 2 cores, processes are faster: the Python part of a run
-        (event handling, impacts, metrics) is about half its time.
+        process, the window split into two lanes in a pipeline, one lane's
+        compiled chunk call (which releases the GIL; mapped over
+        ``threads - 1`` threads) running while the main thread processes
+        the other lane's chunk; ``"auto"`` (default): processes where the
+        platform can fork, else threads. Processes spread the Python part
+        of the runs (event handling, impacts, metrics: about half of a
+        run's time) over the cores too.
 
     Returns
     -------
