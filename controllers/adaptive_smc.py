@@ -80,13 +80,18 @@ class AdaptiveSlidingMode(SlidingMode):
         sampled controller requires ``bound_max / phi < 2 / sample_time``
         (see the module docstring).
     sigma : float
-        sigma-modification, >= 0 (default 1e-5: a leak of ``K_I sigma`` =
-        0.01 /s, a 100 s time constant). Without it the bound ratchets up:
+        sigma-modification, >= 0 (default 1e-4: a leak of ``K_I sigma`` =
+        0.1 /s, a 10 s time constant). Without it the bound ratchets up:
         every impact resets the outputs and sends ``s`` out of the layer for
         a moment, and the dead zone only stops the growth inside the layer
         (under the +30 % mass fault it climbed 36 -> 54 over 60 s, heading for
-        ``I_max``); with it the bound settles (at 43) and the tracking error
-        is unchanged to 1 %.
+        ``I_max``). Sensor noise does the same more often: with encoder-level
+        noise (2e-4 rad, 2e-3 rad/s) and a leak of 0.01 /s the bound climbed
+        from 21 to the ceiling in 85 s and the walker fell; with 0.1 /s it
+        stays between 7 and 9 over 90 s. The boundary layer must also be
+        thicker than the noise floor of ``s``: with 5 times that noise the RMS
+        of ``s`` (0.066) exceeds ``Phi = 0.05``, the dead zone never engages
+        and the bound reaches its ceiling within a second, whatever the leak.
     dead_zone : bool
         Stop adapting inside the boundary layer (default True).
     compensator : RecurrentRBF, optional
@@ -107,7 +112,7 @@ class AdaptiveSlidingMode(SlidingMode):
         k_bound: float = 1000.0,
         bound0: float = 1.0,
         bound_max: float = 90.0,
-        sigma: float = 1e-5,
+        sigma: float = 1e-4,
         dead_zone: bool = True,
         compensator: RecurrentRBF | None = None,
         alpha_i: float | np.ndarray = 0.0,

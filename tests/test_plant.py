@@ -397,20 +397,44 @@ def test_geometry_faults_change_the_plant_not_the_controllers_model(walker, name
 
 
 # ---------------------------------------------------------- adaptive, noisy
+def _bound_and_weights(res, comp, model):
+    bound = res.signals["signal_bound"].ravel()
+    sizes = comp.sizes(model)
+    w0 = res.z.shape[0] - comp.state_size(model) + sizes["m"] + sizes["sigma"] + sizes["r"]
+    return bound, np.linalg.norm(res.z[w0 : w0 + sizes["W"]], axis=0)
+
+
 def test_adaptive_states_stay_bounded_under_noise_over_60_s(walker) -> None:
+    """With encoder-level noise (2e-4 rad, 2e-3 rad/s: the evaluation's sensors) the
+    adaptive bound and the network's weights settle: neither grows over the last 20 s
+    beyond its level over the 20 s before (the sigma-modifications' leaks balance the
+    noise's excursions out of the boundary layer)."""
     model, gait = walker
     comp = RecurrentRBF(delay=1e-3)
     c = AdaptiveSlidingMode(compensator=comp, sample_time=1e-3)
-    res = simulate(model, c, gait, t_final=60.0, plant=Plant(noise_q=1e-3, noise_dq=1e-2, seed=1))
+    res = simulate(model, c, gait, t_final=60.0, plant=Plant(noise_q=2e-4, noise_dq=2e-3, seed=1))
     assert res.status == "completed", res.message
     assert res.t[-1] == pytest.approx(60.0, abs=2e-3)
-    bound = res.signals["signal_bound"].ravel()
+    bound, w_norm = _bound_and_weights(res, comp, model)
     assert bound.min() >= 0 and bound.max() <= c.bound_max
-    nu = model.nu
-    sizes = comp.sizes(nu)
-    w0 = res.z.shape[0] - comp.state_size(nu) + sizes["m"] + sizes["sigma"] + sizes["r"]
-    w_norm = np.linalg.norm(res.z[w0 : w0 + sizes["W"]], axis=0)
     assert w_norm.max() <= comp.w_max * (1 + 1e-6)
-    first, second = res.t < 30.0, res.t >= 30.0
-    for v, tol in ((bound, 0.5), (w_norm, 0.05)):
-        assert v[second].max() <= 1.1 * v[first].max() + tol
+    mid, late = (res.t >= 20.0) & (res.t < 40.0), res.t >= 40.0
+    for v in (bound, w_norm):
+        assert v[late].max() <= 1.1 * v[mid].max()
+    assert bound.max() < 0.25 * c.bound_max  # far from the ceiling
+
+
+def test_a_boundary_layer_thinner_than_the_noise_floor_drives_the_bound_up(walker) -> None:
+    """Five times that noise puts the RMS of s above the default layer (Phi = 0.05):
+    the dead zone never engages, the bound climbs to its ceiling within two seconds
+    (and the walker falls). The layer must be thicker than the noise floor of s."""
+    model, gait = walker
+    comp = RecurrentRBF(delay=1e-3)
+    c = AdaptiveSlidingMode(compensator=comp, sample_time=1e-3)
+    res = simulate(model, c, gait, t_final=5.0, plant=Plant(noise_q=1e-3, noise_dq=1e-2, seed=1))
+    s = res.signals["signal_s"]
+    early = res.t < 1.0
+    assert np.sqrt(np.mean(s[:, early] ** 2)) > float(c.phi)
+    bound, _ = _bound_and_weights(res, comp, model)
+    assert bound[res.t < 2.0].max() >= 0.95 * c.bound_max
+    assert res.status == "fell"
