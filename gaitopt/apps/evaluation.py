@@ -45,6 +45,7 @@ and reused; ``gaitopt experiment tune`` re-tunes in one command.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -82,10 +83,13 @@ __all__ = [
     "Protocol",
     "Tuning",
     "TuningResult",
+    "ablation_controllers",
     "as_published",
     "default_tuning",
     "held_out_cases",
+    "learning_report",
     "load_tuning",
+    "replace_compensator",
     "run_cases",
     "training_cases",
     "tune",
@@ -167,36 +171,37 @@ def held_out_cases(event_time: float = 2.5) -> tuple[Case, ...]:
         _fault("shin +40% early", t_early, "stance_shin.mass", 1.4),
         _fault("thigh +60% late", t_late, "stance_thigh.mass", 1.6),
         _fault("thigh -20%", t, "stance_thigh.mass", 0.8),
-        _fault("shin length +5%", t, "stance_shin.length", 1.05, "mismatch"),
-        _fault("torso CoM +30%", t, "torso.com", 1.3, "mismatch"),
+        # The model is wrong from the start: a length that changed mid-step
+        # would move the robot's points at once.
+        _fault("shin length +2%", 0.0, "stance_shin.length", 1.02, "mismatch"),
+        _fault("torso CoM +30%", 0.0, "torso.com", 1.3, "mismatch"),
         _push("push 80 N early", t_early, (80.0, 0.0)),
         _push("push -60 N", t, (-60.0, 0.0)),
         _push("torso push 40 N late", t_late, (40.0, 0.0), "torso_end"),
     ]
-    plant = _sensing_plant()
-    if plant is not None:
-        d = JointTorque(start=t, amplitude=1.0, decay=0.1)
-        cases.append(
-            Case(
-                "noise+delay, dist",
-                Scenario(
-                    "noise+delay, dist",
-                    "sensor noise 1e-3 rad, 1e-2 rad/s (5x the tuning's), a one-sample "
-                    "delay; the paper's "
-                    f"disturbance from t = {t} s",
-                    disturbances=(d,),
-                    plant=plant,
-                ),
-                "sensing",
-            )
-        )
-    return tuple(cases)
-
-
-def _sensing_plant() -> Any:
     from ..sim.plant import Plant
 
-    return Plant(noise_q=1e-3, noise_dq=1e-2, seed=7, delay=1)  # 5x the training noise
+    d = JointTorque(start=t, amplitude=1.0, decay=0.1)
+    for name, desc, plant in (
+        (
+            "noise x5, dist",
+            "sensor noise 1e-3 rad, 1e-2 rad/s (5 times the tuning's)",
+            Plant(noise_q=1e-3, noise_dq=1e-2, seed=7),
+        ),
+        (
+            "delay 1 sample, dist",
+            "the tuning's sensor noise and a one-sample measurement delay",
+            Plant(noise_q=2e-4, noise_dq=2e-3, seed=7, delay=1),
+        ),
+    ):
+        sc = Scenario(
+            name,
+            f"{desc}; the paper's disturbance from t = {t} s",
+            disturbances=(d,),
+            plant=plant,
+        )
+        cases.append(Case(name, sc, "sensing"))
+    return tuple(cases)
 
 
 # ------------------------------------------------------------ objective
@@ -527,35 +532,71 @@ def run_cases(
     """Run ``(controller, case)`` pairs and return one metrics row per pair.
 
     Each run ends after ``steps`` steps or a fall. A row holds the metrics of
-    :func:`gaitopt.sim.metrics.tracking_metrics`, ``rms_error`` (the RMS of
-    ``||y||`` over the whole run), ``status`` and ``message``, and the run
-    itself under ``"run"`` when ``keep``. A case's own plant options
-    (sensing) are combined with ``plant``'s torque limit.
+    :func:`gaitopt.sim.metrics.tracking_metrics` (from the case's event),
+    ``rms_error`` (the RMS of ``||y||`` over the whole run), ``status`` and
+    ``message``, and the run itself under ``"run"`` when ``keep`` (then the
+    runs go one by one through :func:`~gaitopt.simulate`; otherwise through
+    the batched runner :func:`~gaitopt.sim.batch.rollouts`, which gives the
+    same numbers). A case's own plant options (sensing) replace ``plant``'s,
+    whose torque limit they keep.
     """
-    from ..sim.metrics import tracking_metrics
+    from ..sim.batch import Rollout, rollouts
+    from ..sim.settings import SimSettings
     from ..sim.simulation import simulate
 
-    rows = []
-    for controller, case in items:
+    runs = []
+    for k, (controller, case) in enumerate(items):
         sc = case.scenario
         p = _combine(plant, getattr(sc, "plant", None))
-        sc = replace(sc, plant=None) if getattr(sc, "plant", None) is not None else sc
+        runs.append(
+            Rollout(
+                controller,
+                t_final=_t_final(case, steps, gait),
+                disturbances=tuple(sc.disturbances),
+                faults=tuple(sc.faults),
+                max_steps=steps,
+                label={"index": k, "event_time": case.event_time, "required": steps},
+                plant=p,
+            )
+        )
+    if not keep:
+        res = rollouts(
+            model,
+            gait,
+            runs,
+            settings=SimSettings(h=h),
+            metrics=functools.partial(_case_metrics, model=model),
+        )
+        drop = ("index", "event_time", "required")
+        return [{k: v for k, v in r.items() if k not in drop} for r in res.rows]
+    rows = []
+    for r in runs:
         run = simulate(
             model,
-            controller,
+            r.controller,
             gait,
-            t_final=_t_final(case, steps, gait),
+            t_final=r.t_final,
+            disturbances=r.disturbances,
+            faults=r.faults,
             h=h,
             max_steps=steps,
-            scenario=sc,
-            plant=p,
+            plant=r.extra.get("plant"),
         )
-        m = tracking_metrics(run, model, event_time=case.event_time, steps_required=steps)
-        row = {"status": run.status, "message": run.message, **m, "rms_error": _rms_all(run)}
-        if keep:
-            row["run"] = run
+        run.info["label"] = dict(r.label)
+        m = _case_metrics(run, model)
+        row = {"status": run.status, "message": run.message, **m, "run": run}
         rows.append(row)
     return rows
+
+
+def _case_metrics(run: Any, model: Any) -> dict[str, Any]:
+    """The metrics of a run of :func:`run_cases` (its label holds the case's event)."""
+    from ..sim.metrics import tracking_metrics
+
+    label = run.info["label"]
+    m = tracking_metrics(run, model, event_time=label["event_time"], steps_required=label["required"])
+    m["rms_error"] = _rms_all(run)
+    return m
 
 
 def _combine(base: Any, extra: Any) -> Any:
@@ -1001,3 +1042,137 @@ def _simplex(x0: np.ndarray, step: float) -> np.ndarray:
         x[i] = x[i] + step if x[i] + step <= 1.0 else x[i] - step
         out.append(x)
     return np.array(out)
+
+
+# --------------------------------------------------------------- ablation
+def ablation_controllers(
+    model: Any, gait: Any, tuning: Tuning, case: Case | None = None
+) -> tuple[dict[str, Controller], dict[str, float]]:
+    """The tuned network and what it is compared with, with the matching numbers.
+
+    ``network``
+        the tuned adaptive SMC + RNN;
+    ``integrator of s``
+        the same adaptive SMC with the network replaced by one fixed field
+        (``Phi = 1``: error inputs, the widest width, nothing but the
+        weights adapting), that is a leaky integrator of ``s``, ``dW/dt =
+        k (s - leak W)``, whose gain ``k`` equals the network's effective gain
+        ``k_w mean ||Phi||^2`` (since ``d(delta_hat)/dt = Phi' dW/dt = k_w
+        ||Phi||^2 s`` when the fields move slowly) and whose leak rate equals
+        the network's;
+    ``matched computed torque``
+        computed torque whose closed-loop poles are the sliding-mode law's
+        in-layer ones, ``-alpha`` and ``-K`` with ``K = mean(I_hat) / Phi``:
+        ``kp = alpha K``, ``kd = alpha + K``.
+
+    The numbers are measured on one run of the tuned network (``case``,
+    default the first held-out fault).
+    """
+    from ..sim.metrics import tracking_error
+
+    tuned = tuning.controllers()
+    net = tuned["adaptive-smc+rnn"]
+    comp = net.compensator  # type: ignore[attr-defined]
+    if case is None:
+        case = next(c for c in held_out_cases() if c.group == "fault")
+    p = tuning.protocol
+    run = run_cases(model, gait, [(net, case)], steps=p.steps, plant=p.plant(), keep=True)[0]
+    sim = run["run"]
+    if "signal_phi" not in sim.signals or tracking_error(sim) is None:
+        raise ValueError("ablation: the network's run records no fields (signal phi)")
+    phi2 = float(np.mean(np.sum(np.asarray(sim.signals["signal_phi"]) ** 2, axis=0)))
+    k_eff = comp.k_w * phi2
+    leak = comp.leak * comp.k_w / k_eff
+    bound = float(np.mean(np.asarray(sim.signals["signal_bound"])))
+    layer = float(net.phi)  # type: ignore[attr-defined]
+    K = bound / layer
+    alpha = float(np.mean(net.alpha))  # type: ignore[attr-defined]
+    integrator = RecurrentRBF(
+        n_fields=1,
+        inputs="error",
+        width=comp.sigma_bounds[1],
+        adapt_fields=False,
+        k_w=k_eff,
+        leak=leak,
+        w_max=comp.w_max,
+        delay=comp.delay,
+        sigma_bounds=comp.sigma_bounds,
+    )
+    fixed = replace_compensator(net, integrator)
+    ct = ComputedTorque(kp=alpha * K, kd=alpha + K, sample_time=p.sample_time)
+    numbers = {
+        "mean_phi_squared": phi2,
+        "k_effective": k_eff,
+        "leak": leak,
+        "mean_bound": bound,
+        "layer_gain": K,
+        "alpha": alpha,
+        "kp": alpha * K,
+        "kd": alpha + K,
+    }
+    return {"network": net, "integrator of s": fixed, "matched computed torque": ct}, numbers
+
+
+def replace_compensator(controller: Any, compensator: RecurrentRBF | None) -> Controller:
+    """A copy of an :class:`AdaptiveSlidingMode` with another compensator."""
+    if not isinstance(controller, AdaptiveSlidingMode):
+        raise TypeError(f"controller: expected an AdaptiveSlidingMode, got {controller!r}")
+    return AdaptiveSlidingMode(
+        alpha=controller.alpha,
+        phi=float(controller.phi),
+        k_bound=controller.k_bound,
+        bound0=controller.bound0,
+        bound_max=controller.bound_max,
+        sigma=controller.sigma,
+        dead_zone=controller.dead_zone,
+        compensator=compensator,
+        alpha_i=controller.alpha_i,
+        torque_limit=controller.torque_limit,
+        sample_time=controller.sample_time,
+    )
+
+
+def learning_report(
+    model: Any,
+    gait: Any,
+    tuning: Tuning,
+    cases: Sequence[Case] | None = None,
+    settle: float = 3.0,
+) -> list[dict[str, Any]]:
+    """What the tuned network learned: ``delta_hat`` against the true ``delta``.
+
+    For each case (default: the held-out faults and mismatches, where the
+    uncertainty depends on the state), the correlation and the fraction of
+    the variance of ``delta`` explained
+    (:func:`gaitopt.sim.metrics.learning_metrics`) from ``settle`` s after
+    the event to the end of the run, over all samples and without the first
+    50 ms of every step.
+    """
+    from ..sim.metrics import learning_metrics
+
+    if cases is None:
+        cases = [c for c in held_out_cases() if c.group in ("fault", "mismatch")]
+    net = tuning.controllers()["adaptive-smc+rnn"]
+    p = tuning.protocol
+    rows = run_cases(model, gait, [(net, c) for c in cases], steps=20, plant=p.plant(), keep=True)
+    out = []
+    for case, r in zip(cases, rows):
+        sim = r["run"]
+        start = max(case.event_time, 0.0) + settle
+        if not r["walked"] or sim.t[-1] <= start:
+            out.append({"case": case.name, "walked": r["walked"]})
+            continue
+        a = learning_metrics(sim, after=start)
+        b = learning_metrics(sim, after=start, skip_after_impact=0.05)
+        out.append(
+            {
+                "case": case.name,
+                "walked": True,
+                "correlation": a["correlation_pooled"],
+                "explained": a["explained_pooled"],
+                "correlation_outside_impacts": b["correlation_pooled"],
+                "explained_outside_impacts": b["explained_pooled"],
+                "rms_delta": float(np.sqrt(np.mean(np.square(a["rms_delta"])))),
+            }
+        )
+    return out

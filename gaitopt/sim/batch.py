@@ -614,6 +614,7 @@ class _Job:
             wall=t1 - t0,
             compiled=p.cl.is_compiled,
         )
+        info["label"] = dict(r.label)
         result = SimResult(info=info, **out)
         row: dict[str, Any] = dict(r.label)
         row["status"], row["message"] = result.status, result.message
@@ -713,7 +714,8 @@ def rollouts(
         Runs advanced together per structure (>= 1; the window whose samples
         are held in memory).
     metrics : callable, optional
-        ``metrics(result) -> dict`` of a finished run's
+        ``metrics(result) -> dict`` of a finished run's (the run's label is
+        ``result.info["label"]``)
         :class:`~gaitopt.sim.simulation.SimResult`. Default:
         :func:`~gaitopt.sim.metrics.tracking_metrics` with the run's first
         disturbance or fault breakpoint as the event time (only ``walked``

@@ -144,9 +144,11 @@ def tracking_metrics(
         out["peak_error_post"] = float(err[post].max())
         band = recovery_band
         outside = np.nonzero(post & (err > band))[0]
-        if outside.size == 0:
+        if not run.success:
+            out["recovery_time"] = math.inf
+        elif outside.size == 0:
             out["recovery_time"] = 0.0
-        elif outside[-1] == t.size - 1 or not run.success:
+        elif outside[-1] == t.size - 1:
             out["recovery_time"] = math.inf
         else:
             out["recovery_time"] = float(t[outside[-1] + 1] - event_time)
