@@ -114,9 +114,12 @@ def test_tuning_is_deterministic_and_spends_exactly_its_budget(five_link_hzd) ->
         for g in fam.gains:
             assert g.low * (1 - 1e-12) <= gains[g.name] <= g.high * (1 + 1e-12)
     # A different seed draws other gain sets.
-    c = ev.tune(model, gait, families=["computed-torque"], protocol=protocol.__class__(
-        budget=6, steps=4, event_time=1.0, seed=1
-    ))
+    c = ev.tune(
+        model,
+        gait,
+        families=["computed-torque"],
+        protocol=protocol.__class__(budget=6, steps=4, event_time=1.0, seed=1),
+    )
     assert c.results["computed-torque"].history[0][0] != ra.history[0][0]
 
 
@@ -174,7 +177,7 @@ def test_tuning_file_round_trips_and_rejects_bad_files(shipped, tmp_path) -> Non
         ev.load_tuning(path)
     bad = dict(d, format="x")
     path.write_text(json.dumps(bad))
-    with pytest.raises(ValueError, match="not a gaitopt.tuning file"):
+    with pytest.raises(ValueError, match=r"not a gaitopt\.tuning file"):
         ev.load_tuning(path)
     bad = json.loads(json.dumps(d))
     bad["results"]["smc"]["gains"]["alpha"] = "20"
@@ -227,3 +230,123 @@ def test_comparison_summary_counts_what_the_rows_say() -> None:
     assert summ["y"]["walked"] == 2 and summ["y"]["wins"] == 1
     assert summ["y"]["median_rms_error_post"] == pytest.approx(0.035)
     assert summ["y"]["worst_peak_error_post"] == pytest.approx(0.1)
+
+
+# ------------------------------------------------------------- robustness
+def test_robustness_maps_and_fall_boundaries(five_link_hzd, tmp_path) -> None:
+    from PIL import Image
+
+    from gaitopt.apps import robustness as rob
+    from gaitopt.controllers import ComputedTorque
+    from gaitopt.sim.metrics import tracking_metrics
+
+    model, gait = five_link_hzd
+    sweeps = (
+        rob.Sweep("disturbance", (1.0, 300.0), (0.0, 0.5)),
+        rob.Sweep("push", (20.0, 2000.0), (0.25,)),
+        rob.Sweep("fault", (1.2, 8.0), ("stance_thigh.mass",)),
+    )
+    ctrls = {
+        "ct": ComputedTorque(sample_time=1e-3),
+        "ct-soft": ComputedTorque(kp=100, kd=20, sample_time=1e-3),
+    }
+    res = rob.robustness(model, gait, ctrls, sweeps=sweeps, steps=3, event_time=1.0)
+    assert len(res.rows) == 2 * (4 + 2 + 2)
+    for name in ctrls:
+        g = res.grid("disturbance", name)
+        assert g.shape == (2, 2)
+        # A tiny disturbance is survived, a 2000 N push is not.
+        assert g[0].all() and res.grid("push", name)[1, 0] == 0
+        # The boundary is the largest amplitude survived with every smaller one.
+        for j, b in enumerate(res.boundary("disturbance", name)):
+            walked = g[:, j] > 0.5
+            k = int(np.argmin(walked)) if not walked.all() else len(walked)
+            assert (b == sweeps[0].first[k - 1]) if k else math.isnan(b)
+    # A row equals a single simulate call with the same parameters.
+    row = next(
+        r for r in res.rows if r["sweep"] == "push" and r["controller"] == "ct" and r["i"] == 0
+    )
+    from gaitopt import Plant, PushForce, simulate
+
+    t0 = 1.0 + 0.25 * float(gait.duration)
+    run = simulate(
+        model,
+        ctrls["ct"],
+        gait,
+        t_final=row_t_final(gait, 3, 1.0),
+        disturbances=[PushForce(point="hip", force=(20.0, 0.0), start=t0, duration=0.1)],
+        max_steps=3,
+        plant=Plant(torque_limit=150.0),
+    )
+    m = tracking_metrics(run, model, event_time=t0, steps_required=3)
+    for k in ("walked", "steps", "rms_error_post", "peak_torque"):
+        assert row[k] == m[k]
+    paths = res.save(tmp_path / "rob")
+    lines = paths["csv"].read_text().splitlines()
+    assert len(lines) == 1 + len(res.rows)
+    for kind in ("disturbance", "push", "fault"):
+        with Image.open(paths[f"robustness_{kind}"]) as im:
+            assert im.format == "PNG"
+    assert "Fall boundary, disturbance" in res.table()
+    with pytest.raises(ValueError, match=r"Sweep\(fault\)\.second: 'nose.mass'"):
+        rob.robustness(model, gait, ctrls, sweeps=(rob.Sweep("fault", (1.5,), ("nose.mass",)),))
+    with pytest.raises(ValueError, match=r"Sweep\(push\)\.first: must be increasing"):
+        rob.Sweep("push", (50.0, 20.0), (0.0,))
+    with pytest.raises(ValueError, match=r"Sweep\(push\)\.second\[0\]"):
+        rob.Sweep("push", (50.0,), (1.5,))
+
+
+def row_t_final(gait, steps, event_time):
+    period = float(gait.duration)
+    return event_time + period + 3.0 * steps * max(period, 0.1)
+
+
+def test_experiment_tune_and_robustness_commands(five_link_hzd, tmp_path, capsys) -> None:
+    from gaitopt.apps.cli import main
+
+    _, gait = five_link_hzd
+    path = gait.save(tmp_path / "gait.h5")
+    out = tmp_path / "t.json"
+    code = main(
+        [
+            "experiment",
+            "tune",
+            "--gait",
+            str(path),
+            "--controllers",
+            "computed-torque",
+            "--budget",
+            "4",
+            "--out",
+            str(out),
+        ]
+    )
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert "Tuned gains (4 evaluations each" in text
+    assert ev.load_tuning(out).results["computed-torque"].evaluations == 4
+    code = main(
+        [
+            "experiment",
+            "robustness",
+            "--gait",
+            str(path),
+            "--tuning",
+            str(out),
+            "--controllers",
+            "computed-torque",
+            "--size",
+            "small",
+            "--steps",
+            "2",
+            "--out",
+            str(tmp_path / "rob"),
+        ]
+    )
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert "Robustness" in text and (tmp_path / "rob" / "robustness.csv").is_file()
+    assert main(["experiment", "robustness", "--controllers", "lqr"]) == 2
+    assert "unknown controller 'lqr'" in capsys.readouterr().err
+    assert main(["experiment", "tune", "--problem", "rabbit"]) == 2
+    assert "five_link only" in capsys.readouterr().err

@@ -240,8 +240,11 @@ def test_demo_writes_every_promised_file(tmp_path, capsys) -> None:
     with Image.open(out / "walk.gif") as im:
         assert im.n_frames > 10
     csv = (out / "summary.csv").read_text().splitlines()
-    assert len(csv) == 1 + 3 * 5  # scenarios A, B (+30 %), C x five controllers
-    assert "adaptive-smc+rnn" in (out / "summary.md").read_text()
+    # Two configurations x scenarios A, B (+30 %), C x five controllers.
+    assert len(csv) == 1 + 2 * 3 * 5
+    assert {line.split(",")[0] for line in csv[1:]} == {"as published", "tuned"}
+    md = (out / "summary.md").read_text()
+    assert "adaptive-smc+rnn" in md and "Tuned gains" in md
     gait = gaitopt.load_gait(out / "gait.h5")
     assert gait.success
     assert "stable" in text and "adaptive-smc+rnn" in text

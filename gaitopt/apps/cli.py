@@ -296,15 +296,20 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                 configuration=conf,
                 progress=say,
             )
-        held = None
+        held = abl = None
         if not args.no_held_out:
             held = experiments.comparison(model, gait, tuning, steps=args.steps, progress=say)
+            abl = experiments.ablation(model, gait, tuning, steps=args.steps, progress=say)
     except ValueError as exc:
         raise CLIError(str(exc)) from None
     print(tuning.table())
     print()
-    if held is not None:
+    if held is not None and abl is not None:
         print(held.summary())
+        print()
+        print(abl.table())
+        print()
+        print(abl.learning_table())
         print()
     for res in results.values():
         print(res.table())
@@ -314,8 +319,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         written = [tuning.save(out / "tuning.json")]
         merged = experiments.ExperimentResult.merge(list(results.values()))
         written += list(merged.save(out))
-        if held is not None:
+        if held is not None and abl is not None:
             written += list(held.save(out))
+            written.append(write_text(out / "ablation.md", abl.markdown()))
         print("saved " + ", ".join(str(p) for p in written))
     return 0
 

@@ -8,13 +8,17 @@
    checked: the Poincaré eigenvalues under computed torque and the restricted
    map of its zero dynamics.
 3. **Control** -- the paper's scenarios (A: the disturbance, B: +30 % thigh
-   mass, C: a push) with the five controllers, with and without adaptive SMC
+   mass, C: a push) with the five controllers, in both configurations: the
+   paper's own settings ("as published") and the gains of the evaluation's
+   tuning protocol ("tuned", :mod:`gaitopt.apps.evaluation`; the shipped
+   tuning), on the same plant (a 150 N m torque limit)
    (:func:`gaitopt.apps.experiments.paper`).
 4. **Output** -- into ``out``: every figure of :mod:`gaitopt.viz.plots` (the
-   paper's figs. 4-12 from the adaptive SMC + RNN run under scenario A, and
-   the eigenvalues), a GIF of that walk and a filmstrip, the gait
-   (``gait.h5``), and the summary table (``summary.md``, ``summary.csv``),
-   which is printed too.
+   paper's figs. 4-10 from the tuned adaptive SMC + RNN run under scenario
+   A; figs. 11-12 compare it with the *tuned* SMC, the as-published SMC
+   shown too; and the eigenvalues), a GIF of that walk and a filmstrip, the
+   gait (``gait.h5``), and the summary table (``summary.md``,
+   ``summary.csv``), which is printed too.
 
 ``quick=True`` walks 6 steps per run instead of 20 and animates 2 s (for the
 tests).
@@ -40,7 +44,7 @@ from ..sim.poincare import find_limit_cycle, restricted_map
 from ..viz import animation as animate
 from ..viz import plots
 from ..viz.plots import walk_of
-from . import experiments
+from . import evaluation, experiments
 
 __all__ = ["FIGURES", "model_table", "run"]
 
@@ -201,21 +205,38 @@ def run(
 
     steps = 6 if quick else 20
     say(f"[3/4] control: the paper's scenarios with the five controllers ({steps} steps)")
-    result = experiments.paper(
-        model,
-        gait,
-        mass_scales=(1.3,),
-        steps=steps,
-        keep_runs=True,
-        progress=lambda line: say(f"  {line}"),
+    tuning = evaluation.default_tuning(model, gait, progress=lambda line: say(f"  {line}"))
+    results = [
+        experiments.paper(
+            model,
+            gait,
+            controllers=ctrls,
+            mass_scales=(1.3,),
+            steps=steps,
+            keep_runs=True,
+            configuration=conf,
+            progress=lambda line, conf=conf: say(f"  {conf}: {line}"),
+        )
+        for conf, ctrls in (
+            ("as published", evaluation.as_published()),
+            ("tuned", tuning.controllers()),
+        )
+    ]
+    result = experiments.ExperimentResult.merge(results)
+    written["summary_md"] = write_text(
+        out / "summary.md", f"```\n{tuning.table()}\n```\n\n" + result.markdown()
     )
-    written["summary_md"] = write_text(out / "summary.md", result.markdown())
     written["summary_csv"] = write_text(out / "summary.csv", result.csv())
 
     say("[4/4] output: figures, animation and tables")
-    with_smc = result.runs[("A", "", "adaptive-smc+rnn")]
-    without = result.runs[("A", "", "smc")]
-    pair = {"with adaptive SMC (adaptive SMC + RNN)": with_smc, "without (SMC)": without}
+    with_smc = result.runs[("tuned", "A", "", "adaptive-smc+rnn")]
+    without = result.runs[("tuned", "A", "", "smc")]
+    published = result.runs[("as published", "A", "", "smc")]
+    pair = {
+        "with adaptive SMC (adaptive SMC + RNN, tuned)": with_smc,
+        "without (SMC, tuned)": without,
+        "without (SMC, as published)": published,
+    }
     figs = {
         "fig04_joint_angles": plots.joint_angles(with_smc),
         "fig05_phase_portraits": plots.phase_portraits(with_smc),
@@ -236,8 +257,9 @@ def run(
     t_anim = 2.0 if quick else 4.0
     clip = _clip(with_smc, t_anim)
     written["animation"] = animate.animate(clip, out / "walk.gif", model=model, fps=20, dpi=60)
-    say("  walk.gif: the adaptive SMC + RNN walking through scenario A")
+    say("  walk.gif: the tuned adaptive SMC + RNN walking through scenario A")
     say("")
+    say(tuning.table())
     say(result.table())
     say(f"demo finished in {time.perf_counter() - t_start:.1f} s; results in {out}/")
     return {"paths": written, "result": result, "limit_cycle": lc, "gait": gait}

@@ -594,7 +594,9 @@ def _case_metrics(run: Any, model: Any) -> dict[str, Any]:
     from ..sim.metrics import tracking_metrics
 
     label = run.info["label"]
-    m = tracking_metrics(run, model, event_time=label["event_time"], steps_required=label["required"])
+    m = tracking_metrics(
+        run, model, event_time=label["event_time"], steps_required=label["required"]
+    )
     m["rms_error"] = _rms_all(run)
     return m
 
@@ -835,8 +837,9 @@ def load_tuning(path: str | os.PathLike[str]) -> Tuning:
                 history=[(dict(g), _number(f"{path}: history", c)) for g, c in r["history"]],
                 training=list(r.get("training", [])),
             )
+        order = [n for n in FAMILIES if n in results]
         return Tuning(
-            results=results,
+            results={n: results[n] for n in order},
             protocol=protocol,
             bound=bound,
             model_hash=str(d["model_hash"]),

@@ -52,8 +52,10 @@ from ..sim.simulation import simulate
 
 __all__ = [
     "SCENARIOS",
+    "AblationResult",
     "ComparisonResult",
     "ExperimentResult",
+    "ablation",
     "comparison",
     "paper",
     "paper_gait",
@@ -616,3 +618,115 @@ def comparison(
         "case_descriptions": {c.name: c.scenario.description for c in cases},
     }
     return ComparisonResult(rows=rows, settings=settings, runs=runs)
+
+
+# --------------------------------------------------------------- ablation
+@dataclass
+class AblationResult:
+    """The tuned network against its ablations on the held-out cases.
+
+    Attributes
+    ----------
+    rows : list of dict
+        ``case``, ``variant`` (``"network"``, ``"integrator of s"``,
+        ``"matched computed torque"``), ``status``, ``message`` and the
+        metrics of :func:`gaitopt.sim.metrics.tracking_metrics`.
+    numbers : dict
+        The matching numbers (:func:`gaitopt.apps.evaluation.ablation_controllers`).
+    learning : list of dict
+        What the network learned on the held-out faults
+        (:func:`gaitopt.apps.evaluation.learning_report`).
+    """
+
+    rows: list[dict[str, Any]]
+    numbers: dict[str, float]
+    learning: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def variants(self) -> list[str]:
+        return list(dict.fromkeys(r["variant"] for r in self.rows))
+
+    def table(self) -> str:
+        """Post-event RMS error per case and variant (``fell`` for a fall)."""
+        cases = list(dict.fromkeys(r["case"] for r in self.rows))
+        cells = []
+        for case in cases:
+            line: list[Any] = [case]
+            for v in self.variants:
+                r = next(x for x in self.rows if x["case"] == case and x["variant"] == v)
+                line.append(f"{r['rms_error_post']:.2e}" if r["walked"] else "fell")
+            cells.append(line)
+        n = self.numbers
+        title = (
+            "Ablation: post-event RMS error [rad] of the tuned network, a fixed integrator "
+            f"of s with its effective gain (k = {n['k_effective']:.4g}), and computed torque "
+            f"with the in-layer poles (kp = {n['kp']:.4g}, kd = {n['kd']:.4g})"
+        )
+        return format_table(["case", *self.variants], cells, title=title)
+
+    def learning_table(self) -> str:
+        """``delta_hat`` against the true ``delta`` on the held-out faults."""
+        cells = []
+        for r in self.learning:
+            if not r.get("walked"):
+                cells.append([r["case"], "fell", "-", "-", "-", "-"])
+                continue
+            cells.append(
+                [
+                    r["case"],
+                    r["rms_delta"],
+                    r["correlation"],
+                    r["explained"],
+                    r["correlation_outside_impacts"],
+                    r["explained_outside_impacts"],
+                ]
+            )
+        return format_table(
+            [
+                "case",
+                "RMS delta [rad/s^2]",
+                "correlation",
+                "variance explained",
+                "corr. (50 ms after impacts left out)",
+                "explained (idem)",
+            ],
+            cells,
+            [None, ".1f", ".3f", ".3f", ".3f", ".3f"],
+            title="What the tuned network learned: delta_hat against the true delta",
+        )
+
+    def markdown(self) -> str:
+        return f"```\n{self.table()}\n```\n\n```\n{self.learning_table()}\n```\n"
+
+
+def ablation(
+    model: Any,
+    gait: Any,
+    tuning: Any,
+    cases: Sequence[Any] | None = None,
+    steps: int = 20,
+    progress: Progress = False,
+) -> AblationResult:
+    """The tuned network against a fixed integrator of ``s`` of the same effective
+    gain and against computed torque with matched poles, on the held-out cases
+    (see :func:`gaitopt.apps.evaluation.ablation_controllers`), and what the
+    network learned (:func:`gaitopt.apps.evaluation.learning_report`)."""
+    from . import evaluation
+
+    say = line_sink(progress)
+    steps = integer("steps", steps, lo=1)
+    cases = evaluation.held_out_cases() if cases is None else tuple(cases)
+    if say is not None:
+        say("ablation: measuring the network's effective gain")
+    ctrls, numbers = evaluation.ablation_controllers(model, gait, tuning)
+    items = [(c, case) for case in cases for c in ctrls.values()]
+    if say is not None:
+        say(f"ablation: {len(items)} runs")
+    ms = evaluation.run_cases(model, gait, items, steps=steps, plant=tuning.protocol.plant())
+    rows = []
+    names = list(ctrls)
+    for k, m in enumerate(ms):
+        case = cases[k // len(names)]
+        rows.append({"case": case.name, "variant": names[k % len(names)], **m})
+    learning = evaluation.learning_report(model, gait, tuning)
+    return AblationResult(rows=rows, numbers=numbers, learning=learning)

@@ -26,6 +26,7 @@ rollout runner (:func:`gaitopt.sim.batch.rollouts`).
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import itertools
 import math
@@ -277,7 +278,6 @@ def robustness(
         Threads of the batched runner (default: every core).
     """
     from ..sim.batch import Rollout, rollouts
-    from ..sim.metrics import tracking_metrics
     from ..sim.plant import Plant
 
     say = line_sink(progress)
@@ -305,32 +305,37 @@ def robustness(
         for s in sweeps:
             for i, a in enumerate(s.first):
                 for j, b in enumerate(s.second):
-                    ev = _events(s, a, b, event_time, period)
+                    onset = event_time + float(b) * period if s.kind != "fault" else event_time
                     runs.append(
                         Rollout(
                             controller=c,
                             t_final=t_final,
                             max_steps=steps,
-                            label={"sweep": s.kind, "first": a, "second": b, "controller": name},
+                            label={"onset": onset},
                             plant=plant,
-                            **ev,
+                            **_events(s, a, b, event_time, period),
                         )
                     )
-                    onset = event_time + float(b) * period if s.kind != "fault" else event_time
-                    meta.append((name, s.kind, i, j, a, b, onset))
+                    meta.append(
+                        {
+                            "sweep": s.kind,
+                            "first": a,
+                            "second": b,
+                            "controller": name,
+                            "i": i,
+                            "j": j,
+                        }
+                    )
     if say is not None:
         say(f"{len(runs)} runs ({len(controllers)} controllers x {sum(s.size for s in sweeps)})")
-
-    def metric(run: Any, k: int) -> dict[str, Any]:
-        return tracking_metrics(run, model, event_time=meta[k][6], steps_required=steps)
-
-    res = rollouts(model, gait, runs, threads=threads, metrics=metric, progress=progress)
-    rows = []
-    for k, r in enumerate(res.rows):
-        name, kind, i, j, a, b, _ = meta[k]
-        rows.append(
-            {**r, "sweep": kind, "first": a, "second": b, "controller": name, "i": i, "j": j}
-        )
+    res = rollouts(
+        model,
+        gait,
+        runs,
+        threads=threads,
+        metrics=functools.partial(_metrics, model=model, steps=steps),
+    )
+    rows = [{**m, **{k: v for k, v in r.items() if k != "onset"}} for m, r in zip(meta, res.rows)]
     return RobustnessResult(
         rows=rows,
         sweeps=tuple(sweeps),
@@ -340,6 +345,14 @@ def robustness(
             "event_time": event_time,
             "torque_limit": torque_limit,
             "runs": len(runs),
-            "wall": getattr(res, "wall", math.nan),
+            "wall": float(res.info.get("wall", math.nan)),
         },
     )
+
+
+def _metrics(run: Any, model: Any, steps: int) -> dict[str, Any]:
+    """A sweep run's metrics, from its onset (in its label)."""
+    from ..sim.metrics import tracking_metrics
+
+    onset = run.info["label"]["onset"]
+    return tracking_metrics(run, model, event_time=onset, steps_required=steps)
