@@ -350,3 +350,21 @@ def test_experiment_tune_and_robustness_commands(five_link_hzd, tmp_path, capsys
     assert "unknown controller 'lqr'" in capsys.readouterr().err
     assert main(["experiment", "tune", "--problem", "rabbit"]) == 2
     assert "five_link only" in capsys.readouterr().err
+
+
+def test_no_pd_gains_in_the_box_walk_the_thigh_fault(five_link_hzd, shipped) -> None:
+    """Why the shipped tuning reports PD as ``no_walking_gains``: over a grid of its
+    whole box, no PD walks training case B (+30 % stance-thigh mass) within the
+    torque limit, while the tuned computed torque does."""
+    from gaitopt.controllers import PD
+
+    model, gait = five_link_hzd
+    p = shipped.protocol
+    case_b = ev.training_cases(p.event_time)[1]
+    kps, kds = np.geomspace(10, 3e4, 5), np.geomspace(1, 1000, 5)
+    items = [(PD(kp=kp, kd=kd, sample_time=1e-3), case_b) for kp in kps for kd in kds]
+    items.append((shipped.controllers()["computed-torque"], case_b))
+    rows = ev.run_cases(model, gait, items, steps=p.steps, plant=p.plant(held_out=False))
+    assert not any(r["walked"] for r in rows[:-1])
+    assert rows[-1]["walked"]
+    assert shipped.results["pd"].status == "no_walking_gains"

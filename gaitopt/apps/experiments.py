@@ -1,9 +1,10 @@
-"""The paper's experiments: five controllers, three scenarios, one comparison table.
+"""The paper's experiments, and the fair comparison of the controllers.
 
 :func:`paper` runs, on the five_link preset walking an optimised HZD gait
 (:func:`paper_gait`: the preset's default gait problem with fifth-order
 Bezier virtual constraints and 5 cm of swing-foot clearance at mid-step),
-every controller of :func:`gaitopt.controllers.paper_controllers` through
+a set of controllers (default: the paper's own settings,
+:func:`gaitopt.apps.evaluation.as_published`) through
 
 * **A** -- the paper's disturbance ``tau_d = exp(-0.1 t)`` N m on every
   actuated joint from ``t = 2.5 s``;
@@ -12,16 +13,23 @@ every controller of :func:`gaitopt.controllers.paper_controllers` through
   ``+10 % ... +50 %``;
 * **C** -- a push at the hip, 50 N forward for 0.1 s from ``t = 2.5 s``;
 
-each run ending after ``steps`` (20) steps or a fall, and tabulates the
-metrics of :mod:`gaitopt.sim.metrics`. The controllers run as 1 kHz digital
+each run ending after ``steps`` (20) steps or a fall, on a plant with the
+gait's 150 N m actuator limit, and tabulates the metrics of
+:mod:`gaitopt.sim.metrics`. The controllers run as 1 kHz digital
 controllers by default (``sample_time = 1e-3``, zero-order hold; the RK4
-plant step is 1 ms as well); ``sample_time=None`` runs them in continuous
-time.
+plant step is 1 ms as well).
 
->>> from gaitopt import experiments
->>> result = experiments.paper()            # doctest: +SKIP
->>> print(result.table())                   # doctest: +SKIP
->>> result.save("out/")                     # paper.md and paper.csv  # doctest: +SKIP
+These scenarios are the tuning's training cases (:mod:`gaitopt.apps.evaluation`);
+:func:`comparison` runs both configurations (as published, and tuned by the
+evaluation's protocol) on held-out cases, and :func:`ablation` compares the
+tuned network with a fixed integrator of ``s`` of the same gain and with
+computed torque of matched poles, and measures what it learned.
+
+>>> from gaitopt.apps import evaluation, experiments
+>>> result = experiments.paper()                                   # doctest: +SKIP
+>>> tuning = evaluation.load_tuning(evaluation.SHIPPED)            # doctest: +SKIP
+>>> held = experiments.comparison(model, gait, tuning)             # doctest: +SKIP
+>>> print(held.summary())                                          # doctest: +SKIP
 """
 
 from __future__ import annotations
