@@ -45,6 +45,7 @@ and reused; ``gaitopt experiment tune`` re-tunes in one command.
 
 from __future__ import annotations
 
+import copy
 import functools
 import json
 import math
@@ -341,6 +342,14 @@ def _asmc(g: Mapping[str, float], c: Context, rnn: bool = False) -> Controller:
     )
 
 
+#: The adaptive sliding-mode laws' tuned gains.
+_ASMC_GAINS = (
+    Gain("alpha", 5.0, 300.0),
+    Gain("phi", 0.01, 0.3),
+    Gain("k_bound", 10.0, 1e5),
+    Gain("layer_gain", 0.02, 1.0),
+)
+
 #: The controller families and their tuned gains (boxes in log coordinates).
 FAMILIES: dict[str, Family] = {
     "pd": Family(
@@ -363,24 +372,13 @@ FAMILIES: dict[str, Family] = {
     ),
     "adaptive-smc": Family(
         "adaptive-smc",
-        (
-            Gain("alpha", 5.0, 300.0),
-            Gain("phi", 0.01, 0.3),
-            Gain("k_bound", 10.0, 1e5),
-            Gain("layer_gain", 0.02, 1.0),
-        ),
+        _ASMC_GAINS,
         _asmc,
         "I_max = layer_gain 0.9 (2/T_s) Phi",
     ),
     "adaptive-smc+rnn": Family(
         "adaptive-smc+rnn",
-        (
-            Gain("alpha", 5.0, 300.0),
-            Gain("phi", 0.01, 0.3),
-            Gain("k_bound", 10.0, 1e5),
-            Gain("layer_gain", 0.02, 1.0),
-            Gain("k_w", 100.0, 1e5),
-        ),
+        (*_ASMC_GAINS, Gain("k_w", 100.0, 1e5)),
         lambda g, c: _asmc(g, c, rnn=True),
         "as adaptive-smc, and the network's weight gain k_w",
     ),
@@ -1120,19 +1118,10 @@ def replace_compensator(controller: Any, compensator: RecurrentRBF | None) -> Co
     """A copy of an :class:`AdaptiveSlidingMode` with another compensator."""
     if not isinstance(controller, AdaptiveSlidingMode):
         raise TypeError(f"controller: expected an AdaptiveSlidingMode, got {controller!r}")
-    return AdaptiveSlidingMode(
-        alpha=controller.alpha,
-        phi=float(controller.phi),
-        k_bound=controller.k_bound,
-        bound0=controller.bound0,
-        bound_max=controller.bound_max,
-        sigma=controller.sigma,
-        dead_zone=controller.dead_zone,
-        compensator=compensator,
-        alpha_i=controller.alpha_i,
-        torque_limit=controller.torque_limit,
-        sample_time=controller.sample_time,
-    )
+    out = copy.copy(controller)
+    out.compensator = compensator
+    out.name = "adaptive-smc" if compensator is None else "adaptive-smc+rnn"
+    return out
 
 
 def learning_report(
