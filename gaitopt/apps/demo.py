@@ -26,7 +26,9 @@ tests).
 
 from __future__ import annotations
 
+import functools
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -143,6 +145,10 @@ def model_table(n: int = 10000, progress: Progress = True) -> tuple[str, dict]:
     return table, models
 
 
+def _prefixed(say: Callable[[str], None], prefix: str, line: str) -> None:
+    say(prefix + line)
+
+
 def _save(fig: Any, path: Path) -> Path:
     return write_with(path, lambda tmp: fig.savefig(tmp, dpi=90, format="png"))
 
@@ -206,22 +212,23 @@ def run(
     steps = 6 if quick else 20
     say(f"[3/4] control: the paper's scenarios with the five controllers ({steps} steps)")
     tuning = evaluation.default_tuning(model, gait, progress=lambda line: say(f"  {line}"))
-    results = [
-        experiments.paper(
-            model,
-            gait,
-            controllers=ctrls,
-            mass_scales=(1.3,),
-            steps=steps,
-            keep_runs=True,
-            configuration=conf,
-            progress=lambda line, conf=conf: say(f"  {conf}: {line}"),
+    results = []
+    for conf, ctrls in (
+        ("as published", evaluation.as_published()),
+        ("tuned", tuning.controllers()),
+    ):
+        results.append(
+            experiments.paper(
+                model,
+                gait,
+                controllers=ctrls,
+                mass_scales=(1.3,),
+                steps=steps,
+                keep_runs=True,
+                configuration=conf,
+                progress=functools.partial(_prefixed, say, f"  {conf}: "),
+            )
         )
-        for conf, ctrls in (
-            ("as published", evaluation.as_published()),
-            ("tuned", tuning.controllers()),
-        )
-    ]
     result = experiments.ExperimentResult.merge(results)
     written["summary_md"] = write_text(
         out / "summary.md", f"```\n{tuning.table()}\n```\n\n" + result.markdown()

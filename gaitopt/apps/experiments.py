@@ -104,7 +104,7 @@ class ExperimentResult:
 
     rows: list[dict[str, Any]]
     settings: dict[str, Any]
-    runs: dict[tuple[str, str, str], Any] = field(default_factory=dict)
+    runs: dict[tuple[str, ...], Any] = field(default_factory=dict)
 
     COLUMNS = (
         ("configuration", "configuration", None),
@@ -325,7 +325,7 @@ def paper(
         "torque_limit": torque_limit,
     }
     rows = []
-    runs = {}
+    runs: dict[tuple[str, ...], Any] = {}
     for letter in scenarios:
         for variant, scenario in _variants(letter, mass_scales, event_time):
             for name, controller in controllers.items():

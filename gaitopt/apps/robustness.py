@@ -234,9 +234,7 @@ class RobustnessResult:
             "md": write_text(d / "robustness.md", "```\n" + self.table() + "\n```\n"),
         }
         for name, fig in self.figures().items():
-            paths[name] = write_with(
-                d / f"{name}.png", lambda tmp, fig=fig: fig.savefig(tmp, dpi=90, format="png")
-            )
+            paths[name] = write_with(d / f"{name}.png", functools.partial(_png, fig))
         return paths
 
 
@@ -356,3 +354,7 @@ def _metrics(run: Any, model: Any, steps: int) -> dict[str, Any]:
 
     onset = run.info["label"]["onset"]
     return tracking_metrics(run, model, event_time=onset, steps_required=steps)
+
+
+def _png(fig: Any, tmp: Path) -> None:
+    fig.savefig(tmp, dpi=90, format="png")
