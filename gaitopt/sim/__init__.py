@@ -34,7 +34,7 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
         "closed_loop": ("ClosedLoop", "FallLimits", "LoopStructure"),
         "disturbances": ("Disturbance", "JointTorque", "ParameterFault", "PushForce"),
         "events": ("Events",),
-        "metrics": ("tracking_metrics",),
+        "metrics": ("learning_metrics", "tracking_error", "tracking_metrics"),
         "plant": ("Plant",),
         "poincare": (
             "LimitCycle",
@@ -56,7 +56,7 @@ if TYPE_CHECKING:  # what static tools see; tests/test_layout.py checks it match
     from .closed_loop import ClosedLoop, FallLimits, LoopStructure
     from .disturbances import Disturbance, JointTorque, ParameterFault, PushForce
     from .events import Events
-    from .metrics import tracking_metrics
+    from .metrics import learning_metrics, tracking_error, tracking_metrics
     from .plant import Plant
     from .poincare import (
         LimitCycle,
@@ -92,12 +92,14 @@ __all__ = [
     "SimStatus",
     "TimeReference",
     "find_limit_cycle",
+    "learning_metrics",
     "load_sim",
     "reference_from_gait",
     "restricted_map",
     "return_map",
     "rollouts",
     "simulate",
+    "tracking_error",
     "tracking_metrics",
 ]
 
