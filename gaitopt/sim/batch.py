@@ -514,10 +514,10 @@ class _Group:
         has_event = np.any(ev, axis=1)
         for j, (_, loop, _, _) in enumerate(active):
             integ = _rk4(loop)
-            # Each run's block is contiguous in the mapped outputs.
+            # Each run's block is contiguous in the mapped outputs (views: the
+            # run's loop copies the samples it keeps, before the next call).
             Xn = Xflat[j * n_X * chunk : (j + 1) * n_X * chunk].reshape(n_X, chunk, order="F")
             D = Dflat[j * n_d * chunk : (j + 1) * n_d * chunk].reshape(n_d, chunk, order="F")
-            Xn, D = Xn.copy(order="K"), D.copy(order="K")
             if has_event[j]:
                 seg = integ.segment(loop.X, loop.t, tks[j], Xn, D)
             else:
@@ -791,6 +791,9 @@ def rollouts(
     # Check every run and build its closed loop before running any.
     prepared: list[_Prepared] = []
     groups: dict[str, list[_Prepared]] = {}
+    # A controller shared by many runs is bound to the reference once (fitting
+    # a network's centres to the gait takes milliseconds).
+    bound: dict[tuple[int, int], Controller] = {}
     for i, r in enumerate(runs):
         if options is not None:
             unknown = sorted(set(r.extra) - options)
@@ -802,7 +805,13 @@ def rollouts(
         s = settings if r.max_steps is None else replace(settings, max_steps=r.max_steps)
         try:
             ref, _, x0 = _check_run(model, r.controller, reference, r.x0, r.t_final, s)
-            cl = closed_loop(model, r.controller, ref, r.disturbances, r.faults, **r.extra)
+            ctrl = r.controller
+            if ctrl is not None:
+                b = bound.get((id(ctrl), id(ref)))
+                if b is None:
+                    b = bound[id(ctrl), id(ref)] = ctrl.bind(model, ref)
+                ctrl = b
+            cl = ClosedLoop(model, ctrl, ref, r.disturbances, r.faults, bind=False, **r.extra)
             z0 = _check_z0(cl, r.z0)
         except (TypeError, ValueError) as exc:
             raise type(exc)(f"runs[{i}].{exc}") from None

@@ -856,6 +856,11 @@ class ClosedLoop:
         Non-ideal actuators, sensors, friction and timing
         (:class:`~gaitopt.sim.plant.Plant`); None or ``Plant()`` for the
         ideal plant.
+    bind : bool
+        Bind the controller to the model and the reference
+        (:meth:`~gaitopt.controllers.base.Controller.bind`; default). False:
+        ``controller`` is the result of such a call already (the batched
+        runner binds a controller shared by many runs once).
     """
 
     def __init__(
@@ -866,6 +871,8 @@ class ClosedLoop:
         disturbances: tuple[Disturbance, ...] | list = (),
         faults: tuple[ParameterFault, ...] | list = (),
         plant: Plant | None = None,
+        *,
+        bind: bool = True,
     ) -> None:
         if not isinstance(model, BipedModel):
             raise TypeError(f"model: expected a BipedModel, got {type(model).__name__}")
@@ -873,7 +880,7 @@ class ClosedLoop:
             raise TypeError(f"controller: expected a Controller, got {type(controller).__name__}")
         if reference is not None and not isinstance(reference, Reference):
             raise TypeError(f"reference: expected a Reference, got {type(reference).__name__}")
-        if controller is not None:
+        if controller is not None and bind:
             # Numbers fitted to the reference (e.g. the network's centres), before packing.
             controller = controller.bind(model, reference)
         self.model = model

@@ -222,8 +222,10 @@ class FixedStepRK4:
             self._chunk = FastFunction(ctx.fns["chunk"])
         Xflat, Dflat = self._chunk(X, tk, self.h, *(() if self._bound else ctx.data))
         self._bound = True
-        Xn = Xflat.reshape(ctx.cl.n_X, chunk, order="F").copy()
-        D = Dflat.reshape(ctx.n_d, chunk, order="F").copy()
+        # Views of the output buffers: the loop copies the samples it keeps
+        # before the next call.
+        Xn = Xflat.reshape(ctx.cl.n_X, chunk, order="F")
+        D = Dflat.reshape(ctx.n_d, chunk, order="F")
         return self.segment(X, t, tk, Xn, D)
 
     def continued(
@@ -233,7 +235,7 @@ class FixedStepRK4:
         # The samples are the steps' start states: X, then Xn[:, :m-1].
         return Segment(
             "continue",
-            Xn[:, m - 1],
+            Xn[:, m - 1].copy(),
             float(tk[m - 1] + self.h),
             [tk[:m]],
             [X[:, None], Xn[:, : m - 1]],
@@ -246,7 +248,9 @@ class FixedStepRK4:
     ) -> Segment:
         """The segment of one computed chunk: from ``X`` at ``t``, steps at the
         times ``tk`` ending in the states ``Xn`` with the diagnostics ``D``
-        (``(n_X, chunk)`` and ``(n_d, chunk)``, owned by the segment)."""
+        (``(n_X, chunk)`` and ``(n_d, chunk)``; they may be views of buffers
+        the next chunk overwrites: the segment's blocks are views of them, the
+        loop copies what it keeps)."""
         ctx, h, chunk = self.ctx, self.h, self.chunk
         n_rhs = 4 * chunk
         m = self.n_valid(tk)

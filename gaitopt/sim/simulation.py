@@ -480,20 +480,58 @@ def _info(
 
 
 class _Book:
-    """The loop's bookkeeping of samples and impacts, the same for every integrator."""
+    """The loop's bookkeeping of samples and impacts, the same for every integrator.
 
-    def __init__(self, ctx: integrators.RunContext) -> None:
+    The samples are copied into arrays preallocated for the run's duration
+    (grown by doubling when a run has more samples): a segment's blocks may
+    be views of the integrator's output buffers, valid until its next call.
+    """
+
+    def __init__(self, ctx: integrators.RunContext, capacity: int = 1024) -> None:
         self.ctx = ctx
-        self.ts: list[np.ndarray] = []
-        self.Xs: list[np.ndarray] = []
-        self.Ds: list[np.ndarray] = []
+        cap = max(16, int(capacity))
+        self.t = np.empty(cap)
+        self.X = np.empty((ctx.cl.n_X, cap))
+        self.D = np.empty((ctx.n_d, cap))
+        self.n = 0
         self.events: list[ImpactRecord] = []
         self.last_impact = 0.0
 
+    def _reserve(self, m: int) -> None:
+        cap = self.t.size
+        if self.n + m <= cap:
+            return
+        new = max(2 * cap, self.n + m)
+        n = self.n
+        t, X, D = np.empty(new), np.empty((self.X.shape[0], new)), np.empty((self.D.shape[0], new))
+        t[:n], X[:, :n], D[:, :n] = self.t[:n], self.X[:, :n], self.D[:, :n]
+        self.t, self.X, self.D = t, X, D
+
+    def _block(self, t: np.ndarray, Xs: list[np.ndarray], D: np.ndarray) -> None:
+        m = t.size
+        self._reserve(m)
+        n = self.n
+        self.t[n : n + m] = t
+        k = n
+        for b in Xs:
+            self.X[:, k : k + b.shape[1]] = b
+            k += b.shape[1]
+        if k != n + m or D.shape[1] != m:
+            raise AssertionError("a segment's blocks disagree in their numbers of samples")
+        self.D[:, n : n + m] = D
+        self.n = n + m
+
     def add(self, seg: integrators.Segment) -> None:
-        self.ts += seg.t
-        self.Xs += seg.X
-        self.Ds += seg.D
+        if len(seg.t) == 1 and len(seg.D) == 1:
+            self._block(seg.t[0], seg.X, seg.D[0])
+            return
+        if seg.t:
+            self._block(np.concatenate(seg.t), seg.X, np.hstack(seg.D))
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The samples so far: times, states, diagnostics (views)."""
+        n = self.n
+        return self.t[:n], self.X[:, :n], self.D[:, :n]
 
     def impact(
         self, X_minus: np.ndarray, t_event: float
@@ -517,9 +555,9 @@ class _Book:
             )
         )
         # The pre-impact state is a sample too, with its own diagnostics.
-        self.ts.append(np.array([t_event]))
-        self.Xs.append(X_minus[:, None])
-        self.Ds.append(ctx.diagnostics_at(X_minus, t_event)[:, None])
+        self._block(
+            np.array([t_event]), [X_minus[:, None]], ctx.diagnostics_at(X_minus, t_event)[:, None]
+        )
         since = t_event - self.last_impact
         if since < ctx.fall.min_step_duration:
             return X_plus, (
@@ -561,7 +599,8 @@ class RunLoop:
         self.t_final = t_final
         self.ctx = integrators.RunContext(cl, settings, fns, t_final)
         self.integ = integrators.make(self.ctx)
-        self.book = _Book(self.ctx)
+        # Room for a sample per step and a pre-impact sample per step of the gait.
+        self.book = _Book(self.ctx, int(1.05 * t_final / settings.h) + 64)
         self.X = cl.initial_state(x0, z0)
         self.t = 0.0
         self.status: SimStatus = "completed"
@@ -617,9 +656,7 @@ def _collect(
 ) -> dict[str, Any]:
     o = cl.offsets
     ds = cl.diag_slices()
-    t = np.concatenate(book.ts) if book.ts else np.zeros(0)
-    X = np.hstack(book.Xs) if book.Xs else np.zeros((cl.n_X, 0))
-    D = np.hstack(book.Ds) if book.Ds else np.zeros((sum(n for _, n in cl.diag_names), 0))
+    t, X, D = book.arrays()
     signals = {
         name: D[sl]
         for name, sl in ds.items()
