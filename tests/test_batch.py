@@ -299,3 +299,39 @@ def test_different_durations_and_a_passive_run(setup) -> None:
     passive = res.rows[2]
     assert set(passive) == {"t", "status", "message", "walked", "steps"}
     assert passive["status"] in ("completed", "fell", "max_steps", "diverged")
+
+
+def test_rows_without_kept_samples_equal_simulate(setup, mixed) -> None:
+    # Without keep (and with the default metrics) the runs skip the signal
+    # delta, which the metrics do not use: the rows are the same.
+    model, gait, _, _ = setup
+    runs, kept, _ = mixed
+    res = rollouts(model, gait, runs, threads=1)
+    assert res.results is None
+    for a, b in zip(res.rows, kept.rows, strict=True):
+        assert a.keys() == b.keys()
+        _metrics_equal(a, b)
+
+
+def test_delta_is_computed_on_the_kept_samples(setup, mixed) -> None:
+    # The signal delta, computed in blocks after the run, equals it computed
+    # one sample at a time (the last block padded); it has a row per output.
+    from gaitopt.sim.closed_loop import closed_loop
+    from gaitopt.sim.reference import reference_from_gait
+    from gaitopt.sim.simulation import RunLoop
+
+    model, gait, _, smc = setup
+    runs = mixed[0]
+    single = mixed[2][7]
+    assert single.signals["delta"].shape == single.signals["y_true"].shape
+    ref = reference_from_gait(model, gait)
+    cl = closed_loop(model, smc, ref, runs[7].disturbances)
+    loop = RunLoop(cl, SimSettings(), cl.compiled(200), ref.x0, None, T)
+    while not loop.done:
+        loop.feed(loop.integ.advance(loop.X, loop.t))
+    t, X, D = loop.book.arrays()
+    whole = loop.ctx.delta(t, X, D)
+    np.testing.assert_array_equal(whole, single.signals["delta"])
+    for j in (0, 1, 777, t.size - 1):
+        one = loop.ctx.delta(t[j : j + 1], X[:, j : j + 1], D[:, j : j + 1])
+        np.testing.assert_array_equal(one[:, 0], whole[:, j])

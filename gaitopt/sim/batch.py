@@ -597,7 +597,9 @@ class _Job:
     def finish(self, p: _Prepared, loop: RunLoop, build: float, t0: float) -> None:
         """A run ended: its result, then its row."""
         t1 = time.perf_counter()
-        out = loop.collect(build, t1 - t0 + build)
+        # The default metrics do not use the signal delta: without keep it is
+        # not computed.
+        out = loop.collect(build, t1 - t0 + build, delta=self.keep or self.metrics is not None)
         r = p.run
         info = _info(
             self.model,

@@ -27,6 +27,10 @@ The functions of a structure:
 ``impact(X_minus, t, faults) -> (X_plus, impulse, ...)``
     the plant's impact map with the leg relabelling, the controller's reset
     and the reference's phase reset;
+``delta(X, t, u, data...)``
+    the true uncertainty of the outputs' acceleration (the signal ``delta``)
+    at a block of samples: computed after the run on the samples kept, not
+    in every step;
 ``rhs(Xc, t, p_plant, data...)``
     the continuous right-hand side, for the adaptive integrator.
 
@@ -125,6 +129,9 @@ class FallLimits:
             number("FallLimits.min_step_duration", self.min_step_duration, lo=0.0),
         )
 
+
+#: Samples per call of a structure's ``delta`` function.
+DELTA_BLOCK = 250
 
 #: The built and compiled structures, by :func:`structure_key` (bounded, locked).
 LOOP_CACHE: LRUCache[LoopStructure] = LRUCache(maxsize=32)
@@ -277,6 +284,14 @@ class LoopStructure:
             k += size
         self.n_X = k
         self.n_cont = self.nx + self.nz + 1
+        o = self.offsets
+        #: The rows of ``X`` the ``delta`` function reads: x, tau, parity, latch.
+        self.delta_rows = np.r_[
+            np.arange(self.nx),
+            o["tau"].start,
+            o["parity"].start,
+            np.arange(o["latch"].start, o["latch"].stop),
+        ].astype(int)
         self._points = _fall_points(model)
         self._leg_links = set(model.robot.legs[0]) | set(model.robot.legs[1])
         self._upper = [i for i, n in enumerate(model.coordinate_names) if n not in self._leg_links]
@@ -586,13 +601,13 @@ class LoopStructure:
             else ca.SX(0, 1)
         )
         upper = ca.vertcat(*[ca.fabs(qn[i]) for i in self._upper]) if self._upper else ca.SX(0, 1)
-        # At the true state, with the commanded torques: the saturation and the
-        # friction are uncertainty the controller does not model.
-        y_true, delta = self._uncertainty(q0, dq0, u0, ddq0, st0, syms)
+        # The tracking error at the true state. The uncertainty ``delta`` (a
+        # nominal forward dynamics more per step) is not a diagnostic of the
+        # step: the ``delta`` function computes it on the kept samples.
+        y_true, _ = self._uncertainty(q0, dq0, u0, ddq0, st0, syms)
         diag = [
             ("u", self._saturate(u0, pd)),
             ("tau_d", tau_d0),
-            ("delta", delta),
             ("y_true", y_true),
             ("normal_force", cf["normal"]),
             ("tangential_force", cf["tangential"]),
@@ -708,7 +723,7 @@ class LoopStructure:
         return [self._reference.lookup(rd, tau + c * h) for c in (0.0, 0.5, 1.0)]
 
     def functions(self) -> dict[str, ca.Function]:
-        """The MX functions ``step``, ``impact`` and ``rhs`` (built once)."""
+        """The MX functions ``step``, ``impact``, ``delta`` and ``rhs`` (built once)."""
         with self._lock:
             if self._functions is None:
                 self._functions = self._build_functions()
@@ -731,10 +746,69 @@ class LoopStructure:
             ["X", "t", "h", *dmx.keys()],
             ["X_next", "diag"],
         )
-        out = {"step": step, "impact": impact}
+        out = {"step": step, "impact": impact, "delta": self._delta_block(dmx)}
         if not self.sampled:
             out["rhs"] = self._rhs(dmx)
         return out
+
+    def _delta_block(self, dmx: dict[str, ca.MX]) -> ca.Function:
+        """``delta`` of :data:`DELTA_BLOCK` samples at once (see :meth:`_uncertainty`).
+
+        Inputs: the samples' states' rows ``delta_rows`` (``x``, ``tau``,
+        ``parity``, ``latch``: ``(n_r, B)``), start times ``t``
+        (``(1, B)``) and commanded torques ``u`` (``(nu, B)``: the signal
+        ``u_command`` with a torque limit, else ``u``), and the run's numbers;
+        output ``(n_delta, B)``. The sample's stage data are the reference's
+        at its phase, as for the step's start.
+        """
+        model = self.model
+        nq, nu = model.nq, model.nu
+        P = model.parametric
+        syms = self._symbols()
+        nx, n_r = self.nx, len(self.delta_rows)
+        X = ca.SX.sym("X", n_r)
+        t = ca.SX.sym("t")
+        u = ca.SX.sym("u", nu)
+        ns = 0 if self._reference is None else self._reference.n_stage
+        st0 = ca.SX.sym("stage0", ns)
+        x = X[:nx]
+        q0, dq0 = x[:nq], x[nq:]
+        p_plant = self._plant_params(self._p_nom(), syms["faults"], X[nx + 1], X[nx + 2 :], t)
+        pd = self._plant_data(syms)
+        # The plant's acceleration at the sample, as at the step's start.
+        Q, _ = self._external(q0, t, p_plant, syms["dist"])
+        tau_f = self._friction(dq0, pd)
+        if tau_f is not None:
+            Q = Q + ca.mtimes(ca.DM(model.B), tau_f)
+        ddq0 = P["forward_dynamics_ext"](q0, dq0, self._saturate(u, pd), Q, p_plant)
+        _, delta = self._uncertainty(q0, dq0, u, ddq0, st0, syms)
+        core = ca.Function(
+            "closed_loop_delta_core", [X, t, u, *syms.values(), st0], [delta], {"cse": True}
+        )
+        Xm = ca.MX.sym("X", n_r)
+        tm = ca.MX.sym("t")
+        um = ca.MX.sym("u", nu)
+        stage0 = self._lookup_inputs(dmx, Xm[nx], ca.MX(0))[0]
+        one = ca.Function(
+            "closed_loop_delta_one",
+            [Xm, tm, um, *dmx.values()],
+            [core(Xm, tm, um, *dmx.values(), stage0)],
+        )
+        B = DELTA_BLOCK
+        blk = one.map(B)
+        ins = [
+            ca.MX.sym("X", n_r, B),
+            ca.MX.sym("t", 1, B),
+            ca.MX.sym("u", nu, B),
+            *[ca.MX.sym(k, v.shape) for k, v in dmx.items()],
+        ]
+        return ca.Function(
+            "closed_loop_delta",
+            ins,
+            [blk(*ins)],
+            ["X", "t", "u", *dmx.keys()],
+            ["delta"],
+        )
 
     def _rhs(self, dmx: dict[str, ca.MX]) -> ca.Function:
         """``dX/dt`` of the continuous part (x, z, tau) for the adaptive integrator."""
@@ -786,7 +860,7 @@ class LoopStructure:
             return self._plant
 
     def compiled(self, chunk: int) -> dict[str, ca.Function]:
-        """Compiled ``step``, ``chunk`` (``chunk`` steps), ``impact``, ``plant`` and
+        """Compiled ``step``, ``chunk`` (``chunk`` steps), ``impact``, ``delta``, ``plant`` and
         (continuous controllers) ``rhs``; the CasADi VM where no compiler is found."""
         chunk = int(chunk)
         fns = self.functions()
@@ -1009,7 +1083,8 @@ class ClosedLoop:
         return self.loop.is_compiled
 
     def functions(self) -> dict[str, ca.Function]:
-        """The MX functions ``step``, ``impact`` and ``rhs`` (see :class:`LoopStructure`)."""
+        """The MX functions ``step``, ``impact``, ``delta`` and ``rhs`` (see
+        :class:`LoopStructure`)."""
         return self.loop.functions()
 
     def compiled(self, chunk: int) -> dict[str, ca.Function]:

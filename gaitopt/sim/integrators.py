@@ -86,6 +86,8 @@ class RunContext:
         self._impact(np.zeros(cl.n_X), 0.0, self.faults)
         self.ds = cl.diag_slices()
         self.n_d = sum(n for _, n in cl.diag_names)
+        self.n_delta = int(fns["delta"].size1_out(0))
+        self._delta: FastFunction | None = None  # made on the first use
         self.guard = settings.guard_for(cl.model)
         self.hip_min = settings.hip_min(cl.model)
         self.fall = settings.fall
@@ -97,6 +99,36 @@ class RunContext:
     def diagnostics_at(self, X: np.ndarray, t: float) -> np.ndarray:
         """Diagnostics of a state itself: those of a zero-length step from it."""
         return self._step(X, t, 0.0)[1].copy()
+
+    def delta(self, t: np.ndarray, X: np.ndarray, D: np.ndarray) -> np.ndarray:
+        """The signal ``delta`` (``(n_delta, n)``) of samples: times ``t``,
+        states ``X`` and diagnostics ``D`` (``n`` columns), from the compiled
+        ``delta`` function at the samples' commanded torques."""
+        n = t.size
+        out = np.empty((self.n_delta, n))
+        if self.n_delta == 0 or n == 0:
+            return out
+        ds = self.ds
+        U = D[ds["u_command"] if "u_command" in ds else ds["u"]]
+        X = X[self.cl.loop.delta_rows]
+        f = self._delta
+        first = f is None
+        if f is None:
+            f = self._delta = FastFunction(self.fns["delta"])
+        B = int(self.fns["delta"].size2_in(1))
+        for k in range(0, n, B):
+            m = min(B, n - k)
+            Xb, tb, Ub = X[:, k : k + m], t[k : k + m], U[:, k : k + m]
+            if m < B:
+                # Pad the last block with its last sample.
+                fill = np.full(B - m, m - 1)
+                idx = np.r_[np.arange(m), fill]
+                Xb, tb, Ub = Xb[:, idx], tb[idx], Ub[:, idx]
+            # Column-major: one sample after the other.
+            res = f(Xb.T, tb, Ub.T, *(self.data if first else ()))
+            first = False
+            out[:, k : k + m] = res[0].reshape(self.n_delta, B, order="F")[:, :m]
+        return out
 
     def impact(self, X_minus: np.ndarray, t: float) -> list[np.ndarray]:
         """The compiled impact map's outputs ``(X_plus, impulse, kinetic_minus,

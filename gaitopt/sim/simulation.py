@@ -627,9 +627,12 @@ class RunLoop:
             self.X, self.t = seg.X_end, seg.t_end
         self.done = not self.t < self.t_final - self.integ.t_margin
 
-    def collect(self, build: float, run: float) -> dict[str, Any]:
-        """The run's arrays (see :func:`_collect`)."""
-        return _collect(self.cl, self.book, self.status, self.message, build, self.n_rhs, run)
+    def collect(self, build: float, run: float, delta: bool = True) -> dict[str, Any]:
+        """The run's arrays (see :func:`_collect`; ``delta=False``: without the
+        signal ``delta``, for metrics that do not use it)."""
+        return _collect(
+            self.cl, self.book, self.status, self.message, build, self.n_rhs, run, delta
+        )
 
 
 def _run(
@@ -653,15 +656,19 @@ def _collect(
     build: float,
     n_rhs: int,
     run: float,
+    delta: bool = True,
 ) -> dict[str, Any]:
     o = cl.offsets
     ds = cl.diag_slices()
     t, X, D = book.arrays()
-    signals = {
-        name: D[sl]
-        for name, sl in ds.items()
-        if name not in ("u", "energy", "point_heights", "upper_angles")
-    }
+    signals: dict[str, np.ndarray] = {}
+    for name, sl in ds.items():
+        if name == "y_true" and delta:
+            # The uncertainty, computed on the kept samples (in its place of
+            # the signals' order).
+            signals["delta"] = book.ctx.delta(t, X, D)
+        if name not in ("u", "energy", "point_heights", "upper_angles"):
+            signals[name] = D[sl]
     for name in ("normal_force", "tangential_force", "swing_height", "hip_height", "energy"):
         if name in signals:
             signals[name] = signals[name].ravel()
