@@ -377,8 +377,13 @@ class _Group:
         threads: int,
         batch_size: int,
         finish: Callable[[_Prepared, RunLoop, float, float], None],
+        metrics_only: bool = False,
     ) -> None:
         self.runs = runs
+        #: The runs keep only what the default metrics read, in sample arrays
+        #: reused from run to run (touching fresh memory is not free).
+        self.metrics_only = metrics_only
+        self._pool: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.fns = fns
         self.build = build
         self.threads = threads
@@ -389,20 +394,34 @@ class _Group:
         self.c_time = 0.0
         self.rounds = 0
 
-    def mapped(self, lane: int, n: int) -> _Mapped:
-        m = self._mapped.get((lane, n))
+    def mapped(self, lane: int, n: int, cap: int) -> _Mapped:
+        """The lane's mapped chunk for ``n`` active runs: of ``n`` rounded up to
+        a power of two (at most ``cap``, the lane's size), so that a draining
+        window makes a few mapped functions (and output buffers), not one per
+        size; the extra slots compute copies of the first run, ignored."""
+        size = min(cap, 1 << (n - 1).bit_length())
+        m = self._mapped.get((lane, size))
         if m is None:
             threads = self.threads if self.threads == 1 else self.threads - 1
-            m = self._mapped[lane, n] = _Mapped(self.fns["chunk"], n, min(threads, n))
+            m = self._mapped[lane, size] = _Mapped(self.fns["chunk"], size, min(threads, size))
         return m
 
     def _refill(self, lane: _Lane, queue: deque[_Prepared], size: int) -> None:
         while queue and len(lane.active) < size:
             p = queue.popleft()
             t0 = time.perf_counter()
-            loop = RunLoop(p.cl, p.settings, self.fns, p.x0, p.z0, p.run.t_final)
+            loop = RunLoop(
+                p.cl,
+                p.settings,
+                self.fns,
+                p.x0,
+                p.z0,
+                p.run.t_final,
+                metrics_only=self.metrics_only,
+                buffers=self._pool.pop() if self._pool else None,
+            )
             if loop.done:
-                self.finish(p, loop, self.build, t0)
+                self._finish(p, loop, t0)
                 continue
             lane.active.append((p, loop, loop.ctx.data, t0))
             lane.changed = True
@@ -411,11 +430,17 @@ class _Group:
         still = []
         for entry in lane.active:
             if entry[1].done:
-                self.finish(entry[0], entry[1], self.build, entry[3])
+                self._finish(entry[0], entry[1], entry[3])
                 lane.changed = True
             else:
                 still.append(entry)
         lane.active = still
+
+    def _finish(self, p: _Prepared, loop: RunLoop, t0: float) -> None:
+        self.finish(p, loop, self.build, t0)
+        if self.metrics_only:
+            # The default metrics keep no reference to the samples.
+            self._pool.append(loop.book.buffers())
 
     def run(self) -> None:
         queue = deque(self.runs)
@@ -425,7 +450,7 @@ class _Group:
                 self._refill(lane, queue, self.batch_size)
                 if not lane.active:
                     return
-                self._prepare(lane, 0)
+                self._prepare(lane, 0, self.batch_size)
                 self._call(lane)
                 self._process(lane)
                 self._retire(lane)
@@ -441,7 +466,7 @@ class _Group:
                 self._refill(lane, queue, size)
                 fut = None
                 if lane.active:
-                    self._prepare(lane, i)
+                    self._prepare(lane, i, size)
                     fut = pool.submit(self._call, lane)
                 if pending is not None:
                     done_lane, done_fut = pending
@@ -453,20 +478,25 @@ class _Group:
                     return
                 i = 1 - i
 
-    def _prepare(self, lane: _Lane, index: int) -> None:
+    def _prepare(self, lane: _Lane, index: int, cap: int) -> None:
         """Write the lane's states, times (and, when it changed, numbers) into
-        the input buffers of its mapped chunk."""
+        the input buffers of its mapped chunk (the extra slots: the first run's)."""
         active = lane.active
         n = len(active)
-        mp = lane.mapped = self.mapped(index, n)
+        mp = lane.mapped = self.mapped(index, n, cap)
         integ0 = _rk4(active[0][1])
         n_X = integ0.ctx.cl.n_X
         chunk = integ0.chunk
         Xin, tin, hin, *din = mp.ins
+        pad = range(n, mp.n)
         if lane.changed:
             hin[:] = integ0.h
             for j, (_, _, data, _) in enumerate(active):
                 for buf, d in zip(din, data, strict=True):
+                    k = d.size
+                    buf[j * k : (j + 1) * k] = d
+            for j in pad:
+                for buf, d in zip(din, active[0][2], strict=True):
                     k = d.size
                     buf[j * k : (j + 1) * k] = d
             lane.changed = False
@@ -476,6 +506,9 @@ class _Group:
             tk = _rk4(loop).times(loop.t)
             tin[j * chunk : (j + 1) * chunk] = tk
             lane.tks.append(tk)
+        for j in pad:
+            Xin[j * n_X : (j + 1) * n_X] = Xin[:n_X]
+            tin[j * chunk : (j + 1) * chunk] = tin[:chunk]
 
     def _call(self, lane: _Lane) -> None:
         """The compiled chunk of every run of the lane (thread-safe: own buffers)."""
@@ -496,8 +529,9 @@ class _Group:
         n_X, n_d = ctx0.cl.n_X, ctx0.n_d
         chunk = integ0.chunk
         Xflat, Dflat = lane.mapped.outs
-        Xo = Xflat.reshape((n_X, chunk, n), order="F")  # (row, step, run)
-        Do = Dflat.reshape((n_d, chunk, n), order="F")
+        size = lane.mapped.n
+        Xo = Xflat.reshape((n_X, chunk, size), order="F")[:, :, :n]  # (row, step, run)
+        Do = Dflat.reshape((n_d, chunk, size), order="F")[:, :, :n]
         # The event checks of the whole window at once: the same predicates as
         # FixedStepRK4.segment for falls and touchdowns, and for non-finite
         # values a conservative one (a sum is finite only if every term is;
@@ -588,7 +622,15 @@ class _Job:
         """Run the groups; the outcomes ``(index, row, result or None, metric names)``."""
         self.outcomes = []
         for members, fns, build in compiled:
-            g = _Group(members, fns, build, threads, batch_size, self.finish)
+            g = _Group(
+                members,
+                fns,
+                build,
+                threads,
+                batch_size,
+                self.finish,
+                metrics_only=self.metrics is None and not self.keep,
+            )
             g.run()
             self.c_time += g.c_time
             self.rounds += g.rounds
@@ -601,21 +643,27 @@ class _Job:
         # not computed.
         out = loop.collect(build, t1 - t0 + build, delta=self.keep or self.metrics is not None)
         r = p.run
-        info = _info(
-            self.model,
-            r.controller,
-            p.reference,
-            p.settings,
-            r.t_final,
-            r.disturbances,
-            r.faults,
-            "custom" if r.disturbances or r.faults else "nominal",
-            out,
-            plant=r.extra.get("plant"),
-            build=0.0,
-            wall=t1 - t0,
-            compiled=p.cl.is_compiled,
-        )
+        if loop.metrics_only:
+            # Reduced to the default metrics at once: no info to describe it.
+            for k in ("build_time", "run_time", "rhs_evaluations"):
+                out.pop(k)
+            info: dict[str, Any] = {}
+        else:
+            info = _info(
+                self.model,
+                r.controller,
+                p.reference,
+                p.settings,
+                r.t_final,
+                r.disturbances,
+                r.faults,
+                "custom" if r.disturbances or r.faults else "nominal",
+                out,
+                plant=r.extra.get("plant"),
+                build=0.0,
+                wall=t1 - t0,
+                compiled=p.cl.is_compiled,
+            )
         result = SimResult(info=info, **out)
         row: dict[str, Any] = dict(r.label)
         row["status"], row["message"] = result.status, result.message

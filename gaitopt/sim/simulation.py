@@ -487,12 +487,26 @@ class _Book:
     be views of the integrator's output buffers, valid until its next call.
     """
 
-    def __init__(self, ctx: integrators.RunContext, capacity: int = 1024) -> None:
+    def __init__(
+        self,
+        ctx: integrators.RunContext,
+        capacity: int = 1024,
+        rows: tuple[np.ndarray, np.ndarray] | None = None,
+        buffers: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    ) -> None:
         self.ctx = ctx
+        #: The rows of the states and diagnostics kept (None: all).
+        self.rows = rows
+        n_X, n_d = (ctx.cl.n_X, ctx.n_d) if rows is None else (rows[0].size, rows[1].size)
         cap = max(16, int(capacity))
-        self.t = np.empty(cap)
-        self.X = np.empty((ctx.cl.n_X, cap))
-        self.D = np.empty((ctx.n_d, cap))
+        if buffers is not None and buffers[1].shape[0] == n_X and buffers[2].shape[0] == n_d:
+            self.t, self.X, self.D = buffers
+        else:
+            # Column-major, as the compiled functions write their blocks: a
+            # block is one contiguous copy.
+            self.t = np.empty(cap)
+            self.X = np.empty((n_X, cap), order="F")
+            self.D = np.empty((n_d, cap), order="F")
         self.n = 0
         self.events: list[ImpactRecord] = []
         self.last_impact = 0.0
@@ -503,7 +517,9 @@ class _Book:
             return
         new = max(2 * cap, self.n + m)
         n = self.n
-        t, X, D = np.empty(new), np.empty((self.X.shape[0], new)), np.empty((self.D.shape[0], new))
+        t = np.empty(new)
+        X = np.empty((self.X.shape[0], new), order="F")
+        D = np.empty((self.D.shape[0], new), order="F")
         t[:n], X[:, :n], D[:, :n] = self.t[:n], self.X[:, :n], self.D[:, :n]
         self.t, self.X, self.D = t, X, D
 
@@ -513,13 +529,18 @@ class _Book:
         n = self.n
         self.t[n : n + m] = t
         k = n
+        rx, rd = (None, None) if self.rows is None else self.rows
         for b in Xs:
-            self.X[:, k : k + b.shape[1]] = b
+            self.X[:, k : k + b.shape[1]] = b if rx is None else b[rx]
             k += b.shape[1]
         if k != n + m or D.shape[1] != m:
             raise AssertionError("a segment's blocks disagree in their numbers of samples")
-        self.D[:, n : n + m] = D
+        self.D[:, n : n + m] = D if rd is None else D[rd]
         self.n = n + m
+
+    def buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The sample arrays, to reuse for another run once nothing refers to them."""
+        return self.t, self.X, self.D
 
     def add(self, seg: integrators.Segment) -> None:
         if len(seg.t) == 1 and len(seg.D) == 1:
@@ -594,13 +615,26 @@ class RunLoop:
         x0: np.ndarray,
         z0: np.ndarray | None,
         t_final: float,
+        *,
+        metrics_only: bool = False,
+        buffers: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> None:
         self.cl = cl
         self.t_final = t_final
         self.ctx = integrators.RunContext(cl, settings, fns, t_final)
         self.integ = integrators.make(self.ctx)
+        #: Keep only what :func:`~gaitopt.sim.metrics.tracking_metrics` reads.
+        self.metrics_only = metrics_only
+        rows = None
+        if metrics_only:
+            ds = self.ctx.ds
+            keep = [ds["u"], ds["y_true"]] + ([ds["signal_y"]] if "signal_y" in ds else [])
+            rows = (
+                np.arange(cl.offsets["x"].start, cl.offsets["x"].stop),
+                np.concatenate([np.arange(sl.start, sl.stop) for sl in keep]),
+            )
         # Room for a sample per step and a pre-impact sample per step of the gait.
-        self.book = _Book(self.ctx, int(1.05 * t_final / settings.h) + 64)
+        self.book = _Book(self.ctx, int(1.05 * t_final / settings.h) + 64, rows, buffers)
         self.X = cl.initial_state(x0, z0)
         self.t = 0.0
         self.status: SimStatus = "completed"
@@ -629,7 +663,13 @@ class RunLoop:
 
     def collect(self, build: float, run: float, delta: bool = True) -> dict[str, Any]:
         """The run's arrays (see :func:`_collect`; ``delta=False``: without the
-        signal ``delta``, for metrics that do not use it)."""
+        signal ``delta``, for metrics that do not use it). With
+        ``metrics_only``: only the times, ``x``, ``u``, the events and the
+        signals ``y_true`` (and ``signal_y``); ``z`` and ``energy`` empty."""
+        if self.metrics_only:
+            return _collect_for_metrics(
+                self.cl, self.book, self.status, self.message, build, self.n_rhs, run
+            )
         return _collect(
             self.cl, self.book, self.status, self.message, build, self.n_rhs, run, delta
         )
@@ -680,6 +720,40 @@ def _collect(
         "u": D[ds["u"]],
         "z": X[o["z"]],
         "energy": D[ds["energy"]].ravel(),
+        "signals": signals,
+        "events": Events.from_records(book.events, cl.nx, cl.nz),
+        "build_time": build,
+        "rhs_evaluations": n_rhs,
+        "run_time": run - build,
+    }
+
+
+def _collect_for_metrics(
+    cl: ClosedLoop,
+    book: _Book,
+    status: SimStatus,
+    message: str,
+    build: float,
+    n_rhs: int,
+    run: float,
+) -> dict[str, Any]:
+    """:func:`_collect` of a book that kept only the metrics' rows (``x``; ``u``,
+    ``y_true``, ``signal_y``): the same values, the other arrays empty."""
+    t, X, D = book.arrays()
+    ds = cl.diag_slices()
+    nu = ds["u"].stop - ds["u"].start
+    ny = ds["y_true"].stop - ds["y_true"].start
+    signals = {"y_true": D[nu : nu + ny]}
+    if "signal_y" in ds:
+        signals["signal_y"] = D[nu + ny :]
+    return {
+        "status": status,
+        "message": message,
+        "t": t,
+        "x": X,
+        "u": D[:nu],
+        "z": np.zeros((cl.nz, 0)),
+        "energy": np.zeros(0),
         "signals": signals,
         "events": Events.from_records(book.events, cl.nx, cl.nz),
         "build_time": build,
