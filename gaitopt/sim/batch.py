@@ -32,7 +32,11 @@ for the timing in ``info``) is reduced to its metrics and dropped, unless
 ``keep=True``. A 10 s run at 1 kHz holds about ``10,000 x (n_X + n_d)``
 numbers: 5 MB for the five-link walker with computed torque, 15 MB with the
 recurrent network's 110 states, so the default window of 32 runs stays
-under 0.5 GB.
+under 0.5 GB. With the default metrics and without ``keep`` a run records
+only the rows the metrics read (times, robot state, torques, tracking
+error: about 2 MB) in sample arrays reused from run to run, and its
+result (reduced to those, without ``info``) skips the signal ``delta``;
+its row is the same to the bit.
 """
 
 from __future__ import annotations
