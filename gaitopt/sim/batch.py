@@ -333,10 +333,11 @@ class _Prepared:
 
 
 class _Mapped:
-    """A group's chunk function mapped over ``n`` runs, on preallocated buffers."""
+    """A group's chunk function mapped over ``n`` runs (``f``, from
+    :meth:`~gaitopt.sim.closed_loop.LoopStructure.mapped_chunk`), on
+    preallocated buffers."""
 
-    def __init__(self, chunk_fn: ca.Function, n: int, threads: int) -> None:
-        f = chunk_fn.map(n, "thread", threads) if threads > 1 and n > 1 else chunk_fn.map(n)
+    def __init__(self, f: ca.Function, n: int) -> None:
         self.f = f
         self.n = n
         self._buf, self._run = f.buffer()
@@ -403,11 +404,13 @@ class _Group:
         a power of two (at most ``cap``, the lane's size), so that a draining
         window makes a few mapped functions (and output buffers), not one per
         size; the extra slots compute copies of the first run, ignored."""
-        size = min(cap, 1 << (n - 1).bit_length())
+        size = _map_size(n, cap)
         m = self._mapped.get((lane, size))
         if m is None:
             threads = self.threads if self.threads == 1 else self.threads - 1
-            m = self._mapped[lane, size] = _Mapped(self.fns["chunk"], size, min(threads, size))
+            p = self.runs[0]
+            f = p.cl.loop.mapped_chunk(p.settings.chunk, size, min(threads, size))
+            m = self._mapped[lane, size] = _Mapped(f, size)
         return m
 
     def _refill(self, lane: _Lane, queue: deque[_Prepared], size: int) -> None:
@@ -561,6 +564,11 @@ class _Group:
             else:
                 seg = integ.continued(loop.X, tks[j], Xn, D, int(ms[j]))
             loop.feed(seg)
+
+
+def _map_size(n: int, cap: int) -> int:
+    """The mapped chunk's size for ``n`` active runs in a lane of ``cap``."""
+    return min(cap, 1 << (n - 1).bit_length())
 
 
 def _rk4(loop: RunLoop) -> FixedStepRK4:
@@ -885,6 +893,12 @@ def rollouts(
     job = _Job(model, metrics, steps_required, keep, progress, n_runs, t_start)
     workers = min(threads, n_runs) if parallel == "processes" else threads
     if parallel == "processes" and workers > 1:
+        # The mapped chunks the workers will use, built once here (and kept
+        # with the structure) rather than in every worker.
+        for members, _, _ in compiled:
+            window = min(batch_size, math.ceil(len(members) / workers))
+            for size in {_map_size(k, batch_size) for k in range(1, window + 1)}:
+                members[0].cl.loop.mapped_chunk(settings.chunk, size)
         outcomes = _in_processes(job, compiled, workers, batch_size)
     else:
         outcomes = job.execute(compiled, threads if parallel == "threads" else 1, batch_size)

@@ -299,6 +299,7 @@ class LoopStructure:
         self._functions: dict[str, ca.Function] | None = None
         self._plant: ca.Function | None = None
         self._compiled: dict[int, dict[str, ca.Function]] = {}
+        self._maps: dict[tuple[int, int, int], ca.Function] = {}
         self.diag_names: list[tuple[str, int]] = []
 
     # ---------------------------------------------------------- symbolic
@@ -883,6 +884,19 @@ class LoopStructure:
             compiled = codegen.compile_functions(todo, name=f"closed_loop_{self.key}_{chunk}")
             self._compiled[chunk] = dict(zip(names, compiled))
             return self._compiled[chunk]
+
+    def mapped_chunk(self, chunk: int, n: int, threads: int = 1) -> ca.Function:
+        """The compiled ``chunk`` function mapped over ``n`` runs (``threads``
+        > 1: CasADi's thread map), kept: building a map of a large loop takes
+        tens of milliseconds."""
+        fn = self.compiled(chunk)["chunk"]
+        key = (int(chunk), int(n), int(threads))
+        with self._lock:
+            f = self._maps.get(key)
+            if f is None:
+                f = fn.map(n, "thread", threads) if threads > 1 and n > 1 else fn.map(n)
+                self._maps[key] = f
+            return f
 
     @property
     def is_compiled(self) -> bool:

@@ -144,8 +144,12 @@ class RunContext:
         the flags have the shape of the remaining axes (samples, or runs by
         samples for a batch of runs of one structure).
         """
-        with np.errstate(invalid="ignore"):
-            bad = ~(np.all(np.isfinite(X), axis=0) & np.all(np.isfinite(D), axis=0))
+        with np.errstate(invalid="ignore", over="ignore"):
+            # A finite sum has finite terms only; a non-finite one (a NaN, an
+            # infinity or an overflow) is decided term by term.
+            bad = ~np.isfinite(X.sum(axis=0) + D.sum(axis=0))
+            if np.any(bad):
+                bad = ~(np.all(np.isfinite(X), axis=0) & np.all(np.isfinite(D), axis=0))
         lost, falls = self.fall_flags(D)
         return bad, lost, falls
 
