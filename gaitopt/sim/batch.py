@@ -32,7 +32,11 @@ for the timing in ``info``) is reduced to its metrics and dropped, unless
 ``keep=True``. A 10 s run at 1 kHz holds about ``10,000 x (n_X + n_d)``
 numbers: 5 MB for the five-link walker with computed torque, 15 MB with the
 recurrent network's 110 states, so the default window of 32 runs stays
-under 0.5 GB.
+under 0.5 GB. With the default metrics and without ``keep`` a run records
+only the rows the metrics read (times, robot state, torques, tracking
+error: about 2 MB) in sample arrays reused from run to run, and its
+result (reduced to those, without ``info``) skips the signal ``delta``;
+its row is the same to the bit.
 """
 
 from __future__ import annotations
@@ -329,10 +333,11 @@ class _Prepared:
 
 
 class _Mapped:
-    """A group's chunk function mapped over ``n`` runs, on preallocated buffers."""
+    """A group's chunk function mapped over ``n`` runs (``f``, from
+    :meth:`~gaitopt.sim.closed_loop.LoopStructure.mapped_chunk`), on
+    preallocated buffers."""
 
-    def __init__(self, chunk_fn: ca.Function, n: int, threads: int) -> None:
-        f = chunk_fn.map(n, "thread", threads) if threads > 1 and n > 1 else chunk_fn.map(n)
+    def __init__(self, f: ca.Function, n: int) -> None:
         self.f = f
         self.n = n
         self._buf, self._run = f.buffer()
@@ -377,8 +382,13 @@ class _Group:
         threads: int,
         batch_size: int,
         finish: Callable[[_Prepared, RunLoop, float, float], None],
+        metrics_only: bool = False,
     ) -> None:
         self.runs = runs
+        #: The runs keep only what the default metrics read, in sample arrays
+        #: reused from run to run (touching fresh memory is not free).
+        self.metrics_only = metrics_only
+        self._pool: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.fns = fns
         self.build = build
         self.threads = threads
@@ -389,20 +399,36 @@ class _Group:
         self.c_time = 0.0
         self.rounds = 0
 
-    def mapped(self, lane: int, n: int) -> _Mapped:
-        m = self._mapped.get((lane, n))
+    def mapped(self, lane: int, n: int, cap: int) -> _Mapped:
+        """The lane's mapped chunk for ``n`` active runs: of ``n`` rounded up to
+        a power of two (at most ``cap``, the lane's size), so that a draining
+        window makes a few mapped functions (and output buffers), not one per
+        size; the extra slots compute copies of the first run, ignored."""
+        size = _map_size(n, cap)
+        m = self._mapped.get((lane, size))
         if m is None:
             threads = self.threads if self.threads == 1 else self.threads - 1
-            m = self._mapped[lane, n] = _Mapped(self.fns["chunk"], n, min(threads, n))
+            p = self.runs[0]
+            f = p.cl.loop.mapped_chunk(p.settings.chunk, size, min(threads, size))
+            m = self._mapped[lane, size] = _Mapped(f, size)
         return m
 
     def _refill(self, lane: _Lane, queue: deque[_Prepared], size: int) -> None:
         while queue and len(lane.active) < size:
             p = queue.popleft()
             t0 = time.perf_counter()
-            loop = RunLoop(p.cl, p.settings, self.fns, p.x0, p.z0, p.run.t_final)
+            loop = RunLoop(
+                p.cl,
+                p.settings,
+                self.fns,
+                p.x0,
+                p.z0,
+                p.run.t_final,
+                metrics_only=self.metrics_only,
+                buffers=self._pool.pop() if self._pool else None,
+            )
             if loop.done:
-                self.finish(p, loop, self.build, t0)
+                self._finish(p, loop, t0)
                 continue
             lane.active.append((p, loop, loop.ctx.data, t0))
             lane.changed = True
@@ -411,11 +437,17 @@ class _Group:
         still = []
         for entry in lane.active:
             if entry[1].done:
-                self.finish(entry[0], entry[1], self.build, entry[3])
+                self._finish(entry[0], entry[1], entry[3])
                 lane.changed = True
             else:
                 still.append(entry)
         lane.active = still
+
+    def _finish(self, p: _Prepared, loop: RunLoop, t0: float) -> None:
+        self.finish(p, loop, self.build, t0)
+        if self.metrics_only:
+            # The default metrics keep no reference to the samples.
+            self._pool.append(loop.book.buffers())
 
     def run(self) -> None:
         queue = deque(self.runs)
@@ -425,7 +457,7 @@ class _Group:
                 self._refill(lane, queue, self.batch_size)
                 if not lane.active:
                     return
-                self._prepare(lane, 0)
+                self._prepare(lane, 0, self.batch_size)
                 self._call(lane)
                 self._process(lane)
                 self._retire(lane)
@@ -441,7 +473,7 @@ class _Group:
                 self._refill(lane, queue, size)
                 fut = None
                 if lane.active:
-                    self._prepare(lane, i)
+                    self._prepare(lane, i, size)
                     fut = pool.submit(self._call, lane)
                 if pending is not None:
                     done_lane, done_fut = pending
@@ -453,20 +485,25 @@ class _Group:
                     return
                 i = 1 - i
 
-    def _prepare(self, lane: _Lane, index: int) -> None:
+    def _prepare(self, lane: _Lane, index: int, cap: int) -> None:
         """Write the lane's states, times (and, when it changed, numbers) into
-        the input buffers of its mapped chunk."""
+        the input buffers of its mapped chunk (the extra slots: the first run's)."""
         active = lane.active
         n = len(active)
-        mp = lane.mapped = self.mapped(index, n)
+        mp = lane.mapped = self.mapped(index, n, cap)
         integ0 = _rk4(active[0][1])
         n_X = integ0.ctx.cl.n_X
         chunk = integ0.chunk
         Xin, tin, hin, *din = mp.ins
+        pad = range(n, mp.n)
         if lane.changed:
             hin[:] = integ0.h
             for j, (_, _, data, _) in enumerate(active):
                 for buf, d in zip(din, data, strict=True):
+                    k = d.size
+                    buf[j * k : (j + 1) * k] = d
+            for j in pad:
+                for buf, d in zip(din, active[0][2], strict=True):
                     k = d.size
                     buf[j * k : (j + 1) * k] = d
             lane.changed = False
@@ -476,6 +513,9 @@ class _Group:
             tk = _rk4(loop).times(loop.t)
             tin[j * chunk : (j + 1) * chunk] = tk
             lane.tks.append(tk)
+        for j in pad:
+            Xin[j * n_X : (j + 1) * n_X] = Xin[:n_X]
+            tin[j * chunk : (j + 1) * chunk] = tin[:chunk]
 
     def _call(self, lane: _Lane) -> None:
         """The compiled chunk of every run of the lane (thread-safe: own buffers)."""
@@ -496,8 +536,9 @@ class _Group:
         n_X, n_d = ctx0.cl.n_X, ctx0.n_d
         chunk = integ0.chunk
         Xflat, Dflat = lane.mapped.outs
-        Xo = Xflat.reshape((n_X, chunk, n), order="F")  # (row, step, run)
-        Do = Dflat.reshape((n_d, chunk, n), order="F")
+        size = lane.mapped.n
+        Xo = Xflat.reshape((n_X, chunk, size), order="F")[:, :, :n]  # (row, step, run)
+        Do = Dflat.reshape((n_d, chunk, size), order="F")[:, :, :n]
         # The event checks of the whole window at once: the same predicates as
         # FixedStepRK4.segment for falls and touchdowns, and for non-finite
         # values a conservative one (a sum is finite only if every term is;
@@ -514,15 +555,20 @@ class _Group:
         has_event = np.any(ev, axis=1)
         for j, (_, loop, _, _) in enumerate(active):
             integ = _rk4(loop)
-            # Each run's block is contiguous in the mapped outputs.
+            # Each run's block is contiguous in the mapped outputs (views: the
+            # run's loop copies the samples it keeps, before the next call).
             Xn = Xflat[j * n_X * chunk : (j + 1) * n_X * chunk].reshape(n_X, chunk, order="F")
             D = Dflat[j * n_d * chunk : (j + 1) * n_d * chunk].reshape(n_d, chunk, order="F")
-            Xn, D = Xn.copy(order="K"), D.copy(order="K")
             if has_event[j]:
                 seg = integ.segment(loop.X, loop.t, tks[j], Xn, D)
             else:
                 seg = integ.continued(loop.X, tks[j], Xn, D, int(ms[j]))
             loop.feed(seg)
+
+
+def _map_size(n: int, cap: int) -> int:
+    """The mapped chunk's size for ``n`` active runs in a lane of ``cap``."""
+    return min(cap, 1 << (n - 1).bit_length())
 
 
 def _rk4(loop: RunLoop) -> FixedStepRK4:
@@ -588,7 +634,15 @@ class _Job:
         """Run the groups; the outcomes ``(index, row, result or None, metric names)``."""
         self.outcomes = []
         for members, fns, build in compiled:
-            g = _Group(members, fns, build, threads, batch_size, self.finish)
+            g = _Group(
+                members,
+                fns,
+                build,
+                threads,
+                batch_size,
+                self.finish,
+                metrics_only=self.metrics is None and not self.keep,
+            )
             g.run()
             self.c_time += g.c_time
             self.rounds += g.rounds
@@ -597,24 +651,32 @@ class _Job:
     def finish(self, p: _Prepared, loop: RunLoop, build: float, t0: float) -> None:
         """A run ended: its result, then its row."""
         t1 = time.perf_counter()
-        out = loop.collect(build, t1 - t0 + build)
+        # The default metrics do not use the signal delta: without keep it is
+        # not computed.
+        out = loop.collect(build, t1 - t0 + build, delta=self.keep or self.metrics is not None)
         r = p.run
-        info = _info(
-            self.model,
-            r.controller,
-            p.reference,
-            p.settings,
-            r.t_final,
-            r.disturbances,
-            r.faults,
-            "custom" if r.disturbances or r.faults else "nominal",
-            out,
-            plant=r.extra.get("plant"),
-            build=0.0,
-            wall=t1 - t0,
-            compiled=p.cl.is_compiled,
-        )
-        info["label"] = dict(r.label)
+        if loop.metrics_only:
+            # Reduced to the default metrics at once: no info to describe it.
+            for k in ("build_time", "run_time", "rhs_evaluations"):
+                out.pop(k)
+            info: dict[str, Any] = {"label": dict(r.label)}
+        else:
+            info = _info(
+                self.model,
+                r.controller,
+                p.reference,
+                p.settings,
+                r.t_final,
+                r.disturbances,
+                r.faults,
+                "custom" if r.disturbances or r.faults else "nominal",
+                out,
+                plant=r.extra.get("plant"),
+                build=0.0,
+                wall=t1 - t0,
+                compiled=p.cl.is_compiled,
+            )
+            info["label"] = dict(r.label)
         result = SimResult(info=info, **out)
         row: dict[str, Any] = dict(r.label)
         row["status"], row["message"] = result.status, result.message
@@ -793,6 +855,9 @@ def rollouts(
     # Check every run and build its closed loop before running any.
     prepared: list[_Prepared] = []
     groups: dict[str, list[_Prepared]] = {}
+    # A controller shared by many runs is bound to the reference once (fitting
+    # a network's centres to the gait takes milliseconds).
+    bound: dict[tuple[int, int], Controller] = {}
     for i, r in enumerate(runs):
         if options is not None:
             unknown = sorted(set(r.extra) - options)
@@ -804,7 +869,13 @@ def rollouts(
         s = settings if r.max_steps is None else replace(settings, max_steps=r.max_steps)
         try:
             ref, _, x0 = _check_run(model, r.controller, reference, r.x0, r.t_final, s)
-            cl = closed_loop(model, r.controller, ref, r.disturbances, r.faults, **r.extra)
+            ctrl = r.controller
+            if ctrl is not None:
+                b = bound.get((id(ctrl), id(ref)))
+                if b is None:
+                    b = bound[id(ctrl), id(ref)] = ctrl.bind(model, ref)
+                ctrl = b
+            cl = ClosedLoop(model, ctrl, ref, r.disturbances, r.faults, bind=False, **r.extra)
             z0 = _check_z0(cl, r.z0)
         except (TypeError, ValueError) as exc:
             raise type(exc)(f"runs[{i}].{exc}") from None
@@ -824,6 +895,12 @@ def rollouts(
     job = _Job(model, metrics, steps_required, keep, progress, n_runs, t_start)
     workers = min(threads, n_runs) if parallel == "processes" else threads
     if parallel == "processes" and workers > 1:
+        # The mapped chunks the workers will use, built once here (and kept
+        # with the structure) rather than in every worker.
+        for members, _, _ in compiled:
+            window = min(batch_size, math.ceil(len(members) / workers))
+            for size in {_map_size(k, batch_size) for k in range(1, window + 1)}:
+                members[0].cl.loop.mapped_chunk(settings.chunk, size)
         outcomes = _in_processes(job, compiled, workers, batch_size)
     else:
         outcomes = job.execute(compiled, threads if parallel == "threads" else 1, batch_size)

@@ -86,6 +86,8 @@ class RunContext:
         self._impact(np.zeros(cl.n_X), 0.0, self.faults)
         self.ds = cl.diag_slices()
         self.n_d = sum(n for _, n in cl.diag_names)
+        self.n_delta = int(fns["delta"].size1_out(0))
+        self._delta: FastFunction | None = None  # made on the first use
         self.guard = settings.guard_for(cl.model)
         self.hip_min = settings.hip_min(cl.model)
         self.fall = settings.fall
@@ -97,6 +99,36 @@ class RunContext:
     def diagnostics_at(self, X: np.ndarray, t: float) -> np.ndarray:
         """Diagnostics of a state itself: those of a zero-length step from it."""
         return self._step(X, t, 0.0)[1].copy()
+
+    def delta(self, t: np.ndarray, X: np.ndarray, D: np.ndarray) -> np.ndarray:
+        """The signal ``delta`` (``(n_delta, n)``) of samples: times ``t``,
+        states ``X`` and diagnostics ``D`` (``n`` columns), from the compiled
+        ``delta`` function at the samples' commanded torques."""
+        n = t.size
+        out = np.empty((self.n_delta, n))
+        if self.n_delta == 0 or n == 0:
+            return out
+        ds = self.ds
+        U = D[ds["u_command"] if "u_command" in ds else ds["u"]]
+        X = X[self.cl.loop.delta_rows]
+        f = self._delta
+        first = f is None
+        if f is None:
+            f = self._delta = FastFunction(self.fns["delta"])
+        B = int(self.fns["delta"].size2_in(1))
+        for k in range(0, n, B):
+            m = min(B, n - k)
+            Xb, tb, Ub = X[:, k : k + m], t[k : k + m], U[:, k : k + m]
+            if m < B:
+                # Pad the last block with its last sample.
+                fill = np.full(B - m, m - 1)
+                idx = np.r_[np.arange(m), fill]
+                Xb, tb, Ub = Xb[:, idx], tb[idx], Ub[:, idx]
+            # Column-major: one sample after the other.
+            res = f(Xb.T, tb, Ub.T, *(self.data if first else ()))
+            first = False
+            out[:, k : k + m] = res[0].reshape(self.n_delta, B, order="F")[:, :m]
+        return out
 
     def impact(self, X_minus: np.ndarray, t: float) -> list[np.ndarray]:
         """The compiled impact map's outputs ``(X_plus, impulse, kinetic_minus,
@@ -112,8 +144,12 @@ class RunContext:
         the flags have the shape of the remaining axes (samples, or runs by
         samples for a batch of runs of one structure).
         """
-        with np.errstate(invalid="ignore"):
-            bad = ~(np.all(np.isfinite(X), axis=0) & np.all(np.isfinite(D), axis=0))
+        with np.errstate(invalid="ignore", over="ignore"):
+            # A finite sum has finite terms only; a non-finite one (a NaN, an
+            # infinity or an overflow) is decided term by term.
+            bad = ~np.isfinite(X.sum(axis=0) + D.sum(axis=0))
+            if np.any(bad):
+                bad = ~(np.all(np.isfinite(X), axis=0) & np.all(np.isfinite(D), axis=0))
         lost, falls = self.fall_flags(D)
         return bad, lost, falls
 
@@ -222,8 +258,10 @@ class FixedStepRK4:
             self._chunk = FastFunction(ctx.fns["chunk"])
         Xflat, Dflat = self._chunk(X, tk, self.h, *(() if self._bound else ctx.data))
         self._bound = True
-        Xn = Xflat.reshape(ctx.cl.n_X, chunk, order="F").copy()
-        D = Dflat.reshape(ctx.n_d, chunk, order="F").copy()
+        # Views of the output buffers: the loop copies the samples it keeps
+        # before the next call.
+        Xn = Xflat.reshape(ctx.cl.n_X, chunk, order="F")
+        D = Dflat.reshape(ctx.n_d, chunk, order="F")
         return self.segment(X, t, tk, Xn, D)
 
     def continued(
@@ -233,7 +271,7 @@ class FixedStepRK4:
         # The samples are the steps' start states: X, then Xn[:, :m-1].
         return Segment(
             "continue",
-            Xn[:, m - 1],
+            Xn[:, m - 1].copy(),
             float(tk[m - 1] + self.h),
             [tk[:m]],
             [X[:, None], Xn[:, : m - 1]],
@@ -246,7 +284,9 @@ class FixedStepRK4:
     ) -> Segment:
         """The segment of one computed chunk: from ``X`` at ``t``, steps at the
         times ``tk`` ending in the states ``Xn`` with the diagnostics ``D``
-        (``(n_X, chunk)`` and ``(n_d, chunk)``, owned by the segment)."""
+        (``(n_X, chunk)`` and ``(n_d, chunk)``; they may be views of buffers
+        the next chunk overwrites: the segment's blocks are views of them, the
+        loop copies what it keeps)."""
         ctx, h, chunk = self.ctx, self.h, self.chunk
         n_rhs = 4 * chunk
         m = self.n_valid(tk)

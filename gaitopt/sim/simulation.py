@@ -480,20 +480,79 @@ def _info(
 
 
 class _Book:
-    """The loop's bookkeeping of samples and impacts, the same for every integrator."""
+    """The loop's bookkeeping of samples and impacts, the same for every integrator.
 
-    def __init__(self, ctx: integrators.RunContext) -> None:
+    The samples are copied into arrays preallocated for the run's duration
+    (grown by doubling when a run has more samples): a segment's blocks may
+    be views of the integrator's output buffers, valid until its next call.
+    """
+
+    def __init__(
+        self,
+        ctx: integrators.RunContext,
+        capacity: int = 1024,
+        rows: tuple[np.ndarray, np.ndarray] | None = None,
+        buffers: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    ) -> None:
         self.ctx = ctx
-        self.ts: list[np.ndarray] = []
-        self.Xs: list[np.ndarray] = []
-        self.Ds: list[np.ndarray] = []
+        #: The rows of the states and diagnostics kept (None: all).
+        self.rows = rows
+        n_X, n_d = (ctx.cl.n_X, ctx.n_d) if rows is None else (rows[0].size, rows[1].size)
+        cap = max(16, int(capacity))
+        if buffers is not None and buffers[1].shape[0] == n_X and buffers[2].shape[0] == n_d:
+            self.t, self.X, self.D = buffers
+        else:
+            # Column-major, as the compiled functions write their blocks: a
+            # block is one contiguous copy.
+            self.t = np.empty(cap)
+            self.X = np.empty((n_X, cap), order="F")
+            self.D = np.empty((n_d, cap), order="F")
+        self.n = 0
         self.events: list[ImpactRecord] = []
         self.last_impact = 0.0
 
+    def _reserve(self, m: int) -> None:
+        cap = self.t.size
+        if self.n + m <= cap:
+            return
+        new = max(2 * cap, self.n + m)
+        n = self.n
+        t = np.empty(new)
+        X = np.empty((self.X.shape[0], new), order="F")
+        D = np.empty((self.D.shape[0], new), order="F")
+        t[:n], X[:, :n], D[:, :n] = self.t[:n], self.X[:, :n], self.D[:, :n]
+        self.t, self.X, self.D = t, X, D
+
+    def _block(self, t: np.ndarray, Xs: list[np.ndarray], D: np.ndarray) -> None:
+        m = t.size
+        self._reserve(m)
+        n = self.n
+        self.t[n : n + m] = t
+        k = n
+        rx, rd = (None, None) if self.rows is None else self.rows
+        for b in Xs:
+            self.X[:, k : k + b.shape[1]] = b if rx is None else b[rx]
+            k += b.shape[1]
+        if k != n + m or D.shape[1] != m:
+            raise AssertionError("a segment's blocks disagree in their numbers of samples")
+        self.D[:, n : n + m] = D if rd is None else D[rd]
+        self.n = n + m
+
+    def buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The sample arrays, to reuse for another run once nothing refers to them."""
+        return self.t, self.X, self.D
+
     def add(self, seg: integrators.Segment) -> None:
-        self.ts += seg.t
-        self.Xs += seg.X
-        self.Ds += seg.D
+        if len(seg.t) == 1 and len(seg.D) == 1:
+            self._block(seg.t[0], seg.X, seg.D[0])
+            return
+        if seg.t:
+            self._block(np.concatenate(seg.t), seg.X, np.hstack(seg.D))
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The samples so far: times, states, diagnostics (views)."""
+        n = self.n
+        return self.t[:n], self.X[:, :n], self.D[:, :n]
 
     def impact(
         self, X_minus: np.ndarray, t_event: float
@@ -517,9 +576,9 @@ class _Book:
             )
         )
         # The pre-impact state is a sample too, with its own diagnostics.
-        self.ts.append(np.array([t_event]))
-        self.Xs.append(X_minus[:, None])
-        self.Ds.append(ctx.diagnostics_at(X_minus, t_event)[:, None])
+        self._block(
+            np.array([t_event]), [X_minus[:, None]], ctx.diagnostics_at(X_minus, t_event)[:, None]
+        )
         since = t_event - self.last_impact
         if since < ctx.fall.min_step_duration:
             return X_plus, (
@@ -556,12 +615,26 @@ class RunLoop:
         x0: np.ndarray,
         z0: np.ndarray | None,
         t_final: float,
+        *,
+        metrics_only: bool = False,
+        buffers: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> None:
         self.cl = cl
         self.t_final = t_final
         self.ctx = integrators.RunContext(cl, settings, fns, t_final)
         self.integ = integrators.make(self.ctx)
-        self.book = _Book(self.ctx)
+        #: Keep only what :func:`~gaitopt.sim.metrics.tracking_metrics` reads.
+        self.metrics_only = metrics_only
+        rows = None
+        if metrics_only:
+            ds = self.ctx.ds
+            keep = [ds["u"], ds["y_true"]] + ([ds["signal_y"]] if "signal_y" in ds else [])
+            rows = (
+                np.arange(cl.offsets["x"].start, cl.offsets["x"].stop),
+                np.concatenate([np.arange(sl.start, sl.stop) for sl in keep]),
+            )
+        # Room for a sample per step and a pre-impact sample per step of the gait.
+        self.book = _Book(self.ctx, int(1.05 * t_final / settings.h) + 64, rows, buffers)
         self.X = cl.initial_state(x0, z0)
         self.t = 0.0
         self.status: SimStatus = "completed"
@@ -588,9 +661,18 @@ class RunLoop:
             self.X, self.t = seg.X_end, seg.t_end
         self.done = not self.t < self.t_final - self.integ.t_margin
 
-    def collect(self, build: float, run: float) -> dict[str, Any]:
-        """The run's arrays (see :func:`_collect`)."""
-        return _collect(self.cl, self.book, self.status, self.message, build, self.n_rhs, run)
+    def collect(self, build: float, run: float, delta: bool = True) -> dict[str, Any]:
+        """The run's arrays (see :func:`_collect`; ``delta=False``: without the
+        signal ``delta``, for metrics that do not use it). With
+        ``metrics_only``: only the times, ``x``, ``u``, the events and the
+        signals ``y_true`` (and ``signal_y``); ``z`` and ``energy`` empty."""
+        if self.metrics_only:
+            return _collect_for_metrics(
+                self.cl, self.book, self.status, self.message, build, self.n_rhs, run
+            )
+        return _collect(
+            self.cl, self.book, self.status, self.message, build, self.n_rhs, run, delta
+        )
 
 
 def _run(
@@ -614,17 +696,19 @@ def _collect(
     build: float,
     n_rhs: int,
     run: float,
+    delta: bool = True,
 ) -> dict[str, Any]:
     o = cl.offsets
     ds = cl.diag_slices()
-    t = np.concatenate(book.ts) if book.ts else np.zeros(0)
-    X = np.hstack(book.Xs) if book.Xs else np.zeros((cl.n_X, 0))
-    D = np.hstack(book.Ds) if book.Ds else np.zeros((sum(n for _, n in cl.diag_names), 0))
-    signals = {
-        name: D[sl]
-        for name, sl in ds.items()
-        if name not in ("u", "energy", "point_heights", "upper_angles")
-    }
+    t, X, D = book.arrays()
+    signals: dict[str, np.ndarray] = {}
+    for name, sl in ds.items():
+        if name == "y_true" and delta:
+            # The uncertainty, computed on the kept samples (in its place of
+            # the signals' order).
+            signals["delta"] = book.ctx.delta(t, X, D)
+        if name not in ("u", "energy", "point_heights", "upper_angles"):
+            signals[name] = D[sl]
     for name in ("normal_force", "tangential_force", "swing_height", "hip_height", "energy"):
         if name in signals:
             signals[name] = signals[name].ravel()
@@ -636,6 +720,40 @@ def _collect(
         "u": D[ds["u"]],
         "z": X[o["z"]],
         "energy": D[ds["energy"]].ravel(),
+        "signals": signals,
+        "events": Events.from_records(book.events, cl.nx, cl.nz),
+        "build_time": build,
+        "rhs_evaluations": n_rhs,
+        "run_time": run - build,
+    }
+
+
+def _collect_for_metrics(
+    cl: ClosedLoop,
+    book: _Book,
+    status: SimStatus,
+    message: str,
+    build: float,
+    n_rhs: int,
+    run: float,
+) -> dict[str, Any]:
+    """:func:`_collect` of a book that kept only the metrics' rows (``x``; ``u``,
+    ``y_true``, ``signal_y``): the same values, the other arrays empty."""
+    t, X, D = book.arrays()
+    ds = cl.diag_slices()
+    nu = ds["u"].stop - ds["u"].start
+    ny = ds["y_true"].stop - ds["y_true"].start
+    signals = {"y_true": D[nu : nu + ny]}
+    if "signal_y" in ds:
+        signals["signal_y"] = D[nu + ny :]
+    return {
+        "status": status,
+        "message": message,
+        "t": t,
+        "x": X,
+        "u": D[:nu],
+        "z": np.zeros((cl.nz, 0)),
+        "energy": np.zeros(0),
         "signals": signals,
         "events": Events.from_records(book.events, cl.nx, cl.nz),
         "build_time": build,
