@@ -185,12 +185,12 @@ def held_out_cases(event_time: float = 2.5) -> tuple[Case, ...]:
     d = JointTorque(start=t, amplitude=1.0, decay=0.1)
     for name, desc, plant in (
         (
-            "noise x5, dist",
+            "noise x5 + dist",
             "sensor noise 1e-3 rad, 1e-2 rad/s (5 times the tuning's)",
             Plant(noise_q=1e-3, noise_dq=1e-2, seed=7),
         ),
         (
-            "delay 1 sample, dist",
+            "delay 1 sample + dist",
             "the tuning's sensor noise and a one-sample measurement delay",
             Plant(noise_q=2e-4, noise_dq=2e-3, seed=7, delay=1),
         ),

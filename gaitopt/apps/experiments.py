@@ -435,7 +435,7 @@ class ComparisonResult:
                         "median_recovery_time": float(np.median(rec)) if rec else math.nan,
                         "median_peak_torque": float(np.median([r["peak_torque"] for r in rs])),
                         "wins": wins.get((conf, c), 0),
-                        "fell_in": ", ".join(r["case"] for r in rs if not r["walked"]),
+                        "fell_in": "; ".join(r["case"] for r in rs if not r["walked"]),
                     }
                 )
         return out
