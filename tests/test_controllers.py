@@ -302,6 +302,7 @@ def test_experiment_cli_writes_the_tables(five_link_hzd, tmp_path, capsys) -> No
             "C",
             "--steps",
             "4",
+            "--no-held-out",  # tests/test_evaluation.py runs the held-out comparison
             "--out",
             str(tmp_path / "out"),
         ]
@@ -309,8 +310,7 @@ def test_experiment_cli_writes_the_tables(five_link_hzd, tmp_path, capsys) -> No
     assert code == 0
     text = capsys.readouterr().out
     assert "adaptive-smc+rnn" in text and "recovery" in text
-    for title in ("Tuned gains", "Held-out cases", "Ablation", "What the tuned network learned"):
-        assert title in text
+    assert "Tuned gains" in text and "Held-out cases" not in text
     out = tmp_path / "out"
     csv = (out / "paper.csv").read_text().splitlines()
     assert csv[0].startswith("configuration,scenario,variant,controller,status")
@@ -318,9 +318,7 @@ def test_experiment_cli_writes_the_tables(five_link_hzd, tmp_path, capsys) -> No
     assert {line.split(",")[0] for line in csv[1:]} == {"as published", "tuned"}
     md = (out / "paper.md").read_text()
     assert md.count("| C ") == 10
-    held = (out / "comparison.csv").read_text().splitlines()
-    assert len(held) == 1 + 2 * 14 * 5
-    assert (out / "tuning.json").is_file() and (out / "ablation.md").is_file()
+    assert (out / "tuning.json").is_file() and not (out / "comparison.csv").exists()
     assert main(["experiment", "paper", "--scenarios", "D"]) == 2
     assert "unknown scenario" in capsys.readouterr().err
     assert main(["experiment", "paper", "--steps", "0"]) == 2

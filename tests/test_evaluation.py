@@ -368,3 +368,40 @@ def test_no_pd_gains_in_the_box_walk_the_thigh_fault(five_link_hzd, shipped) -> 
     assert not any(r["walked"] for r in rows[:-1])
     assert rows[-1]["walked"]
     assert shipped.results["pd"].status == "no_walking_gains"
+
+
+def test_held_out_comparison_and_ablation(five_link_hzd, shipped, tmp_path) -> None:
+    """Both configurations on held-out cases, the ablation, and what the network
+    learned: the tables count what the rows say, the files are written."""
+    model, gait = five_link_hzd
+    cases = [c for c in ev.held_out_cases() if c.name in ("dist x2", "torso +50%")]
+    held = experiments.comparison(model, gait, shipped, cases=cases, steps=8)
+    assert len(held.rows) == 2 * 2 * 5
+    assert {r["configuration"] for r in held.rows} == {"as published", "tuned"}
+    for s in held.summary_rows():
+        rows = [
+            r
+            for r in held.rows
+            if r["configuration"] == s["configuration"] and r["controller"] == s["controller"]
+        ]
+        assert s["walked"] == sum(r["walked"] for r in rows) and s["cases"] == 2
+    # The as-published SMC (rho = 1, below the measured 39 rad/s^2) cannot hold the
+    # doubled disturbance.
+    assert not held.row("as published", "dist x2", "smc")["walked"]
+    assert "Held-out cases" in held.summary()
+    _md, csv = held.save(tmp_path)
+    assert len(csv.read_text().splitlines()) == 1 + 20
+    abl = experiments.ablation(model, gait, shipped, cases=cases, steps=8)
+    assert [r["variant"] for r in abl.rows[:3]] == [
+        "network",
+        "integrator of s",
+        "matched computed torque",
+    ]
+    n = abl.numbers
+    assert n["kp"] == pytest.approx(n["alpha"] * n["layer_gain"])
+    assert n["kd"] == pytest.approx(n["alpha"] + n["layer_gain"])
+    assert 0 < n["mean_phi_squared"] < 12  # at most one per field
+    learned = {r["case"]: r for r in abl.learning if r.get("walked")}
+    # The torso fault's uncertainty depends on the state: most of it is learned.
+    assert learned["torso +50%"]["explained"] > 0.8
+    assert "What the tuned network learned" in abl.learning_table()
