@@ -532,15 +532,13 @@ def run_cases(
     Each run ends after ``steps`` steps or a fall. A row holds the metrics of
     :func:`gaitopt.sim.metrics.tracking_metrics` (from the case's event),
     ``rms_error`` (the RMS of ``||y||`` over the whole run), ``status`` and
-    ``message``, and the run itself under ``"run"`` when ``keep`` (then the
-    runs go one by one through :func:`~gaitopt.simulate`; otherwise through
-    the batched runner :func:`~gaitopt.sim.batch.rollouts`, which gives the
-    same numbers). A case's own plant options (sensing) replace ``plant``'s,
-    whose torque limit they keep.
+    ``message``, and the run itself under ``"run"`` when ``keep``. The runs
+    go through the batched runner :func:`~gaitopt.sim.batch.rollouts` (each
+    equal to a :func:`~gaitopt.simulate` call). A case's own plant options
+    (sensing) replace ``plant``'s, whose torque limit they keep.
     """
     from ..sim.batch import Rollout, rollouts
     from ..sim.settings import SimSettings
-    from ..sim.simulation import simulate
 
     runs = []
     for k, (controller, case) in enumerate(items):
@@ -557,33 +555,19 @@ def run_cases(
                 plant=p,
             )
         )
-    if not keep:
-        res = rollouts(
-            model,
-            gait,
-            runs,
-            settings=SimSettings(h=h),
-            metrics=functools.partial(_case_metrics, model=model),
-        )
-        drop = ("index", "event_time", "required")
-        return [{k: v for k, v in r.items() if k not in drop} for r in res.rows]
-    rows = []
-    for r in runs:
-        run = simulate(
-            model,
-            r.controller,
-            gait,
-            t_final=r.t_final,
-            disturbances=r.disturbances,
-            faults=r.faults,
-            h=h,
-            max_steps=steps,
-            plant=r.extra.get("plant"),
-        )
-        run.info["label"] = dict(r.label)
-        m = _case_metrics(run, model)
-        row = {"status": run.status, "message": run.message, **m, "run": run}
-        rows.append(row)
+    res = rollouts(
+        model,
+        gait,
+        runs,
+        settings=SimSettings(h=h),
+        metrics=functools.partial(_case_metrics, model=model),
+        keep=keep,
+    )
+    drop = ("index", "event_time", "required")
+    rows = [{k: v for k, v in r.items() if k not in drop} for r in res.rows]
+    if keep:
+        for row, run in zip(rows, res.results or ()):
+            row["run"] = run
     return rows
 
 
@@ -608,21 +592,13 @@ def _combine(base: Any, extra: Any) -> Any:
 
 
 def _rms_all(run: Any) -> float:
-    from ..sim.metrics import step_index, tracking_error
+    """The RMS of ``||y||`` (at the true state) over the whole run."""
+    from ..sim.metrics import time_rms, tracking_error
 
     y = tracking_error(run)
     if y is None:
         return math.nan
-    t = np.asarray(run.t, float)
-    if t.size < 2:
-        return math.nan
-    err2 = np.sum(y**2, axis=0)
-    seg = step_index(t, np.asarray(run.events["t"], float))
-    dt = np.diff(t)
-    same = (seg[1:] == seg[:-1]) & (dt > 0)
-    span = float(np.sum(dt * same))
-    area = float(np.sum(0.5 * (err2[1:] + err2[:-1]) * dt * same))
-    return math.sqrt(area / span) if span > 0 else math.nan
+    return time_rms(run.t, np.linalg.norm(y, axis=0), np.asarray(run.events["t"], float))
 
 
 def uncertainty_bound(

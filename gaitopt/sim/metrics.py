@@ -43,7 +43,14 @@ import numpy as np
 
 from .._util.validate import number
 
-__all__ = ["METRIC_NAMES", "learning_metrics", "step_index", "tracking_error", "tracking_metrics"]
+__all__ = [
+    "METRIC_NAMES",
+    "learning_metrics",
+    "step_index",
+    "time_rms",
+    "tracking_error",
+    "tracking_metrics",
+]
 
 METRIC_NAMES = (
     "walked",
@@ -81,6 +88,13 @@ def step_index(t: np.ndarray, impacts: np.ndarray) -> np.ndarray:
     t = np.asarray(t, float)
     pre = np.searchsorted(t, np.asarray(impacts, float), side="left")
     return np.searchsorted(pre, np.arange(t.size), side="left")
+
+
+def time_rms(t: np.ndarray, v: np.ndarray, impacts: np.ndarray) -> float:
+    """The RMS over time of the samples ``v`` at times ``t`` (trapezoidal, within the
+    steps that the impact times ``impacts`` separate; NaN for no samples)."""
+    t = np.asarray(t, float)
+    return _rms(t, np.asarray(v, float), step_index(t, impacts))
 
 
 def _rms(t: np.ndarray, v: np.ndarray, seg: np.ndarray) -> float:
