@@ -13,7 +13,30 @@ import numpy as np
 
 from .atomic import atomic_path
 
-__all__ = ["atomic_h5", "read_attrs", "read_json", "require_format", "write_attrs", "write_json"]
+__all__ = [
+    "LIBVER",
+    "atomic_h5",
+    "open_h5",
+    "read_attrs",
+    "read_h5",
+    "read_json",
+    "require_format",
+    "write_attrs",
+    "write_json",
+]
+
+#: The HDF5 file-format versions gaitopt writes: superblock v2/v3 and version-2
+#: object headers, whose metadata carry checksums, so that a damaged header is an
+#: error when read rather than followed (files need HDF5 1.10 or later to read).
+LIBVER = ("v110", "latest")
+
+#: What h5py raises on a damaged or unreadable file, besides ``ValueError``.
+_H5_ERRORS = (OSError, RuntimeError, TypeError, KeyError, IndexError, AttributeError)
+
+
+def open_h5(path: str | os.PathLike[str], mode: str) -> h5py.File:
+    """Open an HDF5 file for writing (``"w"``, ``"a"``) in the format of :data:`LIBVER`."""
+    return h5py.File(path, mode, libver=LIBVER)
 
 
 @contextlib.contextmanager
@@ -23,9 +46,31 @@ def atomic_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
     A crash or an exception leaves any previous file at ``path`` untouched and
     no partial file behind.
     """
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as fh:
+    with atomic_path(path) as tmp, open_h5(tmp, "w") as fh:
         yield fh
         fh.flush()
+
+
+@contextlib.contextmanager
+def read_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
+    """Open an HDF5 file for reading; a damaged file is a ``ValueError`` naming it.
+
+    Whatever h5py raises inside the block on a file it cannot read (a broken
+    header, a missing or mistyped dataset) becomes one ``ValueError`` with the
+    path; ``ValueError`` from the block passes unchanged, and a missing file is
+    the ``OSError`` of ``open``.
+    """
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        with h5py.File(path, "r") as fh:
+            yield fh
+    except ValueError:
+        raise
+    except _H5_ERRORS as exc:
+        raise ValueError(
+            f"{path}: damaged or not a gaitopt HDF5 file ({type(exc).__name__}: {exc})"
+        ) from None
 
 
 def write_json(node: h5py.Group, key: str, value: Any) -> None:

@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
+from .._util.h5io import read_h5
 from .._util.progress import Progress, line_sink
 from .._util.tables import format_table
 from ..controllers import ComputedTorque
@@ -269,7 +269,7 @@ def generate(
         }
 
     def stored_gait(key: str) -> Any:
-        with h5py.File(path, "r") as fh:
+        with read_h5(path) as fh:
             return read_gait(fh["gaits"][key], f"{path}:/gaits/{key}")
 
     # Per chain: the points still to solve, and the warm start for the next one.

@@ -55,9 +55,9 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
+from .._util.h5io import read_h5
 from .._util.validate import number
 from ..model.biped import build_model, model_hash
 from ..model.robot import RobotSpec
@@ -134,7 +134,7 @@ class GaitLibrary:
         """The stored gait of one point (by key; failed solves too)."""
         if key not in self._index:
             raise KeyError(f"{self.path}: no point {key!r}")
-        with h5py.File(self.path, "r") as fh:
+        with read_h5(self.path) as fh:
             g = fh["gaits"][key]
             if "format" not in g.attrs:
                 raise ValueError(
@@ -146,7 +146,7 @@ class GaitLibrary:
         """The stored stability analysis of one point, with its eigenvalues."""
         if self._index.get(key, {}).get("stability") is None:
             return None
-        with h5py.File(self.path, "r") as fh:
+        with read_h5(self.path) as fh:
             st = fh["gaits"][key]["stability"]
             out = dict(self._index[key]["stability"])
             out["eigenvalues"] = np.asarray(st["eigenvalues"])

@@ -56,7 +56,15 @@ import h5py
 import numpy as np
 
 from .._util.atomic import atomic_path
-from .._util.h5io import read_attrs, read_json, require_format, write_attrs, write_json
+from .._util.h5io import (
+    open_h5,
+    read_attrs,
+    read_h5,
+    read_json,
+    require_format,
+    write_attrs,
+    write_json,
+)
 from .._version import __version__
 
 __all__ = [
@@ -154,7 +162,7 @@ class LibraryWriter:
 
     def create(self, header: dict[str, Any]) -> None:
         """Write a new, empty library with ``header`` (replacing any file)."""
-        with self._staged() as tmp, h5py.File(tmp, "w") as fh:
+        with self._staged() as tmp, open_h5(tmp, "w") as fh:
             write_attrs(
                 fh,
                 {
@@ -177,7 +185,7 @@ class LibraryWriter:
         t0 = time.perf_counter()
         with self._staged() as tmp:
             shutil.copyfile(self.path, tmp)
-            with h5py.File(tmp, "a") as fh:
+            with open_h5(tmp, "a") as fh:
                 gaits = fh["gaits"]
                 for e in entries:
                     _write_entry(gaits, e)
@@ -189,7 +197,7 @@ class LibraryWriter:
 def read_header(path: str | os.PathLike[str]) -> dict[str, Any]:
     """The library's root attributes, with ``robot``, ``spec`` and ``grid`` decoded."""
     path = Path(path)
-    with h5py.File(path, "r") as fh:
+    with read_h5(path) as fh:
         require_format(fh, "gaitopt.library", LIBRARY_FORMAT_VERSION, path)
         out = read_attrs(fh)
         for k in ("robot", "spec", "grid"):
@@ -203,7 +211,7 @@ def read_index(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
     gait's status and a few metrics (without reading the trajectories)."""
     path = Path(path)
     out: dict[str, dict[str, Any]] = {}
-    with h5py.File(path, "r") as fh:
+    with read_h5(path) as fh:
         require_format(fh, "gaitopt.library", LIBRARY_FORMAT_VERSION, path)
         for key, g in fh["gaits"].items():
             a = read_attrs(g)

@@ -40,7 +40,15 @@ from typing import Any, Literal, get_args
 import h5py
 import numpy as np
 
-from .._util.h5io import atomic_h5, read_attrs, read_json, require_format, write_attrs, write_json
+from .._util.h5io import (
+    atomic_h5,
+    read_attrs,
+    read_h5,
+    read_json,
+    require_format,
+    write_attrs,
+    write_json,
+)
 from .._util.tables import format_table
 from .._version import __version__
 from ..model.robot import RobotSpec
@@ -292,7 +300,7 @@ def load_gait(path: str | os.PathLike[str], model: Any = None) -> Gait:
         Wrong format or version, inconsistent shapes, or a model mismatch.
     """
     path = Path(path)
-    with h5py.File(path, "r") as fh:
+    with read_h5(path) as fh:
         return read_gait(fh, path, model)
 
 

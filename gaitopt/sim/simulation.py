@@ -31,10 +31,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
-from .._util.h5io import atomic_h5, read_attrs, read_json, require_format, write_attrs, write_json
+from .._util.h5io import (
+    atomic_h5,
+    read_attrs,
+    read_h5,
+    read_json,
+    require_format,
+    write_attrs,
+    write_json,
+)
 from .._util.tables import format_table
 from .._util.validate import number
 from .._version import __version__
@@ -210,7 +217,7 @@ class SimResult:
 def load_sim(path: str | os.PathLike[str]) -> SimResult:
     """Read a result written by :meth:`SimResult.save` (plain data only)."""
     path = Path(path)
-    with h5py.File(path, "r") as fh:
+    with read_h5(path) as fh:
         require_format(fh, "gaitopt.sim", SIM_FORMAT_VERSION, path)
         a = read_attrs(fh)
         info = read_json(fh, "info_json")

@@ -1,0 +1,55 @@
+"""Damaged gait files are errors that name the file, never crashes or tracebacks."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import h5py
+import pytest
+
+import gaitopt
+from gaitopt._util.h5io import LIBVER
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench_fuzz", ROOT / "benchmarks/bench_fuzz.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)  # type: ignore[union-attr]
+    return mod
+
+
+def test_files_are_written_with_checksummed_metadata(five_link_hzd, tmp_path) -> None:
+    _, gait = five_link_hzd
+    path = gait.save(tmp_path / "g.h5")
+    assert LIBVER == ("v110", "latest")
+    # The superblock's version byte (after the 8-byte signature): versions 2 and 3
+    # carry checksums (version 0, HDF5's default, does not).
+    assert path.read_bytes()[8] in (2, 3)
+    with h5py.File(path) as fh:
+        assert fh.attrs["format"] == "gaitopt.gait"
+
+
+def test_one_byte_mutants_give_errors_not_crashes(five_link_hzd, tmp_path) -> None:
+    """200 one-byte mutants of a gait file, each read in a child process: none
+    crashes the interpreter or escapes as anything but a ValueError/OSError."""
+    _, gait = five_link_hzd
+    path = gait.save(tmp_path / "g.h5")
+    counts = _bench().fuzz(path, 200, seed=3)
+    assert sum(counts.values()) == 200
+    assert counts.get("crash", 0) == 0 and counts.get("hang", 0) == 0, counts
+    assert not [k for k in counts if k.startswith("uncaught")], counts
+    assert counts.get("error", 0) > 0  # the checksums catch damaged metadata
+
+
+def test_a_truncated_file_names_the_file(five_link_hzd, tmp_path) -> None:
+    _, gait = five_link_hzd
+    path = gait.save(tmp_path / "g.h5")
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match=r"g\.h5"):
+        gaitopt.load_gait(path)
+    with pytest.raises(OSError, match="no such file"):
+        gaitopt.load_gait(tmp_path / "missing.h5")
