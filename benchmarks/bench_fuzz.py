@@ -63,6 +63,9 @@ def fuzz(path: Path, mutants: int, seed: int) -> dict[str, int]:
         child = os.path.join(tmp, "child.py")
         Path(child).write_text(CHILD)
         outcome: dict[int, str] = {}
+        #: Outcomes the parent assigns (a crash or a hang), kept apart from the log,
+        #: whose "start" lines are read again after every child.
+        marks: dict[int, str] = {}
         start = 0
         while start < mutants:
             stop = min(start + BATCH, mutants)
@@ -78,13 +81,14 @@ def fuzz(path: Path, mutants: int, seed: int) -> dict[str, int]:
             for line in Path(log).read_text().splitlines() if os.path.exists(log) else []:
                 k, v = line.split(" ", 1)
                 outcome[int(k)] = v
+            outcome.update(marks)
             unfinished = [k for k in range(start, stop) if outcome.get(k, "start") == "start"]
             if not unfinished:
                 start = stop
                 continue
             # The child ended (or hung) inside the first mutant without an outcome.
             first = unfinished[0]
-            outcome[first] = "hang" if code is None else f"crash (exit {code})"
+            marks[first] = outcome[first] = "hang" if code is None else f"crash (exit {code})"
             start = first + 1
     counts: dict[str, int] = {}
     for v in outcome.values():

@@ -9,6 +9,7 @@ import h5py
 import pytest
 
 import gaitopt
+from gaitopt._util import h5io
 from gaitopt._util.h5io import LIBVER
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -29,7 +30,39 @@ def test_files_are_written_with_checksummed_metadata(five_link_hzd, tmp_path) ->
     # carry checksums (version 0, HDF5's default, does not).
     assert path.read_bytes()[8] in (2, 3)
     with h5py.File(path) as fh:
-        assert fh.attrs["format"] == "gaitopt.gait"
+        # Strings are fixed-length, in the (checksummed) object headers: none is in
+        # the global heap, which has no checksums.
+        assert fh.attrs["format"].decode() == "gaitopt.gait"
+        assert not h5io._has_variable_length(fh)
+
+
+def test_a_damaged_heap_in_an_old_style_file_is_an_error_not_a_hang(
+    five_link_hzd, tmp_path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Variable-length strings (older or foreign files) live in the unchecksummed
+    global heap: shortening the robot's JSON there by 12 bytes makes HDF5 loop for
+    ever when the attributes are read. Such files are read once in a child process
+    with a time limit, so the damage is an error."""
+    _, gait = five_link_hzd
+    with monkeypatch.context() as m:
+        m.setattr(h5io, "_fixed", lambda value: value)  # h5py's default: variable-length
+        path = gait.save(tmp_path / "old.h5")
+    with h5py.File(path) as fh:
+        assert h5io._has_variable_length(fh)
+        raw = fh.attrs["robot_json"].encode()
+    data = bytearray(path.read_bytes())
+    at = data.index(raw[:40])
+    assert int.from_bytes(data[at - 8 : at], "little") == len(raw)  # the heap object's size
+    good = bytes(data)
+    data[at - 8 : at] = (len(raw) - 12).to_bytes(8, "little")
+    path.write_bytes(bytes(data))
+    with monkeypatch.context() as m:
+        m.setattr(h5io, "SANDBOX_TIMEOUT", 3.0)
+        with pytest.raises(ValueError, match=r"old\.h5: damaged.*did not finish within 3 s"):
+            gaitopt.load_gait(path)
+    # The undamaged old-style file still reads (through the same child).
+    (tmp_path / "good.h5").write_bytes(good)
+    assert gaitopt.load_gait(tmp_path / "good.h5").robot == gait.robot
 
 
 def test_one_byte_mutants_give_errors_not_crashes(five_link_hzd, tmp_path) -> None:

@@ -5,6 +5,9 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import subprocess
+import sys
+import threading
 from collections.abc import Iterator, Mapping
 from typing import Any
 
@@ -64,6 +67,8 @@ def read_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
         raise FileNotFoundError(f"{path}: no such file")
     try:
         with h5py.File(path, "r") as fh:
+            if not _is_checksummed(path) or _has_variable_length(fh):
+                _read_in_sandbox(path)
             yield fh
     except ValueError:
         raise
@@ -73,9 +78,112 @@ def read_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
         ) from None
 
 
+#: The HDF5 signature, and the offsets where it may start (after a user block).
+_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+_SIGNATURE_OFFSETS = (0, 512, 1024, 2048, 4096, 8192, 16384, 32768, 65536)
+#: How long the sandboxed reader may take, s (a damaged heap can make HDF5 loop).
+SANDBOX_TIMEOUT = 30.0
+_sandbox_verdicts: dict[tuple[int, int, int, int], str | None] = {}
+_sandbox_lock = threading.Lock()
+
+#: Reads every attribute and every variable-length dataset of a file (in a child).
+_SANDBOX_READER = r"""
+import sys, h5py
+def visit(name, obj):
+    for key in obj.attrs:
+        obj.attrs[key]
+    if isinstance(obj, h5py.Dataset) and obj.dtype.kind == "O":
+        obj[()]
+with h5py.File(sys.argv[1], "r") as fh:
+    visit("/", fh)
+    fh.visititems(visit)
+"""
+
+
+def _is_checksummed(path: str | os.PathLike[str]) -> bool:
+    """Whether the file has a version-2 or later superblock (checksummed metadata)."""
+    try:
+        with open(path, "rb") as fh:
+            for offset in _SIGNATURE_OFFSETS:
+                fh.seek(offset)
+                head = fh.read(9)
+                if head[:8] == _SIGNATURE:
+                    return len(head) == 9 and head[8] >= 2
+    except OSError:
+        return False
+    return False
+
+
+def _has_variable_length(fh: h5py.File) -> bool:
+    """Whether any attribute or dataset holds variable-length data.
+
+    Variable-length strings and sequences live in HDF5's global heap, which has
+    no checksums: a damaged length there can make the library loop or crash.
+    gaitopt writes none (strings are fixed-length), so only older or foreign
+    files have them. Only object headers are read here (checksummed in the
+    files gaitopt writes).
+    """
+
+    def variable(node: Any) -> bool | None:
+        for key in node.attrs:
+            t = node.attrs.get_id(key).get_type()
+            if t.get_class() == h5py.h5t.VLEN or (
+                isinstance(t, h5py.h5t.TypeStringID) and t.is_variable_str()
+            ):
+                return True
+        if isinstance(node, h5py.Dataset) and node.dtype.kind == "O":
+            return True
+        return None  # visititems goes on while the visitor returns None
+
+    return bool(variable(fh) or fh.visititems(lambda _name, obj: variable(obj)))
+
+
+def _read_in_sandbox(path: str | os.PathLike[str]) -> None:
+    """Read the file's unchecksummed parts once in a child process (a ``ValueError`` if
+    the child fails, crashes or runs out of time), so that a damaged file cannot take
+    this process down. The verdict is kept per file version (inode, size, mtime)."""
+    st = os.stat(path)
+    key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+    with _sandbox_lock:
+        if key not in _sandbox_verdicts:
+            _sandbox_verdicts[key] = _sandbox_verdict(path)
+        verdict = _sandbox_verdicts[key]
+    if verdict is not None:
+        raise ValueError(f"{path}: damaged or not a gaitopt HDF5 file ({verdict})")
+
+
+def _sandbox_verdict(path: str | os.PathLike[str]) -> str | None:
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-I", "-c", _SANDBOX_READER, os.fspath(path)],
+            capture_output=True,
+            timeout=SANDBOX_TIMEOUT,
+            check=False,
+        )
+    except subprocess.TimeoutExpired:
+        return f"reading it did not finish within {SANDBOX_TIMEOUT:g} s"
+    except OSError as exc:
+        return f"could not start a reader: {exc}"
+    if proc.returncode == 0:
+        return None
+    if proc.returncode < 0:
+        return f"reading it crashed the reader (signal {-proc.returncode})"
+    last = proc.stderr.decode(errors="replace").strip().splitlines()
+    return last[-1] if last else f"the reader exited with status {proc.returncode}"
+
+
+def _fixed(value: Any) -> Any:
+    """A ``str`` as a fixed-length UTF-8 string (kept in the checksummed object header,
+    not in the global heap); anything else unchanged."""
+    if isinstance(value, str):
+        raw = value.encode("utf-8")
+        return np.array(raw, dtype=f"S{max(len(raw), 1)}")
+    return value
+
+
 def write_json(node: h5py.Group, key: str, value: Any) -> None:
-    """Store plain data as a JSON string attribute."""
-    node.attrs[key] = json.dumps(value, allow_nan=True)
+    """Store plain data as a JSON string attribute (a fixed-length UTF-8 string)."""
+    node.attrs[key] = _fixed(json.dumps(value, allow_nan=True))
 
 
 def read_json(node: h5py.Group, key: str) -> Any:
@@ -87,11 +195,14 @@ def read_json(node: h5py.Group, key: str) -> Any:
 
 
 def write_attrs(node: h5py.Group, values: Mapping[str, Any]) -> None:
-    """Scalar attributes (numbers, strings, booleans; ``None`` stored as NaN)."""
+    """Scalar attributes (numbers, strings, booleans; ``None`` stored as NaN).
+
+    Strings are stored fixed-length (UTF-8), so that they sit in checksummed
+    object headers."""
     for k, v in values.items():
         if v is None:
             v = np.nan
-        node.attrs[k] = v
+        node.attrs[k] = _fixed(v)
 
 
 def read_attrs(node: h5py.Group) -> dict[str, Any]:

@@ -281,7 +281,7 @@ class Gait:
         for key in ("w", "lam_x", "lam_g"):
             if key in self.solver_state:
                 sv.create_dataset(key, data=np.asarray(self.solver_state[key], float))
-        sv.attrs["structure"] = self.solver_state.get("structure", "")
+        write_attrs(sv, {"structure": self.solver_state.get("structure", "")})
 
 
 def load_gait(path: str | os.PathLike[str], model: Any = None) -> Gait:
