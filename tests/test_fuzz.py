@@ -34,6 +34,16 @@ def test_files_are_written_with_checksummed_metadata(five_link_hzd, tmp_path) ->
         # the global heap, which has no checksums.
         assert fh.attrs["format"].decode() == "gaitopt.gait"
         assert not h5io._has_variable_length(fh)
+        # Arrays carry a Fletcher-32 checksum (HDF5 does not checksum raw data).
+        assert fh["trajectory/q"].fletcher32 and fh["solver/w"].fletcher32
+    data = bytearray(path.read_bytes())
+    with h5py.File(path) as fh:
+        at = fh["trajectory/q"].id.get_chunk_info(0).byte_offset
+    data[at + 17] ^= 0x01  # one bit of one joint angle
+    damaged = tmp_path / "bit.h5"
+    damaged.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=r"bit\.h5: damaged"):
+        gaitopt.load_gait(damaged)
 
 
 def test_a_damaged_heap_in_an_old_style_file_is_an_error_not_a_hang(

@@ -116,7 +116,7 @@ def test_process_pool_gives_the_in_process_results(five_link_problem, in_process
     workers = {row["entry_status"] for row in read_index(tmp_path / "pool.h5").values()}
     assert workers == {"solved"}
     with h5py.File(tmp_path / "pool.h5", "r") as fh:
-        pids = {fh["gaits"][k].attrs["worker"] for k in fh["gaits"]}
+        pids = {fh["gaits"][k].attrs["worker"].decode() for k in fh["gaits"]}
     assert len(pids) == 2 and str(os.getpid()) not in {p.split(":")[1] for p in pids}
 
 

@@ -24,6 +24,7 @@ __all__ = [
     "read_h5",
     "read_json",
     "require_format",
+    "write_array",
     "write_attrs",
     "write_json",
 ]
@@ -179,6 +180,19 @@ def _fixed(value: Any) -> Any:
         raw = value.encode("utf-8")
         return np.array(raw, dtype=f"S{max(len(raw), 1)}")
     return value
+
+
+def write_array(node: h5py.Group, key: str, data: Any, dtype: Any = None) -> h5py.Dataset:
+    """Store an array as a dataset whose data carry a Fletcher-32 checksum.
+
+    HDF5 checksums metadata but not raw data; the Fletcher-32 filter (one chunk
+    per dataset) makes a damaged array an error when read, instead of numbers
+    that load. Empty arrays cannot be chunked and are stored plain.
+    """
+    arr = np.asarray(data) if dtype is None else np.asarray(data, dtype)
+    if arr.size == 0 or arr.ndim == 0:
+        return node.create_dataset(key, data=arr)
+    return node.create_dataset(key, data=arr, chunks=arr.shape, fletcher32=True)
 
 
 def write_json(node: h5py.Group, key: str, value: Any) -> None:

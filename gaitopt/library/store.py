@@ -62,6 +62,7 @@ from .._util.h5io import (
     read_h5,
     read_json,
     require_format,
+    write_array,
     write_attrs,
     write_json,
 )
@@ -122,7 +123,7 @@ def _write_entry(gaits: h5py.Group, e: Entry) -> None:
     if e.stability is not None:
         st = g.create_group("stability")
         ev = np.asarray(e.stability.get("eigenvalues", []), complex)
-        st.create_dataset("eigenvalues", data=ev)
+        write_array(st, "eigenvalues", ev)
         write_attrs(
             st,
             {

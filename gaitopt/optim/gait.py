@@ -46,6 +46,7 @@ from .._util.h5io import (
     read_h5,
     read_json,
     require_format,
+    write_array,
     write_attrs,
     write_json,
 )
@@ -267,20 +268,20 @@ class Gait:
         write_json(fh, "robot_json", self.robot.to_dict())
         tr = fh.create_group("trajectory")
         for key in ("t", "q", "dq", "ddq", "t_u", "u"):
-            tr.create_dataset(key, data=np.asarray(getattr(self, key), float))
+            write_array(tr, key, getattr(self, key), float)
         imp = fh.create_group("impact")
         for key in ("x_minus", "x_plus", "impulse"):
-            imp.create_dataset(key, data=np.asarray(getattr(self, key), float))
+            write_array(imp, key, getattr(self, key), float)
         if self.bezier is not None:
             hz = fh.create_group("hzd")
-            hz.create_dataset("bezier", data=self.bezier)
-            hz.create_dataset("phase_range", data=np.asarray(self.phase_range, float))
+            write_array(hz, "bezier", self.bezier)
+            write_array(hz, "phase_range", self.phase_range, float)
         write_attrs(fh.create_group("metrics"), self.metrics)
         write_attrs(fh.create_group("timing"), self.timing)
         sv = fh.create_group("solver")
         for key in ("w", "lam_x", "lam_g"):
             if key in self.solver_state:
-                sv.create_dataset(key, data=np.asarray(self.solver_state[key], float))
+                write_array(sv, key, self.solver_state[key], float)
         write_attrs(sv, {"structure": self.solver_state.get("structure", "")})
 
 

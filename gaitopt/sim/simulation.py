@@ -39,6 +39,7 @@ from .._util.h5io import (
     read_h5,
     read_json,
     require_format,
+    write_array,
     write_attrs,
     write_json,
 )
@@ -204,13 +205,13 @@ class SimResult:
             )
             write_json(fh, "info_json", _plain(self.info))
             for key in ("t", "x", "u", "z", "energy"):
-                fh.create_dataset(key, data=np.asarray(getattr(self, key), float))
+                write_array(fh, key, getattr(self, key), float)
             g = fh.create_group("signals")
             for k, v in self.signals.items():
-                g.create_dataset(k, data=np.asarray(v, float))
+                write_array(g, k, v, float)
             g = fh.create_group("events")
             for k in _H5_EVENTS:
-                g.create_dataset(k, data=np.asarray(self.events[k], float))
+                write_array(g, k, self.events[k], float)
         return path
 
 
