@@ -24,27 +24,46 @@ Environment variables
 
 Safety
 ------
+* Each library is compiled under an exclusive file lock (``<library>.lock``
+  in the cache folder), so processes that need the same library at once
+  compile it once: one compiles, the others wait and then load it.
 * The library is written to a temporary file in the cache folder and renamed
-  into place, so two processes compiling the same function at once cannot
-  leave a half-written library; the last rename wins with identical content.
+  into place; then a manifest ``<library>.sha256`` (JSON: the file's size and
+  SHA-256) is written atomically beside it. Before any library is loaded
+  (:func:`casadi.external`, or :func:`casadi.nlpsol` with a library path),
+  its size and SHA-256 are checked against the manifest (once per process
+  and file version). A library without a manifest, with a damaged one, or
+  that does not match it (a truncated file, a planted one) is never loaded:
+  it is rebuilt, with one warning per process.
+* The cache folder is created with mode 0700. A folder (or library) that
+  another user owns or that the group or others can write is never loaded
+  from: the functions run in the virtual machine, with one warning naming
+  the folder (``chmod 700 <folder>`` fixes it). A library or manifest with
+  unsafe permissions inside a safe folder is rebuilt instead.
 * Libraries are only ever loaded from inside the cache folder.
-* Without a working compiler the functions run in the CasADi virtual machine;
-  one warning is logged per process.
+* The cache never raises: without a working compiler (none found, a
+  ``GAITOPT_CC`` that fails, ``GAITOPT_CFLAGS`` the compiler refuses), or
+  with a cache folder that cannot be created or written (a regular file, a
+  read-only parent, no permission), the functions run in the CasADi virtual
+  machine; one warning is logged per process and cause.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
+import json
 import logging
 import os
 import platform
 import shutil
+import stat
 import subprocess
 import sys
 import tempfile
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +71,11 @@ import casadi as ca
 import numpy as np
 
 from .._util import atomic
+
+try:  # POSIX; elsewhere builds are not locked (the atomic rename still holds)
+    import fcntl
+except ImportError:  # pragma: no cover
+    fcntl = None  # type: ignore[assignment]
 
 __all__ = [
     "CompileError",
@@ -65,15 +89,28 @@ __all__ = [
     "compiler",
     "generate_sources",
     "is_compiled",
+    "manifest_path",
+    "verified_library",
+    "warn_fallback",
 ]
 
 logger = logging.getLogger(__name__)
 
 _DEFAULT_CFLAGS = "-O3 -march=native"
 _PORTABLE_CFLAGS = "-O3"
-_lock = threading.Lock()
+#: Suffix of a library's manifest (its size and SHA-256, as JSON).
+_MANIFEST_SUFFIX = ".sha256"
+#: A manifest is a few hundred bytes; anything longer is damaged.
+_MANIFEST_MAX = 4096
+_lock = threading.RLock()
 _loaded: dict[tuple[str, str], ca.Function] = {}
-_warned_no_compiler = False
+#: Causes already warned about in this process (one warning per cause).
+_warned: set[str] = set()
+#: Libraries whose manifest matched, by path: the file's (device, inode, size,
+#: mtime, ctime) when it was hashed, so a file is hashed once per version.
+_verified: dict[str, tuple[int, ...]] = {}
+#: Compilers (with their flags) that cannot compile even a trivial file.
+_broken_toolchains: set[tuple[str, str]] = set()
 #: Counters for tests and diagnostics: how many libraries were compiled and
 #: how many were found in the cache since the process started.
 stats = {"compiled": 0, "cache_hits": 0, "fallbacks": 0}
@@ -82,30 +119,272 @@ stats = {"compiled": 0, "cache_hits": 0, "fallbacks": 0}
 class CompileError(RuntimeError):
     """The C compiler failed on generated code."""
 
+    def __init__(self, message: str, summary: str = "") -> None:
+        super().__init__(message)
+        #: One line of the compiler's output (its first error), for warnings.
+        self.summary = summary or message.splitlines()[0]
+
+
+class _CacheProblem(Exception):
+    """The cache cannot be used; ``cause`` keys the warning, ``str()`` says why."""
+
+    def __init__(self, cause: str, message: str) -> None:
+        super().__init__(message)
+        self.cause = cause
+
+
+def _reset_state() -> None:
+    """Forget loaded libraries, verifications and warnings (for tests)."""
+    with _lock:
+        _loaded.clear()
+        _warned.clear()
+        _verified.clear()
+        _broken_toolchains.clear()
+        for k in stats:
+            stats[k] = 0
+
+
+def _warn_once(cause: str, message: str) -> None:
+    with _lock:
+        if cause in _warned:
+            logger.debug("gaitopt.codegen: %s", message)
+            return
+        _warned.add(cause)
+    logger.warning("gaitopt.codegen: %s", message)
+
+
+def warn_fallback(cause: str, message: str) -> None:
+    """Count a fallback to the virtual machine; log ``message`` once per ``cause``.
+
+    Parameters
+    ----------
+    cause : str
+        What went wrong, as a key: one warning per process and key.
+    message : str
+        Why compiled code cannot be used, and what fixes it.
+    """
+    with _lock:
+        stats["fallbacks"] += 1
+    _warn_once(
+        cause, f"{message}; running CasADi functions in the virtual machine, which is slower"
+    )
+
 
 def _note_fallback() -> None:
     """Count a no-compiler fallback; warn once per process."""
-    global _warned_no_compiler
-    with _lock:
-        stats["fallbacks"] += 1
-        if not _warned_no_compiler:
-            logger.warning(
-                "gaitopt.codegen: no C compiler found (set GAITOPT_CC or CC); "
-                "running CasADi functions in the virtual machine, which is slower"
-            )
-            _warned_no_compiler = True
+    env = os.environ.get("GAITOPT_CC")
+    if env is not None and env.strip():
+        warn_fallback(
+            f"no-compiler:{env}",
+            f"GAITOPT_CC={env!r} is not an executable on the PATH (no C compiler)",
+        )
+    else:
+        warn_fallback("no-compiler", "no C compiler found (set GAITOPT_CC or CC)")
+
+
+def _cache_base() -> Path:
+    env = os.environ.get("GAITOPT_CACHE_DIR")
+    if env:
+        return Path(env).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "gaitopt"
+
+
+def _make_dir(base: Path) -> None:
+    """Create ``base`` with mode 0700 (its parents as ``mkdir -p`` would) if missing."""
+    if base.is_dir():
+        return
+    try:
+        base.mkdir(mode=0o700)
+    except FileNotFoundError:
+        base.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            base.mkdir(mode=0o700)
+        except FileExistsError:
+            if not base.is_dir():
+                raise
+            return
+    except FileExistsError:
+        if not base.is_dir():
+            raise NotADirectoryError(f"{base}: exists and is not a folder") from None
+        return  # created by a concurrent process
+    os.chmod(base, 0o700)  # whatever the umask: this folder is gaitopt's
 
 
 def cache_dir() -> Path:
-    """The folder that holds compiled libraries (created on demand)."""
-    env = os.environ.get("GAITOPT_CACHE_DIR")
-    if env:
-        base = Path(env)
-    else:
-        xdg = os.environ.get("XDG_CACHE_HOME")
-        base = (Path(xdg) if xdg else Path.home() / ".cache") / "gaitopt"
-    base.mkdir(parents=True, exist_ok=True)
+    """The folder that holds compiled libraries (created on demand, mode 0700).
+
+    Raises
+    ------
+    OSError
+        Where the folder cannot be created.
+    """
+    base = _cache_base()
+    _make_dir(base)
     return base
+
+
+def _cache_root() -> tuple[Path, bool]:
+    """The resolved cache folder and whether it is writable.
+
+    Raises
+    ------
+    _CacheProblem
+        Where it cannot be created, is no folder, or another user owns it or
+        can write to it.
+    """
+    base = _cache_base()
+    try:
+        _make_dir(base)
+        root = base.resolve()
+        st = os.stat(root)
+    except OSError as exc:
+        why = exc.strerror or str(exc)
+        if base.exists() and not base.is_dir():
+            why = "it exists and is not a folder"
+        elif isinstance(exc, NotADirectoryError):
+            why = "a file is in the way of its parent folders"
+        raise _CacheProblem(
+            f"cache-create:{base}",
+            f"cannot use the compile cache {base} ({why}); set GAITOPT_CACHE_DIR to a "
+            "folder of your own",
+        ) from None
+    if not stat.S_ISDIR(st.st_mode):
+        raise _CacheProblem(
+            f"cache-create:{base}",
+            f"cannot use the compile cache {base}: it is not a folder; set GAITOPT_CACHE_DIR "
+            "to a folder of your own",
+        )
+    if st.st_uid != os.geteuid():
+        raise _CacheProblem(
+            f"cache-owner:{root}",
+            f"refusing to load from the compile cache {root}: it belongs to another user "
+            f"(uid {st.st_uid}); set GAITOPT_CACHE_DIR to a folder of your own",
+        )
+    if st.st_mode & 0o022:
+        raise _CacheProblem(
+            f"cache-mode:{root}",
+            f"refusing to load from the compile cache {root}: the group or others can write "
+            f"to it (mode {stat.S_IMODE(st.st_mode):04o}); run `chmod 700 {root}`",
+        )
+    return root, os.access(root, os.W_OK | os.X_OK)
+
+
+def manifest_path(library: Path) -> Path:
+    """The manifest (size and SHA-256) of a cached library."""
+    library = Path(library)
+    return library.with_name(library.name + _MANIFEST_SUFFIX)
+
+
+def _sha256_fd(fd: int) -> str:
+    h = hashlib.sha256()
+    os.lseek(fd, 0, os.SEEK_SET)
+    while True:
+        chunk = os.read(fd, 1 << 20)
+        if not chunk:
+            return h.hexdigest()
+        h.update(chunk)
+
+
+def _open_entry(path: Path) -> tuple[int, os.stat_result] | str:
+    """A read-only descriptor and the stat of ``path``, or why it is unsafe."""
+    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError as exc:
+        return "missing" if isinstance(exc, FileNotFoundError) else f"cannot be read ({exc})"
+    st = os.fstat(fd)
+    why = ""
+    if not stat.S_ISREG(st.st_mode):
+        why = "is not a regular file"
+    elif st.st_uid != os.geteuid():
+        why = f"belongs to another user (uid {st.st_uid})"
+    elif st.st_mode & 0o022:
+        why = f"is writable by the group or others (mode {stat.S_IMODE(st.st_mode):04o})"
+    if why:
+        os.close(fd)
+        return why
+    return fd, st
+
+
+def _read_manifest(library: Path) -> dict[str, Any] | str:
+    opened = _open_entry(manifest_path(library))
+    if isinstance(opened, str):
+        return "has no manifest" if opened == "missing" else f"has a manifest that {opened}"
+    fd, _ = opened
+    try:
+        raw = os.read(fd, _MANIFEST_MAX + 1)
+    finally:
+        os.close(fd)
+    try:
+        data = json.loads(raw.decode("utf-8")) if len(raw) <= _MANIFEST_MAX else None
+    except (UnicodeDecodeError, ValueError, RecursionError):
+        data = None
+    ok = (
+        isinstance(data, dict)
+        and isinstance(data.get("sha256"), str)
+        and len(data["sha256"]) == 64
+        and type(data.get("size")) is int
+    )
+    return data if ok and isinstance(data, dict) else "has a damaged manifest"
+
+
+def _entry_problem(path: Path) -> tuple[str, str] | None:
+    """``None`` if the library at ``path`` matches its manifest, else (kind, why).
+
+    Kinds: ``missing``, ``unsafe`` (owner, permissions, not a file),
+    ``manifest`` (none, or damaged) and ``mismatch`` (size or SHA-256).
+    """
+    opened = _open_entry(path)
+    if isinstance(opened, str):
+        return ("missing", "is missing") if opened == "missing" else ("unsafe", opened)
+    fd, st = opened
+    try:
+        sig = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+        with _lock:
+            if _verified.get(str(path)) == sig:
+                return None
+        manifest = _read_manifest(path)
+        if isinstance(manifest, str):
+            return ("manifest", manifest)
+        if manifest["size"] != st.st_size:
+            return (
+                "mismatch",
+                f"has {st.st_size} bytes where its manifest says {manifest['size']} "
+                "(truncated or replaced)",
+            )
+        if _sha256_fd(fd) != manifest["sha256"].lower():
+            return ("mismatch", "does not match the SHA-256 of its manifest (replaced)")
+        with _lock:
+            _verified[str(path)] = sig
+        return None
+    finally:
+        os.close(fd)
+
+
+def _write_manifest(library: Path, size: int, digest: str) -> None:
+    text = json.dumps({"file": library.name, "size": size, "sha256": digest})
+    with atomic.atomic_path(manifest_path(library), mode=0o644) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+@contextlib.contextmanager
+def _file_lock(target: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``<target>.lock`` (released when the process dies)."""
+    if fcntl is None:  # pragma: no cover
+        yield
+        return
+    flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    fd = os.open(str(target) + ".lock", flags, 0o600)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            logger.info("gaitopt.codegen: waiting for another process compiling %s", target.name)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
 
 
 def compiler() -> str | None:
@@ -114,9 +393,9 @@ def compiler() -> str | None:
     if env is not None:
         if not env.strip():
             return None
-        return shutil.which(env.split()[0]) and env
+        return env if shutil.which(env.split()[0]) else None
     env = os.environ.get("CC")
-    if env and shutil.which(env.split()[0]):
+    if env and env.strip() and shutil.which(env.split()[0]):
         return env
     for candidate in ("cc", "gcc", "clang"):
         if shutil.which(candidate):
@@ -151,20 +430,17 @@ def _flag_key(flags: list[str]) -> str:
     return key
 
 
-def _build_with_fallback(source: str, target: Path, cc: str, flags: list[str]) -> None:
+def _build_with_fallback(source: str, target: Path, cc: str, flags: list[str]) -> tuple[int, str]:
     """Compile; if the default flags are refused (no -march=native), use portable ones."""
     try:
-        _build(source, target, cc, flags)
+        return _build(source, target, cc, flags)
     except CompileError:
         if "GAITOPT_CFLAGS" in os.environ or flags != _DEFAULT_CFLAGS.split():
             raise
-        logger.warning(
-            "gaitopt.codegen: %s refused %s; compiling with %s",
-            cc,
-            _DEFAULT_CFLAGS,
-            _PORTABLE_CFLAGS,
+        _warn_once(
+            f"native:{cc}", f"{cc} refused {_DEFAULT_CFLAGS}; compiling with {_PORTABLE_CFLAGS}"
         )
-        _build(source, target, cc, _PORTABLE_CFLAGS.split())
+        return _build(source, target, cc, _PORTABLE_CFLAGS.split())
 
 
 @functools.lru_cache(maxsize=8)
@@ -222,25 +498,137 @@ def _key(source: str, cc: str, flags: list[str]) -> str:
 
 
 def _load(path: Path, names: Sequence[str]) -> list[ca.Function]:
+    """Load ``names`` from a cached library that matches its manifest.
+
+    Raises
+    ------
+    PermissionError
+        Where ``path`` is outside the cache folder, or does not match its
+        manifest (it is then never opened as a library).
+    """
     real = checked_path(path)
+    problem = _entry_problem(real)
+    if problem is not None:
+        raise PermissionError(f"refusing to load {real}: it {problem[1]}")
     return [ca.external(n, str(real)) for n in names]
 
 
-def _build(source: str, target: Path, cc: str, flags: list[str]) -> None:
+def _first_error(stderr: str) -> str:
+    lines = [ln.strip() for ln in stderr.splitlines() if ln.strip()]
+    for ln in lines:
+        if "error" in ln.lower():
+            return ln[:300]
+    return lines[-1][:300] if lines else "no output"
+
+
+def _build(source: str, target: Path, cc: str, flags: list[str]) -> tuple[int, str]:
+    """Compile ``source`` into ``target``; returns the library's size and SHA-256."""
     # The compiler writes the library straight into atomic_path's temporary file
-    # (same folder): the rename makes it appear whole or not at all. Mode 0o777
-    # before the umask, as the compiler's own output would have.
-    target.parent.mkdir(parents=True, exist_ok=True)
+    # (same folder): the rename makes it appear whole or not at all. Mode 0o755
+    # before the umask: never writable by the group or others (see _open_entry).
     with (
         tempfile.TemporaryDirectory(dir=target.parent, prefix=".build-") as tmp,
-        atomic.atomic_path(target, mode=0o777) as out,
+        atomic.atomic_path(target, mode=0o755) as out,
     ):
         src = Path(tmp, "src.c")
         src.write_text(source)
         cmd = [*cc.split(), *flags, "-fPIC", "-shared", str(src), "-o", str(out), "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        except OSError as exc:
+            raise CompileError(f"{' '.join(cmd)} failed: {exc}", f"{cc}: {exc}") from None
         if proc.returncode != 0 or out.stat().st_size == 0:
-            raise CompileError(f"{' '.join(cmd)} failed:\n{proc.stderr[-4000:]}")
+            summary = _first_error(proc.stderr) if proc.returncode else "wrote an empty library"
+            raise CompileError(f"{' '.join(cmd)} failed:\n{proc.stderr[-4000:]}", summary)
+        fd = os.open(out, os.O_RDONLY)
+        try:
+            size, digest = os.fstat(fd).st_size, _sha256_fd(fd)
+        finally:
+            os.close(fd)
+    return size, digest
+
+
+def _toolchain_works(cc: str, flags: list[str]) -> bool:
+    """Whether ``cc`` with ``flags`` compiles a trivial library (after a failure)."""
+    with tempfile.TemporaryDirectory(prefix="gaitopt-probe-") as tmp:
+        try:
+            _build_with_fallback(
+                "int gaitopt_probe(void) { return 0; }\n", Path(tmp, "p.so"), cc, flags
+            )
+        except (CompileError, OSError):
+            return False
+    return True
+
+
+def _obtain(
+    target: Path, writable: bool, source: Callable[[], str], cc: str, flags: list[str]
+) -> Path | None:
+    """The library at ``target``, verified, built under the file lock if needed.
+
+    Returns ``None`` (after one warning) where it can be neither found nor
+    built; never raises for the cache's or the compiler's sake.
+    """
+    problem = _entry_problem(target)
+    if problem is None:
+        stats["cache_hits"] += 1
+        return target
+    if not writable:
+        warn_fallback(
+            f"cache-readonly:{target.parent}",
+            f"cannot write the compile cache {target.parent} (permission denied or a "
+            "read-only file system); set GAITOPT_CACHE_DIR to a writable folder",
+        )
+        return None
+    toolchain = (cc, " ".join(flags))
+    if toolchain in _broken_toolchains:
+        warn_fallback(f"compile:{toolchain}", f"{cc} cannot compile with flags {toolchain[1]!r}")
+        return None
+    try:
+        with _file_lock(target):
+            problem = _entry_problem(target)  # another process may have built it meanwhile
+            if problem is None:
+                stats["cache_hits"] += 1
+                return target
+            if problem[0] != "missing":
+                _warn_once(
+                    f"entry:{problem[0]}",
+                    f"the cached library {target} {problem[1]}; it is not loaded but rebuilt",
+                )
+            size, digest = _build_with_fallback(source(), target, cc, flags)
+            _write_manifest(target, size, digest)
+            stats["compiled"] += 1
+    except CompileError as exc:
+        logger.debug("gaitopt.codegen: %s", exc)
+        if not _toolchain_works(cc, flags):
+            _broken_toolchains.add(toolchain)
+        warn_fallback(
+            f"compile:{toolchain}",
+            f"{cc} failed to compile {target.name} (GAITOPT_CFLAGS={toolchain[1]!r}): "
+            f"{exc.summary}",
+        )
+        return None
+    except OSError as exc:
+        warn_fallback(
+            f"cache-write:{target.parent}",
+            f"cannot write the compile cache {target.parent} ({exc.strerror or exc}); set "
+            "GAITOPT_CACHE_DIR to a writable folder",
+        )
+        return None
+    problem = _entry_problem(target)
+    if problem is not None:  # changed under us: never load it
+        warn_fallback(f"entry:{problem[0]}", f"the cached library {target} {problem[1]}")
+        return None
+    return target
+
+
+def _library_path(functions: Sequence[ca.Function], *, name: str | None = None) -> Path | None:
+    """Where :func:`compile_functions` caches ``functions`` (``None``: no compiler)."""
+    cc = compiler()
+    if cc is None:
+        return None
+    label = name or functions[0].name()
+    source = generate_sources(functions, label)[f"{label}.c"]
+    return cache_dir().resolve() / f"{label}-{_key(source, cc, _cflags())}.so"
 
 
 def compile_functions(
@@ -259,8 +647,10 @@ def compile_functions(
     -------
     list of casadi.Function
         Compiled functions with the same names, inputs and outputs; or the
-        original functions (CasADi virtual machine) when no compiler is found,
-        with one logged warning per process.
+        original functions (CasADi virtual machine) when no compiler is
+        found, the compiler fails or the cache cannot be used, with one
+        logged warning per process and cause. Never raises for the cache's
+        or the compiler's sake.
     """
     functions = list(functions)
     names = [f.name() for f in functions]
@@ -273,23 +663,27 @@ def compile_functions(
     flags = _cflags()
     label = name or names[0]
     source = generate_sources(functions, label)[f"{label}.c"]
-    key = _key(source, cc, flags)
-    target = cache_dir() / f"{label}-{key}.so"
+    try:
+        root, writable = _cache_root()
+    except _CacheProblem as exc:
+        warn_fallback(exc.cause, str(exc))
+        return functions
+    target = root / f"{label}-{_key(source, cc, flags)}.so"
     with _lock:
-        out = []
-        missing = [n for n in names if (str(target), n) not in _loaded]
-        if not missing:
+        if all((str(target), n) in _loaded for n in names):
             stats["cache_hits"] += 1
             return [_loaded[(str(target), n)] for n in names]
-        if target.exists():
-            stats["cache_hits"] += 1
-        else:
-            _build_with_fallback(source, target, cc, flags)
-            stats["compiled"] += 1
-        for n, f in zip(names, _load(target, names), strict=False):
+        lib = _obtain(target, writable, lambda: source, cc, flags)
+        if lib is None:
+            return functions
+        try:
+            loaded = _load(lib, names)
+        except (OSError, RuntimeError) as exc:
+            warn_fallback(f"load:{type(exc).__name__}", f"cannot load {lib}: {exc}")
+            return functions
+        for n, f in zip(names, loaded, strict=True):
             _loaded[(str(target), n)] = f
-            out.append(f)
-        return out
+        return loaded
 
 
 def cached_library(key_parts: Sequence[str], label: str, source: Callable[[], str]) -> Path | None:
@@ -313,7 +707,11 @@ def cached_library(key_parts: Sequence[str], label: str, source: Callable[[], st
     Returns
     -------
     pathlib.Path or None
-        The library, or ``None`` when no compiler is found (one warning).
+        The library, resolved and matching its manifest (load it right
+        away, or check it again with :func:`verified_library`); or ``None``
+        when no compiler is found, the compiler fails or the cache cannot be
+        used (one warning per process and cause). Never raises for the
+        cache's or the compiler's sake.
     """
     cc = compiler()
     if cc is None:
@@ -324,14 +722,32 @@ def cached_library(key_parts: Sequence[str], label: str, source: Callable[[], st
     for part in (*key_parts, ca.__version__, _compiler_version(cc), _flag_key(flags), sys.platform):
         h.update(str(part).encode())
         h.update(b"\0")
-    target = cache_dir() / f"{label}-{h.hexdigest()[:32]}.so"
+    try:
+        root, writable = _cache_root()
+    except _CacheProblem as exc:
+        warn_fallback(exc.cause, str(exc))
+        return None
+    target = root / f"{label}-{h.hexdigest()[:32]}.so"
     with _lock:
-        if target.exists():
-            stats["cache_hits"] += 1
-        else:
-            _build_with_fallback(source(), target, cc, flags)
-            stats["compiled"] += 1
-    return checked_path(target)
+        return _obtain(target, writable, source, cc, flags)
+
+
+def verified_library(path: Path) -> Path | None:
+    """``path`` resolved, if it is a cached library that is safe to load now.
+
+    Safe: inside a cache folder that only this user can write, owned by
+    this user, and matching its manifest (checked once per file version).
+    ``None`` otherwise (a problem with the folder is warned about once).
+    """
+    try:
+        root, _ = _cache_root()
+    except _CacheProblem as exc:
+        warn_fallback(exc.cause, str(exc))
+        return None
+    real = Path(path).resolve()
+    if root not in real.parents:
+        return None
+    return real if _entry_problem(real) is None else None
 
 
 def checked_path(path: Path) -> Path:

@@ -120,9 +120,8 @@ def _want_compiled(spec: GaitSpec) -> bool:
         return False  # a callable's identity cannot key a disk cache
     env = os.environ.get("GAITOPT_NLP_COMPILE")
     mode = env if env in ("auto", "yes", "no") else spec.solver.compile
-    if mode == "no":
-        return False
-    return codegen.compiler() is not None or mode == "yes"
+    # Without a compiler codegen.cached_library says so (one warning) and the VM is used.
+    return mode != "no"
 
 
 _NLP_FUNCTIONS = ("nlp", "nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l", "nlp_grad")
@@ -161,8 +160,11 @@ def _nlp_functions(entry: _Structure) -> dict[str, ca.Function]:
 
 def _library(entry: _Structure, model: BipedModel, spec: GaitSpec) -> Path | None:
     lib = entry.library
-    if lib is not None and lib.exists():
-        return lib
+    if lib is not None:
+        # Checked before every load: the file may have changed since (once per version).
+        checked = codegen.verified_library(lib)
+        if checked is not None:
+            return checked
 
     def source() -> str:
         funcs = _nlp_functions(entry)
@@ -187,8 +189,12 @@ def _solver(
     def build() -> tuple[ca.Function, bool]:
         lib = _library(entry, model, spec) if want else None
         if lib is not None:
-            # CasADi loads nlp, nlp_grad_f, nlp_jac_g, nlp_hess_l, ... from the library.
-            return ca.nlpsol("gait", "ipopt", str(codegen.checked_path(lib)), opts), True
+            # CasADi loads nlp, nlp_grad_f, nlp_jac_g, nlp_hess_l, ... from the library
+            # (resolved, inside the cache and matching its manifest).
+            try:
+                return ca.nlpsol("gait", "ipopt", str(lib), opts), True
+            except RuntimeError as exc:
+                codegen.warn_fallback("load:nlpsol", f"cannot load {lib}: {exc}")
         nlp, fns = entry.nlp()
         return ca.nlpsol("gait", "ipopt", nlp, {**opts, **fns}), False
 
