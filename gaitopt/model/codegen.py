@@ -437,10 +437,9 @@ def _build_with_fallback(source: str, target: Path, cc: str, flags: list[str]) -
     except CompileError:
         if "GAITOPT_CFLAGS" in os.environ or flags != _DEFAULT_CFLAGS.split():
             raise
-        _warn_once(
-            f"native:{cc}", f"{cc} refused {_DEFAULT_CFLAGS}; compiling with {_PORTABLE_CFLAGS}"
-        )
-        return _build(source, target, cc, _PORTABLE_CFLAGS.split())
+    built = _build(source, target, cc, _PORTABLE_CFLAGS.split())  # raises if this fails too
+    _warn_once(f"native:{cc}", f"{cc} refused {_DEFAULT_CFLAGS}; compiled with {_PORTABLE_CFLAGS}")
+    return built
 
 
 @functools.lru_cache(maxsize=8)
@@ -513,12 +512,13 @@ def _load(path: Path, names: Sequence[str]) -> list[ca.Function]:
     return [ca.external(n, str(real)) for n in names]
 
 
-def _first_error(stderr: str) -> str:
+def _first_error(stderr: str, returncode: int) -> str:
+    """The compiler's first error line (or its last line), for a one-line warning."""
     lines = [ln.strip() for ln in stderr.splitlines() if ln.strip()]
     for ln in lines:
         if "error" in ln.lower():
             return ln[:300]
-    return lines[-1][:300] if lines else "no output"
+    return lines[-1][:300] if lines else f"it exited with status {returncode} and no message"
 
 
 def _build(source: str, target: Path, cc: str, flags: list[str]) -> tuple[int, str]:
@@ -538,7 +538,11 @@ def _build(source: str, target: Path, cc: str, flags: list[str]) -> tuple[int, s
         except OSError as exc:
             raise CompileError(f"{' '.join(cmd)} failed: {exc}", f"{cc}: {exc}") from None
         if proc.returncode != 0 or out.stat().st_size == 0:
-            summary = _first_error(proc.stderr) if proc.returncode else "wrote an empty library"
+            summary = (
+                _first_error(proc.stderr, proc.returncode)
+                if proc.returncode
+                else "it wrote an empty library"
+            )
             raise CompileError(f"{' '.join(cmd)} failed:\n{proc.stderr[-4000:]}", summary)
         fd = os.open(out, os.O_RDONLY)
         try:
