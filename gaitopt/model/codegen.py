@@ -122,7 +122,7 @@ class CompileError(RuntimeError):
     def __init__(self, message: str, summary: str = "") -> None:
         super().__init__(message)
         #: One line of the compiler's output (its first error), for warnings.
-        self.summary = summary or message.splitlines()[0]
+        self.summary = summary or (message.splitlines() or ["no message"])[0]
 
 
 class _CacheProblem(Exception):
