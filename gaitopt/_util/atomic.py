@@ -15,7 +15,16 @@ import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "current_umask", "fsync_dir", "write_bytes", "write_text", "write_with"]
+__all__ = [
+    "atomic_path",
+    "beside",
+    "check_writable",
+    "current_umask",
+    "fsync_dir",
+    "write_bytes",
+    "write_text",
+    "write_with",
+]
 
 
 def current_umask() -> int:
@@ -30,6 +39,59 @@ def current_umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
+
+
+def check_writable(path: str | os.PathLike[str], *, folder: bool = False) -> Path:
+    """Check that ``path`` can be written, before any work is done; return it.
+
+    A file (or, with ``folder=True``, a folder) at ``path`` can be written
+    when what exists there is of that kind (a regular file is replaced, never
+    a directory, a device or a pipe), the nearest existing ancestor is a
+    folder (missing folders are created, as :func:`atomic_path` does), and a
+    file can be created in it: a temporary file is created and removed, which
+    also catches read-only folders, read-only file systems and virtual ones
+    such as ``/proc``.
+
+    Raises
+    ------
+    OSError
+        ``"cannot write <path>: <reason>"``.
+    """
+    path = Path(path)
+
+    def refuse(reason: str) -> OSError:
+        return OSError(f"cannot write {path}: {reason}")
+
+    if path.exists() or path.is_symlink():
+        if folder and not path.is_dir():
+            raise refuse("it exists and is not a folder")
+        if not folder and path.is_dir():
+            raise refuse("it is a folder")
+        if not folder and not path.is_file():
+            raise refuse("it exists and is not a regular file")
+    where = path if folder and path.is_dir() else path.parent
+    probe = where
+    while not probe.exists():
+        if probe.is_symlink():
+            raise refuse(f"{probe} is a broken symbolic link")
+        probe = probe.parent
+    if not probe.is_dir():
+        raise refuse(f"{probe} is not a folder")
+    try:
+        fd, name = tempfile.mkstemp(dir=probe, prefix=".gaitopt-probe.", suffix=".tmp")
+    except OSError as exc:
+        raise refuse(f"cannot create a file in {probe} ({exc.strerror or exc})") from None
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(name)
+    return path
+
+
+def beside(path: str | os.PathLike[str], tag: str = "failed") -> Path:
+    """``<stem>.<tag><suffix>`` in ``path``'s folder (``gait.h5`` -> ``gait.failed.h5``):
+    where a result that must not replace ``path`` is written."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.{tag}{path.suffix}")
 
 
 def fsync_dir(directory: Path) -> None:
@@ -51,7 +113,8 @@ def atomic_path(
     Parameters
     ----------
     path : path-like
-        The destination. Its folder is created if needed.
+        The destination. Its folder is created if needed. A folder, a device
+        or a pipe at ``path`` is never replaced (``OSError``).
     mode : int
         Permissions before the umask is applied (``0o666``: a plain file).
     keep_suffix : bool
@@ -67,12 +130,19 @@ def atomic_path(
         choose a format by the name.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(
-        dir=path.parent,
-        prefix=f".{path.name}.",
-        suffix=f".tmp{path.suffix}" if keep_suffix else ".tmp",
-    )
+    if path.is_dir():
+        raise IsADirectoryError(f"{path}: is a folder; cannot write a file there")
+    if path.exists() and not path.is_file():
+        raise OSError(f"{path}: exists and is not a regular file; not replaced")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(
+            dir=path.parent,
+            prefix=f".{path.name}.",
+            suffix=f".tmp{path.suffix}" if keep_suffix else ".tmp",
+        )
+    except OSError as exc:
+        raise type(exc)(f"{path}: cannot write: {exc.strerror or exc}") from None
     os.close(fd)
     tmp = Path(name)
     try:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import stat
 from collections.abc import Iterator, Mapping
 from typing import Any
 
@@ -16,11 +17,14 @@ from .atomic import atomic_path
 __all__ = [
     "LIBVER",
     "atomic_h5",
+    "check_contained",
+    "describe",
     "open_h5",
     "read_attrs",
     "read_h5",
     "read_json",
     "require_format",
+    "scalar_attr",
     "write_attrs",
     "write_json",
 ]
@@ -51,19 +55,76 @@ def atomic_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
         fh.flush()
 
 
+#: Files already checked by :func:`check_contained`, by (device, inode, size,
+#: modification time): a library read gait by gait is walked once, not per gait.
+_CONTAINED: set[tuple[int, int, int, int]] = set()
+
+_LINK_KINDS = {h5py.h5l.TYPE_SOFT: "a soft link", h5py.h5l.TYPE_EXTERNAL: "an external link"}
+
+
+def check_contained(fh: h5py.File, path: Any) -> None:
+    """Refuse a file whose objects reach outside it.
+
+    Walks every link of the file without following any (the links' metadata,
+    and each dataset's creation properties): a soft or external link, a
+    user-defined link, a virtual dataset or a dataset with external storage
+    is a ``ValueError`` naming the file and the object's path. gaitopt
+    writes none of them, and following them would make a loaded file read
+    other files.
+    """
+    problems: list[str] = []
+
+    def visit(name: bytes, info: Any) -> int | None:
+        where = "/" + name.decode(errors="replace")
+        if info.type != h5py.h5l.TYPE_HARD:
+            kind = _LINK_KINDS.get(info.type, "a user-defined link")
+            problems.append(f"{where} is {kind}")
+            return 1
+        oid = h5py.h5o.open(fh.id, name)
+        if isinstance(oid, h5py.h5d.DatasetID):
+            dcpl = oid.get_create_plist()
+            if dcpl.get_layout() == h5py.h5d.VIRTUAL:
+                problems.append(f"{where} is a virtual dataset")
+                return 1
+            if dcpl.get_external_count() > 0:
+                problems.append(f"{where} is a dataset stored in external files")
+                return 1
+        return None
+
+    fh.id.links.visit(visit, info=True)
+    if problems:
+        raise ValueError(
+            f"{path}: {problems[0]}, which reaches outside the file; refused (gaitopt "
+            "files hold only their own groups and datasets)"
+        )
+
+
 @contextlib.contextmanager
 def read_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
     """Open an HDF5 file for reading; a damaged file is a ``ValueError`` naming it.
 
-    Whatever h5py raises inside the block on a file it cannot read (a broken
-    header, a missing or mistyped dataset) becomes one ``ValueError`` with the
-    path; ``ValueError`` from the block passes unchanged, and a missing file is
-    the ``OSError`` of ``open``.
+    The file must be a regular file whose objects stay inside it
+    (:func:`check_contained`: no soft, external or user-defined links, no
+    virtual datasets, no external storage). Whatever h5py raises inside the
+    block on a file it cannot read (a broken header, a missing or mistyped
+    dataset) becomes one ``ValueError`` with the path; ``ValueError`` from the
+    block passes unchanged, and a missing file is a ``FileNotFoundError``.
     """
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise OSError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+        raise ValueError(f"{path}: is {kind}, expected an HDF5 file")
+    key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
     try:
         with h5py.File(path, "r") as fh:
+            if key not in _CONTAINED:
+                check_contained(fh, path)
+                _CONTAINED.add(key)
             yield fh
     except ValueError:
         raise
@@ -106,6 +167,44 @@ def read_attrs(node: h5py.Group) -> dict[str, Any]:
     return out
 
 
+def describe(value: Any) -> str:
+    """A value as an error message shows it: its kind, and its value if it is short."""
+    if isinstance(value, np.ndarray):
+        return f"an array of shape {value.shape} ({value.dtype})"
+    text = repr(value.item() if isinstance(value, np.generic) else value)
+    return f"{type(value).__name__} {text[:60]}"
+
+
+def scalar_attr(fh: h5py.Group, key: str, kind: str, path: Any) -> Any:
+    """A root attribute checked to be a scalar of ``kind`` (``"str"``, ``"int"``,
+    ``"float"`` (NaN and infinities allowed) or ``"bool"``), as a Python value."""
+    if key not in fh.attrs:
+        raise ValueError(f"{path}: attribute {key!r} is missing")
+    raw = fh.attrs[key]
+    v = raw[()] if isinstance(raw, np.ndarray) and raw.shape == () else raw
+    if isinstance(v, bytes):
+        try:
+            v = v.decode()
+        except UnicodeDecodeError:
+            raise ValueError(f"{path}: {key}: must be UTF-8 text") from None
+    is_bool = isinstance(v, (bool, np.bool_))
+    if kind == "bool":
+        if not is_bool:
+            raise ValueError(f"{path}: {key}: must be a boolean, got {describe(raw)}")
+        return bool(v)
+    if kind == "str":
+        if not isinstance(v, str):
+            raise ValueError(f"{path}: {key}: must be a string, got {describe(raw)}")
+        return v
+    if kind == "int":
+        if is_bool or not isinstance(v, (int, np.integer)):
+            raise ValueError(f"{path}: {key}: must be an integer, got {describe(raw)}")
+        return int(v)
+    if is_bool or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{path}: {key}: must be a number, got {describe(raw)}")
+    return float(v)
+
+
 def require_format(fh: h5py.File, fmt: str, max_version: int, path: Any) -> int:
     """Check a file's ``format`` and ``version`` attributes; return the version."""
     got = fh.attrs.get("format")
@@ -113,7 +212,18 @@ def require_format(fh: h5py.File, fmt: str, max_version: int, path: Any) -> int:
         got = got.decode()
     if got != fmt:
         raise ValueError(f"{path}: not a {fmt} file (format attribute is {got!r})")
-    version = int(fh.attrs.get("version", -1))
+    raw = fh.attrs.get("version")
+    value = raw[()] if isinstance(raw, np.ndarray) and raw.shape == () else raw
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        what = (
+            "missing"
+            if raw is None
+            else f"an array of shape {raw.shape}"
+            if isinstance(raw, np.ndarray)
+            else f"{type(value).__name__} {value!r}"
+        )
+        raise ValueError(f"{path}: version: must be a scalar integer, got {what}")
+    version = int(value)
     if not 1 <= version <= max_version:
         raise ValueError(
             f"{path}: file version {version} is not supported (this gaitopt reads 1 to "

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
+import traceback
 from collections.abc import Sequence
 from pathlib import Path
 
 from .. import __version__, controllers, problems
-from .._util.atomic import write_text
+from .._util.atomic import beside, check_writable, write_text
 from .._util.tables import format_table
 from ..library import GaitLibrary, Grid, generate, parse_range
 from ..model import codegen
@@ -29,6 +31,71 @@ class CLIError(Exception):
     """A user error: printed without a traceback, exit status 2."""
 
 
+def _out_file(path: str | None, overwrite: bool, flag: str = "--out") -> Path | None:
+    """Check an output file before the work: writable, and not replaced unless asked."""
+    if not path:
+        return None
+    try:
+        out = check_writable(path)
+    except OSError as exc:
+        raise CLIError(f"{flag}: {exc}") from None
+    if out.exists() and not overwrite:
+        raise CLIError(
+            f"{flag}: {out} exists; give --overwrite to replace it (a failed result is then "
+            "written beside it, and the file kept)"
+        )
+    return out
+
+
+def _out_folder(path: str | None, overwrite: bool, names: Sequence[str]) -> Path | None:
+    """Check an output folder before the work: writable, and holding none of the files
+    the command writes (``names``) unless ``--overwrite``."""
+    if not path:
+        return None
+    try:
+        out = check_writable(path, folder=True)
+        for name in names:
+            if (out / name).is_dir() or ((out / name).exists() and not (out / name).is_file()):
+                check_writable(out / name)
+    except OSError as exc:
+        raise CLIError(f"--out: {exc}") from None
+    there = [n for n in names if (out / n).exists()]
+    if there and not overwrite:
+        more = f" and {len(there) - 3} more" if len(there) > 3 else ""
+        raise CLIError(
+            f"--out: {out} already holds {', '.join(there[:3])}{more}; give --overwrite to "
+            "replace them"
+        )
+    return out
+
+
+def _save_result(path: Path, save, success: bool, overwrite: bool) -> Path:
+    """Save a result with ``save(path)``; an existing file is never replaced by a failed
+    result (nor, without ``--overwrite``, at all): the result goes beside it."""
+    target = path
+    if path.exists() and not success:
+        target = beside(path, "failed")
+        print(f"the result failed: {path} kept, the failed result written to {target}")
+    elif path.exists() and not overwrite:  # created while the command ran
+        target = beside(path, "new")
+        print(f"{path} appeared meanwhile and is kept; the result written to {target}")
+    try:
+        return Path(save(target))
+    except OSError as exc:
+        raise CLIError(f"--out: {exc}") from None
+
+
+def _load_gait(path: str, flag: str = ""):
+    """A saved gait; a missing, damaged or edited file is one ``CLIError`` naming it."""
+    try:
+        return load_gait(path)
+    except (OSError, ValueError) as exc:
+        text = str(exc)
+        if not text.startswith(str(path)):
+            text = f"{path}: {text}"
+        raise CLIError(f"{flag}: {text}" if flag else text) from None
+
+
 def _problem(name: str):
     try:
         return problems.get(name)
@@ -43,6 +110,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     if args.states < 1:
         raise CLIError(f"--states: must be >= 1, got {args.states}")
+    names = ["gait.h5", "summary.md", "summary.csv", *(f"{n}.png" for n in demo.FIGURES)]
+    _out_folder(args.out, args.overwrite, [*names, "walk.gif"])
     demo.run(
         args.out,
         quick=args.quick,
@@ -55,13 +124,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_codegen(args: argparse.Namespace) -> int:
     """Write C sources and a header of a preset's model functions."""
     robot = _problem(args.problem)
+    out = _out_folder(args.out, args.overwrite, [f"{robot.name}.c", f"{robot.name}.h"])
+    assert out is not None
     model = build_model(robot)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     funcs = [_renamed(f, f"{robot.name}_{n}") for n, f in model.functions.items()]
     files = codegen.generate_sources(funcs, robot.name, with_header=True)
     for fname, text in files.items():
-        write_text(out / fname, text)
+        try:
+            write_text(out / fname, text)
+        except OSError as exc:
+            raise CLIError(f"--out: {exc}") from None
         print(f"wrote {out / fname}")
     return 0
 
@@ -127,6 +199,7 @@ def _spec_from_args(args: argparse.Namespace):
 def cmd_optimize(args: argparse.Namespace) -> int:
     """Optimise a gait of a preset; print its summary and save it."""
     robot, spec = _spec_from_args(args)
+    out = _out_file(args.out, args.overwrite)
     print(
         f"optimising a {robot.name} gait ({spec.transcription}, N = {spec.intervals}"
         f"{', HZD' if spec.hzd else ''}) ...",
@@ -138,18 +211,15 @@ def cmd_optimize(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CLIError(str(exc)) from None
     print(gait.summary())
-    if args.out:
-        path = gait.save(args.out)
+    if out is not None:
+        path = _save_result(out, gait.save, gait.success, args.overwrite)
         print(f"saved {path}")
     return 0 if gait.success else 1
 
 
 def cmd_show(args: argparse.Namespace) -> int:
     """Print the summary of a saved gait."""
-    try:
-        gait = load_gait(args.path)
-    except (OSError, ValueError, KeyError) as exc:
-        raise CLIError(f"cannot read {args.path}: {exc}") from None
+    gait = _load_gait(args.path)
     print(gait.summary())
     return 0
 
@@ -169,10 +239,8 @@ def _controller(name: str, args: argparse.Namespace):
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Simulate a saved gait in closed loop; print a summary and save the result."""
-    try:
-        gait = load_gait(args.gait)
-    except (OSError, ValueError, KeyError) as exc:
-        raise CLIError(f"cannot read {args.gait}: {exc}") from None
+    out = _out_file(args.out, args.overwrite)
+    gait = _load_gait(args.gait, "--gait")
     model = build_model(gait.robot)
     try:
         scenario = scenarios.get(args.scenario) if args.scenario else None
@@ -196,23 +264,23 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CLIError(str(exc)) from None
     print(result.summary())
-    if args.out:
-        print(f"saved {result.save(args.out)}")
+    if out is not None:
+        print(f"saved {_save_result(out, result.save, result.success, args.overwrite)}")
     return 0 if result.success else 1
 
 
 def cmd_stability(args: argparse.Namespace) -> int:
     """Find a limit cycle and print its fixed point and eigenvalues."""
     if args.gait:
-        try:
-            gait = load_gait(args.gait)
-        except (OSError, ValueError, KeyError) as exc:
-            raise CLIError(f"cannot read {args.gait}: {exc}") from None
+        gait = _load_gait(args.gait, "--gait")
         model = build_model(gait.robot)
         controller = _controller(args.controller, args)
-        lc = find_limit_cycle(
-            model, controller, gait if controller else None, guess=gait, jacobian=args.jacobian
-        )
+        try:
+            lc = find_limit_cycle(
+                model, controller, gait if controller else None, guess=gait, jacobian=args.jacobian
+            )
+        except ValueError as exc:
+            raise CLIError(str(exc)) from None
     else:
         robot = _problem(args.problem)
         model = build_model(robot)
@@ -231,10 +299,7 @@ def _experiment_inputs(args: argparse.Namespace) -> tuple:
             f"--problem: the experiments are set up for five_link only, got {args.problem!r}"
         )
     if args.gait:
-        try:
-            gait = load_gait(args.gait)
-        except (OSError, ValueError, KeyError) as exc:
-            raise CLIError(f"cannot read {args.gait}: {exc}") from None
+        gait = _load_gait(args.gait, "--gait")
         if gait.robot.name != "five_link":
             raise CLIError(
                 f"--gait: the paper's experiments need a five_link gait, got {gait.robot.name!r}"
@@ -266,6 +331,10 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         return _cmd_tune(args)
     if args.name == "robustness":
         return _cmd_robustness(args)
+    names = ["tuning.json", "paper.md", "paper.csv"]
+    if not args.no_held_out:
+        names += ["comparison.md", "comparison.csv", "ablation.md"]
+    _out_folder(args.out, args.overwrite, names)
     model, gait = _experiment_inputs(args)
     letters = [s.strip().upper() for s in args.scenarios.split(",") if s.strip()]
     try:
@@ -316,17 +385,26 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         print()
     if args.out:
         out = Path(args.out)
-        written = [tuning.save(out / "tuning.json")]
-        merged = experiments.ExperimentResult.merge(list(results.values()))
-        written += list(merged.save(out))
-        if held is not None and abl is not None:
-            written += list(held.save(out))
-            written.append(write_text(out / "ablation.md", abl.markdown()))
+        try:
+            written = [tuning.save(out / "tuning.json")]
+            merged = experiments.ExperimentResult.merge(list(results.values()))
+            written += list(merged.save(out))
+            if held is not None and abl is not None:
+                written += list(held.save(out))
+                written.append(write_text(out / "ablation.md", abl.markdown()))
+        except OSError as exc:
+            raise CLIError(f"--out: {exc}") from None
         print("saved " + ", ".join(str(p) for p in written))
     return 0
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
+    out = None
+    if args.out:
+        out = Path(args.out)
+        if out.suffix != ".json":
+            out = out / "tuning.json"
+        _out_file(str(out), args.overwrite)
     model, gait = _experiment_inputs(args)
     families = [f.strip() for f in args.controllers.split(",") if f.strip()] or None
     try:
@@ -341,17 +419,17 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CLIError(str(exc)) from None
     print(tuning.table())
-    if args.out:
-        path = Path(args.out)
-        if path.suffix != ".json":
-            path = path / "tuning.json"
-        print(f"saved {tuning.save(path)}")
-    return 0 if all(r.status == "tuned" for r in tuning.results.values()) else 1
+    ok = all(r.status == "tuned" for r in tuning.results.values())
+    if out is not None:
+        print(f"saved {_save_result(out, tuning.save, ok, args.overwrite)}")
+    return 0 if ok else 1
 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
     from . import robustness as rob
 
+    names = ["robustness.csv", "robustness.md", *(f"robustness_{k}.png" for k in rob.SWEEPS)]
+    _out_folder(args.out, args.overwrite, names)
     model, gait = _experiment_inputs(args)
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
     known = list(evaluation.FAMILIES)
@@ -376,7 +454,10 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         raise CLIError(str(exc)) from None
     print(result.table())
     if args.out:
-        paths = result.save(args.out)
+        try:
+            paths = result.save(args.out)
+        except OSError as exc:
+            raise CLIError(f"--out: {exc}") from None
         print("saved " + ", ".join(str(p) for p in paths.values()))
     return 0
 
@@ -506,11 +587,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="output folder (default results/)")
     p.add_argument("--quick", action="store_true", help="6 steps per run, a 2 s animation")
     p.add_argument("--states", type=int, default=10000, help="states per timing batch")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace existing output files (a failed result is written beside, as "
+        "<name>.failed<suffix>)",
+    )
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("codegen", help="write C sources and a header of a preset's model")
     p.add_argument("--problem", required=True, help="preset name (see `gaitopt problems`)")
     p.add_argument("--out", required=True, help="output folder")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace existing output files (a failed result is written beside, as "
+        "<name>.failed<suffix>)",
+    )
     p.set_defaults(func=cmd_codegen)
 
     p = sub.add_parser("problems", help="list the preset problems and their parameters")
@@ -524,6 +617,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--problem", required=True, help="preset name (see `gaitopt problems`)")
     _add_gait_options(p)
     p.add_argument("--out", help="save the gait to this HDF5 file")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace existing output files (a failed result is written beside, as "
+        "<name>.failed<suffix>)",
+    )
     p.set_defaults(func=cmd_optimize)
 
     p = sub.add_parser("simulate", help="simulate a saved gait in closed loop")
@@ -540,6 +639,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, help="stop after this many steps")
     p.add_argument("--scenario", help="a scenario of problems.scenarios (e.g. paper-disturbance)")
     p.add_argument("--out", help="save the result to this HDF5 file")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace existing output files (a failed result is written beside, as "
+        "<name>.failed<suffix>)",
+    )
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("stability", help="limit cycle and Poincare eigenvalues")
@@ -590,6 +695,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sample-time", type=float, default=1e-3, help="controller period, s")
     p.add_argument("--continuous", action="store_true", help="continuous-time controllers")
     p.add_argument("--out", help="directory (or, for tune, a .json file) for the results")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace existing output files (a failed result is written beside, as "
+        "<name>.failed<suffix>)",
+    )
     p.set_defaults(func=cmd_experiment)
 
     p = sub.add_parser("library", help="gait libraries: generate a grid of gaits, show one")
@@ -665,6 +776,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CLIError as exc:
         print(f"gaitopt: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("gaitopt: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # the last resort: one line, the traceback on request
+        if os.environ.get("GAITOPT_DEBUG", "") not in ("", "0"):
+            traceback.print_exc()
+        text = " ".join(str(exc).split())
+        print(
+            f"gaitopt: internal error: {type(exc).__name__}: {text} "
+            "(set GAITOPT_DEBUG=1 for the traceback)",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

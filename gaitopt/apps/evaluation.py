@@ -773,12 +773,16 @@ def _number(where: str, v: Any) -> float:
 def load_tuning(path: str | os.PathLike[str]) -> Tuning:
     """Read a tuning written by :meth:`Tuning.save` (plain JSON; validated)."""
     path = Path(path)
+    if path.exists() and not path.is_file():
+        raise ValueError(f"{path}: is not a regular file, expected a tuning (JSON) file")
     try:
         d = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path}: cannot read the tuning file: {exc}") from None
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not JSON ({exc})") from None
+    except RecursionError:
+        raise ValueError(f"{path}: not JSON (nested too deeply)") from None
     if not isinstance(d, dict) or d.get("format") != "gaitopt.tuning":
         raise ValueError(f"{path}: not a gaitopt.tuning file")
     if d.get("version") != PROTOCOL_VERSION:
@@ -801,13 +805,26 @@ def load_tuning(path: str | os.PathLike[str]) -> Tuning:
                     f"{path}: results.{name}.gains: expected {[g.name for g in fam.gains]}, "
                     f"got {sorted(gains)}"
                 )
+            if r["status"] not in ("tuned", "no_walking_gains"):
+                raise ValueError(
+                    f"{path}: results.{name}.status: must be 'tuned' or 'no_walking_gains', "
+                    f"got {r['status']!r}"
+                )
+            if not isinstance(r["message"], str):
+                raise ValueError(f"{path}: results.{name}.message: must be a string")
+            evaluations = r["evaluations"]
+            if isinstance(evaluations, bool) or not isinstance(evaluations, int) or evaluations < 0:
+                raise ValueError(
+                    f"{path}: results.{name}.evaluations: must be an integer >= 0, "
+                    f"got {evaluations!r}"
+                )
             results[name] = TuningResult(
                 family=name,
-                status=str(r["status"]),
-                message=str(r["message"]),
+                status=r["status"],
+                message=r["message"],
                 gains=gains,
                 cost=_number(f"{path}: results.{name}.cost", r["cost"]),
-                evaluations=int(r["evaluations"]),
+                evaluations=evaluations,
                 history=[(dict(g), _number(f"{path}: history", c)) for g, c in r["history"]],
                 training=list(r.get("training", [])),
             )
@@ -820,7 +837,7 @@ def load_tuning(path: str | os.PathLike[str]) -> Tuning:
             gait={k: _number(f"{path}: gait.{k}", v) for k, v in d["gait"].items()},
             wall=_number(f"{path}: wall", d.get("wall", 0.0)),
         )
-    except (KeyError, TypeError, AttributeError) as exc:
+    except (KeyError, TypeError, AttributeError, RecursionError) as exc:
         raise ValueError(f"{path}: malformed tuning file ({type(exc).__name__}: {exc})") from None
 
 

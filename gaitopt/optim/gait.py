@@ -26,12 +26,16 @@ h5py:
                            attribute ``structure`` (hash of the NLP structure)
 =========================  ===================================================
 
-Loading checks the format and version, every array's shape, and (when a
-model is given) the model hash.
+Loading (:func:`read_gait`) checks every field before trusting it: the
+format and version, the problem and the robot, that ``model_hash`` is the
+stored robot's hash (and, when a model is given, the model's), the types of
+the attributes, the statuses, a finite duration > 0, every array's shape and
+finiteness, and the times; a file that links to other files is refused.
 """
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,10 +46,10 @@ import numpy as np
 
 from .._util.h5io import (
     atomic_h5,
-    read_attrs,
+    describe,
     read_h5,
-    read_json,
     require_format,
+    scalar_attr,
     write_attrs,
     write_json,
 )
@@ -287,6 +291,11 @@ class Gait:
 def load_gait(path: str | os.PathLike[str], model: Any = None) -> Gait:
     """Read a gait written by :meth:`Gait.save`.
 
+    Everything the file states is checked before it is trusted
+    (:func:`read_gait`), and the file must hold only its own objects (no
+    links to other files, no virtual or externally stored datasets:
+    :func:`gaitopt._util.h5io.read_h5`).
+
     Parameters
     ----------
     path : path-like
@@ -297,41 +306,138 @@ def load_gait(path: str | os.PathLike[str], model: Any = None) -> Gait:
     Raises
     ------
     ValueError
-        Wrong format or version, inconsistent shapes, or a model mismatch.
+        Wrong format or version, a damaged or edited file (a field of the
+        wrong type or out of range, inconsistent shapes, non-finite
+        trajectories, a robot that does not match the stored model hash), a
+        file that reaches outside itself, or a model mismatch; the message
+        names the file and the field.
+    FileNotFoundError
+        No file at ``path``.
     """
     path = Path(path)
     with read_h5(path) as fh:
         return read_gait(fh, path, model)
 
 
+def _numbers(node: h5py.Group, where: str, path: Any) -> dict[str, float]:
+    """The attributes of a group of numbers (``/metrics``, ``/timing``)."""
+    out = {}
+    for key in node.attrs:
+        out[key] = scalar_attr(node, key, "float", f"{path}: {where}")
+    return out
+
+
+def _array(node: h5py.Group, key: str, where: str, path: Any, shape: tuple) -> np.ndarray:
+    """A dataset of real numbers with ``shape`` (``-1``: any size), every entry finite."""
+    if key not in node or not isinstance(node[key], h5py.Dataset):
+        raise ValueError(f"{path}: {where}/{key}: missing dataset")
+    a = np.asarray(node[key][()])
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"{path}: {where}/{key}: must hold real numbers, got dtype {a.dtype}")
+    want = tuple(a.shape[i] if n == -1 and i < a.ndim else n for i, n in enumerate(shape))
+    if a.shape != want:
+        text = ", ".join("M + 1" if n == -1 else str(n) for n in shape)
+        raise ValueError(
+            f"{path}: {where}/{key} has shape {a.shape}, expected ({text}{',' * (len(shape) == 1)})"
+        )
+    a = a.astype(float)
+    bad = ~np.isfinite(a)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(
+            f"{path}: {where}/{key}: {a[idx]} at index {idx[0] if len(idx) == 1 else idx}; "
+            "every entry must be finite"
+        )
+    return a
+
+
+def _json(fh: h5py.Group, key: str, path: Any) -> dict[str, Any]:
+    """A JSON attribute that must hold an object."""
+    text = scalar_attr(fh, key, "str", path)
+    try:
+        value = json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        raise ValueError(f"{path}: {key}: not valid JSON ({type(exc).__name__})") from None
+    if not isinstance(value, dict):
+        kind = {list: "an array", str: "a string", bool: "a boolean", type(None): "null"}
+        raise ValueError(
+            f"{path}: {key}: must hold a JSON object, got {kind.get(type(value), 'a number')}"
+        )
+    return value
+
+
 def read_gait(fh: h5py.Group, path: Any = "<group>", model: Any = None) -> Gait:
     """Read a gait from an HDF5 file or group written by :meth:`Gait.write`
-    (``path`` names it in error messages)."""
+    (``path`` names it in error messages).
+
+    Checks, before anything is trusted: the format and version; that
+    ``spec_json`` and ``robot_json`` hold a valid problem and robot; that the
+    stored ``model_hash`` is the hash of the stored robot (the file was not
+    edited) and, with ``model``, ``model.hash``; each attribute's type
+    (``success`` a boolean, ``status`` one of :data:`STATUSES` and consistent
+    with ``success``); a finite duration > 0; every array's shape, and that
+    it is finite; the times ``t`` strictly increasing from 0 to the duration.
+    Each failure is one ``ValueError`` naming ``path`` and the field.
+    """
+    # Deferred: the model package imports the optimiser's modules.
+    from ..model.biped import model_hash
+
     require_format(fh, "gaitopt.gait", GAIT_FORMAT_VERSION, path)
-    a = read_attrs(fh)
-    spec = GaitSpec.from_dict(read_json(fh, "spec_json"))
-    robot = RobotSpec.from_dict(read_json(fh, "robot_json"))
-    tr = {k: np.asarray(fh["trajectory"][k]) for k in ("t", "q", "dq", "ddq", "t_u", "u")}
-    imp = {k: np.asarray(fh["impact"][k]) for k in ("x_minus", "x_plus", "impulse")}
-    bez = None
-    phase_range: tuple[float, float] | None = None
-    if "hzd" in fh:
-        bez = np.asarray(fh["hzd"]["bezier"])
-        pr = np.asarray(fh["hzd"]["phase_range"], float).ravel()
-        if pr.size != 2:
-            raise ValueError(f"{path}: /hzd/phase_range must hold 2 numbers, got {pr.size}")
-        phase_range = (float(pr[0]), float(pr[1]))
-    metrics = read_attrs(fh["metrics"])
-    timing = read_attrs(fh["timing"])
-    solver_state: dict[str, Any] = {
-        k: np.asarray(fh["solver"][k]) for k in ("w", "lam_x", "lam_g") if k in fh["solver"]
+    spec_data = _json(fh, "spec_json", path)
+    robot_data = _json(fh, "robot_json", path)
+    try:
+        spec = GaitSpec.from_dict(spec_data)
+    except (ValueError, TypeError, KeyError, RecursionError) as exc:
+        raise ValueError(f"{path}: spec_json: {exc}") from None
+    try:
+        robot = RobotSpec.from_dict(robot_data)
+    except (ValueError, TypeError, KeyError, RecursionError) as exc:
+        raise ValueError(f"{path}: robot_json: {exc}") from None
+    stored_hash = scalar_attr(fh, "model_hash", "str", path)
+    if model_hash(robot) != stored_hash:
+        raise ValueError(
+            f"{path}: robot_json does not match model_hash {stored_hash!r} (the file was "
+            "edited or damaged)"
+        )
+    if model is not None and model.hash != stored_hash:
+        raise ValueError(
+            f"{path}: model_hash {stored_hash} does not match the given model's "
+            f"{model.hash} (a gait of a different robot or parameters)"
+        )
+    status = scalar_attr(fh, "status", "str", path)
+    if status not in STATUSES:
+        raise ValueError(f"{path}: status: must be one of {', '.join(STATUSES)}, got {status!r}")
+    success = scalar_attr(fh, "success", "bool", path)
+    if success and status not in ("optimal", "acceptable", "interpolated"):
+        raise ValueError(f"{path}: success: true, but the status is {status!r}")
+    scheme_name = scalar_attr(fh, "scheme", "str", path)
+    degree = scalar_attr(fh, "degree", "int", path)
+    intervals = scalar_attr(fh, "intervals", "int", path)
+    if intervals < 1:
+        raise ValueError(f"{path}: intervals: must be >= 1, got {intervals}")
+    try:
+        scheme = make_scheme(scheme_name, degree)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{path}: scheme: {exc}") from None
+    duration = scalar_attr(fh, "duration", "float", path)
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"{path}: duration: must be finite and > 0, got {duration}")
+    iterations = scalar_attr(fh, "iterations", "int", path)
+    if iterations < 0:
+        raise ValueError(f"{path}: iterations: must be >= 0, got {iterations}")
+    a = {
+        "message": scalar_attr(fh, "message", "str", path),
+        "cost": scalar_attr(fh, "cost", "float", path),
+        "constraint_violation": scalar_attr(fh, "constraint_violation", "float", path),
+        "phase": scalar_attr(fh, "phase", "str", path),
     }
-    solver_state["structure"] = read_attrs(fh["solver"]).get("structure", "")
+    for group in ("trajectory", "impact", "metrics", "timing", "solver"):
+        if not isinstance(fh.get(group), h5py.Group):
+            raise ValueError(f"{path}: /{group}: missing group")
     nq = len(robot.links)
     nu = sum(1 for lk in robot.links if lk.parent is not None and lk.actuated)
-    scheme = make_scheme(a["scheme"], int(a["degree"]))
-    n_pts = scheme.n_points(int(a["intervals"]))
-    n_ctl = scheme.n_controls(int(a["intervals"]))
+    n_pts = scheme.n_points(intervals)
+    n_ctl = scheme.n_controls(intervals)
     expected = {
         "t": (n_pts,),
         "q": (nq, n_pts),
@@ -340,37 +446,67 @@ def read_gait(fh: h5py.Group, path: Any = "<group>", model: Any = None) -> Gait:
         "t_u": (n_ctl,),
         "u": (nu, n_ctl),
     }
-    for key, shape in expected.items():
-        if tr[key].shape != shape:
-            raise ValueError(
-                f"{path}: /trajectory/{key} has shape {tr[key].shape}, expected {shape}"
-            )
-    for key in ("x_minus", "x_plus"):
-        if imp[key].shape != (2 * nq,):
-            raise ValueError(
-                f"{path}: /impact/{key} has shape {imp[key].shape}, expected ({2 * nq},)"
-            )
-    if bez is not None and (bez.ndim != 2 or bez.shape[0] != nu):
-        raise ValueError(f"{path}: /hzd/bezier has shape {bez.shape}, expected ({nu}, M + 1)")
-    if model is not None and model.hash != a["model_hash"]:
+    tr = {k: _array(fh["trajectory"], k, "/trajectory", path, s) for k, s in expected.items()}
+    imp = {
+        "x_minus": _array(fh["impact"], "x_minus", "/impact", path, (2 * nq,)),
+        "x_plus": _array(fh["impact"], "x_plus", "/impact", path, (2 * nq,)),
+        "impulse": _array(fh["impact"], "impulse", "/impact", path, (2,)),
+    }
+    t, t_u = tr["t"], tr["t_u"]
+    tol = 1e-9 * max(duration, 1.0)
+    if abs(t[0]) > tol or abs(t[-1] - duration) > tol:
         raise ValueError(
-            f"{path}: model_hash {a['model_hash']} does not match the given model's "
-            f"{model.hash} (a gait of a different robot or parameters)"
+            f"{path}: /trajectory/t: must run from 0 to the duration {duration} s, "
+            f"runs from {t[0]} to {t[-1]}"
         )
+    steps = np.diff(t)
+    if np.any(steps <= 0):
+        i = int(np.argmax(steps <= 0))
+        raise ValueError(
+            f"{path}: /trajectory/t: must increase strictly, t[{i + 1}] = {t[i + 1]} "
+            f"after t[{i}] = {t[i]}"
+        )
+    if np.any(np.diff(t_u) < 0) or t_u.min() < -tol or t_u.max() > duration + tol:
+        raise ValueError(
+            f"{path}: /trajectory/t_u: must be non-decreasing times in [0, {duration}] s"
+        )
+    bez = None
+    phase_range: tuple[float, float] | None = None
+    if "hzd" in fh:
+        if not isinstance(fh["hzd"], h5py.Group):
+            raise ValueError(f"{path}: /hzd: must be a group")
+        m1 = -1 if spec.hzd is None else spec.hzd.bezier_degree + 1
+        bez = _array(fh["hzd"], "bezier", "/hzd", path, (nu, m1))
+        pr = _array(fh["hzd"], "phase_range", "/hzd", path, (2,))
+        phase_range = (float(pr[0]), float(pr[1]))
+    metrics = _numbers(fh["metrics"], "/metrics", path)
+    timing = _numbers(fh["timing"], "/timing", path)
+    solver_state: dict[str, Any] = {}
+    for k in ("w", "lam_x", "lam_g"):
+        if k in fh["solver"]:
+            d = fh["solver"][k]
+            if not isinstance(d, h5py.Dataset) or d.ndim != 1 or d.dtype.kind not in "fiu":
+                raise ValueError(f"{path}: /solver/{k}: must be a 1-D array of numbers")
+            solver_state[k] = np.asarray(d[()], float)
+    solver_state["structure"] = (
+        scalar_attr(fh["solver"], "structure", "str", f"{path}: /solver")
+        if "structure" in fh["solver"].attrs
+        else ""
+    )
     return Gait(
-        status=a["status"],
-        success=bool(a["success"]),
+        status=status,
+        success=success,
         message=a["message"],
         cost=a["cost"],
-        iterations=int(a["iterations"]),
+        iterations=iterations,
         timing=timing,
         spec=spec,
         robot=robot,
-        model_hash=a["model_hash"],
-        scheme=a["scheme"],
-        degree=int(a["degree"]),
-        intervals=int(a["intervals"]),
-        duration=float(a["duration"]),
+        model_hash=stored_hash,
+        scheme=scheme_name,
+        degree=degree,
+        intervals=intervals,
+        duration=duration,
         t=tr["t"],
         q=tr["q"],
         dq=tr["dq"],
@@ -381,7 +517,7 @@ def read_gait(fh: h5py.Group, path: Any = "<group>", model: Any = None) -> Gait:
         x_plus=imp["x_plus"],
         impulse=imp["impulse"],
         metrics=metrics,
-        constraint_violation=float(a["constraint_violation"]),
+        constraint_violation=a["constraint_violation"],
         bezier=bez,
         phase_range=phase_range,
         phase=a["phase"] or None,

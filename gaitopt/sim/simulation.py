@@ -24,6 +24,7 @@ No NaN data is returned: a run that diverges keeps the samples before.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Mapping
@@ -31,14 +32,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import h5py
 import numpy as np
 
 from .._util.h5io import (
     atomic_h5,
-    read_attrs,
+    describe,
     read_h5,
-    read_json,
     require_format,
+    scalar_attr,
     write_attrs,
     write_json,
 )
@@ -215,26 +217,57 @@ class SimResult:
 
 
 def load_sim(path: str | os.PathLike[str]) -> SimResult:
-    """Read a result written by :meth:`SimResult.save` (plain data only)."""
+    """Read a result written by :meth:`SimResult.save` (plain data only).
+
+    Checks the format and version, that ``status`` is one of :data:`STATUSES`
+    and ``message`` a string, that ``info_json`` holds a JSON object, that
+    every array holds real numbers, that ``/t`` is finite and non-decreasing,
+    and the shapes of ``/x``, ``/u``, ``/z`` and ``/energy`` against ``/t``; the
+    file must hold only its own objects (:func:`gaitopt._util.h5io.read_h5`).
+    """
     path = Path(path)
+
+    def array(node: Any, key: str, where: str) -> np.ndarray:
+        if key not in node or not isinstance(node[key], h5py.Dataset):
+            raise ValueError(f"{path}: {where}{key}: missing dataset")
+        a = np.asarray(node[key][()])
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"{path}: {where}{key}: must hold real numbers, got dtype {a.dtype}")
+        return a
+
     with read_h5(path) as fh:
         require_format(fh, "gaitopt.sim", SIM_FORMAT_VERSION, path)
-        a = read_attrs(fh)
-        info = read_json(fh, "info_json")
-        arrays = {k: np.asarray(fh[k]) for k in ("t", "x", "u", "z", "energy")}
-        signals = {k: np.asarray(v) for k, v in fh["signals"].items()}
+        status = scalar_attr(fh, "status", "str", path)
+        message = scalar_attr(fh, "message", "str", path)
+        text = scalar_attr(fh, "info_json", "str", path)
+        try:
+            info = json.loads(text)
+        except (ValueError, RecursionError) as exc:
+            raise ValueError(f"{path}: info_json: not valid JSON ({type(exc).__name__})") from None
+        if not isinstance(info, dict):
+            raise ValueError(f"{path}: info_json: must hold a JSON object, got {describe(info)}")
+        arrays = {k: array(fh, k, "/") for k in ("t", "x", "u", "z", "energy")}
+        for group in ("signals", "events"):
+            if not isinstance(fh.get(group), h5py.Group):
+                raise ValueError(f"{path}: /{group}: missing group")
+        signals = {k: array(fh["signals"], k, "/signals/") for k in fh["signals"]}
         events = Events.from_mapping(
-            {k: np.asarray(v) for k, v in fh["events"].items()}, f"{path}: /events"
+            {k: array(fh["events"], k, "/events/") for k in fh["events"]}, f"{path}: /events"
         )
-    n = arrays["t"].size
+    if status not in STATUSES:
+        raise ValueError(f"{path}: status: must be one of {', '.join(STATUSES)}, got {status!r}")
+    t = arrays["t"]
+    if t.ndim != 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
+        raise ValueError(f"{path}: /t: must be a 1-D array of finite, non-decreasing times")
+    n = t.size
     for k in ("x", "u", "z"):
         if arrays[k].ndim != 2 or arrays[k].shape[1] != n:
             raise ValueError(f"{path}: /{k} has shape {arrays[k].shape}, expected (*, {n})")
-    if a["status"] not in STATUSES:
-        raise ValueError(f"{path}: unknown status {a['status']!r}")
+    if arrays["energy"].shape != (n,):
+        raise ValueError(f"{path}: /energy has shape {arrays['energy'].shape}, expected ({n},)")
     return SimResult(
-        status=a["status"],
-        message=a["message"],
+        status=status,
+        message=message,
         signals=signals,
         events=events,
         info=info,
