@@ -73,29 +73,44 @@ def check_contained(fh: h5py.File, path: Any) -> None:
     other files.
     """
     problems: list[str] = []
+    damaged: list[BaseException] = []
 
     def visit(name: bytes, info: Any) -> int | None:
-        where = "/" + name.decode(errors="replace")
-        if info.type != h5py.h5l.TYPE_HARD:
-            kind = _LINK_KINDS.get(info.type, "a user-defined link")
-            problems.append(f"{where} is {kind}")
+        # An exception must not leave the callback (h5py would turn it into a
+        # SystemError): it is kept, and the walk stopped.
+        try:
+            where = "/" + name.decode(errors="replace")
+            if info.type != h5py.h5l.TYPE_HARD:
+                kind = _LINK_KINDS.get(info.type, "a user-defined link")
+                problems.append(f"{where} is {kind}")
+                return 1
+            oid = h5py.h5o.open(fh.id, name)
+            if isinstance(oid, h5py.h5d.DatasetID):
+                dcpl = oid.get_create_plist()
+                if dcpl.get_layout() == h5py.h5d.VIRTUAL:
+                    problems.append(f"{where} is a virtual dataset")
+                    return 1
+                if dcpl.get_external_count() > 0:
+                    problems.append(f"{where} is a dataset stored in external files")
+                    return 1
+        except Exception as exc:  # a damaged object: reported below, with the path
+            damaged.append(exc)
             return 1
-        oid = h5py.h5o.open(fh.id, name)
-        if isinstance(oid, h5py.h5d.DatasetID):
-            dcpl = oid.get_create_plist()
-            if dcpl.get_layout() == h5py.h5d.VIRTUAL:
-                problems.append(f"{where} is a virtual dataset")
-                return 1
-            if dcpl.get_external_count() > 0:
-                problems.append(f"{where} is a dataset stored in external files")
-                return 1
         return None
 
-    fh.id.links.visit(visit, info=True)
+    try:
+        fh.id.links.visit(visit, info=True)
+    except (*_H5_ERRORS, SystemError) as exc:
+        damaged.append(exc)
     if problems:
         raise ValueError(
             f"{path}: {problems[0]}, which reaches outside the file; refused (gaitopt "
             "files hold only their own groups and datasets)"
+        )
+    if damaged:
+        exc = damaged[0]
+        raise ValueError(
+            f"{path}: damaged or not a gaitopt HDF5 file ({type(exc).__name__}: {exc})"
         )
 
 

@@ -46,7 +46,6 @@ import numpy as np
 
 from .._util.h5io import (
     atomic_h5,
-    describe,
     read_h5,
     require_format,
     scalar_attr,
