@@ -406,6 +406,8 @@ def test_existing_output_is_refused_before_the_work(
     assert main(["demo", "--out", str(tmp_path)]) == 2
     assert "already holds gait.h5; give --overwrite" in _one_error_line(capsys)
     assert out.read_bytes() == before
+    assert main([*OPTIMIZE, "--out", ""]) == 2
+    assert _one_error_line(capsys) == "gaitopt: error: --out: must name a file, got an empty path"
 
 
 def test_failed_result_never_replaces_a_file(
@@ -524,3 +526,27 @@ def test_unexpected_exception_is_one_line(
     monkeypatch.setenv("GAITOPT_DEBUG", "1")
     assert main(["problems"]) == 1
     assert "Traceback" in capsys.readouterr().err
+
+
+def test_link_walk_runs_once_per_file_version(
+    gait_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from gaitopt._util import h5io
+
+    walks: list[str] = []
+    walk = h5io.check_contained
+    monkeypatch.setattr(h5io, "check_contained", lambda fh, p: (walks.append(str(p)), walk(fh, p)))
+    monkeypatch.setattr(h5io, "_SETTLED", -1.0)  # every file counts as settled
+    path = tmp_path / "g.h5"
+    shutil.copyfile(gait_file, path)
+    gaitopt.load_gait(path)
+    gaitopt.load_gait(path)
+    assert walks == [str(path)]
+    # Edited in place, with its modification time put back: walked again, and refused.
+    st = path.stat()
+    with h5py.File(path, "a") as fh:
+        fh["leak"] = h5py.ExternalLink("/nonexistent/x.h5", "/")
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+    with pytest.raises(ValueError, match="/leak is an external link"):
+        gaitopt.load_gait(path)
+    assert walks == [str(path)] * 2

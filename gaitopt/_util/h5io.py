@@ -6,6 +6,7 @@ import contextlib
 import json
 import os
 import stat
+import time
 from collections.abc import Iterator, Mapping
 from typing import Any
 
@@ -56,8 +57,11 @@ def atomic_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
 
 
 #: Files already checked by :func:`check_contained`, by (device, inode, size,
-#: modification time): a library read gait by gait is walked once, not per gait.
-_CONTAINED: set[tuple[int, int, int, int]] = set()
+#: modification and change times): a library read gait by gait is walked once,
+#: not per gait. Only files unmodified for :data:`_SETTLED` seconds are kept, so
+#: that an edit cannot hide within the file system's timestamp resolution.
+_CONTAINED: set[tuple[int, ...]] = set()
+_SETTLED = 2.0
 
 _LINK_KINDS = {h5py.h5l.TYPE_SOFT: "a soft link", h5py.h5l.TYPE_EXTERNAL: "an external link"}
 
@@ -134,12 +138,13 @@ def read_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
     if not stat.S_ISREG(st.st_mode):
         kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file"
         raise ValueError(f"{path}: is {kind}, expected an HDF5 file")
-    key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+    key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
     try:
         with h5py.File(path, "r") as fh:
             if key not in _CONTAINED:
                 check_contained(fh, path)
-                _CONTAINED.add(key)
+                if time.time() - max(st.st_mtime, st.st_ctime) > _SETTLED:
+                    _CONTAINED.add(key)
             yield fh
     except ValueError:
         raise

@@ -33,8 +33,10 @@ class CLIError(Exception):
 
 def _out_file(path: str | None, overwrite: bool, flag: str = "--out") -> Path | None:
     """Check an output file before the work: writable, and not replaced unless asked."""
-    if not path:
+    if path is None:
         return None
+    if not path.strip():
+        raise CLIError(f"{flag}: must name a file, got an empty path")
     try:
         out = check_writable(path)
     except OSError as exc:
@@ -50,8 +52,10 @@ def _out_file(path: str | None, overwrite: bool, flag: str = "--out") -> Path | 
 def _out_folder(path: str | None, overwrite: bool, names: Sequence[str]) -> Path | None:
     """Check an output folder before the work: writable, and holding none of the files
     the command writes (``names``) unless ``--overwrite``."""
-    if not path:
+    if path is None:
         return None
+    if not path.strip():
+        raise CLIError("--out: must name a folder, got an empty path")
     try:
         out = check_writable(path, folder=True)
         for name in names:
@@ -400,7 +404,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 def _cmd_tune(args: argparse.Namespace) -> int:
     out = None
-    if args.out:
+    if args.out is not None:
+        if not args.out.strip():
+            raise CLIError("--out: must name a file or a folder, got an empty path")
         out = Path(args.out)
         if out.suffix != ".json":
             out = out / "tuning.json"

@@ -237,7 +237,12 @@ class Gait:
 
     # ----------------------------------------------------------- storage
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the gait to HDF5 (atomically; schema in the module docstring)."""
+        """Write the gait to HDF5 (atomically; schema in the module docstring).
+
+        An existing file at ``path`` is replaced only once the new one is
+        complete: a failed write leaves it untouched. A folder, a device or a
+        pipe at ``path`` is never replaced (``OSError``).
+        """
         path = Path(path)
         with atomic_h5(path) as fh:
             self.write(fh)
