@@ -79,31 +79,38 @@ def check_contained(fh: h5py.File, path: Any) -> None:
     problems: list[str] = []
     damaged: list[BaseException] = []
 
-    def visit(name: bytes, info: Any) -> int | None:
-        # An exception must not leave the callback (h5py would turn it into a
-        # SystemError): it is kept, and the walk stopped.
+    # Exceptions must not leave the callbacks (h5py would turn them into a
+    # SystemError): each is kept, and the walk stopped.
+    def link(name: bytes, info: Any) -> int | None:
+        if info.type != h5py.h5l.TYPE_HARD:
+            kind = _LINK_KINDS.get(info.type, "a user-defined link")
+            problems.append(f"/{name.decode(errors='replace')} is {kind}")
+            return 1
+        return None
+
+    def dataset(name: bytes, info: Any) -> int | None:
+        if info.type != h5py.h5o.TYPE_DATASET:
+            return None
         try:
+            dcpl = h5py.h5d.open(fh.id, name).get_create_plist()
             where = "/" + name.decode(errors="replace")
-            if info.type != h5py.h5l.TYPE_HARD:
-                kind = _LINK_KINDS.get(info.type, "a user-defined link")
-                problems.append(f"{where} is {kind}")
+            if dcpl.get_layout() == h5py.h5d.VIRTUAL:
+                problems.append(f"{where} is a virtual dataset")
                 return 1
-            oid = h5py.h5o.open(fh.id, name)
-            if isinstance(oid, h5py.h5d.DatasetID):
-                dcpl = oid.get_create_plist()
-                if dcpl.get_layout() == h5py.h5d.VIRTUAL:
-                    problems.append(f"{where} is a virtual dataset")
-                    return 1
-                if dcpl.get_external_count() > 0:
-                    problems.append(f"{where} is a dataset stored in external files")
-                    return 1
+            if dcpl.get_external_count() > 0:
+                problems.append(f"{where} is a dataset stored in external files")
+                return 1
         except Exception as exc:  # a damaged object: reported below, with the path
             damaged.append(exc)
             return 1
         return None
 
     try:
-        fh.id.links.visit(visit, info=True)
+        # The links first (metadata only), then the datasets they hold: h5o.visit
+        # follows hard links only, so it runs once the links are known to be hard.
+        fh.id.links.visit(link, info=True)
+        if not problems:
+            h5py.h5o.visit(fh.id, dataset, info=True)
     except (*_H5_ERRORS, SystemError) as exc:
         damaged.append(exc)
     if problems:
