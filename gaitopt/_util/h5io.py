@@ -119,9 +119,9 @@ def check_contained(fh: h5py.File, path: Any) -> None:
             "files hold only their own groups and datasets)"
         )
     if damaged:
-        exc = damaged[0]
+        first = damaged[0]
         raise ValueError(
-            f"{path}: damaged or not a gaitopt HDF5 file ({type(exc).__name__}: {exc})"
+            f"{path}: damaged or not a gaitopt HDF5 file ({type(first).__name__}: {first})"
         )
 
 
