@@ -16,9 +16,13 @@ Environment variables
     The C compiler (default ``$CC``, else the first of ``cc``, ``gcc``,
     ``clang`` on the PATH). Set it to an empty string to disable compilation.
 ``GAITOPT_CFLAGS``
-    Optimisation flags (default ``-O3 -march=native``, falling back to ``-O3``
-    where the compiler refuses ``-march=native``; ``-O2`` or better is
-    recommended). Code built for the native CPU is cached under a key that
+    Optimisation flags (default ``-O3 -march=native -ffp-contract=off``,
+    falling back to ``-O3 -ffp-contract=off`` where the compiler refuses
+    ``-march=native``; ``-O2`` or better is recommended). ``-ffp-contract=off``
+    keeps the compiler from fusing multiplications and additions into FMA
+    instructions where the CPU has them, so that a function gives the same
+    bits on every machine and two compiled functions of the same expression
+    agree exactly (with contraction, they differed by ~1e-12). Code built for the native CPU is cached under a key that
     includes the CPU's model and features, so a cache shared by different
     machines keeps one library per CPU.
 
@@ -96,8 +100,8 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-_DEFAULT_CFLAGS = "-O3 -march=native"
-_PORTABLE_CFLAGS = "-O3"
+_DEFAULT_CFLAGS = "-O3 -march=native -ffp-contract=off"
+_PORTABLE_CFLAGS = "-O3 -ffp-contract=off"
 #: Suffix of a library's manifest (its size and SHA-256, as JSON).
 _MANIFEST_SUFFIX = ".sha256"
 #: A manifest is a few hundred bytes; anything longer is damaged.
