@@ -1,13 +1,21 @@
-"""Fuzzing the gait reader: N one-byte mutants of a gait file, counted by outcome.
+"""Fuzzing the gait and library readers: N one-byte mutants of a gait file and of a
+library file, counted by outcome.
 
-Each mutant is read by ``gaitopt.load_gait`` in a child process (a crash of
-the interpreter is counted, not fatal). Outcomes: ``ok`` (it loads: the
+Each gait mutant is read by ``gaitopt.load_gait``, each library mutant is
+opened with ``GaitLibrary`` and used (``summary``, every stored gait, the
+stability records, ``query``), in a child process (a crash of the
+interpreter is counted, not fatal). Outcomes: ``ok`` (it loads: the
 mutation hit raw data, which HDF5 does not checksum), ``error`` (a
 ``ValueError``/``OSError`` naming the file), ``uncaught:<type>`` (any other
 exception), ``crash`` (the child died) and ``hang`` (no answer within the
 child's time limit). Targets: 0 crashes, 0 hangs and 0 uncaught exceptions.
 
     python benchmarks/bench_fuzz.py [--mutants 3000] [--seed 0] [--file gait.h5]
+        [--library-mutants 300] [--library lib.h5]
+
+``--mutants 0`` or ``--library-mutants 0`` skips that part. A library read
+raises ``LookupError`` where it has no solved gait to return (counted as an
+error; its subclasses ``KeyError`` and ``IndexError`` count as uncaught).
 """
 
 from __future__ import annotations
@@ -29,7 +37,25 @@ CHILD = r"""
 import json, sys, warnings
 warnings.simplefilter("ignore")
 import gaitopt
-src, log, start, stop = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+from gaitopt.library import GaitLibrary
+
+def read_gait(path):
+    gaitopt.load_gait(path)
+
+def read_library(path):
+    lib = GaitLibrary(path)
+    lib.summary(as_pandas=False)
+    for key in lib.entries:
+        lib.stability(key)
+        if lib.entries[key]["entry_status"] != "error":
+            lib.gait(key)
+    list(lib)
+    first = {name: values[0] for name, values in lib.grid.axes.items()}
+    lib.query(**first)
+
+src, log, kind = sys.argv[1], sys.argv[2], sys.argv[5]
+start, stop = int(sys.argv[3]), int(sys.argv[4])
+read = read_library if kind == "library" else read_gait
 muts = json.loads(open(log + ".muts").read())
 data = open(src, "rb").read()
 mutant = log + ".h5"
@@ -41,19 +67,24 @@ for i in range(start, stop):
     with open(log, "a") as f:
         f.write(f"{i} start\n")
     try:
-        gaitopt.load_gait(mutant)
-        kind = "ok"
+        read(mutant)
+        kind_ = "ok"
     except (ValueError, OSError):
-        kind = "error"
+        kind_ = "error"
+    except LookupError as exc:
+        kind_ = "error" if type(exc) is LookupError else "uncaught:" + type(exc).__name__
     except Exception as exc:
-        kind = "uncaught:" + type(exc).__name__
+        kind_ = "uncaught:" + type(exc).__name__
     with open(log, "a") as f:
-        f.write(f"{i} {kind}\n")
+        f.write(f"{i} {kind_}\n")
 """
 
 
-def fuzz(path: Path, mutants: int, seed: int) -> dict[str, int]:
-    """Counts by outcome of ``mutants`` one-byte mutants of ``path``."""
+def fuzz(path: Path, mutants: int, seed: int, kind: str = "gait") -> dict[str, int]:
+    """Counts by outcome of ``mutants`` one-byte mutants of ``path``, a gait file
+    (``kind="gait"``) or a library file (``kind="library"``)."""
+    if kind not in ("gait", "library"):
+        raise ValueError(f"kind: expected 'gait' or 'library', got {kind!r}")
     data = path.read_bytes()
     rng = random.Random(seed)
     muts = [(rng.randrange(len(data)), rng.randrange(256)) for _ in range(mutants)]
@@ -68,7 +99,7 @@ def fuzz(path: Path, mutants: int, seed: int) -> dict[str, int]:
             stop = min(start + BATCH, mutants)
             try:
                 r = subprocess.run(
-                    [sys.executable, child, str(path), log, str(start), str(stop)],
+                    [sys.executable, child, str(path), log, str(start), str(stop), kind],
                     check=False,
                     timeout=TIMEOUT,
                 )
@@ -94,29 +125,56 @@ def fuzz(path: Path, mutants: int, seed: int) -> dict[str, int]:
     return counts
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--mutants", type=int, default=3000)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--file", help="a gait file (default: the five_link default gait)")
-    args = ap.parse_args()
-    if args.file:
-        path = Path(args.file)
-    else:
-        import gaitopt
-        from gaitopt import problems
+def small_library(folder: Path) -> Path:
+    """A small compass_gait library (3 speeds on one slope, stability stored)."""
+    import gaitopt
+    from gaitopt import problems
+    from gaitopt.library import generate
 
-        robot, spec = problems.default_problem("five_link")
-        gait = gaitopt.optimize_gait(gaitopt.build_model(robot), spec)
-        path = gait.save(Path(tempfile.mkdtemp()) / "gait.h5")
-    counts = fuzz(path, args.mutants, args.seed)
+    robot, spec = problems.default_problem("compass_gait")
+    path = folder / "library.h5"
+    grid = {"speed": [0.3, 0.35, 0.4], "slope": [0.05]}
+    generate(gaitopt.build_model(robot), spec, grid, path, stability=True, progress=False)
+    return path
+
+
+def report(what: str, path: Path, mutants: int, counts: dict[str, int]) -> int:
+    """Print the counts of one fuzz run; return crashes + hangs + uncaught."""
     bad = counts.get("crash", 0) + counts.get("hang", 0) + counts.get("unfinished", 0)
     bad += sum(v for k, v in counts.items() if k.startswith("uncaught"))
-    print(f"{args.mutants} one-byte mutants of {path.name} ({path.stat().st_size} bytes)")
+    print(f"{mutants} one-byte mutants of {what} {path.name} ({path.stat().st_size} bytes)")
     for k in sorted(counts):
         print(f"  {k:24s} {counts[k]}")
     verdict = "met" if bad == 0 else "NOT met"
     print(f"crashes + hangs + unfinished + uncaught: {bad} (target 0: {verdict})")
+    return bad
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mutants", type=int, default=3000, help="mutants of the gait file")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--file", help="a gait file (default: the five_link default gait)")
+    ap.add_argument("--library-mutants", type=int, default=300, help="mutants of the library file")
+    ap.add_argument("--library", help="a library file (default: a small compass_gait one)")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp())
+    if args.mutants > 0:
+        if args.file:
+            path = Path(args.file)
+        else:
+            import gaitopt
+            from gaitopt import problems
+
+            robot, spec = problems.default_problem("five_link")
+            gait = gaitopt.optimize_gait(gaitopt.build_model(robot), spec)
+            path = gait.save(tmp / "gait.h5")
+        counts = fuzz(path, args.mutants, args.seed)
+        report("the gait file", path, args.mutants, counts)
+    if args.library_mutants > 0:
+        lib = Path(args.library) if args.library else small_library(tmp)
+        counts = fuzz(lib, args.library_mutants, args.seed, kind="library")
+        report("the library file", lib, args.library_mutants, counts)
     return 0
 
 

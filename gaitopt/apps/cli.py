@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -12,6 +14,8 @@ from .. import __version__, controllers, problems
 from .._util.atomic import write_text
 from .._util.tables import format_table
 from ..library import GaitLibrary, Grid, generate, parse_range
+from ..library.executors import DASK_TIMEOUT
+from ..library.grid import MAX_POINTS
 from ..model import codegen
 from ..model.biped import _renamed, build_model
 from ..optim.gait import load_gait
@@ -381,28 +385,82 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Python keywords in the library's messages, and the flags that set them.
+_LIBRARY_FLAGS = (
+    ("resume=True", "--resume"),
+    ("overwrite=True", "--overwrite"),
+    ("retry_failed=True", "--retry-failed"),
+    ("max_points=", "--max-points"),
+    ("dask_timeout=", "--dask-timeout"),
+    ("dask_scheduler:", "--dask-scheduler:"),
+    ("dask_timeout:", "--dask-timeout:"),
+    ("max_points:", "--max-points:"),
+    ("workers:", "--workers:"),
+)
+
+
+def _library_error(exc: Exception) -> CLIError:
+    """A library error with the CLI's flags in place of the API's keywords."""
+    msg = str(exc)
+    for keyword, flag in _LIBRARY_FLAGS:
+        msg = msg.replace(keyword, flag)
+    return CLIError(msg)
+
+
+def _int_option(flag: str, text: str | None, lo: int) -> int | None:
+    if text is None:
+        return None
+    try:
+        value = int(text.strip())
+    except ValueError:
+        raise CLIError(f"{flag}: must be an integer >= {lo}, got {text!r}") from None
+    if value < lo:
+        raise CLIError(f"{flag}: must be an integer >= {lo}, got {value}")
+    return value
+
+
+def _float_option(flag: str, text: str | None) -> float | None:
+    if text is None:
+        return None
+    try:
+        value = float(text.strip())
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0):
+        raise CLIError(f"{flag}: must be a number of seconds > 0, got {text!r}")
+    return value
+
+
 def cmd_library_generate(args: argparse.Namespace) -> int:
     """Generate (or resume) a gait library over a grid."""
+    max_points = _int_option("--max-points", args.max_points, 1) or MAX_POINTS
+    workers = _int_option("--workers", args.workers, 1)
+    dask_local = _int_option("--dask-local", args.dask_local, 1)
+    dask_timeout = _float_option("--dask-timeout", args.dask_timeout) or DASK_TIMEOUT
+    if sum(v is not None for v in (workers, dask_local, args.dask_scheduler)) > 1:
+        raise CLIError("--workers, --dask-local, --dask-scheduler: give at most one of them")
+    if args.dask_scheduler is not None and not args.dask_scheduler.strip():
+        raise CLIError("--dask-scheduler: expected an address such as tcp://host:8786, got ''")
     axes = {}
     try:
         for name in ("speed", "step_length", "slope"):
             text = getattr(args, name)
             if text is not None:
-                axes[name] = parse_range(text, f"--{name.replace('_', '-')}")
+                axes[name] = parse_range(text, f"--{name.replace('_', '-')}", max_points)
         if not axes:
             raise ValueError("give at least one of --speed, --step-length, --slope")
-        grid = Grid(axes)
+        grid = Grid(axes, max_points=max_points)
     except ValueError as exc:
-        raise CLIError(str(exc)) from None
+        raise _library_error(exc) from None
     spec_args = argparse.Namespace(**vars(args))
     spec_args.speed = spec_args.step_length = spec_args.slope = None
     robot, spec = _spec_from_args(spec_args)
     if "speed" in axes and "step_length" not in axes and spec.step_length is None:
         raise CLIError("--speed: the preset's gait has no step length; give --step-length too")
     model = build_model(robot)
-    executor = "dask" if args.dask_local else None
-    workers = args.dask_local or args.workers
-    print(f"generating {len(grid)} gaits of {robot.name} ({grid}) into {args.out} ...", flush=True)
+    executor = "dask" if dask_local else None
+    print(f"grid: {grid.describe()}", flush=True)
+    print(f"generating {len(grid)} gaits of {robot.name} into {args.out} ...", flush=True)
     try:
         report = generate(
             model,
@@ -410,16 +468,18 @@ def cmd_library_generate(args: argparse.Namespace) -> int:
             grid,
             args.out,
             executor=executor,
-            workers=workers,
+            workers=dask_local or workers,
             dask_scheduler=args.dask_scheduler,
+            dask_timeout=dask_timeout,
+            max_points=max_points,
             resume=args.resume,
             overwrite=args.overwrite,
             retry_failed=args.retry_failed,
             stability=args.stability,
             progress=not args.no_progress,
         )
-    except ValueError as exc:
-        raise CLIError(str(exc)) from None
+    except (ValueError, OSError) as exc:
+        raise _library_error(exc) from None
     print(report.table())
     return 0 if not report.failed else 1
 
@@ -428,9 +488,10 @@ def cmd_library_show(args: argparse.Namespace) -> int:
     """Print a library's summary."""
     try:
         lib = GaitLibrary(args.path)
-    except (OSError, ValueError, KeyError) as exc:
-        raise CLIError(f"cannot read {args.path}: {exc}") from None
-    arr = lib.summary(as_pandas=False)
+        arr = lib.summary(as_pandas=False)
+    except (OSError, ValueError) as exc:
+        msg = str(exc)
+        raise CLIError(msg if msg.startswith(args.path) else f"{args.path}: {msg}") from None
     heads = [*lib.grid.names, "status", "iterations", "cost", "duration", "peak_torque"]
     heads = [h for h in heads if h in arr.dtype.names]
     rows = [[r[h] for h in heads] for r in arr]
@@ -602,9 +663,19 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--slope", help="slopes, rad: start:stop:step or a,b,c")
     _add_gait_options(gen, ranges=True)
     gen.add_argument("--out", required=True, help="the library file (HDF5)")
-    gen.add_argument("--workers", type=int, help="local worker processes")
+    gen.add_argument("--workers", metavar="N", help="local worker processes (N >= 1)")
     gen.add_argument("--dask-scheduler", help="address of a Dask scheduler (tcp://host:8786)")
-    gen.add_argument("--dask-local", type=int, metavar="N", help="a Dask LocalCluster of N workers")
+    gen.add_argument(
+        "--dask-timeout",
+        metavar="SECONDS",
+        help=f"how long to wait for the Dask scheduler (default {DASK_TIMEOUT:g} s)",
+    )
+    gen.add_argument("--dask-local", metavar="N", help="a Dask LocalCluster of N workers")
+    gen.add_argument(
+        "--max-points",
+        metavar="N",
+        help=f"the most grid points to accept (default {MAX_POINTS}; per axis and in total)",
+    )
     gen.add_argument("--resume", action="store_true", help="finish an interrupted library")
     gen.add_argument("--overwrite", action="store_true", help="replace an existing file")
     gen.add_argument("--retry-failed", action="store_true", help="with --resume: retry failures")
@@ -626,19 +697,36 @@ def build_parser() -> argparse.ArgumentParser:
 #: Options whose value may be a range or list starting with a minus sign.
 _RANGE_OPTIONS = ("--speed", "--step-length", "--slope")
 
+#: A value that starts with a minus sign and then a number: ``-0.05:0.05:0.025``,
+#: ``-0.05,0.0``, ``-.1``, ``-1e-3``, ``-inf`` (left for the range's own check).
+_NEGATIVE_VALUE = re.compile(r"-(\d|\.\d|inf|nan)", re.IGNORECASE)
+
+
+def _range_option(arg: str) -> bool:
+    """Whether ``arg`` is a range option, or an abbreviation of only one."""
+    if arg in _RANGE_OPTIONS:
+        return True
+    if len(arg) < 4 or not arg.startswith("--"):
+        return False
+    return sum(opt.startswith(arg) for opt in _RANGE_OPTIONS) == 1
+
 
 def _attach_negative_values(argv: Sequence[str]) -> list[str]:
     """``--slope -0.05:0.05:0.025`` as ``--slope=-0.05:0.05:0.025``.
 
     argparse reads an argument that starts with ``-`` and is not a plain number
     as an option, so a range or a list starting below zero would be refused.
+    ``--slope=-0.05:0.05:0.025`` passes unchanged; arguments after ``--`` too.
     """
     out: list[str] = []
     i = 0
     while i < len(argv):
         a = argv[i]
+        if a == "--":
+            out += argv[i:]
+            break
         nxt = argv[i + 1] if i + 1 < len(argv) else ""
-        if a in _RANGE_OPTIONS and len(nxt) > 1 and nxt[0] == "-" and nxt[1] in "0123456789.":
+        if _range_option(a) and _NEGATIVE_VALUE.match(nxt):
             out.append(f"{a}={nxt}")
             i += 2
         else:

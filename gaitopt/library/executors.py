@@ -19,21 +19,64 @@ streams results back to its single writer from any of them:
     (one thread each: Ipopt with MUMPS is single-threaded, and processes
     keep CasADi's solvers apart).
 
+Pool workers exit when their parent process dies, even by SIGKILL: on Linux
+each asks the kernel for a SIGTERM at its parent's death
+(``prctl(PR_SET_PDEATHSIG)``), and everywhere a watchdog thread checks once a
+second that its parent is still the one that started it (the multiprocessing
+resource tracker then ends too, its last user gone).
+
 Dask is optional (``pip install "gaitopt[dask]"``); asking for it without the
-package is a clear error.
+package is a clear error, and so is a scheduler that does not answer within
+``timeout`` seconds (:data:`DASK_TIMEOUT` by default).
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import ctypes
+import ctypes.util
 import multiprocessing
 import os
+import signal
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
-from .._util.validate import integer
+from .._util.validate import integer, number
 
-__all__ = ["DaskBackend", "InProcess", "ProcessPool", "make_backend"]
+__all__ = ["DASK_TIMEOUT", "DaskBackend", "InProcess", "ProcessPool", "make_backend"]
+
+#: Seconds to wait for a Dask scheduler to answer before giving up.
+DASK_TIMEOUT = 3.0
+
+#: Seconds between a pool worker's checks that its parent is alive.
+WATCHDOG_PERIOD = 1.0
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Pool-worker initializer: end this process when ``parent`` (the pid that
+    started it) dies (see the module docstring)."""
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        except (OSError, AttributeError):  # pragma: no cover - an unusual libc
+            pass
+    if os.getppid() != parent:  # the parent died before the request above
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(WATCHDOG_PERIOD)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="gaitopt-parent-watchdog", daemon=True).start()
+
 
 #: Thread-count variables set to 1 in pool workers (unless already set).
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -72,10 +115,13 @@ class ProcessPool:
             for k in _THREAD_VARS:
                 os.environ.setdefault(k, "1")
             self._pool = cf.ProcessPoolExecutor(
-                max_workers=workers, mp_context=multiprocessing.get_context("spawn")
+                max_workers=self.workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_exit_with_parent,
+                initargs=(os.getpid(),),
             )
             # Start every worker now, while the environment says one thread.
-            for f in [self._pool.submit(os.getpid) for _ in range(workers)]:
+            for f in [self._pool.submit(os.getpid) for _ in range(self.workers)]:
                 f.result()
         finally:
             for k, v in saved.items():
@@ -95,30 +141,69 @@ class ProcessPool:
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _distributed() -> Any:
+def _distributed(field: str = "executor") -> Any:
     try:
         # Lazy: Dask is optional (the dask extra) and slow to import.
         import distributed
-    except ImportError:  # pragma: no cover - depends on the installation
+    except ImportError:
         raise ValueError(
-            "executor: Dask is not installed; pip install 'gaitopt[dask]' (dask[distributed])"
+            f"{field}: Dask is not installed; install the dask extra: "
+            f"pip install 'gaitopt[dask]' (dask[distributed])"
         ) from None
     return distributed
 
 
+def _check_address(address: Any) -> str:
+    if not isinstance(address, str) or not address.strip():
+        raise ValueError(
+            f"dask_scheduler: expected an address such as 'tcp://host:8786', got {address!r}"
+        )
+    return address.strip()
+
+
 class DaskBackend:
-    """A dask.distributed client (see the module docstring)."""
+    """A dask.distributed client (see the module docstring).
+
+    Parameters
+    ----------
+    client : distributed.Client, optional
+        A client to use (not closed at the end).
+    address : str, optional
+        A scheduler's address to connect to (``tcp://host:8786``).
+    workers : int, optional
+        The processes of a LocalCluster (without ``client`` and ``address``).
+    timeout : float
+        Seconds to wait for the scheduler (:data:`DASK_TIMEOUT`).
+    """
 
     name = "dask"
 
     def __init__(
-        self, client: Any = None, address: str | None = None, workers: int | None = None
+        self,
+        client: Any = None,
+        address: str | None = None,
+        workers: int | None = None,
+        timeout: float = DASK_TIMEOUT,
     ) -> None:
-        distributed = _distributed()
+        timeout = number("dask_timeout", timeout, lo=0.0, lo_open=True)
+        if address is not None:
+            address = _check_address(address)
+        if workers is not None:
+            workers = integer("workers", workers, lo=1)
+        distributed = _distributed("dask_scheduler" if address else "executor")
         self._own: list[Any] = []
         if client is None:
             if address:
-                client = distributed.Client(address)
+                try:
+                    client = distributed.Client(
+                        address, timeout=f"{timeout}s", set_as_default=False
+                    )
+                except (OSError, TimeoutError, ValueError, TypeError) as exc:
+                    why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                    raise ValueError(
+                        f"dask_scheduler: cannot connect to {address} within {timeout:g} s "
+                        f"({why}); check the address, or wait longer with dask_timeout="
+                    ) from None
             else:
                 n = workers or 1
                 cluster = distributed.LocalCluster(
@@ -145,21 +230,39 @@ class DaskBackend:
 
 
 def make_backend(
-    executor: Any = None, workers: int | None = None, dask_scheduler: str | None = None
+    executor: Any = None,
+    workers: int | None = None,
+    dask_scheduler: str | None = None,
+    dask_timeout: float = DASK_TIMEOUT,
 ) -> Any:
     """The backend for ``generate``'s ``executor`` argument.
 
-    ``None`` with no ``workers``: in process; ``None`` or ``"process"`` with
-    ``workers``: a process pool; ``"dask"``: a LocalCluster of ``workers``
-    (or the scheduler at ``dask_scheduler``); a ``distributed.Client``: that
-    client; a backend object: itself.
+    ``None`` with no ``workers`` (or one): in process; ``None`` or ``"process"``
+    with ``workers``: a process pool; ``"dask"``: a LocalCluster of ``workers``
+    (or the scheduler at ``dask_scheduler``, waited for ``dask_timeout``
+    seconds); a ``distributed.Client``: that client; a backend object: itself.
+
+    Raises
+    ------
+    ValueError
+        ``workers`` not an integer >= 1, ``dask_timeout`` not a number > 0, an
+        unknown ``executor``, Dask not installed, or a scheduler that does not
+        answer, naming the argument.
     """
-    if dask_scheduler:
-        return DaskBackend(address=dask_scheduler)
+    if workers is not None:
+        workers = integer("workers", workers, lo=1)
+    timeout = number("dask_timeout", dask_timeout, lo=0.0, lo_open=True)
+    if dask_scheduler is not None:
+        if executor not in (None, "dask"):
+            raise ValueError(
+                f"dask_scheduler: a scheduler address needs executor=None or 'dask', "
+                f"got executor={executor!r}"
+            )
+        return DaskBackend(address=_check_address(dask_scheduler), timeout=timeout)
     if executor is None:
-        return InProcess() if not workers or workers == 1 else ProcessPool(int(workers))
+        return InProcess() if workers is None or workers == 1 else ProcessPool(workers)
     if executor == "process":
-        return ProcessPool(int(workers or 2))
+        return ProcessPool(workers or 2)
     if executor == "dask":
         return DaskBackend(workers=workers)
     if executor in ("in-process", "inprocess"):

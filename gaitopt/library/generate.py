@@ -13,10 +13,17 @@ and message and the chain continues from the last solved gait.
 A killed run leaves a library with every committed gait; ``resume=True``
 finishes the rest (points already stored are skipped, failed ones too unless
 ``retry_failed``), warm-starting each chain from its stored gaits.
+
+A warm start is checked before it is used: a stored gait that cannot be read,
+or whose solver state does not fit the point's NLP (a wrong length, a number
+that is not finite), is not used; that point starts cold and its stored
+message says why ("cold start: ..."), and the chain goes on from the point's
+own result, so one damaged gait does not spoil the points after it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -32,16 +39,18 @@ import numpy as np
 from .._util.h5io import read_h5
 from .._util.progress import Progress, line_sink
 from .._util.tables import format_table
+from .._util.validate import integer
 from ..controllers import ComputedTorque
 from ..model.biped import build_model
 from ..model.robot import RobotSpec
-from ..optim.gait import read_gait
-from ..optim.solve import optimize_gait, prepare
+from ..optim.gait import Gait, read_gait
+from ..optim.solve import _structure, optimize_gait, prepare
 from ..optim.spec import GaitSpec
+from ..optim.transcription import structure_hash
 from ..sim.poincare import find_limit_cycle
-from .executors import make_backend
-from .grid import Grid, GridPoint, robot_for, spec_for
-from .store import Entry, LibraryWriter, read_header, read_index
+from .executors import DASK_TIMEOUT, make_backend
+from .grid import MAX_POINTS, Grid, GridPoint, robot_for, spec_for
+from .store import _DECODE_ERRORS, Entry, LibraryWriter, read_header, read_index
 
 __all__ = ["LibraryReport", "generate"]
 
@@ -80,16 +89,63 @@ def _stability(model: Any, gait: Any) -> dict[str, Any]:
     }
 
 
+def _warm_start_problem(model: Any, spec: Any, guess: Any) -> str:
+    """Why ``guess`` cannot warm-start ``spec`` on ``model`` ("" when it can)."""
+    if not isinstance(guess, Gait):
+        return f"not a gait ({type(guess).__name__})"
+    state = guess.solver_state
+    if state.get("structure") == structure_hash(model, spec) and "w" in state:
+        # Started from its NLP solution: the vectors must fit this NLP.
+        layout = _structure(model, spec, state["structure"]).transcription.layout
+        sizes = {"w": layout.n_w, "lam_x": layout.n_w, "lam_g": layout.n_g}
+        for k, n in sizes.items():
+            v = np.asarray(state.get(k, np.zeros(n)))
+            if v.dtype.kind not in "fiu" or v.shape != (n,):
+                return f"its solver/{k} has shape {v.shape}, the NLP needs ({n},)"
+            if not np.all(np.isfinite(v)):
+                return f"its solver/{k} holds values that are not finite"
+    for k in ("t", "q", "dq", "ddq", "u"):
+        v = np.asarray(getattr(guess, k, np.zeros(0)))
+        if v.dtype.kind not in "fiu" or not np.all(np.isfinite(v)):
+            return f"its trajectory {k} holds values that are not finite"
+    return ""
+
+
 def solve_point(task: dict[str, Any]) -> Entry:
-    """Solve one grid point (runs in a worker; plain data in, an :class:`Entry` out)."""
+    """Solve one grid point (runs in a worker; plain data in, an :class:`Entry` out).
+
+    A warm start (``task["guess"]``) that does not fit the point's NLP, or that
+    makes the solve raise, is dropped for a cold start; the entry's message
+    says so (as does ``task["note"]``, the driver's reason for a cold start).
+    """
     t0 = time.perf_counter()
     point: GridPoint = task["point"]
     worker = f"{socket.gethostname()}:{os.getpid()}"
     entry = Entry(key=point.key, point=point.as_dict(), index=point.index, worker=worker)
+    notes = [task["note"]] if task.get("note") else []
     try:
         model = _model(task["robot"])
         spec = GaitSpec.from_dict(task["spec"])
-        gait = optimize_gait(model, spec, guess=task.get("guess"))
+        guess = task.get("guess")
+        if guess is not None:
+            why = _warm_start_problem(model, spec, guess)
+            if why:
+                notes.append(
+                    f"cold start: the warm start from {task.get('guess_key')} was refused ({why})"
+                )
+                guess = None
+        try:
+            gait = optimize_gait(model, spec, guess=guess)
+        except Exception as exc:
+            if guess is None:
+                raise
+            notes.append(
+                f"cold start: the warm start from {task.get('guess_key')} failed "
+                f"({type(exc).__name__}: {exc})"
+            )
+            gait = optimize_gait(model, spec)
+        if notes:
+            gait = dataclasses.replace(gait, message=f"{gait.message}; {'; '.join(notes)}")
         entry.gait = gait
         entry.status = "solved" if gait.success else "failed"
         entry.message = gait.message
@@ -97,7 +153,7 @@ def solve_point(task: dict[str, Any]) -> Entry:
             entry.stability = _stability(model, gait)
     except Exception as exc:
         entry.status = "error"
-        entry.message = f"{type(exc).__name__}: {exc}"
+        entry.message = "; ".join([f"{type(exc).__name__}: {exc}", *notes])
     entry.elapsed = time.perf_counter() - t0
     return entry
 
@@ -159,6 +215,23 @@ def _header(model: Any, base_spec: Any, grid: Grid, stability: bool) -> dict[str
     }
 
 
+def _check_out(out: Any) -> Path:
+    """The library path, checked to be creatable before any work starts."""
+    if not isinstance(out, (str, os.PathLike)) or not str(out):
+        raise ValueError(f"out: expected a file path, got {out!r}")
+    path = Path(out)
+    if path.is_dir():
+        raise ValueError(f"{path}: is a directory; give a file name for the library")
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"{path}: cannot be created: {parent} is not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise PermissionError(f"{path}: cannot be created: {parent} is not writable")
+    return path
+
+
 def _check_resume(path: Path, header: dict[str, Any]) -> None:
     old = read_header(path)
     if old["model_hash"] != header["model_hash"]:
@@ -181,6 +254,8 @@ def generate(
     *,
     workers: int | None = None,
     dask_scheduler: str | None = None,
+    dask_timeout: float = DASK_TIMEOUT,
+    max_points: int = MAX_POINTS,
     resume: bool = False,
     overwrite: bool = False,
     retry_failed: bool = False,
@@ -208,12 +283,20 @@ def generate(
         Processes of the pool or of the Dask LocalCluster.
     dask_scheduler : str, optional
         Address of a running Dask scheduler (``tcp://host:8786``).
+    dask_timeout : float
+        Seconds to wait for that scheduler before giving up (an error, and no
+        file written).
+    max_points : int
+        The most points ``grid`` may have (per axis and in total; the default
+        :data:`~gaitopt.library.grid.MAX_POINTS` catches a mistyped step).
     resume : bool
         Add the missing points to an existing library (refused for another
-        model, base spec or grid).
+        model, base spec or grid, and for a damaged file).
     overwrite : bool
         Replace an existing file (otherwise an existing file is an error
-        unless ``resume``).
+        unless ``resume``). The old file stays until the first new gait is
+        committed: a new library file appears with its first gait, never
+        empty.
     retry_failed : bool
         With ``resume``, solve the stored failed points again.
     stability : bool
@@ -233,44 +316,81 @@ def generate(
         Counts by status, iterations, times; ``table()`` prints them.
     """
     say = None if progress is True else line_sink(progress)  # validated before any work
+    for name, flag in (
+        ("resume", resume),
+        ("overwrite", overwrite),
+        ("retry_failed", retry_failed),
+        ("stability", stability),
+        ("continuation", continuation),
+    ):
+        if not isinstance(flag, (bool, np.bool_)):
+            raise ValueError(f"{name}: must be True or False, got {flag!r}")
     if not isinstance(grid, Grid):
-        grid = Grid(grid)
+        grid = Grid(grid, max_points=max_points)
+    elif len(grid) > integer("max_points", max_points, lo=1):
+        raise ValueError(
+            f"grid: {len(grid)} grid points exceed the limit of {max_points}; raise the limit "
+            f"with max_points="
+        )
     if callable(base_spec.cost):
         raise ValueError("base_spec.cost: a library needs a named cost (callables are code)")
-    path = Path(out)
+    path = _check_out(out)
     header = _header(model, base_spec, grid, stability)
     writer = LibraryWriter(path)
     if path.exists() and resume:
-        _check_resume(path, header)
-        writer.remove_stale()
-        index = read_index(path)
+        try:
+            _check_resume(path, header)
+            index = read_index(path)
+        except ValueError as exc:
+            if "damaged" not in str(exc):
+                raise
+            raise ValueError(
+                f"{exc}; it cannot be resumed: replace it with overwrite=True"
+            ) from None
     elif path.exists() and not overwrite:
-        raise ValueError(f"{path}: exists; pass resume=True to finish it or overwrite=True")
+        raise ValueError(
+            f"{path}: exists; pass resume=True to finish it or overwrite=True to replace it"
+        )
     else:
-        writer.create(header)
+        writer.start(header)  # the file is written with the first gait
         index = {}
     done_keys = {
         k for k, row in index.items() if row["entry_status"] == "solved" or not retry_failed
     }
-    backend = make_backend(executor, workers, dask_scheduler)
+    # Connect (or start the pool) before any file is touched: a failure leaves none.
+    backend = make_backend(executor, workers, dask_scheduler, dask_timeout)
+    if index:
+        writer.remove_stale()
+    if say is not None:
+        say(f"grid: {grid.describe()}")
     t0 = time.perf_counter()
-    # Compile the solvers once here: the workers load them from the cache.
-    prepare(model, base_spec)
+    try:
+        # Compile the solvers once here: the workers load them from the cache.
+        prepare(model, base_spec)
+    except BaseException:
+        backend.close()
+        raise
     chains = grid.chains(min_chains=backend.workers)
 
-    def task(point: GridPoint, guess: Any) -> dict[str, Any]:
+    def task(point: GridPoint, guess: Any, guess_key: str, note: str = "") -> dict[str, Any]:
         robot = robot_for(model.robot, point)
         return {
             "robot": robot.to_dict(),
             "spec": spec_for(base_spec, point).to_dict(),
             "point": point,
             "guess": guess if continuation else None,
+            "guess_key": guess_key,
+            "note": note,
             "stability": stability,
         }
 
-    def stored_gait(key: str) -> Any:
-        with read_h5(path) as fh:
-            return read_gait(fh["gaits"][key], f"{path}:/gaits/{key}")
+    def stored_gait(key: str) -> tuple[Any, str]:
+        """The stored gait of ``key``, or None and why it cannot be used."""
+        try:
+            with read_h5(path) as fh:
+                return read_gait(fh["gaits"][key], f"{path}:/gaits/{key}"), ""
+        except (OSError, *_DECODE_ERRORS) as exc:
+            return None, f"cold start: the stored gait {key} cannot be read ({exc})"
 
     # Per chain: the points still to solve, and the warm start for the next one.
     state = []
@@ -278,15 +398,16 @@ def generate(
     for chain in chains:
         remaining = [p for p in chain if p.key not in done_keys]
         todo_total += len(remaining)
-        guess = None
+        guess, guess_key, note = None, "", ""
         if continuation and remaining:
             # The last stored solved gait before the first missing point.
             first = chain.index(remaining[0])
             for p in reversed(chain[:first]):
                 if p.key in index and index[p.key]["entry_status"] == "solved":
-                    guess = stored_gait(p.key)
+                    guess, note = stored_gait(p.key)
+                    guess_key = p.key
                     break
-        state.append({"remaining": remaining, "guess": guess})
+        state.append({"remaining": remaining, "guess": guess, "key": guess_key, "note": note})
     bar = None
     if progress is True:
         # Lazy: tqdm.auto imports IPython where it is installed (slow); only for a bar.
@@ -303,7 +424,8 @@ def generate(
         st = state[c]
         if st["remaining"]:
             point = st["remaining"].pop(0)
-            running[backend.submit(solve_point, task(point, st["guess"]))] = (c, point)
+            t = task(point, st["guess"], st["key"], st.pop("note", ""))
+            running[backend.submit(solve_point, t)] = (c, point)
 
     try:
         for c in range(len(state)):
@@ -328,6 +450,7 @@ def generate(
                 if entry.status == "solved":
                     solved += 1
                     state[c]["guess"] = entry.gait
+                    state[c]["key"] = entry.key
                 else:
                     status = entry.gait.status if entry.gait is not None else "error"
                     failed[status] = failed.get(status, 0) + 1

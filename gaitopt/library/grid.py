@@ -31,9 +31,9 @@ from typing import Any
 
 import numpy as np
 
-from .._util.validate import number
+from .._util.validate import integer, number
 
-__all__ = ["AXES", "Grid", "GridPoint", "parse_range"]
+__all__ = ["AXES", "MAX_POINTS", "Grid", "GridPoint", "parse_range"]
 
 #: The axes a grid may have, with their allowed ranges and units.
 AXES: dict[str, tuple[float, float, str]] = {
@@ -43,35 +43,90 @@ AXES: dict[str, tuple[float, float, str]] = {
 }
 
 
-def parse_range(text: str, name: str = "range") -> list[float]:
+#: The default limit on a grid's points (per axis and in total): a typo such as a
+#: step of ``1e-7`` is refused before any work instead of starting a sweep of
+#: millions of solves. ``max_points`` raises it.
+MAX_POINTS = 10_000
+
+
+def _limit(max_points: Any) -> int:
+    return integer("max_points", max_points, lo=1)
+
+
+def _too_many(name: str, n: int, max_points: int) -> ValueError:
+    return ValueError(
+        f"{name}: {n} grid points exceed the limit of {max_points}; check the range, or raise "
+        f"the limit with max_points="
+    )
+
+
+def _finite(name: str, what: str, text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(
+            f"{name}: the {what} {text.strip()!r} is not a number (expected start:stop:step, "
+            f"a comma-separated list or a number)"
+        ) from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name}: the {what} must be a finite number, got {text.strip()!r}")
+    return v
+
+
+def parse_range(text: str, name: str = "range", max_points: int = MAX_POINTS) -> list[float]:
     """Values from ``"start:stop:step"`` (``stop`` included when it lies on the
     grid), ``"a,b,c"`` or a single number.
+
+    Parameters
+    ----------
+    text : str
+        The range, the list or the number.
+    name : str
+        The field the messages name (a CLI flag such as ``--speed``).
+    max_points : int
+        The most values the range may give (:data:`MAX_POINTS` by default),
+        checked before any value is made.
 
     Raises
     ------
     ValueError
-        A malformed range, a non-positive step, or an empty range, naming ``name``.
+        A malformed range, a number that is not finite, a step that is not
+        > 0 or is larger than the span, a stop below the start, an empty list,
+        or more than ``max_points`` values, naming ``name``.
     """
-    text = str(text).strip()
-    try:
-        if ":" in text:
-            parts = [float(v) for v in text.split(":")]
-            if len(parts) != 3:
-                raise ValueError
-            start, stop, step = parts
-            if not step > 0:
-                raise ValueError(f"{name}: the step must be > 0, got {step:g}")
-            if stop < start:
-                raise ValueError(f"{name}: stop {stop:g} is below start {start:g}")
-            n = math.floor((stop - start) / step + 1e-9) + 1
-            return [round(start + k * step, 12) for k in range(n)]
-        return [float(v) for v in text.split(",") if v.strip()]
-    except ValueError as exc:
-        if str(exc).startswith(name):
-            raise
+    limit = _limit(max_points)
+    if not isinstance(text, str):
+        raise ValueError(f"{name}: expected a string such as '0.3:1.2:0.1', got {text!r}")
+    text = text.strip()
+    if ":" in text:
+        parts = text.split(":")
+        if len(parts) != 3:
+            raise ValueError(f"{name}: expected start:stop:step (3 numbers), got {text!r}")
+        start, stop, step = (
+            _finite(name, what, v) for what, v in zip(("start", "stop", "step"), parts)
+        )
+        if not step > 0:
+            raise ValueError(f"{name}: the step must be > 0, got {step:g}")
+        if stop < start:
+            raise ValueError(f"{name}: stop {stop:g} is below start {start:g}")
+        if stop > start and step > (stop - start) * (1 + 1e-9):
+            raise ValueError(
+                f"{name}: the step {step:g} is larger than the span {stop - start:g} "
+                f"(start {start:g} to stop {stop:g})"
+            )
+        count = (stop - start) / step + 1e-9
+        if not count < limit:  # also an overflow of count to inf
+            raise _too_many(name, math.floor(min(count, 1e300)) + 1, limit)
+        n = math.floor(count) + 1
+        return [round(start + k * step, 12) for k in range(n)]
+    items = text.split(",")
+    if not text or any(not v.strip() for v in items):
         raise ValueError(
             f"{name}: expected start:stop:step, a comma-separated list or a number, got {text!r}"
-        ) from None
+        )
+    if len(items) > limit:
+        raise _too_many(name, len(items), limit)
+    return [_finite(name, "value", v) for v in items]
 
 
 @dataclass(frozen=True)
@@ -98,16 +153,28 @@ class Grid:
     axes : mapping of str to sequence of float
         Axis name (``speed``, ``step_length``, ``slope``) to its values, in
         order; the first axis is the sweep (continuation) axis.
+    max_points : int
+        The most points the grid may have, per axis and in total
+        (:data:`MAX_POINTS` by default).
     """
 
-    def __init__(self, axes: Mapping[str, Sequence[float]]) -> None:
-        if not axes:
-            raise ValueError("grid: give at least one axis (speed, step_length, slope)")
+    def __init__(self, axes: Mapping[str, Sequence[float]], max_points: int = MAX_POINTS) -> None:
+        limit = _limit(max_points)
+        if not isinstance(axes, Mapping) or not axes:
+            raise ValueError(
+                f"grid: give at least one axis (speed, step_length, slope), got {axes!r}"
+            )
         clean: dict[str, tuple[float, ...]] = {}
+        total = 1
         for name, values in axes.items():
             if name not in AXES:
                 raise ValueError(f"grid: unknown axis {name!r}; known axes: {', '.join(AXES)}")
             lo, hi, unit = AXES[name]
+            if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
+                raise ValueError(f"{name}: expected a sequence of numbers, got {values!r}")
+            values = list(itertools.islice(values, limit + 1))
+            if len(values) > limit:
+                raise _too_many(name, len(values), limit)
             vals = tuple(number(f"{name}[{i}]", v) for i, v in enumerate(values))
             if not vals:
                 raise ValueError(f"{name}: the axis has no values")
@@ -117,6 +184,10 @@ class Grid:
             if len(set(vals)) != len(vals):
                 raise ValueError(f"{name}: repeated values {vals}")
             clean[name] = vals
+            total *= len(vals)
+        if total > limit:
+            sizes = " x ".join(f"{k} {len(v)}" for k, v in clean.items())
+            raise _too_many(f"grid ({sizes})", total, limit)
         self.axes = clean
         self.names = tuple(clean)
 
@@ -127,6 +198,11 @@ class Grid:
 
     def __len__(self) -> int:
         return int(np.prod(self.shape))
+
+    def describe(self) -> str:
+        """The grid's size: points per axis and in total (``speed 9 x slope 3 = 27 points``)."""
+        sizes = " x ".join(f"{k} {len(v)}" for k, v in self.axes.items())
+        return f"{sizes} = {len(self)} point{'s' if len(self) != 1 else ''}"
 
     def points(self) -> list[GridPoint]:
         """Every point, in C order (the last axis fastest)."""
@@ -157,8 +233,16 @@ class Grid:
         return {k: list(v) for k, v in self.axes.items()}
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Iterable[float]]) -> Grid:
-        return cls({k: list(v) for k, v in data.items()})
+    def from_dict(cls, data: Mapping[str, Iterable[float]], max_points: int | None = None) -> Grid:
+        """The grid of :meth:`to_dict`'s output (``max_points``: the limit; by default the
+        grid's own size, for a grid read back from a file)."""
+        if not isinstance(data, Mapping):
+            raise ValueError(f"grid: expected a mapping of axis to values, got {data!r}")
+        axes = {k: list(v) if isinstance(v, (list, tuple)) else v for k, v in data.items()}
+        if max_points is None:
+            sizes = [len(v) if isinstance(v, list) else 1 for v in axes.values()]
+            max_points = max(MAX_POINTS, int(np.prod(sizes)) if sizes else 1)
+        return cls(axes, max_points=max_points)
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Grid) and self.axes == other.axes

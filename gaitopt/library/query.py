@@ -65,7 +65,7 @@ from ..optim.gait import INTERPOLATION_STATUSES, Gait, InterpolationStatus, read
 from ..optim.spec import GaitSpec
 from ..sim.poincare import restricted_map
 from .grid import Grid, GridPoint, robot_for, spec_for
-from .store import read_header, read_index
+from .store import _DECODE_ERRORS, read_header, read_index
 
 __all__ = ["INTERPOLATION_STATUSES", "GaitLibrary", "InterpolationStatus"]
 
@@ -92,12 +92,21 @@ class GaitLibrary:
                 f"({model.hash})"
             )
         self.model_hash: str = header["model_hash"]
-        self.robot = RobotSpec.from_dict(header["robot"])
-        self.base_spec = GaitSpec.from_dict(header["spec"])
-        self.grid = Grid.from_dict(header["grid"])
+        try:
+            self.robot = RobotSpec.from_dict(header["robot"])
+            self.base_spec = GaitSpec.from_dict(header["spec"])
+            self.grid = Grid.from_dict(header["grid"])
+        except _DECODE_ERRORS as exc:
+            raise ValueError(f"{self.path}: damaged library header: {exc}") from None
         self.stability_controller: str = header.get("stability", "")
-        self.created: str = header.get("created", "")
+        self.created: str = str(header.get("created", ""))
         self._index = read_index(self.path)
+        for key, row in self._index.items():
+            if set(row["point"]) != set(self.grid.names):
+                raise ValueError(
+                    f"{self.path}: damaged library file: /gaits/{key} has the axes "
+                    f"{sorted(row['point'])}, not the grid's {list(self.grid.names)}"
+                )
         self._models: dict[str, Any] = {}
 
     @classmethod
@@ -140,7 +149,13 @@ class GaitLibrary:
                 raise ValueError(
                     f"{self.path}: point {key} has no gait ({self._index[key]['entry_message']})"
                 )
-            return read_gait(g, f"{self.path}:/gaits/{key}")
+            try:
+                return read_gait(g, f"{self.path}:/gaits/{key}")
+            except _DECODE_ERRORS as exc:
+                where = f"{self.path}:/gaits/{key}"
+                if str(exc).startswith(str(self.path)):
+                    raise ValueError(str(exc)) from None
+                raise ValueError(f"{where}: damaged gait: {exc}") from None
 
     def stability(self, key: str) -> dict[str, Any] | None:
         """The stored stability analysis of one point, with its eigenvalues."""

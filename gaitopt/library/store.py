@@ -39,6 +39,12 @@ holds every gait committed before the kill, and at most a stale temporary
 file, which the next run removes. A commit costs a copy of the file (about
 10 ms per 10 MB here); the writer commits every result that is waiting at
 once, so commits never hold the workers up.
+
+A new library file appears with its first committed gait (header and gaits
+in one step), not before: a run that fails before any result (a Dask
+scheduler that does not answer, an interrupt during start-up) leaves no file,
+and the same command can simply be run again. ``overwrite`` likewise keeps
+the old file until the first new gait replaces it.
 """
 
 from __future__ import annotations
@@ -143,6 +149,7 @@ class LibraryWriter:
         self.path = Path(path)
         self.commits = 0
         self.commit_time = 0.0
+        self._header: dict[str, Any] | None = None
 
     def remove_stale(self) -> int:
         """Delete temporary files a killed run left behind; return how many."""
@@ -160,8 +167,18 @@ class LibraryWriter:
         synced; removed on any exception."""
         return atomic_path(self.path, keep_suffix=False)
 
+    def start(self, header: dict[str, Any]) -> None:
+        """Begin a new library with ``header``: the file is written (replacing any
+        file) by the first :meth:`commit`, together with its gaits."""
+        self._header = dict(header)
+
     def create(self, header: dict[str, Any]) -> None:
-        """Write a new, empty library with ``header`` (replacing any file)."""
+        """Write a new, empty library with ``header`` now (replacing any file)."""
+        self._header = dict(header)
+        self._write_new([])
+
+    def _write_new(self, entries: list[Entry]) -> None:
+        header = self._header
         with self._staged() as tmp, open_h5(tmp, "w") as fh:
             write_attrs(
                 fh,
@@ -176,58 +193,143 @@ class LibraryWriter:
             )
             for k in ("robot", "spec", "grid"):
                 write_json(fh, f"{k}_json", header[k])
-            fh.create_group("gaits")
+            gaits = fh.create_group("gaits")
+            for e in entries:
+                _write_entry(gaits, e)
+            fh.flush()
+        self._header = None
 
     def commit(self, entries: list[Entry]) -> None:
-        """Add ``entries`` atomically (copy, append, fsync, rename)."""
+        """Add ``entries`` atomically (copy, append, fsync, rename; the first commit
+        after :meth:`start` writes the new file with them)."""
         if not entries:
             return
         t0 = time.perf_counter()
-        with self._staged() as tmp:
-            shutil.copyfile(self.path, tmp)
-            with open_h5(tmp, "a") as fh:
-                gaits = fh["gaits"]
-                for e in entries:
-                    _write_entry(gaits, e)
-                fh.flush()
+        if self._header is not None:
+            self._write_new(entries)
+        else:
+            with self._staged() as tmp:
+                shutil.copyfile(self.path, tmp)
+                with open_h5(tmp, "a") as fh:
+                    gaits = fh["gaits"]
+                    for e in entries:
+                        _write_entry(gaits, e)
+                    fh.flush()
         self.commits += 1
         self.commit_time += time.perf_counter() - t0
 
 
+#: What a damaged attribute can raise while it is decoded.
+_DECODE_ERRORS = (ValueError, TypeError, KeyError, AttributeError, OverflowError, RecursionError)
+
+
+def _damaged(path: Path, where: str, exc: BaseException) -> ValueError:
+    msg = str(exc)
+    if msg.startswith(str(path)):
+        return ValueError(msg)
+    return ValueError(f"{path}: damaged library file: {where}: {msg or type(exc).__name__}")
+
+
+def _require_format(fh: h5py.File, path: Path) -> None:
+    try:
+        require_format(fh, "gaitopt.library", LIBRARY_FORMAT_VERSION, path)
+    except _DECODE_ERRORS as exc:
+        raise _damaged(path, "the format attributes", exc) from None
+
+
+def _mapping(value: Any, what: str) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise ValueError(f"{what} must be a JSON object, got {type(value).__name__}")
+    return value
+
+
 def read_header(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """The library's root attributes, with ``robot``, ``spec`` and ``grid`` decoded."""
+    """The library's root attributes, with ``robot``, ``spec`` and ``grid`` decoded.
+
+    Raises
+    ------
+    ValueError
+        A damaged file or header, naming the file.
+    """
     path = Path(path)
     with read_h5(path) as fh:
-        require_format(fh, "gaitopt.library", LIBRARY_FORMAT_VERSION, path)
-        out = read_attrs(fh)
-        for k in ("robot", "spec", "grid"):
-            out[k] = read_json(fh, f"{k}_json")
-            out.pop(f"{k}_json", None)
+        _require_format(fh, path)
+        try:
+            out = read_attrs(fh)
+            for k in ("robot", "spec", "grid"):
+                out[k] = _mapping(read_json(fh, f"{k}_json"), f"{k}_json")
+                out.pop(f"{k}_json", None)
+            if not isinstance(out.get("model_hash"), str):
+                raise ValueError(f"model_hash must be a string, got {out.get('model_hash')!r}")
+            if not isinstance(out.get("stability", ""), str):
+                raise ValueError(f"stability must be a string, got {out.get('stability')!r}")
+        except _DECODE_ERRORS as exc:
+            raise _damaged(path, "the header", exc) from None
     return out
+
+
+def _row(g: h5py.Group) -> dict[str, Any]:
+    a = read_attrs(g)
+    point = _mapping(json.loads(a.pop("point_json")), "point_json")
+    for k, v in point.items():
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v):
+            raise ValueError(f"point_json[{k!r}] must be a finite number, got {v!r}")
+    index = np.asarray(g.attrs["point_index"])
+    if index.dtype.kind not in "iu" or index.ndim > 1:
+        raise ValueError(f"point_index must be integers, got {index!r}")
+    status = a.get("entry_status", "")
+    if status not in ENTRY_STATUSES:
+        raise ValueError(f"entry_status must be one of {', '.join(ENTRY_STATUSES)}, got {status!r}")
+    texts = {k: a.get(k, "") for k in ("entry_message", "message", "status")}
+    for k, v in texts.items():
+        if not isinstance(v, str):
+            raise ValueError(f"{k} must be a string, got {v!r}")
+    metrics = read_attrs(g["metrics"]) if "metrics" in g else {}
+    for k, v in metrics.items():
+        if not isinstance(v, (int, float)) or isinstance(v, bool):
+            raise ValueError(f"metrics/{k} must be a number, got {v!r}")
+    stability = read_attrs(g["stability"]) if "stability" in g else None
+    if stability is not None:
+        for k in ("max_abs", "period"):
+            v = stability.get(k, np.nan)
+            if not isinstance(v, (int, float)) or isinstance(v, bool):
+                raise ValueError(f"stability/{k} must be a number, got {v!r}")
+    return {
+        "point": point,
+        "index": tuple(int(v) for v in index.ravel()),
+        "entry_status": status,
+        "entry_message": texts["entry_message"],
+        "message": a.get("message", texts["entry_message"]),
+        "status": a.get("status", status),
+        "success": bool(a.get("success", False)),
+        "cost": float(a.get("cost", np.nan)),
+        "iterations": int(a.get("iterations", 0)),
+        "elapsed": float(a.get("elapsed", np.nan)),
+        "metrics": metrics,
+        "stability": stability,
+    }
 
 
 def read_index(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
     """Per stored point (by key): its values, index, entry status and message, the
-    gait's status and a few metrics (without reading the trajectories)."""
+    gait's status and a few metrics (without reading the trajectories).
+
+    Raises
+    ------
+    ValueError
+        A damaged file or entry, naming the file (and the entry).
+    """
     path = Path(path)
     out: dict[str, dict[str, Any]] = {}
     with read_h5(path) as fh:
-        require_format(fh, "gaitopt.library", LIBRARY_FORMAT_VERSION, path)
+        _require_format(fh, path)
+        if not isinstance(fh.get("gaits"), h5py.Group):
+            raise ValueError(f"{path}: damaged library file: no /gaits group")
         for key, g in fh["gaits"].items():
-            a = read_attrs(g)
-            row = {
-                "point": json.loads(a.pop("point_json")),
-                "index": tuple(int(v) for v in np.asarray(g.attrs["point_index"]).ravel()),
-                "entry_status": a.get("entry_status", ""),
-                "entry_message": a.get("entry_message", ""),
-                "message": a.get("message", a.get("entry_message", "")),
-                "status": a.get("status", a.get("entry_status", "")),
-                "success": bool(a.get("success", False)),
-                "cost": float(a.get("cost", np.nan)),
-                "iterations": int(a.get("iterations", 0)),
-                "elapsed": float(a.get("elapsed", np.nan)),
-                "metrics": read_attrs(g["metrics"]) if "metrics" in g else {},
-                "stability": read_attrs(g["stability"]) if "stability" in g else None,
-            }
-            out[key] = row
+            try:
+                if not isinstance(g, h5py.Group):
+                    raise ValueError("not a group")
+                out[key] = _row(g)
+            except _DECODE_ERRORS as exc:
+                raise _damaged(path, f"/gaits/{key}", exc) from None
     return out
