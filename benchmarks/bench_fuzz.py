@@ -2,8 +2,8 @@
 library file, counted by outcome.
 
 Each gait mutant is read by ``gaitopt.load_gait``, each library mutant is
-opened with ``GaitLibrary`` and used (``summary``, every stored gait, the
-stability records, ``query``), in a child process (a crash of the
+opened with ``GaitLibrary`` and used (``summary``, every stored gait and
+stability record, ``query``), in a child process (a crash of the
 interpreter is counted, not fatal). Outcomes: ``ok`` (it loads: the
 mutation hit raw data, which HDF5 does not checksum), ``error`` (a
 ``ValueError``/``OSError`` naming the file), ``uncaught:<type>`` (any other
@@ -45,11 +45,11 @@ def read_gait(path):
 def read_library(path):
     lib = GaitLibrary(path)
     lib.summary(as_pandas=False)
-    for key in lib.entries:
+    for key in lib.entries:  # every stored gait (what iterating over lib yields, and more)
         lib.stability(key)
         if lib.entries[key]["entry_status"] != "error":
             lib.gait(key)
-    list(lib)
+    len(lib)
     first = {name: values[0] for name, values in lib.grid.axes.items()}
     lib.query(**first)
 
@@ -125,16 +125,19 @@ def fuzz(path: Path, mutants: int, seed: int, kind: str = "gait") -> dict[str, i
     return counts
 
 
-def small_library(folder: Path) -> Path:
-    """A small compass_gait library (3 speeds on one slope, stability stored)."""
+def small_library(
+    folder: Path, speeds: tuple[float, ...] = (0.3, 0.35, 0.4), stability: bool = True
+) -> Path:
+    """A small compass_gait library (``speeds`` on one slope; with ``stability``, the
+    stability analyses stored too)."""
     import gaitopt
     from gaitopt import problems
     from gaitopt.library import generate
 
     robot, spec = problems.default_problem("compass_gait")
     path = folder / "library.h5"
-    grid = {"speed": [0.3, 0.35, 0.4], "slope": [0.05]}
-    generate(gaitopt.build_model(robot), spec, grid, path, stability=True, progress=False)
+    grid = {"speed": list(speeds), "slope": [0.05]}
+    generate(gaitopt.build_model(robot), spec, grid, path, stability=stability, progress=False)
     return path
 
 

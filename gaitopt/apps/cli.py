@@ -399,9 +399,13 @@ _LIBRARY_FLAGS = (
 )
 
 
+#: A message about a grid axis (``step_length[2]: ...``), named by its API name.
+_AXIS_FIELD = re.compile(r"^(speed|step_length|slope)(\[\d+\])?:")
+
+
 def _library_error(exc: Exception) -> CLIError:
     """A library error with the CLI's flags in place of the API's keywords."""
-    msg = str(exc)
+    msg = _AXIS_FIELD.sub(lambda m: f"--{m.group(1).replace('_', '-')}:", str(exc))
     for keyword, flag in _LIBRARY_FLAGS:
         msg = msg.replace(keyword, flag)
     return CLIError(msg)

@@ -393,7 +393,7 @@ def generate(
             return None, f"cold start: the stored gait {key} cannot be read ({exc})"
 
     # Per chain: the points still to solve, and the warm start for the next one.
-    state = []
+    state: list[dict[str, Any]] = []
     todo_total = 0
     for chain in chains:
         remaining = [p for p in chain if p.key not in done_keys]

@@ -53,10 +53,11 @@ def _limit(max_points: Any) -> int:
     return integer("max_points", max_points, lo=1)
 
 
-def _too_many(name: str, n: int, max_points: int) -> ValueError:
+def _too_many(name: str, n: float, max_points: int) -> ValueError:
+    count = f"{int(n)}" if n < 1e15 else f"about {n:.3g}"
     return ValueError(
-        f"{name}: {n} grid points exceed the limit of {max_points}; check the range, or raise "
-        f"the limit with max_points="
+        f"{name}: {count} grid points exceed the limit of {max_points}; check the range, or "
+        f"raise the limit with max_points="
     )
 
 
@@ -116,7 +117,7 @@ def parse_range(text: str, name: str = "range", max_points: int = MAX_POINTS) ->
             )
         count = (stop - start) / step + 1e-9
         if not count < limit:  # also an overflow of count to inf
-            raise _too_many(name, math.floor(min(count, 1e300)) + 1, limit)
+            raise _too_many(name, math.floor(count) + 1 if count < 1e15 else count, limit)
         n = math.floor(count) + 1
         return [round(start + k * step, 12) for k in range(n)]
     items = text.split(",")
@@ -238,7 +239,9 @@ class Grid:
         grid's own size, for a grid read back from a file)."""
         if not isinstance(data, Mapping):
             raise ValueError(f"grid: expected a mapping of axis to values, got {data!r}")
-        axes = {k: list(v) if isinstance(v, (list, tuple)) else v for k, v in data.items()}
+        axes: dict[str, Any] = {
+            k: list(v) if isinstance(v, (list, tuple)) else v for k, v in data.items()
+        }
         if max_points is None:
             sizes = [len(v) if isinstance(v, list) else 1 for v in axes.values()]
             max_points = max(MAX_POINTS, int(np.prod(sizes)) if sizes else 1)

@@ -179,6 +179,7 @@ class LibraryWriter:
 
     def _write_new(self, entries: list[Entry]) -> None:
         header = self._header
+        assert header is not None
         with self._staged() as tmp, open_h5(tmp, "w") as fh:
             write_attrs(
                 fh,

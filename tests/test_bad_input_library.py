@@ -1,0 +1,439 @@
+"""Bad input to gait libraries, through the CLI and the Python API: every case is
+one clear line (exit 2, ``gaitopt: error: ...`` naming the flag) or a ValueError
+naming the field or the file, never a traceback, a runaway run or a lost file."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+import gaitopt
+from gaitopt import problems
+from gaitopt.apps.cli import main, parse_args
+from gaitopt.library import GaitLibrary, Grid, generate, parse_range
+from gaitopt.library.executors import make_backend
+from gaitopt.library.grid import MAX_POINTS
+
+ROOT = Path(__file__).resolve().parent.parent
+GRID = {"speed": [0.3, 0.35, 0.4], "slope": [0.05]}
+KEYS = ["speed=0.3,slope=0.05", "speed=0.35,slope=0.05", "speed=0.4,slope=0.05"]
+
+
+@pytest.fixture(scope="module")
+def compass():
+    robot, spec = problems.default_problem("compass_gait")
+    return gaitopt.build_model(robot), spec
+
+
+@pytest.fixture(scope="module")
+def library(compass, tmp_path_factory) -> Path:
+    """A solved three-point compass_gait library."""
+    model, spec = compass
+    path = tmp_path_factory.mktemp("lib") / "lib.h5"
+    report = generate(model, spec, GRID, path, progress=False)
+    assert report.solved == 3
+    return path
+
+
+def _cli_error(capsys, argv: list[str], *needles: str, code: int = 2, out: str = "") -> str:
+    """Run the CLI; check the exit code and ONE stderr line naming every needle (and
+    ``out`` in the standard output)."""
+    assert main(argv) == code
+    captured = capsys.readouterr()
+    assert out in captured.out, captured.out
+    err = captured.err.strip()
+    assert err.count("\n") == 0 and err.startswith("gaitopt: error: "), err
+    assert "Traceback" not in err
+    for n in needles:
+        assert n in err, (n, err)
+    return err
+
+
+def _generate(*args: str) -> list[str]:
+    return ["library", "generate", "--problem", "compass_gait", "--no-progress", *args]
+
+
+# --------------------------------------------------------------- grid size and ranges
+@pytest.mark.parametrize(
+    "value, needle",
+    [
+        ("0.1:0.9:1e-7", "8000001 grid points exceed the limit of 10000"),
+        ("0.3:0.5:0", "the step must be > 0"),
+        ("0.3:0.5:-0.1", "the step must be > 0"),
+        ("0.3:0.5:nan", "the step must be a finite number"),
+        ("0.3:inf:0.1", "the stop must be a finite number"),
+        ("nan:0.5:0.1", "the start must be a finite number"),
+        ("0.3:0.4:0.5", "larger than the span"),
+        ("0.5:0.3:0.1", "below start"),
+        ("0.3:0.5", "start:stop:step"),
+        ("0.3,,0.4", "comma-separated list"),
+        ("0.3,abc", "'abc' is not a number"),
+        ("0.3,inf", "must be a finite number"),
+        ("1e-300:1:1e-300", "about 1e+300 grid points exceed the limit of 10000"),
+    ],
+)
+def test_bad_ranges_name_the_flag(capsys, tmp_path, value, needle) -> None:
+    _cli_error(
+        capsys, _generate("--speed", value, "--out", str(tmp_path / "x.h5")), "--speed", needle
+    )
+    assert not list(tmp_path.iterdir())
+    with pytest.raises(ValueError, match=r"^speed: ") as exc:
+        parse_range(value, "speed")
+    assert needle in str(exc.value)
+
+
+def test_the_grid_size_limit_and_max_points(capsys, tmp_path) -> None:
+    out = str(tmp_path / "x.h5")
+    err = _cli_error(capsys, _generate("--speed", "0.1:0.9:1e-7", "--out", out), "--max-points")
+    assert "max_points" not in err  # the CLI names its flag, not the Python keyword
+    # The total counts: 3 x 2 = 6 points against a limit of 5, raised to 6.
+    argv = _generate("--speed", "0.3:0.5:0.1", "--slope", "0.04,0.05", "--out", str(tmp_path))
+    _cli_error(capsys, [*argv, "--max-points", "5"], "6 grid points exceed the limit of 5")
+    # With --max-points 6 the grid passes (the run stops at the --out directory).
+    shown = "grid: speed 3 x slope 2 = 6 points"
+    _cli_error(capsys, [*argv, "--max-points", "6"], "is a directory", out=shown)
+    for bad in ("0", "-3", "2.5", "many"):
+        _cli_error(capsys, [*argv, "--max-points", bad], "--max-points: must be an integer >= 1")
+    # The API: the same limit, and max_points= raises it.
+    assert MAX_POINTS == 10_000
+    with pytest.raises(ValueError, match=r"^speed: 8000001 grid points .* max_points="):
+        parse_range("0.1:0.9:1e-7", "speed")
+    assert len(parse_range("0.1:0.2:1e-5", "speed", max_points=20_000)) == 10_001
+    axes = {"speed": [0.3, 0.4, 0.5], "slope": [0.04, 0.05]}
+    with pytest.raises(ValueError, match=r"grid \(speed 3 x slope 2\): 6 grid points"):
+        Grid(axes, max_points=5)
+    assert Grid(axes, max_points=6).describe() == "speed 3 x slope 2 = 6 points"
+    with pytest.raises(ValueError, match=r"^speed: 10001 grid points"):
+        Grid({"speed": np.linspace(0.1, 1, 10_001)})
+    for bad in (0, True, 2.0, "10"):
+        with pytest.raises(ValueError, match=r"^max_points: must be an integer"):
+            Grid(axes, max_points=bad)
+    with pytest.raises(ValueError, match=r"^speed: expected a sequence of numbers"):
+        Grid({"speed": "0.3"})
+
+
+def test_generate_refuses_a_grid_above_its_limit(compass, tmp_path) -> None:
+    model, spec = compass
+    with pytest.raises(ValueError, match=r"^speed: 3 grid points exceed .* max_points="):
+        generate(model, spec, {"speed": [0.3, 0.4, 0.5]}, tmp_path / "x.h5", max_points=2)
+    with pytest.raises(ValueError, match=r"^grid: 3 grid points exceed the limit of 2"):
+        generate(model, spec, Grid({"speed": [0.3, 0.4, 0.5]}), tmp_path / "x.h5", max_points=2)
+    assert not list(tmp_path.iterdir())
+
+
+# ------------------------------------------------------------------- negative ranges
+@pytest.mark.parametrize(
+    "argv, slope",
+    [
+        (["--slope", "-0.05:0.05:0.025"], "-0.05:0.05:0.025"),
+        (["--slope=-0.05:0.05:0.025"], "-0.05:0.05:0.025"),
+        (["--slope", "-0.05,0.0"], "-0.05,0.0"),
+        (["--slo", "-.05,0.0"], "-.05,0.0"),
+        (["--slope", "-5e-2,0"], "-5e-2,0"),
+    ],
+)
+def test_negative_ranges_parse(argv, slope) -> None:
+    args = parse_args(_generate(*argv, "--speed", "0.3", "--out", "x.h5"))
+    assert args.slope == slope and args.speed == "0.3"
+    args = parse_args(_generate("--step-length", "-0.1,0.2", "--out", "x.h5"))
+    assert args.step_length == "-0.1,0.2"
+
+
+def test_negative_ranges_reach_the_grid(capsys, tmp_path) -> None:
+    # The README's range: 5 slopes (the run stops at --out, a directory).
+    argv = _generate("--slope", "-0.05:0.05:0.025", "--speed", "0.3", "--out", str(tmp_path))
+    shown = "grid: speed 1 x slope 5 = 5 points"
+    _cli_error(capsys, argv, str(tmp_path), "is a directory", out=shown)
+    _cli_error(capsys, _generate("--slope", "-inf,0", "--out", "x.h5"), "--slope", "finite")
+    _cli_error(capsys, _generate("--step-length", "-0.5", "--out", "x.h5"), "--step-length: ")
+
+
+# ------------------------------------------------------------------------ workers
+@pytest.mark.parametrize("value", ["0", "-1", "1.5", "two", ""])
+def test_workers_must_be_at_least_one(capsys, tmp_path, value) -> None:
+    argv = _generate("--speed", "0.3", "--workers", value, "--out", str(tmp_path / "x.h5"))
+    _cli_error(capsys, argv, "--workers: must be an integer >= 1")
+    assert not list(tmp_path.iterdir())
+
+
+def test_workers_api(compass, tmp_path) -> None:
+    model, spec = compass
+    for bad in (0, -2, 1.5, True, "2"):
+        with pytest.raises(ValueError, match=r"^workers: must be an integer"):
+            make_backend(None, bad)
+        with pytest.raises(ValueError, match=r"^workers: must be an integer"):
+            generate(model, spec, {"speed": [0.3]}, tmp_path / "x.h5", workers=bad)
+    assert make_backend(None, 1).name == "in-process"
+    assert not list(tmp_path.iterdir())
+
+
+_KILLED = textwrap.dedent(
+    """
+    import sys
+    import gaitopt
+    from gaitopt import problems
+    from gaitopt.library import generate
+    robot, spec = problems.default_problem("compass_gait")
+    speeds = [round(0.3 + 0.005 * k, 6) for k in range(60)]
+    generate(gaitopt.build_model(robot), spec, {"speed": speeds, "slope": [0.04, 0.05]},
+             sys.argv[1], workers=2, progress=False)
+    """
+)
+
+
+def _group(pgid: int) -> list[int]:
+    """Live processes of a process group, from /proc."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = Path(f"/proc/{d}/stat").read_text()
+            except OSError:
+                continue
+            fields = stat[stat.rindex(")") + 2 :].split()
+            if fields[0] not in ("Z", "X") and int(fields[2]) == pgid:
+                out.append(int(d))
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_pool_workers_exit_when_the_parent_is_killed(library, tmp_path) -> None:
+    """SIGKILL a run with 2 workers: its workers and the resource tracker end."""
+    out = tmp_path / "killed.h5"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _KILLED, str(out)],
+        start_new_session=True,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        # Wait for a committed gait: the workers are up and solving.
+        while not out.exists() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert proc.poll() is None, "the run ended before it could be killed"
+        assert len(_group(proc.pid)) >= 3  # the parent and its 2 workers (and tracker)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 10
+        while _group(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _group(proc.pid) == []
+    finally:
+        for pid in _group(proc.pid):
+            os.kill(pid, signal.SIGKILL)
+    assert len(GaitLibrary(out).entries) >= 1
+
+
+# --------------------------------------------------------------------------- Dask
+def test_an_unreachable_dask_scheduler_fails_fast_and_leaves_no_file(capsys, tmp_path) -> None:
+    pytest.importorskip("distributed")
+    out = tmp_path / "x.h5"
+    argv = _generate(
+        "--speed",
+        "0.3",
+        "--dask-scheduler",
+        "tcp://127.0.0.1:1",
+        "--dask-timeout",
+        "0.2",
+        "--out",
+        str(out),
+    )
+    err = _cli_error(capsys, argv, "--dask-scheduler: cannot connect to tcp://127.0.0.1:1")
+    assert "within 0.2 s" in err and "--dask-timeout" in err
+    assert not out.exists() and not list(tmp_path.iterdir())
+    # The same command again: the same error, not "exists".
+    assert "exists" not in _cli_error(capsys, argv, "--dask-scheduler")
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "inf", "soon"])
+def test_dask_timeout_must_be_positive(capsys, tmp_path, value) -> None:
+    argv = _generate("--speed", "0.3", "--dask-scheduler", "tcp://127.0.0.1:1")
+    _cli_error(
+        capsys,
+        [*argv, "--dask-timeout", value, "--out", str(tmp_path / "x.h5")],
+        "--dask-timeout: must be a number of seconds > 0",
+    )
+    for bad in (0, -1.0, float("nan"), True, "5"):
+        with pytest.raises(ValueError, match=r"^dask_timeout: must be"):
+            make_backend(dask_scheduler="tcp://127.0.0.1:1", dask_timeout=bad)
+
+
+def test_dask_missing_is_one_line_naming_the_extra(capsys, tmp_path, monkeypatch) -> None:
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import fails
+    argv = _generate("--speed", "0.3", "--dask-scheduler", "tcp://127.0.0.1:1")
+    _cli_error(
+        capsys,
+        [*argv, "--out", str(tmp_path / "x.h5")],
+        "--dask-scheduler: Dask is not installed",
+        "gaitopt[dask]",
+    )
+    _cli_error(
+        capsys,
+        _generate("--speed", "0.3", "--dask-local", "2", "--out", "x.h5"),
+        "Dask is not installed",
+    )
+    with pytest.raises(ValueError, match=r"^executor: Dask is not installed"):
+        make_backend("dask", 2)
+    assert not list(tmp_path.iterdir())
+
+
+# ---------------------------------------------------------------- existing files
+def test_existing_library_messages_name_the_flags(capsys, library) -> None:
+    argv = _generate("--speed", "0.3:0.4:0.05", "--slope", "0.05", "--out", str(library))
+    err = _cli_error(capsys, argv, str(library), "exists; pass --resume", "--overwrite")
+    assert "resume=True" not in err and "overwrite=True" not in err
+
+
+def test_flags_must_be_booleans(compass, tmp_path) -> None:
+    model, spec = compass
+    for name in ("resume", "overwrite", "retry_failed", "stability", "continuation"):
+        with pytest.raises(ValueError, match=rf"^{name}: must be True or False"):
+            generate(model, spec, {"speed": [0.3]}, tmp_path / "x.h5", **{name: "no"})
+
+
+def test_out_that_cannot_be_written_is_refused_before_work(compass, tmp_path) -> None:
+    model, spec = compass
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ValueError, match="is a directory"):
+        generate(model, spec, {"speed": [0.3]}, tmp_path, progress=False)
+    with pytest.raises(ValueError, match="is not a directory"):
+        generate(model, spec, {"speed": [0.3]}, tmp_path / "file" / "x.h5", progress=False)
+
+
+# ------------------------------------------------------------------------ resume
+@pytest.mark.parametrize("fraction", [0.0, 0.01, 0.3, 0.99])
+def test_resume_on_a_truncated_library_names_the_file(
+    compass, library, tmp_path, capsys, fraction
+) -> None:
+    model, spec = compass
+    data = library.read_bytes()
+    path = tmp_path / "cut.h5"
+    path.write_bytes(data[: int(len(data) * fraction)])
+    with pytest.raises(ValueError, match=r"cut\.h5: damaged .*overwrite=True"):
+        generate(model, spec, GRID, path, resume=True, progress=False)
+    argv = _generate("--speed", "0.3:0.4:0.05", "--slope", "0.05", "--out", str(path))
+    _cli_error(capsys, [*argv, "--resume"], "cut.h5: damaged", "--overwrite")
+    _cli_error(capsys, ["library", "show", str(path)], "cut.h5: damaged")
+    with pytest.raises(ValueError, match=r"cut\.h5"):
+        GaitLibrary(path)
+
+
+def _damage(path: Path, how: str) -> None:
+    """Keep the first point only, damaged ``how``."""
+    with h5py.File(path, "a") as fh:
+        for k in KEYS[1:]:
+            del fh["gaits"][k]
+        g = fh["gaits"][KEYS[0]]
+        if how == "w_short":
+            w = g["solver/w"][:-2]
+            del g["solver/w"]
+            g["solver/w"] = w
+        elif how == "w_nan":
+            w = g["solver/w"][:]
+            w[3] = np.nan
+            g["solver/w"][...] = w
+        elif how == "spec_json_null":
+            g.attrs["spec_json"] = "null"
+
+
+@pytest.mark.parametrize(
+    "how, why",
+    [
+        ("w_short", "refused (its solver/w has shape"),
+        ("w_nan", "refused (its solver/w holds values that are not finite)"),
+        ("spec_json_null", "cannot be read"),
+    ],
+)
+def test_a_damaged_stored_gait_does_not_poison_its_chain(
+    compass, library, tmp_path, how, why
+) -> None:
+    model, spec = compass
+    path = tmp_path / "lib.h5"
+    shutil.copy(library, path)
+    _damage(path, how)
+    report = generate(model, spec, GRID, path, resume=True, progress=False)
+    assert report.skipped == 1 and report.solved == 2 and not report.failed
+    lib = GaitLibrary(path)
+    first, second = (lib.entries[k] for k in KEYS[1:])
+    # The next point starts cold and says why; the one after warm-starts from it.
+    assert first["entry_status"] == "solved" and "cold start" in first["message"]
+    assert why in first["message"] and KEYS[0] in first["message"]
+    assert second["entry_status"] == "solved" and "cold start" not in second["message"]
+    reference = GaitLibrary(library)
+    for k in KEYS[1:]:
+        assert lib.gait(k).cost == pytest.approx(reference.gait(k).cost, rel=1e-5)
+
+
+# ------------------------------------------------------------- damaged library files
+def _edit(path: Path, node: str, key: str, value: str) -> None:
+    with h5py.File(path, "a") as fh:
+        fh[node].attrs[key] = value
+
+
+@pytest.mark.parametrize(
+    "node, key, value, needle",
+    [
+        ("/", "grid_json", "null", "grid_json must be a JSON object"),
+        ("/", "robot_json", "[" * 100_000 + "]" * 100_000, "the header"),
+        ("/", "spec_json", '{"duration": -1}', "damaged library header"),
+        ("/", "version", "one", "the format attributes"),
+        ("/gaits/speed=0.3,slope=0.05", "point_json", "{not json", "/gaits/speed=0.3"),
+        ("/gaits/speed=0.3,slope=0.05", "point_json", '{"speed": "0.3"}', "finite number"),
+        ("/gaits/speed=0.3,slope=0.05", "point_json", '{"mass": 0.3}', "not the grid's"),
+        ("/gaits/speed=0.3,slope=0.05", "entry_status", "pwned", "entry_status must be one"),
+        ("/gaits/speed=0.3,slope=0.05/metrics", "duration", "long", "metrics/duration"),
+    ],
+)
+def test_damaged_library_attributes_are_one_error_naming_the_file(
+    library, tmp_path, capsys, node, key, value, needle
+) -> None:
+    path = tmp_path / "bad.h5"
+    shutil.copy(library, path)
+    _edit(path, node, key, value)
+
+    def use() -> None:
+        lib = GaitLibrary(path)
+        lib.summary(as_pandas=False)
+        for k in lib.entries:
+            lib.gait(k)
+        lib.query(speed=0.3)
+
+    with pytest.raises(ValueError, match=r"bad\.h5") as exc:
+        use()
+    assert needle in str(exc.value)
+    _cli_error(capsys, ["library", "show", str(path)], "bad.h5", needle)
+
+
+def test_a_gait_file_is_not_a_library(library, tmp_path, capsys) -> None:
+    gait = GaitLibrary(library).gait(KEYS[0])
+    path = gait.save(tmp_path / "gait.h5")
+    with pytest.raises(ValueError, match=r"gait\.h5: not a gaitopt\.library file"):
+        GaitLibrary(path)
+    _cli_error(capsys, ["library", "show", str(path)], "gait.h5: not a gaitopt.library file")
+    _cli_error(capsys, ["library", "show", str(tmp_path / "none.h5")], "none.h5: no such file")
+
+
+def test_library_fuzz_gives_errors_not_crashes(tmp_path) -> None:
+    """50 one-byte mutants of a one-gait library, each opened and read in a child
+    process: errors that name the file, no crash, nothing else."""
+    spec = importlib.util.spec_from_file_location("bench_fuzz", ROOT / "benchmarks/bench_fuzz.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)  # type: ignore[union-attr]
+    path = mod.small_library(tmp_path, speeds=(0.3,), stability=False)
+    assert len(GaitLibrary(path)) == 1
+    counts = mod.fuzz(path, 50, seed=5, kind="library")
+    assert sum(counts.values()) == 50
+    assert counts.get("crash", 0) == 0 and counts.get("hang", 0) == 0, counts
+    assert not [k for k in counts if k.startswith("uncaught")], counts
+    assert counts.get("error", 0) > 0 and counts.get("ok", 0) > 0, counts
