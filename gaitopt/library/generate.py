@@ -40,14 +40,12 @@ from .._util.h5io import read_h5
 from .._util.progress import Progress, line_sink
 from .._util.tables import format_table
 from .._util.validate import integer
-from ..controllers import ComputedTorque
 from ..model.biped import build_model
 from ..model.robot import RobotSpec
 from ..optim.gait import Gait, read_gait
 from ..optim.solve import _structure, optimize_gait, prepare
 from ..optim.spec import GaitSpec
 from ..optim.transcription import structure_hash
-from ..sim.poincare import find_limit_cycle
 from .executors import DASK_TIMEOUT, make_backend
 from .grid import MAX_POINTS, Grid, GridPoint, robot_for, spec_for
 from .store import _DECODE_ERRORS, Entry, LibraryWriter, read_header, read_index
@@ -69,6 +67,11 @@ def _model(robot_dict: dict[str, Any]) -> Any:
 
 
 def _stability(model: Any, gait: Any) -> dict[str, Any]:
+    # Lazy: the simulator pulls in scipy.integrate (a second to import), which only
+    # the stability analysis needs; a command that fails early should fail at once.
+    from ..controllers import ComputedTorque
+    from ..sim.poincare import find_limit_cycle
+
     try:
         lc = find_limit_cycle(model, ComputedTorque(), gait)
     except (ValueError, RuntimeError) as exc:

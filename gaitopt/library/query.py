@@ -63,7 +63,6 @@ from ..model.biped import build_model, model_hash
 from ..model.robot import RobotSpec
 from ..optim.gait import INTERPOLATION_STATUSES, Gait, InterpolationStatus, read_gait
 from ..optim.spec import GaitSpec
-from ..sim.poincare import restricted_map
 from .grid import Grid, GridPoint, robot_for, spec_for
 from .store import _DECODE_ERRORS, read_header, read_index
 
@@ -336,6 +335,8 @@ class GaitLibrary:
             phase=g0.phase,
         )
         if bezier is not None:
+            from ..sim.poincare import restricted_map  # lazy: scipy.integrate is slow to load
+
             rm = restricted_map(model, gait)
             mismatch = abs(rm.zeta_star - rm.zeta_gait) / max(abs(rm.zeta_gait), 1e-12)
             metrics["zero_dynamics_mismatch"] = float(mismatch)
