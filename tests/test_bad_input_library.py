@@ -123,6 +123,29 @@ def test_the_grid_size_limit_and_max_points(capsys, tmp_path) -> None:
         Grid({"speed": "0.3"})
 
 
+def test_grid_values_equal_to_12_digits_are_one_point(capsys, tmp_path) -> None:
+    # Points are stored by their values to 12 digits: two such values would be one key.
+    with pytest.raises(ValueError, match=r"^speed: repeated values"):
+        Grid({"speed": [0.3, 0.3000000000000001]})
+    argv = _generate("--speed", "0.3,0.3000000000000001", "--out", str(tmp_path / "x.h5"))
+    _cli_error(capsys, argv, "--speed: repeated values")
+
+
+def test_wrong_types_are_value_errors(compass, library, tmp_path) -> None:
+    model, spec = compass
+    with pytest.raises(ValueError, match=r"^model: expected a BipedModel"):
+        generate("compass_gait", spec, {"speed": [0.3]}, tmp_path / "x.h5")
+    with pytest.raises(ValueError, match=r"^base_spec: expected a GaitSpec"):
+        generate(model, {"speed": 0.3}, {"speed": [0.3]}, tmp_path / "x.h5")
+    with pytest.raises(ValueError, match=r"^out: expected a file path"):
+        generate(model, spec, {"speed": [0.3]}, 3)
+    with pytest.raises(ValueError, match=r"^path: expected a library file path"):
+        GaitLibrary(3)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"^model: expected a BipedModel or None"):
+        GaitLibrary(library, "compass_gait")
+    assert not list(tmp_path.iterdir())
+
+
 def test_generate_refuses_a_grid_above_its_limit(compass, tmp_path) -> None:
     model, spec = compass
     with pytest.raises(ValueError, match=r"^speed: 3 grid points exceed .* max_points="):
@@ -254,6 +277,17 @@ def test_an_unreachable_dask_scheduler_fails_fast_and_leaves_no_file(capsys, tmp
     assert not out.exists() and not list(tmp_path.iterdir())
     # The same command again: the same error, not "exists".
     assert "exists" not in _cli_error(capsys, argv, "--dask-scheduler")
+
+
+@pytest.mark.parametrize(
+    "address", ["foo", "tcp://", "inproc://x", "tcp://[::1", "tcp://127.0.0.1:99999", "http://h:1"]
+)
+def test_malformed_dask_addresses_are_refused(capsys, tmp_path, address) -> None:
+    argv = _generate("--speed", "0.3", "--dask-scheduler", address, "--out", str(tmp_path / "x"))
+    _cli_error(capsys, argv, "--dask-scheduler: expected an address such as 'tcp://host:8786'")
+    with pytest.raises(ValueError, match=r"^dask_scheduler: expected an address"):
+        make_backend(dask_scheduler=address)
+    assert not list(tmp_path.iterdir())
 
 
 @pytest.mark.parametrize("value", ["0", "-1", "nan", "inf", "soon"])

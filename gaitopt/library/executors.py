@@ -33,11 +33,15 @@ package is a clear error, and so is a scheduler that does not answer within
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import ctypes
 import ctypes.util
+import importlib.util
 import multiprocessing
 import os
+import re
 import signal
+import socket
 import sys
 import threading
 import time
@@ -153,12 +157,54 @@ def _distributed(field: str = "executor") -> Any:
     return distributed
 
 
+#: A scheduler address: ``[scheme://]host:port`` (IPv6 hosts in brackets).
+_ADDRESS = re.compile(r"^(?:(tcp|tls|ws|wss|ucx)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d+)/?$")
+
+
+def _installed() -> bool:
+    """Whether the distributed package can be imported (without importing it)."""
+    try:
+        return importlib.util.find_spec("distributed") is not None
+    except (ImportError, ValueError):
+        return False
+
+
 def _check_address(address: Any) -> str:
-    if not isinstance(address, str) or not address.strip():
+    """A scheduler address, checked for its form (``[scheme://]host:port``)."""
+    text = address.strip() if isinstance(address, str) else ""
+    m = _ADDRESS.match(text)
+    if m is None or not 1 <= int(m.group(3)) <= 65535:
         raise ValueError(
-            f"dask_scheduler: expected an address such as 'tcp://host:8786', got {address!r}"
+            f"dask_scheduler: expected an address such as 'tcp://host:8786' (scheme tcp, tls, "
+            f"ws, wss or ucx; a port 1-65535), got {address!r}"
         )
-    return address.strip()
+    return text
+
+
+def _probe(address: str, timeout: float) -> None:
+    """Open (and close) a TCP connection to the scheduler's host and port, so that an
+    address where nothing listens fails within ``timeout`` with one clear error."""
+    m = _ADDRESS.match(address)
+    assert m is not None
+    if m.group(1) not in (None, "tcp", "tls", "ws", "wss"):
+        return  # another transport: the client's own timeout applies
+    host = m.group(2).strip("[]")
+    try:
+        socket.create_connection((host, int(m.group(3))), timeout=timeout).close()
+    except OSError as exc:
+        why = exc.strerror or str(exc) or type(exc).__name__
+        raise ValueError(
+            f"dask_scheduler: cannot connect to {address} within {timeout:g} s ({why}); "
+            f"check the address, or wait longer with dask_timeout="
+        ) from None
+
+
+def _discard(client: Any, timeout: float) -> None:
+    """Shut a client whose start failed, quietly (its finaliser then does nothing)."""
+    with contextlib.suppress(Exception):
+        client.close(timeout=timeout)
+    with contextlib.suppress(Exception):
+        client.status = "closed"
 
 
 class DaskBackend:
@@ -190,15 +236,22 @@ class DaskBackend:
             address = _check_address(address)
         if workers is not None:
             workers = integer("workers", workers, lo=1)
-        distributed = _distributed("dask_scheduler" if address else "executor")
+        field = "dask_scheduler" if address else "executor"
+        if client is None and not _installed():
+            _distributed(field)  # the clear error, before any wait
+        if client is None and address:
+            _probe(address, timeout)  # before the slow import of distributed
+        distributed = _distributed(field)
         self._own: list[Any] = []
         if client is None:
             if address:
+                # Made in two steps, so that a client whose start fails can be shut
+                # here (its finaliser would print a traceback at exit otherwise).
+                client = distributed.Client.__new__(distributed.Client)
                 try:
-                    client = distributed.Client(
-                        address, timeout=f"{timeout}s", set_as_default=False
-                    )
-                except (OSError, TimeoutError, ValueError, TypeError) as exc:
+                    client.__init__(address, timeout=f"{timeout}s", set_as_default=False)
+                except Exception as exc:  # whatever the client raises: one line
+                    _discard(client, timeout)
                     why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
                     raise ValueError(
                         f"dask_scheduler: cannot connect to {address} within {timeout:g} s "

@@ -40,7 +40,7 @@ from .._util.h5io import read_h5
 from .._util.progress import Progress, line_sink
 from .._util.tables import format_table
 from .._util.validate import integer
-from ..model.biped import build_model
+from ..model.biped import BipedModel, build_model
 from ..model.robot import RobotSpec
 from ..optim.gait import Gait, read_gait
 from ..optim.solve import _structure, optimize_gait, prepare
@@ -319,6 +319,10 @@ def generate(
         Counts by status, iterations, times; ``table()`` prints them.
     """
     say = None if progress is True else line_sink(progress)  # validated before any work
+    if not isinstance(model, BipedModel):
+        raise ValueError(f"model: expected a BipedModel, got {type(model).__name__}")
+    if not isinstance(base_spec, GaitSpec):
+        raise ValueError(f"base_spec: expected a GaitSpec, got {type(base_spec).__name__}")
     for name, flag in (
         ("resume", resume),
         ("overwrite", overwrite),

@@ -182,8 +182,9 @@ class Grid:
             for v in vals:
                 if not (math.isfinite(v) and lo < v < hi) and not (name == "slope" and v == 0):
                     raise ValueError(f"{name}: values must lie in ({lo:g}, {hi:g}) {unit}, got {v}")
-            if len(set(vals)) != len(vals):
-                raise ValueError(f"{name}: repeated values {vals}")
+            if len({f"{v:.12g}" for v in vals}) != len(vals):
+                # Points are stored by their values to 12 digits (GridPoint.key).
+                raise ValueError(f"{name}: repeated values (equal to 12 digits) in {vals}")
             clean[name] = vals
             total *= len(vals)
         if total > limit:

@@ -59,7 +59,7 @@ import numpy as np
 
 from .._util.h5io import read_h5
 from .._util.validate import number
-from ..model.biped import build_model, model_hash
+from ..model.biped import BipedModel, build_model, model_hash
 from ..model.robot import RobotSpec
 from ..optim.gait import INTERPOLATION_STATUSES, Gait, InterpolationStatus, read_gait
 from ..optim.spec import GaitSpec
@@ -83,6 +83,10 @@ class GaitLibrary:
     """
 
     def __init__(self, path: str | os.PathLike[str], model: Any = None) -> None:
+        if not isinstance(path, (str, os.PathLike)) or not str(path):
+            raise ValueError(f"path: expected a library file path, got {path!r}")
+        if model is not None and not isinstance(model, BipedModel):
+            raise ValueError(f"model: expected a BipedModel or None, got {type(model).__name__}")
         self.path = Path(path)
         header = read_header(self.path)
         if model is not None and model.hash != header["model_hash"]:
