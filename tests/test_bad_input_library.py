@@ -273,7 +273,7 @@ def test_an_unreachable_dask_scheduler_fails_fast_and_leaves_no_file(capsys, tmp
         str(out),
     )
     err = _cli_error(capsys, argv, "--dask-scheduler: cannot connect to tcp://127.0.0.1:1")
-    assert "within 0.2 s" in err and "--dask-timeout" in err
+    assert "timeout 0.2 s" in err and "--dask-timeout" in err
     assert not out.exists() and not list(tmp_path.iterdir())
     # The same command again: the same error, not "exists".
     assert "exists" not in _cli_error(capsys, argv, "--dask-scheduler")

@@ -194,7 +194,7 @@ def _probe(address: str, timeout: float) -> None:
     except OSError as exc:
         why = exc.strerror or str(exc) or type(exc).__name__
         raise ValueError(
-            f"dask_scheduler: cannot connect to {address} within {timeout:g} s ({why}); "
+            f"dask_scheduler: cannot connect to {address} ({why}; timeout {timeout:g} s); "
             f"check the address, or wait longer with dask_timeout="
         ) from None
 
@@ -254,8 +254,8 @@ class DaskBackend:
                     _discard(client, timeout)
                     why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
                     raise ValueError(
-                        f"dask_scheduler: cannot connect to {address} within {timeout:g} s "
-                        f"({why}); check the address, or wait longer with dask_timeout="
+                        f"dask_scheduler: cannot connect to {address} ({why}; timeout "
+                        f"{timeout:g} s); check the address, or wait longer with dask_timeout="
                     ) from None
             else:
                 n = workers or 1
