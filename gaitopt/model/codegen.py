@@ -22,9 +22,10 @@ Environment variables
     keeps the compiler from fusing multiplications and additions into FMA
     instructions where the CPU has them, so that a function gives the same
     bits on every machine and two compiled functions of the same expression
-    agree exactly (with contraction, they differed by ~1e-12). Code built for the native CPU is cached under a key that
-    includes the CPU's model and features, so a cache shared by different
-    machines keeps one library per CPU.
+    agree exactly (with contraction, they differed by ~1e-12). Code built for
+    the native CPU is cached under a key that includes the CPU's model and
+    features, so a cache shared by different machines keeps one library per
+    CPU.
 
 Safety
 ------
