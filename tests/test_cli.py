@@ -63,3 +63,21 @@ def test_module_entry_point() -> None:
         check=True,
     )
     assert gaitopt.__version__ in out.stdout
+
+
+def test_the_cli_imports_no_simulator_until_a_command_needs_it() -> None:
+    """A bad argument is refused without a second of imports: the simulator, the
+    limit-cycle search (scipy.integrate) and the experiments load in the commands."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, gaitopt.apps.cli; "
+        "print([m for m in ('scipy.integrate', 'gaitopt.sim.simulation', "
+        "'gaitopt.apps.evaluation') if m in sys.modules])"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+    from gaitopt.apps import cli, evaluation
+
+    assert cli.FAMILY_NAMES == tuple(evaluation.FAMILIES)

@@ -25,10 +25,14 @@ from ..optim.schemes import SCHEMES
 from ..optim.solve import optimize_gait
 from ..optim.spec import HZD, SolverOptions
 from ..problems import scenarios
-from ..sim.poincare import find_limit_cycle
-from ..sim.reference import reference_from_gait
-from ..sim.simulation import simulate
-from . import evaluation, experiments
+
+# The simulator, the limit-cycle search (scipy.integrate) and the experiments are
+# imported by the commands that use them: a bad argument is refused in a fraction
+# of a second, not after a second of imports.
+
+#: The controller families of the evaluation (``gaitopt.apps.evaluation.FAMILIES``;
+#: a test keeps the two equal), for the parser's default without importing it.
+FAMILY_NAMES = ("pd", "computed-torque", "smc", "adaptive-smc", "adaptive-smc+rnn")
 
 
 class CLIError(Exception):
@@ -247,6 +251,9 @@ def _controller(name: str, args: argparse.Namespace):
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Simulate a saved gait in closed loop; print a summary and save the result."""
+    from ..sim.reference import reference_from_gait
+    from ..sim.simulation import simulate
+
     out = _out_file(args.out, args.overwrite)
     gait = _load_gait(args.gait, "--gait")
     model = build_model(gait.robot)
@@ -279,6 +286,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_stability(args: argparse.Namespace) -> int:
     """Find a limit cycle and print its fixed point and eigenvalues."""
+    from ..sim.poincare import find_limit_cycle
+
     if args.gait:
         gait = _load_gait(args.gait, "--gait")
         model = build_model(gait.robot)
@@ -302,6 +311,8 @@ def cmd_stability(args: argparse.Namespace) -> int:
 
 def _experiment_inputs(args: argparse.Namespace) -> tuple:
     """The five_link model and gait of an experiment (``--gait`` or the default)."""
+    from . import experiments
+
     if getattr(args, "problem", None) not in (None, "five_link"):
         raise CLIError(
             f"--problem: the experiments are set up for five_link only, got {args.problem!r}"
@@ -320,6 +331,8 @@ def _experiment_inputs(args: argparse.Namespace) -> tuple:
 
 def _tuning(args: argparse.Namespace, model, gait):
     """The tuning of ``--tuning FILE``, or the shipped one (re-tuned if it does not fit)."""
+    from . import evaluation
+
     say = lambda line: print(f"  {line}", flush=True)  # noqa: E731
     try:
         if getattr(args, "tuning", None):
@@ -335,6 +348,8 @@ def _tuning(args: argparse.Namespace, model, gait):
 
 def cmd_experiment(args: argparse.Namespace) -> int:
     """The controller experiments: tune, paper (the comparison), robustness."""
+    from . import evaluation, experiments
+
     if args.name == "tune":
         return _cmd_tune(args)
     if args.name == "robustness":
@@ -407,6 +422,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
+    from . import evaluation
+
     out = None
     if args.out is not None:
         if not args.out.strip():
@@ -436,6 +453,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
+    from . import evaluation
     from . import robustness as rob
 
     names = ["robustness.csv", "robustness.md", *(f"robustness_{k}.png" for k in rob.SWEEPS)]
@@ -741,7 +759,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tuning", help="a tuning file (default: the shipped five_link tuning)")
     p.add_argument(
         "--controllers",
-        default=",".join(evaluation.FAMILIES),
+        default=",".join(FAMILY_NAMES),
         help="controllers to tune or map (default: all five)",
     )
     p.add_argument("--budget", type=int, default=40, help="tune: evaluations per controller")
