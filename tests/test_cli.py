@@ -81,3 +81,24 @@ def test_the_cli_imports_no_simulator_until_a_command_needs_it() -> None:
     from gaitopt.apps import cli, evaluation
 
     assert cli.FAMILY_NAMES == tuple(evaluation.FAMILIES)
+
+
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["optimize", "--problem", "compass_gait", "--intervals", "1.5"], "--intervals"),
+        (["simulate", "--gait", "g.h5", "--t-final", "ten"], "--t-final"),
+        (["optimize", "--problem", "compass_gait", "--no-such-flag"], "--no-such-flag"),
+        (["bogus"], "COMMAND"),
+    ],
+)
+def test_usage_errors_are_one_line_naming_the_flag(argv, flag, capsys) -> None:
+    from gaitopt.apps.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    assert err.startswith("gaitopt") and ": error: " in err and flag in err
+    assert "Traceback" not in err

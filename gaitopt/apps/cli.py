@@ -11,6 +11,7 @@ import sys
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
 from .. import __version__, controllers, problems
 from .._util.atomic import beside, check_writable, write_text
@@ -660,9 +661,17 @@ def _add_gait_options(p: argparse.ArgumentParser, ranges: bool = False) -> None:
     p.add_argument("--print-level", type=int, help="Ipopt print level (0-12)")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a usage error as one line (``gaitopt optimize: error: argument
+    --intervals: invalid int value: '1.5' (see gaitopt optimize --help)``), exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``gaitopt`` command."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="gaitopt",
         description="Biped walking research toolbox: models, gaits, compiled simulation, "
         "robust tracking control.",
