@@ -52,7 +52,7 @@ import copy
 import casadi as ca
 import numpy as np
 
-from .base import ControlContext, ControlLaw, check_positive
+from .base import ControlContext, ControlLaw, check_scalar
 from .rnn import RecurrentRBF
 from .smc import SlidingMode, sat
 
@@ -127,13 +127,13 @@ class AdaptiveSlidingMode(SlidingMode):
             torque_limit=torque_limit,
             sample_time=sample_time,
         )
-        self.k_bound = float(check_positive("k_bound", k_bound))
-        self.bound0 = float(check_positive("bound0", bound0, allow_zero=True))
-        self.bound_max = float(check_positive("bound_max", bound_max))
+        self.k_bound = check_scalar("k_bound", k_bound)
+        self.bound0 = check_scalar("bound0", bound0, allow_zero=True)
+        self.bound_max = check_scalar("bound_max", bound_max)
         if self.bound_max <= self.bound0:
             raise ValueError(f"bound_max: must be > bound0 = {self.bound0}, got {bound_max}")
         self.check_layer_gain("bound_max", self.bound_max)
-        self.sigma = float(check_positive("sigma", sigma, allow_zero=True))
+        self.sigma = check_scalar("sigma", sigma, allow_zero=True)
         if not isinstance(dead_zone, (bool, np.bool_)):
             raise ValueError(f"dead_zone: must be a bool, got {dead_zone!r}")
         self.dead_zone = bool(dead_zone)

@@ -60,9 +60,16 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from gaitopt._util.validate import positive_array
+from gaitopt._util.validate import number, positive_array
 
-__all__ = ["ControlContext", "ControlLaw", "Controller", "ReferenceOutputs", "check_positive"]
+__all__ = [
+    "ControlContext",
+    "ControlLaw",
+    "Controller",
+    "ReferenceOutputs",
+    "check_positive",
+    "check_scalar",
+]
 
 
 @dataclass
@@ -139,6 +146,14 @@ def check_positive(
     controller authors; raises ``ValueError`` naming ``name``.
     """
     return positive_array(name, value, allow_zero=allow_zero, shape=shape)
+
+
+def check_scalar(name: str, value: Any, *, allow_zero: bool = False) -> float:
+    """Validate a scalar setting (a sample time, a limit): one finite number > 0 (or >= 0).
+
+    A bool, a string or an array is refused; raises ``ValueError`` naming ``name``.
+    """
+    return number(name, value, lo=0.0, lo_open=not allow_zero)
 
 
 class Controller(ABC):

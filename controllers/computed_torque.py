@@ -19,7 +19,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .base import ControlContext, ControlLaw, Controller, check_positive
+from .base import ControlContext, ControlLaw, Controller, check_positive, check_scalar
 
 __all__ = ["ComputedTorque"]
 
@@ -51,10 +51,10 @@ class ComputedTorque(Controller):
         self.kp = check_positive("kp", kp)
         self.kd = check_positive("kd", kd)
         self.torque_limit = (
-            None if torque_limit is None else float(check_positive("torque_limit", torque_limit))
+            None if torque_limit is None else check_scalar("torque_limit", torque_limit)
         )
         if sample_time is not None:
-            sample_time = float(check_positive("sample_time", sample_time))
+            sample_time = check_scalar("sample_time", sample_time)
         self.sample_time = sample_time
 
     @property

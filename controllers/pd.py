@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import ControlContext, ControlLaw, Controller, check_positive
+from .base import ControlContext, ControlLaw, Controller, check_positive, check_scalar
 
 __all__ = ["PD"]
 
@@ -36,9 +36,11 @@ class PD(Controller):
     ) -> None:
         self.kp = check_positive("kp", kp)
         self.kd = check_positive("kd", kd)
+        if not isinstance(feedforward, (bool, np.bool_)):
+            raise ValueError(f"feedforward: must be true or false (a bool), got {feedforward!r}")
         self.feedforward = bool(feedforward)
         if sample_time is not None:
-            sample_time = float(check_positive("sample_time", sample_time))
+            sample_time = check_scalar("sample_time", sample_time)
         self.sample_time = sample_time
 
     @property

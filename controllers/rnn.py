@@ -125,7 +125,7 @@ import numpy as np
 
 from gaitopt._util.validate import integer, interval, number
 
-from .base import check_positive
+from .base import check_scalar
 
 __all__ = ["MIN_HALF_RANGE", "RecurrentRBF"]
 
@@ -225,14 +225,14 @@ class RecurrentRBF:
             raise ValueError(f"inputs: must be one of {_INPUTS}, got {inputs!r}")
         self.inputs = inputs
         self.width_factor = number("width_factor", width_factor, lo=0.0, lo_open=True)
-        self.e_scale = float(check_positive("e_scale", e_scale))
-        self.de_scale = float(check_positive("de_scale", de_scale))
+        self.e_scale = check_scalar("e_scale", e_scale)
+        self.de_scale = check_scalar("de_scale", de_scale)
         self.width = number("width", width, lo=0.0, lo_open=True)
-        self.k_w = float(check_positive("k_w", k_w))
-        self.k_m = float(check_positive("k_m", k_m))
-        self.k_sigma = float(check_positive("k_sigma", k_sigma))
-        self.k_r = float(check_positive("k_r", k_r))
-        self.w_max = float(check_positive("w_max", w_max))
+        self.k_w = check_scalar("k_w", k_w)
+        self.k_m = check_scalar("k_m", k_m)
+        self.k_sigma = check_scalar("k_sigma", k_sigma)
+        self.k_r = check_scalar("k_r", k_r)
+        self.w_max = check_scalar("w_max", w_max)
         self.m_bounds = interval("m_bounds", m_bounds, allow_inf=False)
         slo, shi = interval("sigma_bounds", sigma_bounds, allow_inf=False)
         if not 0 < slo:
@@ -242,9 +242,9 @@ class RecurrentRBF:
         if not slo <= self.width <= shi:
             raise ValueError(f"width: must lie in sigma_bounds {sigma_bounds}, got {width}")
         self.sigma_bounds = (slo, shi)
-        self.r_max = float(check_positive("r_max", r_max))
-        self.delay = float(check_positive("delay", delay))
-        self.leak = float(check_positive("leak", leak, allow_zero=True))
+        self.r_max = check_scalar("r_max", r_max)
+        self.delay = check_scalar("delay", delay)
+        self.leak = check_scalar("leak", leak, allow_zero=True)
         if isinstance(dead_zone, (bool, np.bool_)):
             where = "outside" if dead_zone else "everywhere"
         elif isinstance(dead_zone, str) and dead_zone in ("outside", "inside"):

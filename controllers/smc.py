@@ -53,7 +53,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .base import ControlContext, ControlLaw, Controller, check_positive
+from .base import ControlContext, ControlLaw, Controller, check_positive, check_scalar
 from .computed_torque import decoupling
 
 __all__ = ["SlidingMode", "sat"]
@@ -105,10 +105,10 @@ class SlidingMode(Controller):
             raise ValueError(f"phi: must be a scalar, got shape {self.phi.shape}")
         self.alpha_i = check_positive("alpha_i", alpha_i, allow_zero=True)
         self.torque_limit = (
-            None if torque_limit is None else float(check_positive("torque_limit", torque_limit))
+            None if torque_limit is None else check_scalar("torque_limit", torque_limit)
         )
         if sample_time is not None:
-            sample_time = float(check_positive("sample_time", sample_time))
+            sample_time = check_scalar("sample_time", sample_time)
         self.sample_time = sample_time
         if self._checks_rho:
             self.check_layer_gain("rho", float(np.max(self.rho)))

@@ -15,6 +15,7 @@ from importlib import import_module
 from types import ModuleType
 from typing import Any
 
+from gaitopt._util.validate import show
 from gaitopt.model.robot import RobotSpec
 from gaitopt.optim.spec import GaitSpec
 
@@ -46,8 +47,10 @@ def module(name: str) -> ModuleType:
     ValueError
         For an unknown name; the message lists the known ones.
     """
-    if name not in _PRESETS:
-        raise ValueError(f"unknown problem {name!r}; known problems: {', '.join(_PRESETS)}")
+    if not isinstance(name, str) or name not in _PRESETS:
+        raise ValueError(
+            f"name: unknown problem {show(name)}; known problems: {', '.join(_PRESETS)}"
+        )
     return import_module(f"{__name__}.{name}")
 
 
@@ -58,6 +61,13 @@ def parameters(name: str) -> dict[str, Any]:
 
 def get(name: str, **overrides: Any) -> RobotSpec:
     """The robot description of preset ``name``, with parameters overridden by name.
+
+    Raises
+    ------
+    ValueError
+        For an unknown problem (the message lists the known ones), an unknown
+        parameter (it lists the known ones), or a parameter of the wrong type
+        or out of range (it names the parameter and its range).
 
     Examples
     --------

@@ -17,6 +17,8 @@ from __future__ import annotations
 from gaitopt.model.robot import Contact, Link, PointMass, RobotSpec
 from gaitopt.optim.spec import GaitSpec
 
+from ._params import FLAG, GRAVITY, MASS, SLOPE, Param, check_parameters
+
 PARAMETERS: dict[str, object] = {
     "m": 5.0,
     "m_h": 10.0,
@@ -25,6 +27,17 @@ PARAMETERS: dict[str, object] = {
     "g": 9.81,
     "slope": 0.0525,
     "actuated": False,
+}
+
+#: The allowed values of each parameter (checked by :func:`robot`).
+RANGES: dict[str, Param] = {
+    "m": MASS,
+    "m_h": MASS,
+    "a": Param(lo=0.0, unit="m"),
+    "b": Param(lo=0.0, unit="m"),
+    "g": GRAVITY,
+    "slope": SLOPE,
+    "actuated": FLAG,
 }
 
 
@@ -37,8 +50,22 @@ def robot(
     slope: float = 0.0525,
     actuated: bool = False,
 ) -> RobotSpec:
-    """The compass-gait robot description (see the module docstring)."""
+    """The compass-gait robot description (see the module docstring).
+
+    Raises
+    ------
+    ValueError
+        For a parameter of the wrong type or out of its range (:data:`RANGES`).
+    """
+    p = check_parameters(
+        "compass_gait",
+        RANGES,
+        {"m": m, "m_h": m_h, "a": a, "b": b, "g": g, "slope": slope, "actuated": actuated},
+    )
+    m, m_h, a, b, g, slope, actuated = (p[k] for k in RANGES)
     length = a + b
+    if not length > 0:
+        raise ValueError(f"a, b: the leg length a + b must be > 0 m, got {a} + {b}")
     links = (
         Link("stance_leg", length=length, mass=m, com=b, inertia=0.0),
         Link(
@@ -49,7 +76,7 @@ def robot(
             inertia=0.0,
             parent="stance_leg",
             offset=0.0,
-            actuated=bool(actuated),
+            actuated=actuated,
             joint="hip_joint",
         ),
     )

@@ -28,6 +28,7 @@ from gaitopt.model.robot import RobotSpec
 from gaitopt.optim.spec import GaitSpec
 
 from ._chain import five_link_robot
+from ._params import GRAVITY, INERTIA, LENGTH, MASS, SLOPE, Param, check_parameters
 
 PARAMETERS: dict[str, object] = {
     "torso_length": 0.204,
@@ -41,6 +42,21 @@ PARAMETERS: dict[str, object] = {
     "shin_inertia": 0.28,
     "g": 9.81,
     "slope": 0.0,
+}
+
+#: The allowed values of each parameter (checked by :func:`robot`).
+RANGES: dict[str, Param] = {
+    "torso_length": LENGTH,
+    "torso_mass": MASS,
+    "torso_inertia": Param(lo=0.0, unit="kg m^2", optional=True),
+    "thigh_length": LENGTH,
+    "thigh_mass": MASS,
+    "thigh_inertia": INERTIA,
+    "shin_length": LENGTH,
+    "shin_mass": MASS,
+    "shin_inertia": INERTIA,
+    "g": GRAVITY,
+    "slope": SLOPE,
 }
 
 
@@ -57,7 +73,18 @@ def robot(
     g: float = 9.81,
     slope: float = 0.0,
 ) -> RobotSpec:
-    """The five-link robot description (see the module docstring)."""
+    """The five-link robot description (see the module docstring).
+
+    Raises
+    ------
+    ValueError
+        For a parameter of the wrong type or out of its range (:data:`RANGES`).
+    """
+    p = check_parameters("five_link", RANGES, dict(locals()))
+    torso_length, torso_mass, torso_inertia = p["torso_length"], p["torso_mass"], p["torso_inertia"]
+    thigh_length, thigh_mass, thigh_inertia = p["thigh_length"], p["thigh_mass"], p["thigh_inertia"]
+    shin_length, shin_mass, shin_inertia = p["shin_length"], p["shin_mass"], p["shin_inertia"]
+    g, slope = p["g"], p["slope"]
     if torso_inertia is None:
         torso_inertia = torso_mass * torso_length**2 / 12.0
     return five_link_robot(

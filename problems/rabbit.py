@@ -29,6 +29,7 @@ from gaitopt.model.robot import RobotSpec
 from gaitopt.optim.spec import HZD, GaitSpec
 
 from ._chain import five_link_robot
+from ._params import GRAVITY, INERTIA, LENGTH, MASS, SLOPE, Param, check_parameters
 
 PARAMETERS: dict[str, object] = {
     "torso_length": 0.625,
@@ -45,6 +46,25 @@ PARAMETERS: dict[str, object] = {
     "tibia_com": 0.24,
     "g": 9.81,
     "slope": 0.0,
+}
+
+_COM = Param(lo=0.0, unit="m, from the proximal joint, at most the link's length")
+#: The allowed values of each parameter (checked by :func:`robot`).
+RANGES: dict[str, Param] = {
+    "torso_length": LENGTH,
+    "torso_mass": MASS,
+    "torso_inertia": INERTIA,
+    "torso_com": _COM,
+    "femur_length": LENGTH,
+    "femur_mass": MASS,
+    "femur_inertia": INERTIA,
+    "femur_com": _COM,
+    "tibia_length": LENGTH,
+    "tibia_mass": MASS,
+    "tibia_inertia": INERTIA,
+    "tibia_com": _COM,
+    "g": GRAVITY,
+    "slope": SLOPE,
 }
 
 
@@ -64,7 +84,25 @@ def robot(
     g: float = 9.81,
     slope: float = 0.0,
 ) -> RobotSpec:
-    """The RABBIT robot description (see the module docstring)."""
+    """The RABBIT robot description (see the module docstring).
+
+    Raises
+    ------
+    ValueError
+        For a parameter of the wrong type or out of its range (:data:`RANGES`).
+    """
+    p = check_parameters("rabbit", RANGES, dict(locals()))
+    for part in ("torso", "femur", "tibia"):
+        if p[f"{part}_com"] > p[f"{part}_length"]:
+            raise ValueError(
+                f"{part}_com: must lie in [0, {part}_length = {p[f'{part}_length']}] m, "
+                f"got {p[f'{part}_com']}"
+            )
+    torso_length, torso_mass, torso_inertia = p["torso_length"], p["torso_mass"], p["torso_inertia"]
+    femur_length, femur_mass, femur_inertia = p["femur_length"], p["femur_mass"], p["femur_inertia"]
+    tibia_length, tibia_mass, tibia_inertia = p["tibia_length"], p["tibia_mass"], p["tibia_inertia"]
+    torso_com, femur_com, tibia_com = p["torso_com"], p["femur_com"], p["tibia_com"]
+    g, slope = p["g"], p["slope"]
     return five_link_robot(
         "rabbit",
         torso=(torso_length, torso_mass, torso_com, torso_inertia),

@@ -31,11 +31,13 @@ friction, timing); ``simulate(scenario=...)`` uses it.
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from gaitopt._util.validate import WrongType, number, show
 from gaitopt.sim.disturbances import Disturbance, JointTorque, ParameterFault, PushForce
 from gaitopt.sim.plant import Plant
 
@@ -57,8 +59,26 @@ class Scenario:
     plant: Plant | None = None
 
     def __post_init__(self) -> None:
+        for key in ("name", "description"):
+            if not isinstance(getattr(self, key), str):
+                raise WrongType(f"Scenario.{key}: must be a string, got {show(getattr(self, key))}")
+        for key, kind in (("disturbances", Disturbance), ("faults", ParameterFault)):
+            items = getattr(self, key)
+            if not isinstance(items, (list, tuple)):
+                raise WrongType(
+                    f"Scenario.{key}: must be a list or tuple of {kind.__name__}, got "
+                    f"{type(items).__name__} {show(items)}"
+                )
+            for i, item in enumerate(items):
+                if not isinstance(item, kind):
+                    raise WrongType(
+                        f"Scenario.{key}[{i}]: expected a {kind.__name__}, got {show(item)}"
+                    )
+            object.__setattr__(self, key, tuple(items))
         if self.plant is not None and not isinstance(self.plant, Plant):
-            raise TypeError(f"Scenario.plant: expected a Plant, got {type(self.plant).__name__}")
+            raise WrongType(
+                f"Scenario.plant: expected a Plant or None, got {type(self.plant).__name__}"
+            )
 
     @property
     def event_time(self) -> float:
@@ -69,7 +89,7 @@ class Scenario:
         return min(times) if times else math.inf
 
 
-def _nominal(**kw: Any) -> Scenario:
+def _nominal() -> Scenario:
     return Scenario("nominal", "no disturbance")
 
 
@@ -145,13 +165,38 @@ def names() -> tuple[str, ...]:
 
 
 def get(name: str, **overrides: Any) -> Scenario:
-    """Scenario ``name`` with its parameters overridden by keyword."""
-    if name not in _SCENARIOS:
-        raise ValueError(f"unknown scenario {name!r}; known scenarios: {', '.join(_SCENARIOS)}")
-    try:
-        return _SCENARIOS[name](**overrides)
-    except TypeError as exc:
-        raise ValueError(f"scenario {name!r}: {exc}") from None
+    """Scenario ``name`` with its parameters overridden by keyword.
+
+    Raises
+    ------
+    ValueError
+        For an unknown scenario (the message lists the known ones), an unknown
+        parameter (it lists the scenario's parameters) or a value of the wrong
+        type or range (it names the parameter).
+    """
+    if not isinstance(name, str) or name not in _SCENARIOS:
+        raise ValueError(
+            f"name: unknown scenario {show(name)}; known scenarios: {', '.join(_SCENARIOS)}"
+        )
+    builder = _SCENARIOS[name]
+    params = {
+        k: p.default
+        for k, p in inspect.signature(builder).parameters.items()
+        if p.kind is p.POSITIONAL_OR_KEYWORD
+    }
+    unknown = sorted(set(overrides) - set(params))
+    if unknown:
+        known = ", ".join(params) or "none"
+        raise ValueError(
+            f"{unknown[0]}: unknown parameter of scenario {name!r}; known parameters: {known}"
+        )
+    for key, value in overrides.items():
+        if isinstance(params[key], str):
+            if not isinstance(value, str):
+                raise WrongType(f"{key}: must be a string (scenario {name!r}), got {show(value)}")
+        else:
+            number(key, value, allow_inf=key == "stop")
+    return builder(**overrides)
 
 
 def renamed(scenario: Scenario, name: str) -> Scenario:

@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from .._util import atomic
-from .._util.validate import is_number, number
+from .._util.validate import WrongType, boolean, check_depth, is_number, number, show
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -61,15 +61,22 @@ Direction = Literal["down", "up"]
 _SLOPE_LIMIT = math.pi / 4
 
 
-def _check_number(field_name: str, value: Any) -> float:
+#: Most bytes of a robot description file.
+MAX_FILE_BYTES = 10 * 1024 * 1024
+#: Deepest nesting of a robot description's plain data (the schema needs 3).
+MAX_DEPTH = 8
+
+
+def _check_number(field_name: str, value: Any, allowed: str = "") -> float:
     """``value`` as a float, or raise naming the field.
 
     A value that is not a real number (a string, a bool, ``None``) is rejected,
     not converted (the house rule of :mod:`gaitopt._util.validate`; the message
-    says "real number" as it always has).
+    says "real number" as it always has, and ``allowed`` the range).
     """
     if not is_number(value):
-        raise ValueError(f"{field_name}: must be a real number, got {value!r}")
+        extra = f" {allowed}" if allowed else ""
+        raise WrongType(f"{field_name}: must be a real number{extra}, got {show(value)}")
     return number(field_name, value)
 
 
@@ -77,7 +84,7 @@ def _check_name(field_name: str, value: Any) -> str:
     if not isinstance(value, str) or not value.isidentifier():
         raise ValueError(
             f"{field_name}: must be a non-empty identifier (letters, digits, underscore), "
-            f"got {value!r}"
+            f"got {show(value)}"
         )
     return value
 
@@ -131,8 +138,15 @@ class Link:
         name = _check_name("links[].name", self.name)
         where = f"links['{name}']"
         set_ = object.__setattr__
+        allowed = {"length": "> 0 m", "mass": ">= 0 kg", "com": "in [0, length] m"}
         for attr in ("length", "mass", "com", "inertia"):
-            set_(self, attr, _check_number(f"{where}.{attr}", getattr(self, attr)))
+            set_(
+                self,
+                attr,
+                _check_number(
+                    f"{where}.{attr}", getattr(self, attr), allowed.get(attr, ">= 0 kg m^2")
+                ),
+            )
         if self.length <= 0.0:
             raise ValueError(f"{where}.length: must be > 0 m, got {self.length}")
         if self.mass < 0.0:
@@ -143,16 +157,21 @@ class Link:
             raise ValueError(
                 f"{where}.com: must lie in [0, length] = [0, {self.length}] m, got {self.com}"
             )
-        if self.direction not in ("down", "up"):
-            raise ValueError(f"{where}.direction: must be 'down' or 'up', got {self.direction!r}")
+        if not isinstance(self.direction, str) or self.direction not in ("down", "up"):
+            raise ValueError(
+                f"{where}.direction: must be 'down' or 'up', got {show(self.direction)}"
+            )
         if self.parent is not None:
             _check_name(f"{where}.parent", self.parent)
         if self.offset is not None:
-            set_(self, "offset", _check_number(f"{where}.offset", self.offset))
+            set_(
+                self,
+                "offset",
+                _check_number(f"{where}.offset", self.offset, "in [0, parent length] m or None"),
+            )
             if self.parent is None:
                 raise ValueError(f"{where}.offset: the root link (parent=None) takes no offset")
-        if not isinstance(self.actuated, bool):
-            raise ValueError(f"{where}.actuated: must be true or false, got {self.actuated!r}")
+        set_(self, "actuated", boolean(f"{where}.actuated", self.actuated))
         if self.parent is None and self.actuated:
             set_(self, "actuated", False)
         if self.joint is None:
@@ -187,8 +206,12 @@ class PointMass:
         name = _check_name("point_masses[].name", self.name)
         where = f"point_masses['{name}']"
         _check_name(f"{where}.link", self.link)
-        object.__setattr__(self, "distance", _check_number(f"{where}.distance", self.distance))
-        object.__setattr__(self, "mass", _check_number(f"{where}.mass", self.mass))
+        object.__setattr__(
+            self,
+            "distance",
+            _check_number(f"{where}.distance", self.distance, "in [0, link length] m"),
+        )
+        object.__setattr__(self, "mass", _check_number(f"{where}.mass", self.mass, "> 0 kg"))
         if self.mass <= 0.0:
             raise ValueError(f"{where}.mass: must be > 0 kg, got {self.mass}")
 
@@ -217,31 +240,54 @@ class Contact:
         _check_name(f"feet['{name}'].link", self.link)
         if self.distance is not None:
             object.__setattr__(
-                self, "distance", _check_number(f"feet['{name}'].distance", self.distance)
+                self,
+                "distance",
+                _check_number(
+                    f"feet['{name}'].distance", self.distance, "in [0, link length] m or None"
+                ),
             )
 
 
 def _as_tuple(items: Iterable[Any], kind: type, field_name: str) -> tuple[Any, ...]:
-    if isinstance(items, (str, bytes)) or not isinstance(items, Iterable):
-        raise ValueError(f"{field_name}: must be a list of {kind.__name__}, got {items!r}")
+    """``items`` (a list or tuple of ``kind`` or of tables of its fields) as a tuple.
+
+    A dict, a set or a string is refused: iterating it would use its keys, an
+    arbitrary order or its characters.
+    """
+    if not isinstance(items, (list, tuple)):
+        raise WrongType(
+            f"{field_name}: must be a list of {kind.__name__} (or of tables), got "
+            f"{type(items).__name__} {show(items)}"
+        )
     out = []
+    fields = dataclasses.fields(kind)
+    known = {f.name for f in fields}
+    required = [
+        f.name
+        for f in fields
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    ]
     for i, item in enumerate(items):
         if isinstance(item, kind):
             out.append(item)
         elif isinstance(item, Mapping):
-            known = {f.name for f in dataclasses.fields(kind)}
+            bad = [k for k in item if not isinstance(k, str)]
+            if bad:
+                raise ValueError(f"{field_name}[{i}]: keys must be strings, got {show(bad[0])}")
             unknown = sorted(set(item) - known)
             if unknown:
                 raise ValueError(
                     f"{field_name}[{i}]: unknown keys {unknown}; allowed: {sorted(known)}"
                 )
-            try:
-                out.append(kind(**item))
-            except TypeError as exc:
-                raise ValueError(f"{field_name}[{i}]: {exc}") from None
+            missing = [k for k in required if k not in item]
+            if missing:
+                raise ValueError(
+                    f"{field_name}[{i}]: missing required keys {missing} (required: {required})"
+                )
+            out.append(kind(**item))
         else:
-            raise ValueError(
-                f"{field_name}[{i}]: expected {kind.__name__} or a table, got {item!r}"
+            raise WrongType(
+                f"{field_name}[{i}]: expected {kind.__name__} or a table, got {show(item)}"
             )
     return tuple(out)
 
@@ -293,10 +339,10 @@ class RobotSpec:
         set_(self, "links", _as_tuple(self.links, Link, "links"))
         set_(self, "feet", _as_tuple(self.feet, Contact, "feet"))
         set_(self, "point_masses", _as_tuple(self.point_masses, PointMass, "point_masses"))
-        set_(self, "g", _check_number("g", self.g))
-        set_(self, "slope", _check_number("slope", self.slope))
+        set_(self, "g", _check_number("g", self.g, "> 0 m/s^2"))
+        set_(self, "slope", _check_number("slope", self.slope, "in (-pi/4, pi/4) rad"))
         if not isinstance(self.source, str):
-            raise ValueError(f"source: must be a string, got {self.source!r}")
+            raise WrongType(f"source: must be a string, got {show(self.source)}")
         if self.g <= 0.0:
             raise ValueError(f"g: must be > 0 m/s^2, got {self.g}")
         if not -_SLOPE_LIMIT < self.slope < _SLOPE_LIMIT:
@@ -525,7 +571,11 @@ class RobotSpec:
             raise ValueError(
                 f"robot description: expected a table/object, got {type(data).__name__}"
             )
+        check_depth("robot description", data, MAX_DEPTH)
         allowed = {"name", "g", "slope", "source", "links", "feet", "point_masses"}
+        bad = [k for k in data if not isinstance(k, str)]
+        if bad:
+            raise ValueError(f"robot description: keys must be strings, got {show(bad[0])}")
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ValueError(
@@ -546,12 +596,14 @@ class RobotSpec:
 
     def replace(self, **changes: Any) -> RobotSpec:
         """A copy with top-level fields changed (validated again)."""
+        _check_changes("RobotSpec.replace", changes, self)
         return dataclasses.replace(self, **changes)
 
     def with_link(self, name: str, **changes: Any) -> RobotSpec:
         """A copy with one link's fields changed, e.g. ``with_link("torso", mass=6.0)``."""
-        if name not in self.link_map:
-            raise ValueError(f"link: unknown link {name!r}; known links: {list(self.link_map)}")
+        if not isinstance(name, str) or name not in self.link_map:
+            raise ValueError(f"link: unknown link {show(name)}; known links: {list(self.link_map)}")
+        _check_changes(f"links['{name}']", changes, self.link_map[name])
         links = tuple(
             dataclasses.replace(link, **changes) if link.name == name else link
             for link in self.links
@@ -572,19 +624,53 @@ class RobotSpec:
         return path
 
 
+def _check_changes(where: str, changes: Mapping[str, Any], obj: Any) -> None:
+    """Raise unless every key of ``changes`` is an init field of ``obj``'s dataclass."""
+    known = sorted(f.name for f in dataclasses.fields(obj) if f.init)
+    unknown = sorted(set(changes) - set(known))
+    if unknown:
+        raise ValueError(f"{where}: unknown fields {unknown}; allowed: {known}")
+
+
 def load_robot(path: str | os.PathLike[str]) -> RobotSpec:
-    """Read a robot description from a ``.toml`` or ``.json`` file (plain data only)."""
+    """Read a robot description from a ``.toml`` or ``.json`` file (plain data only).
+
+    Raises
+    ------
+    ValueError
+        Naming the file: a wrong suffix, a file over :data:`MAX_FILE_BYTES`,
+        text that is not UTF-8, JSON or TOML, data nested too deeply, or an
+        invalid description (the message names the field).
+    OSError
+        If the file cannot be read.
+    """
+    if not isinstance(path, (str, os.PathLike)):
+        raise WrongType(f"path: must be a str or os.PathLike, got {type(path).__name__}")
     path = Path(path)
     suffix = path.suffix.lower()
-    if suffix == ".json":
-        with open(path, encoding="utf-8") as fh:
-            data = json.load(fh)
-    elif suffix == ".toml":
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    else:
-        raise ValueError(f"path: suffix must be .toml or .json, got {path.suffix!r}")
-    return RobotSpec.from_dict(data)
+    if suffix not in (".json", ".toml"):
+        raise ValueError(f"{path}: suffix must be .toml or .json, got {path.suffix!r}")
+    with open(path, "rb") as fh:
+        raw = fh.read(MAX_FILE_BYTES + 1)
+    if len(raw) > MAX_FILE_BYTES:
+        raise ValueError(
+            f"{path}: too large for a robot description (more than {MAX_FILE_BYTES} bytes)"
+        )
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    try:
+        data = json.loads(text) if suffix == ".json" else tomllib.loads(text)
+    except RecursionError:
+        raise ValueError(f"{path}: nested too deeply to be a robot description") from None
+    except ValueError as exc:  # json.JSONDecodeError, tomllib.TOMLDecodeError, int limits
+        kind = "JSON" if suffix == ".json" else "TOML"
+        raise ValueError(f"{path}: not valid {kind}: {exc}") from None
+    try:
+        return RobotSpec.from_dict(data)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
 
 
 def _toml_value(value: Any) -> str:

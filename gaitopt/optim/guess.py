@@ -27,13 +27,14 @@ import math
 import casadi as ca
 import numpy as np
 
+from .._util.validate import WrongType, show
 from ..model.bezier import bezier_fit
 from ..model.biped import BipedModel
 from .gait import Gait
 from .spec import GaitSpec
 from .transcription import Transcription
 
-__all__ = ["generic_guess", "guess_from_gait", "nominal_step"]
+__all__ = ["check_guess", "generic_guess", "guess_from_gait", "nominal_step"]
 
 KNEE_FLEXION = 0.25
 SWING_KNEE_BUMP = 0.6
@@ -204,6 +205,107 @@ def _hzd_blocks(
     s = np.clip((theta - th_plus) / (th_minus - th_plus), 0.0, 1.0)
     alpha = bezier_fit(s, model.B.T @ Q, tr.layout.hzd_degree)  # type: ignore[arg-type]
     return {"alpha": alpha, "theta": np.array([[th_plus], [th_minus]])}
+
+
+def check_guess(model: BipedModel, guess: object) -> None:
+    """Raise :class:`ValueError` naming ``guess`` unless it can warm-start ``model``.
+
+    A guess must be a :class:`~gaitopt.optim.gait.Gait` (or ``None``) of a robot
+    with the model's coordinates and actuated joints (another robot's gait
+    cannot be sampled on this one's variables; its masses and lengths may
+    differ), with arrays of consistent shapes and finite values.
+    """
+    if guess is None:
+        return
+    if not isinstance(guess, Gait):
+        raise WrongType(
+            f"guess: must be a Gait (a previous solution of this robot) or None, got "
+            f"{type(guess).__name__} {show(guess)}"
+        )
+    robot = guess.robot
+    coords = tuple(getattr(link, "name", "?") for link in getattr(robot, "links", ()))
+    inputs = tuple(
+        getattr(link, "joint", "?")
+        for link in getattr(robot, "links", ())
+        if getattr(link, "actuated", False)
+    )
+    theirs = getattr(robot, "name", "?")
+    ours = model.robot.name
+    if coords != tuple(model.coordinate_names) or inputs != tuple(model.input_names):
+        raise ValueError(
+            f"guess: a gait of robot {theirs!r} (coordinates {', '.join(coords) or 'none'}; "
+            f"inputs {', '.join(inputs) or 'none'}) cannot warm-start the model of robot "
+            f"{ours!r} (coordinates {', '.join(model.coordinate_names)}; inputs "
+            f"{', '.join(model.input_names) or 'none'})"
+        )
+    nq, nu = model.nq, model.nu
+
+    def arr(name: str) -> np.ndarray:
+        try:
+            return np.asarray(getattr(guess, name), dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"guess.{name}: must be an array of numbers, got {show(getattr(guess, name))}"
+            ) from None
+
+    t, q, dq, ddq, t_u, u = (arr(k) for k in ("t", "q", "dq", "ddq", "t_u", "u"))
+    n, m = t.size, t_u.size
+    expected = {
+        "t": (t, (n,)),
+        "q": (q, (nq, n)),
+        "dq": (dq, (nq, n)),
+        "ddq": (ddq, (nq, n)),
+        "t_u": (t_u, (m,)),
+        "u": (u, (nu, m)),
+        "x_minus": (arr("x_minus").ravel(), (2 * nq,)),
+        "x_plus": (arr("x_plus").ravel(), (2 * nq,)),
+    }
+    for key, (a, shape) in expected.items():
+        if a.shape != shape:
+            raise ValueError(
+                f"guess.{key}: has shape {a.shape}, but the model of robot {ours!r} needs "
+                f"{shape} (nq = {nq}, nu = {nu}, {n} state points, {m} control points)"
+            )
+        bad = np.flatnonzero(~np.isfinite(a.ravel()))
+        if bad.size:
+            raise ValueError(
+                f"guess.{key}: must be finite, got {a.ravel()[bad[0]]} at flat index {bad[0]}"
+            )
+    if n < 2 or m < 1:
+        raise ValueError(f"guess: needs at least 2 state points and 1 control point, got {n}, {m}")
+    duration = guess.duration
+    if isinstance(duration, (bool, np.bool_)) or not (
+        isinstance(duration, (int, float, np.floating, np.integer))
+        and math.isfinite(duration)
+        and duration > 0
+    ):
+        raise ValueError(f"guess.duration: must be a finite number > 0 s, got {show(duration)}")
+    try:
+        x, v = guess.sample(np.array([0.0, 0.5 * duration, float(duration)]))
+    except Exception as exc:
+        raise ValueError(
+            f"guess: its trajectories do not fit its own scheme {guess.scheme!r} with "
+            f"{guess.intervals} intervals ({type(exc).__name__}: {exc})"
+        ) from None
+    if np.shape(x) != (2 * nq, 3) or np.shape(v) != (nu, 3):
+        raise ValueError(
+            f"guess: sampling its trajectories gave states {np.shape(x)} and torques "
+            f"{np.shape(v)}, expected {(2 * nq, 3)} and {(nu, 3)}"
+        )
+    if guess.bezier is not None:
+        b = np.asarray(guess.bezier, dtype=float)
+        if b.ndim != 2 or b.shape[0] != nu or not np.all(np.isfinite(b)):
+            raise ValueError(
+                f"guess.bezier: must be finite numbers of shape ({nu}, M + 1), got shape {b.shape}"
+            )
+        try:
+            pr = np.asarray(guess.phase_range, dtype=float).ravel()
+        except (TypeError, ValueError):
+            pr = np.zeros(0)
+        if pr.shape != (2,) or not np.all(np.isfinite(pr)):
+            raise ValueError(
+                f"guess.phase_range: must be two finite numbers, got {show(guess.phase_range)}"
+            )
 
 
 def guess_from_gait(

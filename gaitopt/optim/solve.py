@@ -30,13 +30,14 @@ import casadi as ca
 import numpy as np
 
 from .._util.cache import LRUCache
+from .._util.validate import WrongType
 from ..model import codegen
 from ..model.biped import BipedModel
 from .assemble import Solution, gait_from_solution
 from .gait import Gait
-from .guess import generic_guess, guess_from_gait
+from .guess import check_guess, generic_guess, guess_from_gait
 from .ipopt import NEIGHBOUR_MAX_ITER, WARM_MAX_ITER, Mode, ipopt_options, map_status
-from .spec import GaitSpec
+from .spec import GaitSpec, check_cost
 from .transcription import Transcription, structure_hash, structure_key
 from .warmstart import run, uses_multipliers, uses_solution
 
@@ -80,7 +81,17 @@ def clear_solver_cache() -> None:
 
 
 # ------------------------------------------------------------- validation
+def _check_types(model: Any, spec: Any) -> None:
+    if not isinstance(model, BipedModel):
+        raise WrongType(
+            f"model: expected a BipedModel (gaitopt.build_model(robot)), got {type(model).__name__}"
+        )
+    if not isinstance(spec, GaitSpec):
+        raise WrongType(f"spec: expected a GaitSpec, got {type(spec).__name__}")
+
+
 def _check_against_model(model: BipedModel, spec: GaitSpec) -> None:
+    _check_types(model, spec)
     for key in spec.angle_limits:
         if key not in model.coordinate_names:
             raise ValueError(
@@ -104,6 +115,7 @@ def _check_against_model(model: BipedModel, spec: GaitSpec) -> None:
             f"step_length: must be < 2 x leg length = {2 * model.leg_length:.3g} m, got "
             f"{spec.step_length}"
         )
+    check_cost(spec.cost, model.nq, model.nu)
 
 
 # ---------------------------------------------------------------- solvers
@@ -247,16 +259,19 @@ def optimize_gait(model: BipedModel, spec: GaitSpec, guess: Gait | None = None) 
     ------
     ValueError
         A spec that does not fit the model (an unknown coordinate or joint
-        name, a wrong number of torque limits, ...).
+        name, a wrong number of torque limits, a callable cost that does not
+        give a scalar expression, ...), or a guess that does not fit it (a
+        gait of another robot, arrays of the wrong shapes or not finite).
     """
-    if not isinstance(model, BipedModel):
-        raise TypeError(f"model: expected a BipedModel, got {type(model).__name__}")
-    if not isinstance(spec, GaitSpec):
-        raise TypeError(f"spec: expected a GaitSpec, got {type(spec).__name__}")
-    if guess is not None and not isinstance(guess, Gait):
-        raise TypeError(f"guess: expected a Gait or None, got {type(guess).__name__}")
     _check_against_model(model, spec)
-    return run(model, spec, guess, _attempt)
+    check_guess(model, guess)
+    sizes = None
+    if guess is not None and isinstance(guess.solver_state, dict):
+        key = structure_hash(model, spec)
+        if guess.solver_state.get("structure") == key:
+            layout = _structure(model, spec, key).transcription.layout
+            sizes = (layout.n_w, layout.n_g)
+    return run(model, spec, guess, _attempt, sizes)
 
 
 def prepare(model: BipedModel, spec: GaitSpec) -> None:

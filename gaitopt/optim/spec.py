@@ -16,12 +16,24 @@ Example
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from .._util.validate import interval, number
+import numpy as np
+
+from .._util.validate import (
+    WrongType,
+    integer,
+    interval,
+    is_number,
+    mapping_keys,
+    number,
+    sequence,
+    show,
+)
 from ..model.biped import BipedModel
 from .schemes import SCHEMES, Scheme, make_scheme
 
@@ -59,12 +71,14 @@ class HZD:
     phase: str = "hip_position"
 
     def __post_init__(self) -> None:
-        if isinstance(self.bezier_degree, bool) or not isinstance(self.bezier_degree, int):
-            raise ValueError(f"hzd.bezier_degree: must be an integer, got {self.bezier_degree!r}")
-        if not 3 <= self.bezier_degree <= 10:
-            raise ValueError(f"hzd.bezier_degree: must lie in [3, 10], got {self.bezier_degree}")
-        if self.phase not in PHASES:
-            raise ValueError(f"hzd.phase: must be one of {', '.join(PHASES)}, got {self.phase!r}")
+        degree = integer("hzd.bezier_degree", self.bezier_degree)
+        if not 3 <= degree <= 10:
+            raise ValueError(f"hzd.bezier_degree: must lie in [3, 10], got {degree}")
+        object.__setattr__(self, "bezier_degree", degree)
+        if not isinstance(self.phase, str) or self.phase not in PHASES:
+            raise ValueError(
+                f"hzd.phase: must be one of {', '.join(PHASES)}, got {show(self.phase)}"
+            )
 
 
 @dataclass(frozen=True)
@@ -121,40 +135,45 @@ class SolverOptions:
             "constr_viol_tol",
             number("solver.constr_viol_tol", self.constr_viol_tol, lo=0.0, lo_open=True),
         )
-        if (
-            isinstance(self.max_iter, bool)
-            or not isinstance(self.max_iter, int)
-            or self.max_iter < 1
-        ):
-            raise ValueError(f"solver.max_iter: must be an integer >= 1, got {self.max_iter!r}")
+        s(self, "max_iter", integer("solver.max_iter", self.max_iter, lo=1))
         s(
             self,
             "max_cpu_time",
             number("solver.max_cpu_time", self.max_cpu_time, lo=0.0, lo_open=True),
         )
-        if self.linear_solver not in LINEAR_SOLVERS:
+        if not isinstance(self.linear_solver, str) or self.linear_solver not in LINEAR_SOLVERS:
             raise ValueError(
                 f"solver.linear_solver: must be one of {', '.join(LINEAR_SOLVERS)}, "
-                f"got {self.linear_solver!r}"
+                f"got {show(self.linear_solver)}"
             )
-        if self.compile not in ("auto", "yes", "no"):
-            raise ValueError(f"solver.compile: must be 'auto', 'yes' or 'no', got {self.compile!r}")
-        if (
-            isinstance(self.print_level, bool)
-            or not isinstance(self.print_level, int)
-            or not 0 <= self.print_level <= 12
+        if isinstance(self.compile, (bool, np.bool_)):
+            raise WrongType(
+                f"solver.compile: must be 'auto', 'yes' or 'no' (a string), got {self.compile!r}"
+            )
+        if not isinstance(self.compile, str) or self.compile not in ("auto", "yes", "no"):
+            raise ValueError(
+                f"solver.compile: must be 'auto', 'yes' or 'no', got {show(self.compile)}"
+            )
+        level = integer("solver.print_level", self.print_level)
+        if not 0 <= level <= 12:
+            raise ValueError(f"solver.print_level: must be an integer in [0, 12], got {level}")
+        s(self, "print_level", level)
+        if not isinstance(self.mu_strategy, str) or self.mu_strategy not in (
+            "adaptive",
+            "monotone",
         ):
             raise ValueError(
-                f"solver.print_level: must be an integer in [0, 12], got {self.print_level!r}"
+                "solver.mu_strategy: must be 'adaptive' or 'monotone', "
+                f"got {show(self.mu_strategy)}"
             )
-        if self.mu_strategy not in ("adaptive", "monotone"):
-            raise ValueError(
-                f"solver.mu_strategy: must be 'adaptive' or 'monotone', got {self.mu_strategy!r}"
-            )
-        if self.mu_oracle not in ("loqo", "quality-function", "probing"):
+        if not isinstance(self.mu_oracle, str) or self.mu_oracle not in (
+            "loqo",
+            "quality-function",
+            "probing",
+        ):
             raise ValueError(
                 "solver.mu_oracle: must be 'loqo', 'quality-function' or 'probing', "
-                f"got {self.mu_oracle!r}"
+                f"got {show(self.mu_oracle)}"
             )
 
 
@@ -293,20 +312,28 @@ class GaitSpec:
                 raise ValueError(
                     f"cost: must be one of {', '.join(COSTS)} or a callable, got {self.cost!r}"
                 )
-        elif not callable(self.cost):
-            raise ValueError(f"cost: must be a string or a callable, got {self.cost!r}")
+        elif callable(self.cost):
+            _check_cost_signature(self.cost)
+        else:
+            raise WrongType(
+                f"cost: must be one of {', '.join(COSTS)} or a callable cost(q, dq, u), "
+                f"got {show(self.cost)}"
+            )
         tl = self.torque_limit
-        if isinstance(tl, (int, float)) and not isinstance(tl, bool):
+        if is_number(tl) or isinstance(tl, (bool, np.bool_, str)) or tl is None:
             s(
                 self,
                 "torque_limit",
                 number("torque_limit", tl, lo=0.0, lo_open=True, allow_inf=True),
             )
         else:
-            try:
-                vals = tuple(tl)  # type: ignore[arg-type]
-            except TypeError:
-                raise ValueError(f"torque_limit: must be a number or a list, got {tl!r}") from None
+            vals = sequence(
+                "torque_limit",
+                tl,
+                what="a number > 0 or a list or tuple of them (one per actuated joint)",
+            )
+            if not vals:
+                raise ValueError("torque_limit: must be a number > 0 or a non-empty list, got []")
             s(
                 self,
                 "torque_limit",
@@ -345,31 +372,21 @@ class GaitSpec:
             "min_impact_velocity",
             number("min_impact_velocity", self.min_impact_velocity, lo=0.0),
         )
-        if self.transcription not in SCHEMES:
+        if not isinstance(self.transcription, str) or self.transcription not in SCHEMES:
             raise ValueError(
-                f"transcription: must be one of {', '.join(SCHEMES)}, got {self.transcription!r}"
+                f"transcription: must be one of {', '.join(SCHEMES)}, "
+                f"got {show(self.transcription)}"
             )
-        if (
-            isinstance(self.intervals, bool)
-            or not isinstance(self.intervals, int)
-            or not 2 <= self.intervals <= 500
-        ):
-            raise ValueError(f"intervals: must be an integer in [2, 500], got {self.intervals!r}")
-        if (
-            isinstance(self.degree, bool)
-            or not isinstance(self.degree, int)
-            or not 1 <= self.degree <= 9
-        ):
-            raise ValueError(f"degree: must be an integer in [1, 9], got {self.degree!r}")
-        if self.hzd is not None and not isinstance(self.hzd, HZD):
-            if isinstance(self.hzd, Mapping):
-                s(self, "hzd", HZD(**self.hzd))
-            else:
-                raise ValueError(f"hzd: must be an HZD or None, got {self.hzd!r}")
-        if isinstance(self.solver, Mapping):
-            s(self, "solver", SolverOptions(**self.solver))
-        elif not isinstance(self.solver, SolverOptions):
-            raise ValueError(f"solver: must be SolverOptions, got {self.solver!r}")
+        for key, lo, hi in (("intervals", 2, 500), ("degree", 1, 9)):
+            value = getattr(self, key)
+            if not isinstance(value, (int, np.integer)) or isinstance(value, (bool, np.bool_)):
+                raise WrongType(f"{key}: must be an integer in [{lo}, {hi}], got {show(value)}")
+            if not lo <= value <= hi:
+                raise ValueError(f"{key}: must be an integer in [{lo}, {hi}], got {value}")
+            s(self, key, int(value))
+        if self.hzd is not None:
+            s(self, "hzd", _nested("hzd", HZD, self.hzd, optional=True))
+        s(self, "solver", _nested("solver", SolverOptions, self.solver))
         s(self, "cot_regularization", number("cot_regularization", self.cot_regularization, lo=0.0))
 
     @staticmethod
@@ -399,7 +416,17 @@ class GaitSpec:
         return None
 
     def replace(self, **changes: Any) -> GaitSpec:
-        """A copy with fields changed (validated again)."""
+        """A copy with fields changed (validated again).
+
+        Raises
+        ------
+        ValueError
+            For an unknown field (the message lists the fields) or an invalid value.
+        """
+        known = [f.name for f in dataclasses.fields(self)]
+        unknown = sorted(set(changes) - set(known))
+        if unknown:
+            raise ValueError(f"{unknown[0]}: unknown GaitSpec field; fields: {', '.join(known)}")
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
@@ -421,23 +448,89 @@ class GaitSpec:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> GaitSpec:
         """Inverse of :meth:`to_dict` (validates every field)."""
+        if not isinstance(data, Mapping):
+            raise WrongType(f"gait spec: must be a mapping of fields, got {type(data).__name__}")
         data = dict(data)
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"gait spec: unknown keys {unknown}; allowed: {sorted(known)}")
+        mapping_keys("gait spec", data, [f.name for f in dataclasses.fields(cls)])
         if data.get("cost") == "<callable>":
             raise ValueError("cost: a user callable cannot be restored from a file")
-        if data.get("hzd") is not None:
-            data["hzd"] = HZD(**data["hzd"])
-        if "solver" in data:
-            data["solver"] = SolverOptions(**data["solver"])
-        for key in ("duration_bounds", "default_angle_limits"):
-            if key in data:
-                data[key] = tuple(data[key])
-        if isinstance(data.get("torque_limit"), list):
-            data["torque_limit"] = tuple(data["torque_limit"])
+        # Pairs and lists are checked (and made tuples) by the constructor; nested
+        # specs by _nested (a mapping with their keys).
         return cls(**data)
+
+
+def _nested(name: str, cls: type, value: Any, *, optional: bool = False) -> Any:
+    """``value`` as a ``cls`` (an instance, or a mapping of its fields)."""
+    fields = [f.name for f in dataclasses.fields(cls)]
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, Mapping):
+        mapping_keys(name, value, fields)
+        return cls(**value)
+    none = " or None" if optional else ""
+    raise WrongType(
+        f"{name}: must be a {cls.__name__}(...) or a mapping with keys "
+        f"{{{', '.join(fields)}}}{none}, got {show(value)}"
+    )
+
+
+def _check_cost_signature(cost: Callable[..., Any]) -> None:
+    """Raise unless the callable cost can be called as ``cost(q, dq, u)``."""
+    try:
+        sig = inspect.signature(cost)
+    except (TypeError, ValueError):  # builtins without a signature: checked when built
+        return
+    try:
+        sig.bind(None, None, None)
+    except TypeError:
+        raise ValueError(
+            f"cost: a callable cost must take three arguments cost(q, dq, u), got one with "
+            f"signature {sig}"
+        ) from None
+
+
+def check_cost(cost: Any, nq: int, nu: int) -> None:
+    """Raise :class:`ValueError` naming ``cost`` unless a callable cost gives a scalar,
+    finite CasADi expression of ``(q, dq, u)`` (evaluated once on symbols).
+
+    Built-in (string) costs pass.
+    """
+    if isinstance(cost, str):
+        return
+    import casadi as ca
+
+    q, dq, u = ca.SX.sym("q", nq), ca.SX.sym("dq", nq), ca.SX.sym("u", nu)
+    try:
+        out = cost(q, dq, u)
+    except Exception as exc:
+        raise ValueError(
+            f"cost: the callable raised {type(exc).__name__} on symbolic (q, dq, u) of sizes "
+            f"({nq}, {nq}, {nu}): {exc}"
+        ) from None
+    if isinstance(out, (bool, np.bool_)) or not (
+        is_number(out) or isinstance(out, (ca.SX, ca.MX, ca.DM))
+    ):
+        raise ValueError(
+            f"cost: the callable must return a scalar CasADi expression of (q, dq, u), "
+            f"got {type(out).__name__} {show(out)}"
+        )
+    expr = ca.SX(out) if not isinstance(out, ca.MX) else out
+    if expr.shape != (1, 1):
+        raise ValueError(
+            f"cost: the callable must return a scalar (1 x 1) expression, got shape {expr.shape}"
+        )
+    if isinstance(expr, ca.MX):
+        raise ValueError("cost: the callable must return an SX expression (or a number), got MX")
+    try:
+        f = ca.Function("cost", [q, dq, u], [expr])
+    except RuntimeError:
+        raise ValueError(
+            "cost: the expression depends on symbols other than its arguments (q, dq, u)"
+        ) from None
+    if expr.is_constant():
+        value = float(f(np.zeros(nq), np.zeros(nq), np.zeros(nu)))
+        if not math.isfinite(value):
+            raise ValueError(f"cost: the callable returned a constant {value}, not finite")
 
 
 class _FrozenDict(dict):

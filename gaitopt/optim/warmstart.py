@@ -27,6 +27,8 @@ import dataclasses
 import time
 from collections.abc import Callable
 
+import numpy as np
+
 from ..model.biped import BipedModel
 from .gait import Gait
 from .ipopt import Mode
@@ -61,12 +63,45 @@ def same_problem(a: GaitSpec, b: GaitSpec) -> bool:
     return a.replace(solver=b.solver) == b
 
 
-def start_mode(model: BipedModel, spec: GaitSpec, guess: Gait | None) -> Mode:
-    """The first attempt's mode for ``guess`` (see the module docstring)."""
+def usable_state(state: object, sizes: tuple[int, int] | None = None) -> bool:
+    """Whether a gait's ``solver_state`` can start Ipopt: ``w`` a finite vector (of
+    ``n_w`` entries, ``sizes = (n_w, n_g)`` if given) and the multipliers, where
+    present, finite vectors of the matching sizes (``lam_x`` as long as ``w``)."""
+    if not isinstance(state, dict) or "w" not in state:
+        return False
+    try:
+        w = np.asarray(state["w"], dtype=float)
+        lams = {k: np.asarray(state[k], dtype=float) for k in ("lam_x", "lam_g") if k in state}
+    except (TypeError, ValueError):
+        return False
+    if w.ndim != 1 or not np.all(np.isfinite(w)):
+        return False
+    if sizes is not None and w.size != sizes[0]:
+        return False
+    want = {"lam_x": w.size, "lam_g": None if sizes is None else sizes[1]}
+    for key, lam in lams.items():
+        if lam.ndim != 1 or not np.all(np.isfinite(lam)):
+            return False
+        if want[key] is not None and lam.size != want[key]:
+            return False
+    return True
+
+
+def start_mode(
+    model: BipedModel, spec: GaitSpec, guess: Gait | None, sizes: tuple[int, int] | None = None
+) -> Mode:
+    """The first attempt's mode for ``guess`` (see the module docstring).
+
+    A guess of the same structure whose solver state is unusable
+    (:func:`usable_state`: damaged, or of other sizes) starts ``"primal"``,
+    from its trajectories.
+    """
     if guess is None:
         return "cold"
     state = guess.solver_state
-    if state.get("structure") != structure_hash(model, spec) or "w" not in state:
+    if not isinstance(state, dict) or state.get("structure") != structure_hash(model, spec):
+        return "primal"
+    if not usable_state(state, sizes):
         return "primal"
     if same_problem(guess.spec, spec) and guess.model_hash == model.hash:
         return "resolve"
@@ -106,13 +141,31 @@ def cold_sequence(model: BipedModel, spec: GaitSpec, attempt: Attempt) -> Gait:
     return merge_stages(free, direct, time.perf_counter() - t0, "a free-trajectory stage")
 
 
-def run(model: BipedModel, spec: GaitSpec, guess: Gait | None, attempt: Attempt) -> Gait:
-    """The attempts of the module docstring, in order, until one succeeds."""
+def run(
+    model: BipedModel,
+    spec: GaitSpec,
+    guess: Gait | None,
+    attempt: Attempt,
+    sizes: tuple[int, int] | None = None,
+) -> Gait:
+    """The attempts of the module docstring, in order, until one succeeds
+    (``sizes``: the problem's ``(n_w, n_g)``, to check a guess's solver state)."""
     if guess is None:
         return cold_sequence(model, spec, attempt)
     t0 = time.perf_counter()
-    mode = start_mode(model, spec, guess)
+    mode = start_mode(model, spec, guess, sizes)
     gait = attempt(model, spec, mode, guess)
+    state = guess.solver_state
+    if (
+        mode == "primal"
+        and isinstance(state, dict)
+        and state.get("structure") == structure_hash(model, spec)
+    ):
+        gait = dataclasses.replace(
+            gait,
+            message=f"{gait.message} (the guess's solver state was unusable: started from "
+            "its trajectories)",
+        )
     if gait.success:
         return gait
     if mode == "neighbour":

@@ -40,7 +40,7 @@ from typing import Any, Protocol, runtime_checkable
 import casadi as ca
 import numpy as np
 
-from .._util.validate import number
+from .._util.validate import WrongType, is_number, number, sequence, show
 
 __all__ = ["Disturbance", "JointTorque", "ParameterFault", "PushForce"]
 
@@ -132,12 +132,32 @@ class JointTorque:
         if self.stop <= self.start:
             raise ValueError(f"JointTorque.stop: must be > start = {self.start}, got {self.stop}")
         s(self, "decay", number("JointTorque.decay", self.decay, lo=0.0))
-        amp = np.atleast_1d(np.asarray(self.amplitude, float))
-        if not np.all(np.isfinite(amp)):
-            raise ValueError(f"JointTorque.amplitude: must be finite, got {self.amplitude!r}")
-        s(self, "amplitude", float(amp[0]) if amp.size == 1 else tuple(float(a) for a in amp))
+        if is_number(self.amplitude):
+            s(self, "amplitude", number("JointTorque.amplitude", self.amplitude))
+        else:
+            amps = sequence(
+                "JointTorque.amplitude",
+                self.amplitude,
+                what="a number or a list or tuple of numbers (one per joint), N m",
+            )
+            if not amps:
+                raise ValueError("JointTorque.amplitude: must be a number or a non-empty list")
+            vals = tuple(number(f"JointTorque.amplitude[{i}]", a) for i, a in enumerate(amps))
+            s(self, "amplitude", vals[0] if len(vals) == 1 else vals)
         if self.joints is not None:
-            s(self, "joints", tuple(str(j) for j in self.joints))
+            joints = sequence(
+                "JointTorque.joints", self.joints, what="a list or tuple of joint names"
+            )
+            for i, j in enumerate(joints):
+                if not isinstance(j, str):
+                    raise WrongType(f"JointTorque.joints[{i}]: must be a joint name, got {show(j)}")
+            n_amp = 1 if isinstance(self.amplitude, float) else len(self.amplitude)
+            if n_amp not in (1, len(joints)):
+                raise ValueError(
+                    f"JointTorque.amplitude: one number or one per joint ({len(joints)}), "
+                    f"got {n_amp}"
+                )
+            s(self, "joints", tuple(joints))
 
     def torques(self, model: Any) -> np.ndarray:
         """Amplitude per actuated joint (zeros on joints not named)."""
@@ -149,7 +169,13 @@ class JointTorque:
                 raise ValueError(
                     f"JointTorque.joints: unknown actuated joint {j!r}; known: {names}"
                 )
-        values = np.broadcast_to(np.asarray(self.amplitude, float), (len(joints),))
+        amp_in = np.atleast_1d(np.asarray(self.amplitude, float))
+        if amp_in.size not in (1, len(joints)):
+            raise ValueError(
+                f"JointTorque.amplitude: one number or one per joint ({len(joints)}: "
+                f"{', '.join(joints)}), got {amp_in.size}"
+            )
+        values = np.broadcast_to(amp_in, (len(joints),))
         for j, v in zip(joints, values):
             amp[names.index(j)] = v
         return amp
@@ -208,19 +234,14 @@ class PushForce:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        try:
-            fx, fy = self.force
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"PushForce.force: must be a pair (Fx, Fy), got {self.force!r}"
-            ) from None
+        fx, fy = sequence("PushForce.force", self.force, length=2, what="a pair (Fx, Fy) in N")
         s(self, "force", (number("PushForce.force[0]", fx), number("PushForce.force[1]", fy)))
         s(self, "start", number("PushForce.start", self.start, lo=0.0))
         s(self, "duration", number("PushForce.duration", self.duration, lo=0.0))
         if self.duration <= 0:
             raise ValueError(f"PushForce.duration: must be > 0 s, got {self.duration}")
         if not isinstance(self.point, str):
-            raise ValueError(f"PushForce.point: must be a point name, got {self.point!r}")
+            raise WrongType(f"PushForce.point: must be a point name, got {show(self.point)}")
 
     # ------------------------------------------------------------ protocol
     def check(self, model: Any) -> None:
@@ -279,6 +300,11 @@ class ParameterFault:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
+        if not isinstance(self.param, str):
+            raise WrongType(
+                f"ParameterFault.param: must be a parameter name (model.param_names), "
+                f"got {show(self.param)}"
+            )
         s(self, "scale", number("ParameterFault.scale", self.scale))
         s(self, "offset", number("ParameterFault.offset", self.offset))
         s(self, "start", number("ParameterFault.start", self.start, lo=0.0))

@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from .._util.validate import integer, is_number, number
+from .._util.validate import WrongType, integer, is_number, number, show
 
 __all__ = ["LCG_MODULUS", "LCG_MULTIPLIER", "Plant", "input_relabelling", "seed_state"]
 
@@ -59,7 +59,7 @@ def _coefficients(name: str, value: Any, *, positive: bool) -> float | tuple[flo
     if is_number(value):
         return number(name, value, lo=0.0, lo_open=positive)
     if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
-        raise TypeError(
+        raise WrongType(
             f"{name}: must be a number {bound} or one per actuator, got {type(value).__name__}"
         )
     values = (
@@ -72,7 +72,7 @@ def _coefficients(name: str, value: Any, *, positive: bool) -> float | tuple[flo
     out = []
     for i, v in enumerate(values):
         if not is_number(v):
-            raise TypeError(f"{name}[{i}]: must be a number {bound}, got {v!r}")
+            raise WrongType(f"{name}[{i}]: must be a number {bound}, got {show(v)}")
         out.append(number(f"{name}[{i}]", v, lo=0.0, lo_open=positive))
     return tuple(out)
 
@@ -80,14 +80,20 @@ def _coefficients(name: str, value: Any, *, positive: bool) -> float | tuple[flo
 def _flag_number(name: str, value: Any, *, lo: float, lo_open: bool = False) -> float:
     """A number >= ``lo`` (> if ``lo_open``): a wrong type (a bool, a string) is a TypeError."""
     if not is_number(value):
-        raise TypeError(f"{name}: must be a number {'>' if lo_open else '>='} {lo}, got {value!r}")
+        raise WrongType(
+            f"{name}: must be a number {'>' if lo_open else '>='} {lo}, got {show(value)}"
+        )
     return number(name, value, lo=lo, lo_open=lo_open)
 
 
-def _flag_integer(name: str, value: Any, lo: int) -> int:
+def _flag_integer(name: str, value: Any, lo: int, hi: int | None = None) -> int:
     if not isinstance(value, (int, np.integer)) or isinstance(value, (bool, np.bool_)):
-        raise TypeError(f"{name}: must be an integer >= {lo}, got {value!r}")
-    return integer(name, value, lo=lo)
+        raise WrongType(f"{name}: must be an integer >= {lo}, got {show(value)}")
+    return integer(name, value, lo=lo, hi=hi)
+
+
+#: Most samples of measurement delay or late impact (each a buffer of the generated code).
+MAX_SAMPLES = 1000
 
 
 def input_relabelling(model: Any) -> np.ndarray:
@@ -207,7 +213,7 @@ class Plant:
         s(self, "noise_q", _flag_number("Plant.noise_q", self.noise_q, lo=0.0))
         s(self, "noise_dq", _flag_number("Plant.noise_dq", self.noise_dq, lo=0.0))
         s(self, "seed", _flag_integer("Plant.seed", self.seed, lo=0))
-        s(self, "delay", _flag_integer("Plant.delay", self.delay, lo=0))
+        s(self, "delay", _flag_integer("Plant.delay", self.delay, lo=0, hi=MAX_SAMPLES))
         s(self, "quantization", _flag_number("Plant.quantization", self.quantization, lo=0.0))
         s(self, "viscous", _coefficients("Plant.viscous", self.viscous, positive=False))
         s(self, "coulomb", _coefficients("Plant.coulomb", self.coulomb, positive=False))
@@ -216,7 +222,11 @@ class Plant:
             "coulomb_width",
             _flag_number("Plant.coulomb_width", self.coulomb_width, lo=0.0, lo_open=True),
         )
-        s(self, "late_impact", _flag_integer("Plant.late_impact", self.late_impact, lo=0))
+        s(
+            self,
+            "late_impact",
+            _flag_integer("Plant.late_impact", self.late_impact, lo=0, hi=MAX_SAMPLES),
+        )
 
     # ------------------------------------------------------------ options
     @property

@@ -31,6 +31,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .._util.tables import format_table
+from .._util.validate import WrongType, integer, number, show
 from ..controllers.base import Controller
 from ..model.bezier import bezier
 from ..model.biped import BipedModel
@@ -39,7 +40,7 @@ from ..optim.gait import Gait
 from .closed_loop import closed_loop
 from .reference import Reference, reference_from_gait
 from .settings import SimSettings
-from .simulation import simulate
+from .simulation import simulate, state_vector
 
 __all__ = [
     "LIMIT_CYCLE_STATUSES",
@@ -121,6 +122,15 @@ class LimitCycle:
         return format_table(["quantity", "value"], rows)
 
 
+def _tolerance(name: str, value: Any, hi: float | None = None) -> float:
+    """A tolerance: a finite number > 0 (and < ``hi``)."""
+    what = "a finite number > 0" + ("" if hi is None else f" and < {hi:g}")
+    try:
+        return number(name, value, lo=0.0, lo_open=True, hi=hi, hi_open=True)
+    except ValueError as exc:
+        raise type(exc)(f"{name}: must be {what}, got {show(value)}") from None
+
+
 class _Map:
     """The return map of one closed loop, evaluated by the adaptive integrator."""
 
@@ -134,10 +144,16 @@ class _Map:
         disturbances: tuple = (),
         faults: tuple = (),
     ) -> None:
+        if not isinstance(model, BipedModel):
+            raise WrongType(
+                f"model: expected a BipedModel (gaitopt.build_model(robot)), got "
+                f"{type(model).__name__}"
+            )
         self.model = model
         self.controller = controller
         self.reference = reference
-        self.rtol, self.atol = rtol, atol
+        self.rtol = _tolerance("rtol", rtol, hi=1.0)
+        self.atol = _tolerance("atol", atol)
         self.cl = closed_loop(model, controller, reference, disturbances, faults)
         self.n = model.nx + self.cl.nz
 
@@ -262,15 +278,17 @@ def _loop_and_start(
     ``state`` its post-impact state, and no state the reference's.
     """
     if isinstance(controller, (Gait, np.ndarray, list, tuple)):
-        raise TypeError(
+        raise WrongType(
             "controller: got a "
             f"{type(controller).__name__}; the argument order changed to (model, controller, "
             f"reference, {name}), as in simulate: pass the initial state or gait as {name}=..."
         )
     if controller is not None and not isinstance(controller, Controller):
-        raise TypeError(f"controller: expected a Controller, got {type(controller).__name__}")
+        raise WrongType(
+            f"controller: expected a Controller or None (passive), got {type(controller).__name__}"
+        )
     if isinstance(reference, (np.ndarray, list, tuple)):
-        raise TypeError(
+        raise WrongType(
             f"reference: got a {type(reference).__name__}; the argument order changed to "
             f"(model, controller, reference, {name}): pass the initial state as {name}=..."
         )
@@ -282,7 +300,28 @@ def _loop_and_start(
         if reference is None:
             raise ValueError(f"{name}: give a post-impact state (or a reference gait)")
         state = reference.x0
-    return reference, np.asarray(state, float)
+    if isinstance(state, (str, bytes, dict, set)) or not isinstance(
+        state, (list, tuple, np.ndarray)
+    ):
+        raise WrongType(
+            f"{name}: must be a post-impact state (an array of numbers) or a Gait, got "
+            f"{type(state).__name__} {show(state)}"
+        )
+    return reference, state
+
+
+def _start_state(pm: _Map, state: Any, name: str) -> np.ndarray:
+    """A post-impact state of the map: ``(x, z)``, or ``x`` alone (the controller's
+    initial states added)."""
+    nx, n = pm.model.nx, pm.n
+    size = np.size(state) if not isinstance(state, (list, tuple)) else None
+    if n > nx and (size == nx or (size is None and len(state) == nx)):
+        x = state_vector(name, state, nx, f"q, dq: 2 x nq = 2 x {pm.model.nq}")
+        return np.concatenate([x, pm.cl.controller.initial_state(pm.model)])  # type: ignore[union-attr]
+    what = f"q, dq: 2 x nq = 2 x {pm.model.nq}"
+    if n > nx:
+        what += f"; or with the controller's {n - nx} states"
+    return state_vector(name, state, n, what)
 
 
 def return_map(
@@ -300,7 +339,8 @@ def return_map(
     (default: the reference's post-impact state) comes after the closed loop.
     """
     ref, x = _loop_and_start(model, controller, reference, state, "state")
-    return _Map(model, controller, ref, rtol, atol)(x)[0]
+    pm = _Map(model, controller, ref, rtol, atol)
+    return pm(_start_state(pm, x, "state"))[0]
 
 
 def find_limit_cycle(
@@ -345,14 +385,12 @@ def find_limit_cycle(
         a failed search is returned, not raised.
     """
     reference, guess = _loop_and_start(model, controller, reference, guess, "guess")
-    if jacobian not in ("fd", "sensitivity"):
-        raise ValueError(f"jacobian: must be 'fd' or 'sensitivity', got {jacobian!r}")
+    if not isinstance(jacobian, str) or jacobian not in ("fd", "sensitivity"):
+        raise ValueError(f"jacobian: must be 'fd' or 'sensitivity', got {show(jacobian)}")
+    tol = _tolerance("tol", tol)
+    max_iter = integer("max_iter", max_iter, lo=1, hi=1000)
     pm = _Map(model, controller, reference, rtol, atol)
-    x = np.asarray(guess, float).ravel()
-    if x.size == model.nx and pm.n > model.nx:
-        x = np.concatenate([x, pm.cl.controller.initial_state(model)])  # type: ignore[union-attr]
-    if x.size != pm.n:
-        raise ValueError(f"guess: expected {pm.n} values, got {x.size}")
+    x = _start_state(pm, guess, "guess")
     status: LimitCycleStatus = "not_converged"
     message = f"no convergence in {max_iter} Newton iterations"
     res = np.inf

@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args
 
-from .._util.validate import integer, number
+from .._util.validate import WrongType, integer, number, show
 from .closed_loop import FallLimits
 
 __all__ = ["INTEGRATORS", "SIM_STATUSES", "SimSettings", "SimStatus"]
@@ -39,11 +39,13 @@ Integrator = Literal["rk4", "adaptive"]
 INTEGRATORS: tuple[str, ...] = get_args(Integrator)
 
 
-def _positive(name: str, value: Any) -> float:
+def _positive(name: str, value: Any, hi: float | None = None) -> float:
+    """A finite number > 0 (and < ``hi`` if given)."""
+    what = "a finite number > 0" + ("" if hi is None else f" and < {hi:g}")
     try:
-        return number(name, value, lo=0.0, lo_open=True)
-    except ValueError:
-        raise ValueError(f"{name}: must be a finite number > 0, got {value!r}") from None
+        return number(name, value, lo=0.0, lo_open=True, hi=hi, hi_open=True)
+    except ValueError as exc:
+        raise type(exc)(f"{name}: must be {what}, got {show(value)}") from None
 
 
 @dataclass(frozen=True)
@@ -68,9 +70,15 @@ class SimSettings:
         for a touchdown to count, m (>= 0). ``None``: 0 for legs with knees,
         0.1 leg lengths for straight legs (see :meth:`guard_for`).
     event_tol : float
-        Tolerance of the impact time, s (> 0).
+        Tolerance of the impact time, s (in (0, 1)).
     rtol, atol : float
-        Tolerances of the adaptive integrator (> 0).
+        Tolerances of the adaptive integrator (``rtol`` in (0, 1), ``atol`` > 0).
+
+    Raises
+    ------
+    ValueError
+        For a value of the wrong type (a bool or a string is not a number)
+        or out of its range; the message names the field.
     """
 
     h: float = 1e-3
@@ -86,18 +94,20 @@ class SimSettings:
     def __post_init__(self) -> None:
         s = object.__setattr__
         s(self, "h", _positive("h", self.h))
-        s(self, "event_tol", _positive("event_tol", self.event_tol))
-        s(self, "rtol", _positive("rtol", self.rtol))
+        s(self, "event_tol", _positive("event_tol", self.event_tol, hi=1.0))
+        s(self, "rtol", _positive("rtol", self.rtol, hi=1.0))
         s(self, "atol", _positive("atol", self.atol))
-        if self.integrator not in INTEGRATORS:
-            raise ValueError(f"integrator: must be 'rk4' or 'adaptive', got {self.integrator!r}")
+        if not isinstance(self.integrator, str) or self.integrator not in INTEGRATORS:
+            raise ValueError(
+                f"integrator: must be 'rk4' or 'adaptive', got {show(self.integrator)}"
+            )
         s(self, "chunk", integer("chunk", self.chunk, lo=1))
         if self.max_steps is not None:
             s(self, "max_steps", integer("max_steps", self.max_steps, lo=1))
         if self.fall is None:
             s(self, "fall", FallLimits())
         elif not isinstance(self.fall, FallLimits):
-            raise ValueError(f"fall: must be a FallLimits, got {self.fall!r}")
+            raise WrongType(f"fall: must be a FallLimits(...) or None, got {show(self.fall)}")
         if self.guard_distance is not None:
             s(self, "guard_distance", number("guard_distance", self.guard_distance, lo=0.0))
 

@@ -43,7 +43,7 @@ from .._util.h5io import (
     write_json,
 )
 from .._util.tables import format_table
-from .._util.validate import number
+from .._util.validate import WrongType, is_number, number, show
 from .._version import __version__
 from ..controllers.base import Controller
 from ..model.biped import BipedModel
@@ -352,16 +352,19 @@ def simulate(
         settings = SimSettings(**given)
     else:
         if not isinstance(settings, SimSettings):
-            raise TypeError(f"settings: expected a SimSettings, got {type(settings).__name__}")
-        both = [k for k, v in given.items() if v != _SETTING_DEFAULTS[k]]
+            raise WrongType(
+                f"settings: expected a SimSettings(...) or None, got {type(settings).__name__}"
+            )
+        both = [k for k, v in given.items() if not _is_default(v, _SETTING_DEFAULTS[k])]
         if both:
-            raise TypeError(
+            raise WrongType(
                 f"settings: give either settings= or the keywords {', '.join(both)}, not both"
             )
-    disturbances = tuple(disturbances)
-    faults = tuple(faults)
+    disturbances = _items("disturbances", disturbances, Disturbance, _DISTURBANCE_KINDS)
+    faults = _items("faults", faults, ParameterFault, "ParameterFault")
     if plant is not None and not isinstance(plant, Plant):
-        raise TypeError(f"plant: expected a Plant, got {type(plant).__name__}")
+        raise WrongType(f"plant: expected a Plant(...) or None, got {type(plant).__name__}")
+    _check_scenario(scenario)
     if scenario is not None:
         disturbances += tuple(scenario.disturbances)
         faults += tuple(scenario.faults)
@@ -397,6 +400,86 @@ def simulate(
     return SimResult(info=info, **out)
 
 
+_DISTURBANCE_KINDS = "JointTorque, PushForce or an object of the Disturbance protocol"
+
+
+def _is_default(value: Any, default: Any) -> bool:
+    """Whether a settings keyword was left at its default (no array comparison)."""
+    if value is None or default is None:
+        return value is default
+    return type(value) is type(default) and value == default
+
+
+def _items(name: str, value: Any, kind: type, what: str) -> tuple[Any, ...]:
+    """``value``, a list or tuple of ``kind``, as a tuple (a lone item, a string or a
+    dict is refused)."""
+    if not isinstance(value, (list, tuple)):
+        raise WrongType(
+            f"{name}: must be a list or tuple of {what}, got {type(value).__name__} {show(value)}"
+        )
+    for i, item in enumerate(value):
+        if not isinstance(item, kind):
+            raise WrongType(f"{name}[{i}]: unknown {name[:-1]} {show(item)}; expected a {what}")
+    return tuple(value)
+
+
+def _check_scenario(scenario: Any) -> None:
+    """Raise unless ``scenario`` is None or a Scenario (``problems.scenarios.get(name)``)."""
+    if scenario is None:
+        return
+    from gaitopt.problems.scenarios import Scenario  # the presets import the simulator's parts
+
+    if isinstance(scenario, Scenario):
+        return
+    hint = (
+        f" (for the named scenario use problems.scenarios.get({scenario!r}))"
+        if isinstance(scenario, str)
+        else ""
+    )
+    raise WrongType(
+        f"scenario: must be a Scenario (problems.scenarios.get(name)) or None, got "
+        f"{type(scenario).__name__} {show(scenario)}{hint}"
+    )
+
+
+def state_vector(name: str, value: Any, n: int, what: str) -> np.ndarray:
+    """``value`` as ``n`` finite floats, or a :class:`ValueError` saying what is wrong:
+    the type, the size (and shape) or the first non-finite entry."""
+    if isinstance(value, (str, bytes, Mapping, set, frozenset)) or not isinstance(
+        value, (list, tuple, np.ndarray)
+    ):
+        raise WrongType(
+            f"{name}: must be an array of {n} numbers ({what}), got {type(value).__name__} "
+            f"{show(value)}"
+        )
+    numeric = isinstance(value, np.ndarray) and value.dtype.kind in "iuf"
+    if not numeric:
+        try:
+            items = np.asarray(value, dtype=object).ravel()
+        except ValueError:  # ragged nesting
+            items = np.asarray([value], dtype=object)
+        bad = [v for v in items if not is_number(v)]
+        if bad:
+            raise WrongType(
+                f"{name}: must be an array of {n} numbers ({what}), got an entry {show(bad[0])}"
+            )
+    arr = np.asarray(value, dtype=float)
+    if arr.size != n:
+        raise ValueError(
+            f"{name}: must have {n} values ({what}), got {arr.size} of shape {arr.shape}"
+        )
+    arr = arr.ravel()
+    nonfinite = np.flatnonzero(~np.isfinite(arr))
+    if nonfinite.size:
+        i = int(nonfinite[0])
+        raise ValueError(f"{name}: must be finite, got {arr[i]} at index {i} (of {what})")
+    return arr
+
+
+#: Most integration steps of one run (``t_final / h``).
+MAX_RUN_STEPS = 10**8
+
+
 def _check_run(
     model: BipedModel,
     controller: Controller | None,
@@ -407,17 +490,32 @@ def _check_run(
 ) -> tuple[Reference | None, float, np.ndarray]:
     """Check one run's parts; the reference (a Gait's default), ``t_final`` and ``x0``."""
     if not isinstance(model, BipedModel):
-        raise TypeError(f"model: expected a BipedModel, got {type(model).__name__}")
+        raise WrongType(
+            f"model: expected a BipedModel (gaitopt.build_model(robot)), got {type(model).__name__}"
+        )
     if controller is not None and not isinstance(controller, Controller):
-        raise TypeError(f"controller: expected a Controller, got {type(controller).__name__}")
+        raise WrongType(
+            f"controller: expected a Controller or None (passive), got {type(controller).__name__}"
+        )
     try:
         t_final = number("t_final", t_final, lo=0.0, lo_open=True)
-    except ValueError:
-        raise ValueError(f"t_final: must be a finite number > 0, got {t_final!r}") from None
+    except ValueError as exc:
+        raise type(exc)(f"t_final: must be a finite number > 0, got {show(t_final)}") from None
+    if t_final < settings.h:
+        raise ValueError(
+            f"t_final: must be >= h = {settings.h} s (at least one integration step), got {t_final}"
+        )
+    if t_final / settings.h > MAX_RUN_STEPS:
+        raise ValueError(
+            f"t_final: at most {MAX_RUN_STEPS:.0e} steps of h = {settings.h} s, i.e. "
+            f"t_final <= {MAX_RUN_STEPS * settings.h:g} s, got {t_final}"
+        )
     if isinstance(reference, Gait):
         reference = reference_from_gait(model, reference)
     if reference is not None and not isinstance(reference, Reference):
-        raise TypeError(f"reference: expected a Reference or Gait, got {type(reference).__name__}")
+        raise WrongType(
+            f"reference: expected a Reference, a Gait or None, got {type(reference).__name__}"
+        )
     if controller is not None and controller.sample_time is not None:
         ratio = controller.sample_time / settings.h
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
@@ -431,9 +529,7 @@ def _check_run(
         if reference is None:
             raise ValueError("x0: give an initial state (or a reference gait to start from)")
         x0 = reference.x0
-    x0 = np.asarray(x0, float).ravel()
-    if x0.size != model.nx or not np.all(np.isfinite(x0)):
-        raise ValueError(f"x0: must be {model.nx} finite numbers (q, dq), got {x0.size}")
+    x0 = state_vector("x0", x0, model.nx, f"q, dq: 2 x nq = 2 x {model.nq}")
     return reference, float(t_final), x0
 
 
@@ -441,10 +537,7 @@ def _check_z0(cl: ClosedLoop, z0: Any) -> np.ndarray | None:
     """The initial controller states as an array of the loop's size (or None)."""
     if z0 is None:
         return None
-    z0 = np.asarray(z0, float).ravel()
-    if z0.size != cl.nz:
-        raise ValueError(f"z0: the controller has {cl.nz} states, got {z0.size}")
-    return z0
+    return state_vector("z0", z0, cl.nz, f"the controller's {cl.nz} states")
 
 
 def _info(
@@ -641,7 +734,9 @@ class RunLoop:
                 np.concatenate([np.arange(sl.start, sl.stop) for sl in keep]),
             )
         # Room for a sample per step and a pre-impact sample per step of the gait.
-        self.book = _Book(self.ctx, int(1.05 * t_final / settings.h) + 64, rows, buffers)
+        self.book = _Book(
+            self.ctx, min(int(1.05 * t_final / settings.h) + 64, 1 << 20), rows, buffers
+        )
         self.X = cl.initial_state(x0, z0)
         self.t = 0.0
         self.status: SimStatus = "completed"
