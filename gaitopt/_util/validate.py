@@ -60,16 +60,21 @@ def is_number(value: Any) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
+def _article(word: str) -> str:
+    return "an" if word[:1] in "aeiou" else "a"
+
+
 def _range_text(
     lo: float | None, hi: float | None, lo_open: bool, hi_open: bool, kind: str = "number"
 ) -> str:
     if lo is not None and hi is not None:
-        return f"a {kind} in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+        left, right = "(" if lo_open else "[", ")" if hi_open else "]"
+        return f"{_article(kind)} {kind} in {left}{lo:g}, {hi:g}{right}"
     if lo is not None:
-        return f"a {kind} {'>' if lo_open else '>='} {lo:g}"
+        return f"{_article(kind)} {kind} {'>' if lo_open else '>='} {lo:g}"
     if hi is not None:
-        return f"a {kind} {'<' if hi_open else '<='} {hi:g}"
-    return f"a {kind}"
+        return f"{_article(kind)} {kind} {'<' if hi_open else '<='} {hi:g}"
+    return f"{_article(kind)} {kind}"
 
 
 def number(

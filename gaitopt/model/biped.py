@@ -59,6 +59,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from .._util.validate import WrongType
 from . import codegen
 from .robot import RobotSpec
 
@@ -438,7 +439,10 @@ class BipedModel:
 
     def __init__(self, robot: RobotSpec) -> None:
         if not isinstance(robot, RobotSpec):
-            raise TypeError(f"robot: expected a RobotSpec, got {type(robot).__name__}")
+            raise WrongType(
+                "robot: expected a RobotSpec (problems.get(name) or load_robot(path)), got "
+                f"{type(robot).__name__}"
+            )
         pnames, p0 = _parameter_table(robot)
         p = ca.SX.sym("p", len(pnames))
         parametric, d = self._functions(robot, pnames, p)

@@ -77,6 +77,9 @@ def _check_number(field_name: str, value: Any, allowed: str = "") -> float:
     if not is_number(value):
         extra = f" {allowed}" if allowed else ""
         raise WrongType(f"{field_name}: must be a real number{extra}, got {show(value)}")
+    if not math.isfinite(value):
+        extra = f" ({allowed})" if allowed else ""
+        raise ValueError(f"{field_name}: must be finite{extra}, got {show(value)}")
     return number(field_name, value)
 
 

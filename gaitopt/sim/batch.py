@@ -59,7 +59,7 @@ import casadi as ca
 import numpy as np
 
 from .._util import atomic
-from .._util.validate import integer, is_number, number
+from .._util.validate import WrongType, integer, is_number, number
 from ..controllers.base import Controller
 from ..model.biped import BipedModel
 from ..optim.gait import Gait
@@ -88,17 +88,17 @@ def _label_value(key: str, v: Any) -> Any:
         return float(v)
     if isinstance(v, str):
         return v
-    raise TypeError(f"label[{key!r}]: expected a str, bool, int or float, got {type(v).__name__}")
+    raise WrongType(f"label[{key!r}]: expected a str, bool, int or float, got {type(v).__name__}")
 
 
 def _state(name: str, value: Any) -> np.ndarray | None:
     if value is None:
         return None
     if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
-        raise TypeError(f"{name}: expected an array of numbers, got {type(value).__name__}")
+        raise WrongType(f"{name}: expected an array of numbers, got {type(value).__name__}")
     arr = np.asarray(value)
     if arr.dtype.kind not in "iuf" or arr.ndim != 1:
-        raise TypeError(f"{name}: expected a 1-D array of numbers, got {arr.dtype} {arr.shape}")
+        raise WrongType(f"{name}: expected a 1-D array of numbers, got {arr.dtype} {arr.shape}")
     arr = arr.astype(float)
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name}: must be finite numbers")
@@ -157,7 +157,7 @@ class Rollout:
     ) -> None:
         s = object.__setattr__
         if controller is not None and not isinstance(controller, Controller):
-            raise TypeError(f"controller: expected a Controller, got {type(controller).__name__}")
+            raise WrongType(f"controller: expected a Controller, got {type(controller).__name__}")
         s(self, "controller", controller)
         try:
             s(self, "t_final", number("t_final", t_final, lo=0.0, lo_open=True))
@@ -168,10 +168,10 @@ class Rollout:
             ("faults", faults, ParameterFault),
         ):
             if not isinstance(value, (list, tuple)):
-                raise TypeError(f"{name}: expected a list or tuple, got {type(value).__name__}")
+                raise WrongType(f"{name}: expected a list or tuple, got {type(value).__name__}")
             for i, v in enumerate(value):
                 if not isinstance(v, kind):
-                    raise TypeError(f"{name}[{i}]: expected a {kind.__name__}, got {v!r}")
+                    raise WrongType(f"{name}[{i}]: expected a {kind.__name__}, got {v!r}")
             s(self, name, tuple(value))
         s(self, "x0", _state("x0", x0))
         s(self, "z0", _state("z0", z0))
@@ -179,11 +179,11 @@ class Rollout:
         if label is None:
             label = {}
         if not isinstance(label, Mapping):
-            raise TypeError(f"label: expected a mapping, got {type(label).__name__}")
+            raise WrongType(f"label: expected a mapping, got {type(label).__name__}")
         lab = {}
         for k, v in label.items():
             if not isinstance(k, str):
-                raise TypeError(f"label: keys must be str, got {k!r}")
+                raise WrongType(f"label: keys must be str, got {k!r}")
             if k in _RESERVED:
                 raise ValueError(f"label[{k!r}]: the names {', '.join(_RESERVED)} are reserved")
             lab[k] = _label_value(k, v)
@@ -809,27 +809,27 @@ def rollouts(
     """
     t_start = time.perf_counter()
     if not isinstance(model, BipedModel):
-        raise TypeError(f"model: expected a BipedModel, got {type(model).__name__}")
+        raise WrongType(f"model: expected a BipedModel, got {type(model).__name__}")
     if isinstance(reference, Gait):
         reference = reference_from_gait(model, reference)
     if reference is not None and not isinstance(reference, Reference):
-        raise TypeError(f"reference: expected a Reference or Gait, got {type(reference).__name__}")
+        raise WrongType(f"reference: expected a Reference or Gait, got {type(reference).__name__}")
     if reference is not None and np.asarray(reference.x0).size != model.nx:
         raise ValueError(
             f"reference: its states have {np.asarray(reference.x0).size} entries, the model "
             f"{model.nx} (a reference of another model)"
         )
     if not isinstance(runs, (list, tuple)):
-        raise TypeError(f"runs: expected a list or tuple of Rollout, got {type(runs).__name__}")
+        raise WrongType(f"runs: expected a list or tuple of Rollout, got {type(runs).__name__}")
     if not runs:
         raise ValueError("runs: give at least one Rollout")
     for i, r in enumerate(runs):
         if not isinstance(r, Rollout):
-            raise TypeError(f"runs[{i}]: expected a Rollout, got {type(r).__name__}")
+            raise WrongType(f"runs[{i}]: expected a Rollout, got {type(r).__name__}")
     if settings is None:
         settings = SimSettings()
     if not isinstance(settings, SimSettings):
-        raise TypeError(f"settings: expected a SimSettings, got {type(settings).__name__}")
+        raise WrongType(f"settings: expected a SimSettings, got {type(settings).__name__}")
     if settings.integrator != "rk4":
         raise ValueError(
             f"settings.integrator: rollouts run fixed-step RK4 only ('rk4'), got "
@@ -838,12 +838,12 @@ def rollouts(
     threads = _default_threads() if threads is None else integer("threads", threads, lo=1)
     batch_size = integer("batch_size", batch_size, lo=1)
     if metrics is not None and not callable(metrics):
-        raise TypeError(f"metrics: expected a callable, got {type(metrics).__name__}")
+        raise WrongType(f"metrics: expected a callable, got {type(metrics).__name__}")
     if steps_required is not None:
         steps_required = integer("steps_required", steps_required, lo=1)
     for name, flag in (("keep", keep), ("progress", progress)):
         if not isinstance(flag, bool):
-            raise TypeError(f"{name}: expected a bool, got {type(flag).__name__}")
+            raise WrongType(f"{name}: expected a bool, got {type(flag).__name__}")
     if parallel not in _PARALLEL:
         raise ValueError(f"parallel: must be one of {', '.join(_PARALLEL)}, got {parallel!r}")
     if parallel == "auto":
@@ -862,7 +862,7 @@ def rollouts(
         if options is not None:
             unknown = sorted(set(r.extra) - options)
             if unknown:
-                raise TypeError(
+                raise WrongType(
                     f"runs[{i}].{unknown[0]}: closed_loop has no option {unknown[0]!r}"
                     + (f" (its options: {', '.join(sorted(options))})" if options else "")
                 )

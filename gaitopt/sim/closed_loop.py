@@ -67,7 +67,7 @@ import casadi as ca
 import numpy as np
 
 from .._util.cache import LRUCache
-from .._util.validate import number
+from .._util.validate import WrongType, number
 from ..controllers.base import ControlContext, Controller
 from ..model import codegen
 from ..model.biped import BipedModel
@@ -963,11 +963,11 @@ class ClosedLoop:
         bind: bool = True,
     ) -> None:
         if not isinstance(model, BipedModel):
-            raise TypeError(f"model: expected a BipedModel, got {type(model).__name__}")
+            raise WrongType(f"model: expected a BipedModel, got {type(model).__name__}")
         if controller is not None and not isinstance(controller, Controller):
-            raise TypeError(f"controller: expected a Controller, got {type(controller).__name__}")
+            raise WrongType(f"controller: expected a Controller, got {type(controller).__name__}")
         if reference is not None and not isinstance(reference, Reference):
-            raise TypeError(f"reference: expected a Reference, got {type(reference).__name__}")
+            raise WrongType(f"reference: expected a Reference, got {type(reference).__name__}")
         if controller is not None and bind:
             # Numbers fitted to the reference (e.g. the network's centres), before packing.
             controller = controller.bind(model, reference)
@@ -978,17 +978,17 @@ class ClosedLoop:
         self.faults = tuple(faults)
         for d in self.disturbances:
             if not isinstance(d, Disturbance):
-                raise TypeError(f"disturbances: unknown disturbance {d!r}")
+                raise WrongType(f"disturbances: unknown disturbance {d!r}")
             d.check(model)
         for f in self.faults:
             if not isinstance(f, ParameterFault):
-                raise TypeError(f"faults: expected ParameterFault, got {f!r}")
+                raise WrongType(f"faults: expected ParameterFault, got {f!r}")
             f.check(model)
         if controller is not None and reference is None and _needs_reference(controller):
             raise ValueError("reference: this controller tracks a reference; give one")
         if plant is not None:
             if not isinstance(plant, Plant):
-                raise TypeError(f"plant: expected a Plant, got {type(plant).__name__}")
+                raise WrongType(f"plant: expected a Plant, got {type(plant).__name__}")
             plant.check(model, controller)
         #: The plant as given; an ideal one is the same loop as none.
         self.plant = plant

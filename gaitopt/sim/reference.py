@@ -30,6 +30,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from .._util.validate import WrongType
 from ..controllers.base import ReferenceOutputs
 from ..model.bezier import bezier, bezier_derivative
 from ..optim.gait import Gait
@@ -231,7 +232,7 @@ def reference_from_gait(model: Any, gait: Gait, kind: str = "auto") -> Reference
 
 def _check(model: Any, gait: Gait) -> None:
     if not isinstance(gait, Gait):
-        raise TypeError(f"gait: expected a Gait, got {type(gait).__name__}")
+        raise WrongType(f"gait: expected a Gait, got {type(gait).__name__}")
     if gait.model_hash != model.hash:
         raise ValueError(
             f"gait: optimised for model {gait.model_hash}, not for this model ({model.hash})"
