@@ -468,8 +468,9 @@ def _nested(name: str, cls: type, value: Any, *, optional: bool = False) -> Any:
         mapping_keys(name, value, fields)
         return cls(**value)
     none = " or None" if optional else ""
+    article = "an" if cls.__name__[:1] in "AEHIOU" else "a"
     raise WrongType(
-        f"{name}: must be a {cls.__name__}(...) or a mapping with keys "
+        f"{name}: must be {article} {cls.__name__}(...) or a mapping with keys "
         f"{{{', '.join(fields)}}}{none}, got {show(value)}"
     )
 

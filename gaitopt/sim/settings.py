@@ -48,6 +48,10 @@ def _positive(name: str, value: Any, hi: float | None = None) -> float:
         raise type(exc)(f"{name}: must be {what}, got {show(value)}") from None
 
 
+#: Most RK4 steps per compiled call (each call's output buffers hold them all).
+MAX_CHUNK = 100_000
+
+
 @dataclass(frozen=True)
 class SimSettings:
     """How a simulation integrates and when it stops.
@@ -60,7 +64,7 @@ class SimSettings:
         ``"rk4"``: fixed-step RK4 in compiled chunks; ``"adaptive"``: SciPy's
         DOP853 with event location (continuous-time controllers only).
     chunk : int
-        RK4 steps per compiled call (>= 1).
+        RK4 steps per compiled call (1 to :data:`MAX_CHUNK`).
     max_steps : int, optional
         Stop after this many impacts (>= 1).
     fall : FallLimits
@@ -101,7 +105,7 @@ class SimSettings:
             raise ValueError(
                 f"integrator: must be 'rk4' or 'adaptive', got {show(self.integrator)}"
             )
-        s(self, "chunk", integer("chunk", self.chunk, lo=1))
+        s(self, "chunk", integer("chunk", self.chunk, lo=1, hi=MAX_CHUNK))
         if self.max_steps is not None:
             s(self, "max_steps", integer("max_steps", self.max_steps, lo=1))
         if self.fall is None:
