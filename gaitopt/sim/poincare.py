@@ -270,7 +270,7 @@ class _Map:
 
 def _loop_and_start(
     model: BipedModel, controller: Any, reference: Any, state: Any, name: str
-) -> tuple[Reference | None, np.ndarray]:
+) -> tuple[Reference | None, Any]:
     """Check the closed loop's arguments and resolve the post-impact start state.
 
     The arguments follow :func:`simulate`: ``(model, controller, reference,
