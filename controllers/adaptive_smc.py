@@ -52,6 +52,8 @@ import copy
 import casadi as ca
 import numpy as np
 
+from gaitopt._util.validate import show
+
 from .base import ControlContext, ControlLaw, check_scalar
 from .rnn import RecurrentRBF
 from .smc import SlidingMode, sat
@@ -135,10 +137,10 @@ class AdaptiveSlidingMode(SlidingMode):
         self.check_layer_gain("bound_max", self.bound_max)
         self.sigma = check_scalar("sigma", sigma, allow_zero=True)
         if not isinstance(dead_zone, (bool, np.bool_)):
-            raise ValueError(f"dead_zone: must be a bool, got {dead_zone!r}")
+            raise ValueError(f"dead_zone: must be a bool, got {show(dead_zone)}")
         self.dead_zone = bool(dead_zone)
         if compensator is not None and not isinstance(compensator, RecurrentRBF):
-            raise ValueError(f"compensator: expected a RecurrentRBF, got {compensator!r}")
+            raise ValueError(f"compensator: expected a RecurrentRBF, got {show(compensator)}")
         self.compensator = compensator
         if compensator is not None:
             self.name = "adaptive-smc+rnn"

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from gaitopt._util.validate import show
+
 from .base import ControlContext, ControlLaw, Controller, check_positive, check_scalar
 
 __all__ = ["PD"]
@@ -37,7 +39,9 @@ class PD(Controller):
         self.kp = check_positive("kp", kp)
         self.kd = check_positive("kd", kd)
         if not isinstance(feedforward, (bool, np.bool_)):
-            raise ValueError(f"feedforward: must be true or false (a bool), got {feedforward!r}")
+            raise ValueError(
+                f"feedforward: must be true or false (a bool), got {show(feedforward)}"
+            )
         self.feedforward = bool(feedforward)
         if sample_time is not None:
             sample_time = check_scalar("sample_time", sample_time)

@@ -123,7 +123,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from gaitopt._util.validate import integer, interval, number
+from gaitopt._util.validate import integer, interval, number, show
 
 from .base import check_scalar
 
@@ -222,7 +222,7 @@ class RecurrentRBF:
     ) -> None:
         self.n_fields = integer("n_fields", n_fields, lo=1)
         if not isinstance(inputs, str) or inputs not in _INPUTS:
-            raise ValueError(f"inputs: must be one of {_INPUTS}, got {inputs!r}")
+            raise ValueError(f"inputs: must be one of {_INPUTS}, got {show(inputs)}")
         self.inputs = inputs
         self.width_factor = number("width_factor", width_factor, lo=0.0, lo_open=True)
         self.e_scale = check_scalar("e_scale", e_scale)
@@ -237,7 +237,7 @@ class RecurrentRBF:
         slo, shi = interval("sigma_bounds", sigma_bounds, allow_inf=False)
         if not 0 < slo:
             raise ValueError(
-                f"sigma_bounds: need 0 < low < high (widths > 0), got {sigma_bounds!r}"
+                f"sigma_bounds: need 0 < low < high (widths > 0), got {show(sigma_bounds)}"
             )
         if not slo <= self.width <= shi:
             raise ValueError(f"width: must lie in sigma_bounds {sigma_bounds}, got {width}")
@@ -251,12 +251,12 @@ class RecurrentRBF:
             where = dead_zone
         else:
             raise ValueError(
-                f"dead_zone: must be False, True, 'outside' or 'inside', got {dead_zone!r}"
+                f"dead_zone: must be False, True, 'outside' or 'inside', got {show(dead_zone)}"
             )
         #: Where the network adapts: "everywhere", "outside" or "inside" the layer.
         self.adapt_where = where
         if not isinstance(adapt_fields, (bool, np.bool_)):
-            raise ValueError(f"adapt_fields: must be a bool, got {adapt_fields!r}")
+            raise ValueError(f"adapt_fields: must be a bool, got {show(adapt_fields)}")
         self.dead_zone: bool | str = dead_zone if isinstance(dead_zone, str) else bool(dead_zone)
         self.adapt_fields = bool(adapt_fields)
         # Set by fitted() (state inputs): normalisation, centres, widths.

@@ -60,14 +60,14 @@ class Param:
         return text
 
 
-#: A length, m (> 0).
-LENGTH = Param(lo=0.0, lo_open=True, unit="m")
-#: A mass, kg (> 0).
-MASS = Param(lo=0.0, lo_open=True, unit="kg")
-#: A moment of inertia, kg m^2 (>= 0).
-INERTIA = Param(lo=0.0, unit="kg m^2")
-#: Gravity, m/s^2 (> 0).
-GRAVITY = Param(lo=0.0, lo_open=True, unit="m/s^2")
+#: A length, m, in (0, 100].
+LENGTH = Param(lo=0.0, hi=100.0, lo_open=True, unit="m")
+#: A mass, kg, in (0, 1e4].
+MASS = Param(lo=0.0, hi=1e4, lo_open=True, unit="kg")
+#: A moment of inertia, kg m^2, in [0, 1e4].
+INERTIA = Param(lo=0.0, hi=1e4, unit="kg m^2")
+#: Gravity, m/s^2, in (0, 100].
+GRAVITY = Param(lo=0.0, hi=100.0, lo_open=True, unit="m/s^2")
 #: A ground slope, rad (its range, (-pi/4, pi/4), is checked by the RobotSpec).
 SLOPE = Param(unit="rad, in (-pi/4, pi/4)")
 #: A bool.

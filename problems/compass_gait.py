@@ -33,8 +33,8 @@ PARAMETERS: dict[str, object] = {
 RANGES: dict[str, Param] = {
     "m": MASS,
     "m_h": MASS,
-    "a": Param(lo=0.0, unit="m"),
-    "b": Param(lo=0.0, unit="m"),
+    "a": Param(lo=0.0, hi=100.0, unit="m"),
+    "b": Param(lo=0.0, hi=100.0, unit="m"),
     "g": GRAVITY,
     "slope": SLOPE,
     "actuated": FLAG,

@@ -48,7 +48,7 @@ PARAMETERS: dict[str, object] = {
 RANGES: dict[str, Param] = {
     "torso_length": LENGTH,
     "torso_mass": MASS,
-    "torso_inertia": Param(lo=0.0, unit="kg m^2", optional=True),
+    "torso_inertia": Param(lo=0.0, hi=1e4, unit="kg m^2", optional=True),
     "thigh_length": LENGTH,
     "thigh_mass": MASS,
     "thigh_inertia": INERTIA,

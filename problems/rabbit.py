@@ -48,7 +48,7 @@ PARAMETERS: dict[str, object] = {
     "slope": 0.0,
 }
 
-_COM = Param(lo=0.0, unit="m, from the proximal joint, at most the link's length")
+_COM = Param(lo=0.0, hi=100.0, unit="m from the proximal joint, at most the link's length")
 #: The allowed values of each parameter (checked by :func:`robot`).
 RANGES: dict[str, Param] = {
     "torso_length": LENGTH,

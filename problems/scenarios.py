@@ -37,7 +37,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from gaitopt._util.validate import WrongType, number, show
+import numpy as np
+
+from gaitopt._util.validate import WrongType, check_depth, number, show
 from gaitopt.sim.disturbances import Disturbance, JointTorque, ParameterFault, PushForce
 from gaitopt.sim.plant import Plant
 
@@ -194,8 +196,11 @@ def get(name: str, **overrides: Any) -> Scenario:
         if isinstance(params[key], str):
             if not isinstance(value, str):
                 raise WrongType(f"{key}: must be a string (scenario {name!r}), got {show(value)}")
+        elif isinstance(value, (list, tuple, np.ndarray)):
+            # Lists (per-actuator coefficients) are checked by the dataclass they build.
+            check_depth(key, value, 1)
         else:
-            number(key, value, allow_inf=key == "stop")
+            number(key, value)
     return builder(**overrides)
 
 

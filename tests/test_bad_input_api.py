@@ -55,6 +55,16 @@ from gaitopt.problems import scenarios
 X0 = [-0.2187, 0.3234, 1.0918, 0.3772]
 
 
+def _deep(n: int) -> list:
+    """A list nested ``n`` deep (its repr overflows the stack)."""
+    out: list = []
+    cur = out
+    for _ in range(n):
+        cur.append([])
+        cur = cur[0]
+    return out
+
+
 def _fake_gait(model: gaitopt.BipedModel, **changes: Any) -> gaitopt.Gait:
     """A well-formed gait of ``model`` on a 2-interval trapezoidal mesh (not a solution)."""
     z = np.zeros((model.nq, 3))
@@ -255,6 +265,19 @@ COERCION: list[Case] = [
         r"^force: must be a number",
     ),
     ("scenario-point-int", lambda c: scenarios.get("push", point=1), r"^point: must be a string"),
+    ("joints-empty", lambda c: JointTorque(joints=[]), r"^JointTorque\.joints: must name at least"),
+    ("plant-2d", lambda c: Plant(viscous=np.zeros((2, 2))), r"^Plant\.viscous: must be a number"),
+    ("mass-huge-int", lambda c: _link(mass=10**400), r"^links\['a'\]\.mass: must be finite"),
+    ("spec-huge-int", lambda c: _spec(mu=10**400), r"^mu: must be finite"),
+    ("gain-huge-int", lambda c: PD(kp=10**400), r"^kp: must be finite numbers > 0"),
+    ("gain-matrix", lambda c: PD(kp=np.zeros((2, 2))), r"^kp: must be > 0, got array\("),
+    (
+        "limits-deep",
+        lambda c: _spec(angle_limits=_deep(5000)),
+        r"^angle_limits: must be a mapping of name to \(low, high\)",
+    ),
+    ("scenario-deep", lambda c: scenarios.get("push", force=_deep(5000)), r"^force: nested too"),
+    ("pd-ff-deep", lambda c: PD(feedforward=_deep(5000)), r"^feedforward: must be true or false"),
 ]
 
 # ----------------------------------------------------- 2. preset parameters
@@ -262,33 +285,37 @@ PRESETS: list[Case] = [
     (
         "torso-none",
         lambda c: problems.get("five_link", torso_length=None),
-        r"^torso_length: must be a finite number > 0 \(m\), got None",
+        r"^torso_length: must be a finite number in \(0, 100\] \(m\), got None",
     ),
     (
         "thigh-mass-str",
         lambda c: problems.get("five_link", thigh_mass="13"),
-        r"^thigh_mass: must be a finite number > 0 \(kg\), got '13'",
+        r"^thigh_mass: must be a finite number in \(0, 10000\] \(kg\), got '13'",
     ),
     (
         "shin-inertia-negative",
         lambda c: problems.get("five_link", shin_inertia=-1.0),
-        r"^shin_inertia: must be a finite number >= 0 \(kg m\^2\)",
+        r"^shin_inertia: must be a finite number in \[0, 10000\] \(kg m\^2\), got -1\.0",
     ),
     (
         "torso-inertia-str",
         lambda c: problems.get("five_link", torso_inertia="rod"),
-        r"^torso_inertia: must be a finite number >= 0 .*or None",
+        r"^torso_inertia: must be a finite number in \[0, 10000\] .*or None for the default",
     ),
     (
         "rabbit-com",
         lambda c: problems.get("rabbit", tibia_com=1.0),
         r"^tibia_com: must lie in \[0, tibia_length = 0\.4\] m",
     ),
-    ("rabbit-g-none", lambda c: problems.get("rabbit", g=None), r"^g: must be a finite number > 0"),
+    (
+        "rabbit-g-none",
+        lambda c: problems.get("rabbit", g=None),
+        r"^g: must be a finite number in \(0, 100\] \(m/s\^2\), got None",
+    ),
     (
         "compass-m-nan",
         lambda c: problems.get("compass_gait", m=math.nan),
-        r"^m: must be a finite number > 0 \(kg\), got nan",
+        r"^m: must be a finite number in \(0, 10000\] \(kg\), got nan",
     ),
     (
         "compass-unknown",
@@ -299,6 +326,11 @@ PRESETS: list[Case] = [
         "unknown-problem",
         lambda c: problems.get("hexapod"),
         r"unknown problem 'hexapod'; known problems: compass_gait, five_link, rabbit",
+    ),
+    (
+        "torso-length-huge",
+        lambda c: problems.get("five_link", torso_length=1e308),
+        r"^torso_length: must be a finite number in \(0, 100\] \(m\), got 1e\+308",
     ),
     ("problem-none", lambda c: problems.get(None), r"unknown problem None; known problems"),
     (
@@ -362,6 +394,12 @@ SIMULATE: list[Case] = [
         r"^reference: expected a Reference, a Gait or None",
     ),
     ("model-str", lambda c: simulate("compass_gait", x0=X0), r"^model: expected a BipedModel"),
+    (
+        "reference-other-robot",
+        lambda c: simulate(c.cg, None, _fake_gait(c.models["five_link"])),
+        r"^reference: a gait of robot 'five_link' \(model \w+\) does not fit this model of "
+        r"robot 'compass_gait'",
+    ),
     (
         "rollouts-settings",
         lambda c: rollouts(c.cg, None, [Rollout(None, 1.0, x0=X0)], settings={"h": 1e-3}),
@@ -535,6 +573,13 @@ FILES: list[Case] = [
         r"a\.json: links\['swing_leg'\]\.actuated: must be true or false",
     ),
     ("path-int", lambda c: load_robot(3), r"^path: must be a str or os\.PathLike"),
+    (
+        "json-too-many-links",
+        lambda c: load_robot(
+            c.write("many.json", json.dumps({**_robot_dict(), "links": [{}] * 101}))
+        ),
+        r"many\.json: links: at most 100 entries, got 101",
+    ),
 ]
 
 
@@ -560,6 +605,11 @@ COSTS: list[Case] = [
         r"^cost: the callable must return a scalar \(1 x 1\) expression, got shape \(2, 1\)",
     ),
     ("cost-nan", _cost_case(lambda q, dq, u: math.nan), r"^cost: the callable returned a constant"),
+    (
+        "cost-nan-expression",
+        _cost_case(lambda q, dq, u: ca.sqrt(-ca.sumsqr(u) - 1.0)),
+        r"^cost: the expression evaluates to NaN at a generic point",
+    ),
     (
         "cost-raises",
         _cost_case(lambda q, dq, u: 1 / 0),
@@ -712,6 +762,8 @@ def test_valid_forms_still_work(ctx: Ctx) -> None:
     assert scenarios.get("push", force=60, point="hip").disturbances[0].force == (60.0, 0.0)
     assert JointTorque(amplitude=[1, 2], joints=["stance_hip", "swing_hip"]).amplitude == (1.0, 2.0)
     assert PushForce(force=np.array([1.0, 2.0])).force == (1.0, 2.0)
+    friction = scenarios.get("friction", viscous=[0.1, 0.2, 0.1, 0.2])
+    assert friction.plant is not None and friction.plant.viscous == (0.1, 0.2, 0.1, 0.2)
 
 
 def test_valid_guess_and_cost_pass_the_checks(ctx: Ctx) -> None:

@@ -50,9 +50,10 @@ _REPR.maxlist = _REPR.maxtuple = _REPR.maxdict = _REPR.maxset = 6
 def show(value: Any) -> str:
     """A short, safe ``repr`` of ``value`` for a message (bounded length and depth)."""
     try:
-        return _REPR.repr(value)
+        text = _REPR.repr(value)
     except Exception:  # a broken __repr__, or one that recurses
         return f"<{type(value).__name__}>"
+    return " ".join(text.split())  # one line (arrays print several)
 
 
 def is_number(value: Any) -> bool:
@@ -111,7 +112,10 @@ def number(
         raise WrongType(
             f"{name}: must be {_range_text(lo, hi, lo_open, hi_open)}, got {show(value)}"
         )
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an int beyond the float range
+        v = math.inf if value > 0 else -math.inf
     if math.isnan(v) or (math.isinf(v) and not allow_inf):
         raise ValueError(
             f"{name}: must be finite ({_range_text(lo, hi, lo_open, hi_open)}), got {show(value)}"
@@ -217,14 +221,14 @@ def positive_array(
     """
     bound = ">= 0" if allow_zero else "> 0"
     if is_number(value):
-        arr = np.asarray(float(value))
+        arr = np.asarray(number(name, value, allow_inf=True))
     elif isinstance(value, (list, tuple, np.ndarray)):
         numeric = isinstance(value, np.ndarray) and value.dtype.kind in "iuf"
         if not numeric and not all(is_number(v) for v in np.asarray(value, dtype=object).ravel()):
             raise WrongType(f"{name}: must be numbers {bound}, got {show(value)}")
         try:
             arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise WrongType(f"{name}: must be numbers {bound}, got {show(value)}") from None
     else:
         raise WrongType(f"{name}: must be a number {bound} or an array of them, got {show(value)}")

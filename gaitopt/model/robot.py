@@ -65,6 +65,8 @@ _SLOPE_LIMIT = math.pi / 4
 MAX_FILE_BYTES = 10 * 1024 * 1024
 #: Deepest nesting of a robot description's plain data (the schema needs 3).
 MAX_DEPTH = 8
+#: Most links (and, separately, point masses) of a description.
+MAX_LINKS = 100
 
 
 def _check_number(field_name: str, value: Any, allowed: str = "") -> float:
@@ -77,7 +79,7 @@ def _check_number(field_name: str, value: Any, allowed: str = "") -> float:
     if not is_number(value):
         extra = f" {allowed}" if allowed else ""
         raise WrongType(f"{field_name}: must be a real number{extra}, got {show(value)}")
-    if not math.isfinite(value):
+    if not math.isfinite(float(value) if abs(value) < 1e308 else math.inf):
         extra = f" ({allowed})" if allowed else ""
         raise ValueError(f"{field_name}: must be finite{extra}, got {show(value)}")
     return number(field_name, value)
@@ -262,6 +264,8 @@ def _as_tuple(items: Iterable[Any], kind: type, field_name: str) -> tuple[Any, .
             f"{field_name}: must be a list of {kind.__name__} (or of tables), got "
             f"{type(items).__name__} {show(items)}"
         )
+    if len(items) > MAX_LINKS:
+        raise ValueError(f"{field_name}: at most {MAX_LINKS} entries, got {len(items)}")
     out = []
     fields = dataclasses.fields(kind)
     known = {f.name for f in fields}

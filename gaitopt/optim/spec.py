@@ -148,7 +148,8 @@ class SolverOptions:
             )
         if isinstance(self.compile, (bool, np.bool_)):
             raise WrongType(
-                f"solver.compile: must be 'auto', 'yes' or 'no' (a string), got {self.compile!r}"
+                "solver.compile: must be 'auto', 'yes' or 'no' (a string), got "
+                f"{show(self.compile)}"
             )
         if not isinstance(self.compile, str) or self.compile not in ("auto", "yes", "no"):
             raise ValueError(
@@ -310,7 +311,7 @@ class GaitSpec:
         if isinstance(self.cost, str):
             if self.cost not in COSTS:
                 raise ValueError(
-                    f"cost: must be one of {', '.join(COSTS)} or a callable, got {self.cost!r}"
+                    f"cost: must be one of {', '.join(COSTS)} or a callable, got {show(self.cost)}"
                 )
         elif callable(self.cost):
             _check_cost_signature(self.cost)
@@ -392,7 +393,7 @@ class GaitSpec:
     @staticmethod
     def _limits(name: str, value: Any) -> Mapping[str, tuple[float, float]]:
         if not isinstance(value, Mapping):
-            raise ValueError(f"{name}: must be a mapping of name to (low, high), got {value!r}")
+            raise ValueError(f"{name}: must be a mapping of name to (low, high), got {show(value)}")
         out = {}
         for key, rng in value.items():
             if not isinstance(key, str):
@@ -508,6 +509,8 @@ def check_cost(cost: Any, nq: int, nu: int) -> None:
             f"cost: the callable raised {type(exc).__name__} on symbolic (q, dq, u) of sizes "
             f"({nq}, {nq}, {nu}): {exc}"
         ) from None
+    if isinstance(out, np.ndarray) and out.dtype.kind in "iuf":
+        out = ca.DM(out)
     if isinstance(out, (bool, np.bool_)) or not (
         is_number(out) or isinstance(out, (ca.SX, ca.MX, ca.DM))
     ):
@@ -532,6 +535,14 @@ def check_cost(cost: Any, nq: int, nu: int) -> None:
         value = float(f(np.zeros(nq), np.zeros(nq), np.zeros(nu)))
         if not math.isfinite(value):
             raise ValueError(f"cost: the callable returned a constant {value}, not finite")
+        return
+    # One evaluation at a generic point: an expression that is NaN there is broken.
+    point = (0.1 * np.arange(1, nq + 1), 0.2 * np.ones(nq), np.linspace(1.0, 2.0, nu))
+    if math.isnan(float(f(*point))):
+        raise ValueError(
+            "cost: the expression evaluates to NaN at a generic point (q = 0.1 i, dq = 0.2, "
+            "u in [1, 2])"
+        )
 
 
 class _FrozenDict(dict):

@@ -59,7 +59,7 @@ import casadi as ca
 import numpy as np
 
 from .._util import atomic
-from .._util.validate import WrongType, integer, is_number, number
+from .._util.validate import WrongType, integer, is_number, number, show
 from ..controllers.base import Controller
 from ..model.biped import BipedModel
 from ..optim.gait import Gait
@@ -162,7 +162,7 @@ class Rollout:
         try:
             s(self, "t_final", number("t_final", t_final, lo=0.0, lo_open=True))
         except (TypeError, ValueError):
-            raise ValueError(f"t_final: must be a finite number > 0, got {t_final!r}") from None
+            raise ValueError(f"t_final: must be a finite number > 0, got {show(t_final)}") from None
         for name, value, kind in (
             ("disturbances", disturbances, Disturbance),
             ("faults", faults, ParameterFault),
@@ -171,7 +171,7 @@ class Rollout:
                 raise WrongType(f"{name}: expected a list or tuple, got {type(value).__name__}")
             for i, v in enumerate(value):
                 if not isinstance(v, kind):
-                    raise WrongType(f"{name}[{i}]: expected a {kind.__name__}, got {v!r}")
+                    raise WrongType(f"{name}[{i}]: expected a {kind.__name__}, got {show(v)}")
             s(self, name, tuple(value))
         s(self, "x0", _state("x0", x0))
         s(self, "z0", _state("z0", z0))
@@ -183,7 +183,7 @@ class Rollout:
         lab = {}
         for k, v in label.items():
             if not isinstance(k, str):
-                raise WrongType(f"label: keys must be str, got {k!r}")
+                raise WrongType(f"label: keys must be str, got {show(k)}")
             if k in _RESERVED:
                 raise ValueError(f"label[{k!r}]: the names {', '.join(_RESERVED)} are reserved")
             lab[k] = _label_value(k, v)
@@ -845,7 +845,7 @@ def rollouts(
         if not isinstance(flag, bool):
             raise WrongType(f"{name}: expected a bool, got {type(flag).__name__}")
     if parallel not in _PARALLEL:
-        raise ValueError(f"parallel: must be one of {', '.join(_PARALLEL)}, got {parallel!r}")
+        raise ValueError(f"parallel: must be one of {', '.join(_PARALLEL)}, got {show(parallel)}")
     if parallel == "auto":
         parallel = "processes" if _can_fork() else "threads"
     elif parallel == "processes" and not _can_fork():

@@ -67,7 +67,7 @@ import casadi as ca
 import numpy as np
 
 from .._util.cache import LRUCache
-from .._util.validate import WrongType, number
+from .._util.validate import WrongType, number, show
 from ..controllers.base import ControlContext, Controller
 from ..model import codegen
 from ..model.biped import BipedModel
@@ -982,7 +982,7 @@ class ClosedLoop:
             d.check(model)
         for f in self.faults:
             if not isinstance(f, ParameterFault):
-                raise WrongType(f"faults: expected ParameterFault, got {f!r}")
+                raise WrongType(f"faults: expected ParameterFault, got {show(f)}")
             f.check(model)
         if controller is not None and reference is None and _needs_reference(controller):
             raise ValueError("reference: this controller tracks a reference; give one")

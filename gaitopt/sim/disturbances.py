@@ -148,6 +148,11 @@ class JointTorque:
             joints = sequence(
                 "JointTorque.joints", self.joints, what="a list or tuple of joint names"
             )
+            if not joints:
+                raise ValueError(
+                    "JointTorque.joints: must name at least one joint (or be None for every "
+                    "actuated joint), got []"
+                )
             for i, j in enumerate(joints):
                 if not isinstance(j, str):
                     raise WrongType(f"JointTorque.joints[{i}]: must be a joint name, got {show(j)}")

@@ -53,12 +53,24 @@ LCG_MODULUS = 2147483647.0
 _Vector = float | Sequence[float]
 
 
+def _ndim(value: Any) -> int:
+    """``value``'s number of dimensions (-1 for ragged nesting)."""
+    try:
+        return int(np.ndim(np.asarray(value, dtype=object)))
+    except ValueError:
+        return -1
+
+
 def _coefficients(name: str, value: Any, *, positive: bool) -> float | tuple[float, ...]:
     """A number or a sequence of numbers, all >= 0 (> 0 if ``positive``); never coerced."""
     bound = "> 0" if positive else ">= 0"
     if is_number(value):
         return number(name, value, lo=0.0, lo_open=positive)
-    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
+    if (
+        isinstance(value, (str, bytes))
+        or not isinstance(value, (Sequence, np.ndarray))
+        or _ndim(value) != 1
+    ):
         raise WrongType(
             f"{name}: must be a number {bound} or one per actuator, got {type(value).__name__}"
         )

@@ -235,5 +235,7 @@ def _check(model: Any, gait: Gait) -> None:
         raise WrongType(f"gait: expected a Gait, got {type(gait).__name__}")
     if gait.model_hash != model.hash:
         raise ValueError(
-            f"gait: optimised for model {gait.model_hash}, not for this model ({model.hash})"
+            f"gait: optimised for model {gait.model_hash} of robot "
+            f"{getattr(gait.robot, 'name', '?')!r}, not for this model ({model.hash}) of "
+            f"robot {model.robot.name!r}"
         )

@@ -511,10 +511,21 @@ def _check_run(
             f"t_final <= {MAX_RUN_STEPS * settings.h:g} s, got {t_final}"
         )
     if isinstance(reference, Gait):
+        if reference.model_hash != model.hash:
+            raise ValueError(
+                f"reference: a gait of robot {getattr(reference.robot, 'name', '?')!r} (model "
+                f"{reference.model_hash}) does not fit this model of robot "
+                f"{model.robot.name!r} ({model.hash})"
+            )
         reference = reference_from_gait(model, reference)
     if reference is not None and not isinstance(reference, Reference):
         raise WrongType(
             f"reference: expected a Reference, a Gait or None, got {type(reference).__name__}"
+        )
+    if reference is not None and np.size(reference.x0) != model.nx:
+        raise ValueError(
+            f"reference: its states have {np.size(reference.x0)} entries, the model's "
+            f"{model.nx} (a reference of another model)"
         )
     if controller is not None and controller.sample_time is not None:
         ratio = controller.sample_time / settings.h
