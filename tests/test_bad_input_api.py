@@ -699,8 +699,14 @@ MESSAGES: list[Case] = [
     (
         "x0-size",
         lambda c: simulate(c.cg, x0=[0.0, 0.0, 0.0]),
-        r"^x0: must have 4 values \(q, dq: 2 x nq = 2 x 2\), got 3 of shape \(3,\)",
+        r"^x0: must be a vector of 4 values \(q, dq: 2 x nq = 2 x 2\), got 3 of shape \(3,\)",
     ),
+    (
+        "x0-matrix",
+        lambda c: simulate(c.cg, x0=np.zeros((2, 2))),
+        r"^x0: must be a vector of 4 values .*, got 4 of shape \(2, 2\)",
+    ),
+    ("cost-huge-int", _cost_case(lambda q, dq, u: 10**400), r"^cost: the callable returned a"),
     ("x0-str", lambda c: simulate(c.cg, x0="0000"), r"^x0: must be an array of 4 numbers"),
     (
         "x0-bool",
@@ -784,7 +790,7 @@ def test_valid_robot_files_load(ctx: Ctx) -> None:
 
 
 def test_a_valid_run_still_completes(ctx: Ctx) -> None:
-    res = simulate(ctx.cg, x0=[-0.2187, 0.3234, 1.0918, 0.3772], t_final=0.05)
+    res = simulate(ctx.cg, x0=np.array([X0]).T, t_final=0.05)  # a column is a vector too
     # 50 steps of h = 1 ms (the run stops within a step of t_final).
     assert res.status == "completed" and res.t.size >= 50
     assert res.t[-1] == pytest.approx(0.05, abs=1.5e-3)

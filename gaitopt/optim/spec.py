@@ -511,6 +511,11 @@ def check_cost(cost: Any, nq: int, nu: int) -> None:
         ) from None
     if isinstance(out, np.ndarray) and out.dtype.kind in "iuf":
         out = ca.DM(out)
+    elif is_number(out):
+        try:
+            out = ca.DM(float(out))
+        except OverflowError:  # an int beyond the float range
+            out = ca.DM(math.inf)
     if isinstance(out, (bool, np.bool_)) or not (
         is_number(out) or isinstance(out, (ca.SX, ca.MX, ca.DM))
     ):

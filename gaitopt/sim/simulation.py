@@ -424,16 +424,22 @@ def _items(name: str, value: Any, kind: type, what: str) -> tuple[Any, ...]:
 
 
 def _check_scenario(scenario: Any) -> None:
-    """Raise unless ``scenario`` is None or a Scenario (``problems.scenarios.get(name)``)."""
+    """Raise unless ``scenario`` is None or a Scenario (``problems.scenarios.get(name)``).
+
+    Checked by its parts (the presets' layer is above this one): a ``name``, and
+    ``disturbances`` and ``faults`` as tuples.
+    """
     if scenario is None:
         return
-    from gaitopt.problems.scenarios import Scenario  # the presets import the simulator's parts
-
-    if isinstance(scenario, Scenario):
+    if (
+        isinstance(getattr(scenario, "name", None), str)
+        and isinstance(getattr(scenario, "disturbances", None), tuple)
+        and isinstance(getattr(scenario, "faults", None), tuple)
+    ):
         return
     hint = (
         f" (for the named scenario use problems.scenarios.get({scenario!r}))"
-        if isinstance(scenario, str)
+        if isinstance(scenario, str) and len(scenario) < 40
         else ""
     )
     raise WrongType(
@@ -464,9 +470,9 @@ def state_vector(name: str, value: Any, n: int, what: str) -> np.ndarray:
                 f"{name}: must be an array of {n} numbers ({what}), got an entry {show(bad[0])}"
             )
     arr = np.asarray(value, dtype=float)
-    if arr.size != n:
+    if arr.size != n or sum(d > 1 for d in arr.shape) > 1:
         raise ValueError(
-            f"{name}: must have {n} values ({what}), got {arr.size} of shape {arr.shape}"
+            f"{name}: must be a vector of {n} values ({what}), got {arr.size} of shape {arr.shape}"
         )
     arr = arr.ravel()
     nonfinite = np.flatnonzero(~np.isfinite(arr))
