@@ -694,26 +694,34 @@ MESSAGES: list[Case] = [
     (
         "x0-nan",
         lambda c: simulate(c.cg, x0=[0.0, 0.1, math.nan, 0.0]),
-        r"^x0: must be finite, got nan at index 2 \(of q, dq: 2 x nq = 2 x 2\)",
+        r"^x0: must be 4 finite numbers \(q, dq: 2 x nq = 2 x 2\), got nan at index 2$",
     ),
     (
         "x0-size",
         lambda c: simulate(c.cg, x0=[0.0, 0.0, 0.0]),
-        r"^x0: must be a vector of 4 values \(q, dq: 2 x nq = 2 x 2\), got 3 of shape \(3,\)",
+        r"^x0: must be 4 finite numbers \(q, dq: 2 x nq = 2 x 2\), got 3 values \(shape \(3,\)\)",
     ),
     (
         "x0-matrix",
         lambda c: simulate(c.cg, x0=np.zeros((2, 2))),
-        r"^x0: must be a vector of 4 values .*, got 4 of shape \(2, 2\)",
+        r"^x0: must be 4 finite numbers .*, got an array of shape \(2, 2\) \(not a vector\)",
     ),
     ("cost-huge-int", _cost_case(lambda q, dq, u: 10**400), r"^cost: the callable returned a"),
-    ("x0-str", lambda c: simulate(c.cg, x0="0000"), r"^x0: must be an array of 4 numbers"),
+    (
+        "x0-str",
+        lambda c: simulate(c.cg, x0="0000"),
+        r"^x0: must be 4 finite numbers \(q, dq: 2 x nq = 2 x 2\), got",
+    ),
     (
         "x0-bool",
         lambda c: simulate(c.cg, x0=[True, 0.0, 0.0, 0.0]),
-        r"^x0: must be an array of 4 numbers .*got an entry True",
+        r"^x0: must be 4 finite numbers .*, got an entry True \(not a number\)",
     ),
-    ("x0-dict", lambda c: simulate(c.cg, x0={"q": 0}), r"^x0: must be an array of 4 numbers"),
+    (
+        "x0-dict",
+        lambda c: simulate(c.cg, x0={"q": 0}),
+        r"^x0: must be 4 finite numbers \(q, dq: 2 x nq = 2 x 2\), got",
+    ),
 ]
 
 ALL = COERCION + PRESETS + SIMULATE + GUESSES + NESTED + FILES + COSTS + NUMBERS + MESSAGES

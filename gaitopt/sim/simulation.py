@@ -450,14 +450,13 @@ def _check_scenario(scenario: Any) -> None:
 
 def state_vector(name: str, value: Any, n: int, what: str) -> np.ndarray:
     """``value`` as ``n`` finite floats, or a :class:`ValueError` saying what is wrong:
-    the type, the size (and shape) or the first non-finite entry."""
+    the type, an entry that is not a number, the size or shape, or the first
+    non-finite entry."""
+    must = f"{name}: must be {n} finite numbers ({what})"
     if isinstance(value, (str, bytes, Mapping, set, frozenset)) or not isinstance(
         value, (list, tuple, np.ndarray)
     ):
-        raise WrongType(
-            f"{name}: must be an array of {n} numbers ({what}), got {type(value).__name__} "
-            f"{show(value)}"
-        )
+        raise WrongType(f"{must}, got {type(value).__name__} {show(value)}")
     numeric = isinstance(value, np.ndarray) and value.dtype.kind in "iuf"
     if not numeric:
         try:
@@ -466,19 +465,17 @@ def state_vector(name: str, value: Any, n: int, what: str) -> np.ndarray:
             items = np.asarray([value], dtype=object)
         bad = [v for v in items if not is_number(v)]
         if bad:
-            raise WrongType(
-                f"{name}: must be an array of {n} numbers ({what}), got an entry {show(bad[0])}"
-            )
+            raise WrongType(f"{must}, got an entry {show(bad[0])} (not a number)")
     arr = np.asarray(value, dtype=float)
-    if arr.size != n or sum(d > 1 for d in arr.shape) > 1:
-        raise ValueError(
-            f"{name}: must be a vector of {n} values ({what}), got {arr.size} of shape {arr.shape}"
-        )
+    if arr.size != n:
+        raise ValueError(f"{must}, got {arr.size} values (shape {arr.shape})")
+    if sum(d > 1 for d in arr.shape) > 1:
+        raise ValueError(f"{must}, got an array of shape {arr.shape} (not a vector)")
     arr = arr.ravel()
     nonfinite = np.flatnonzero(~np.isfinite(arr))
     if nonfinite.size:
         i = int(nonfinite[0])
-        raise ValueError(f"{name}: must be finite, got {arr[i]} at index {i} (of {what})")
+        raise ValueError(f"{must}, got {arr[i]} at index {i}")
     return arr
 
 
