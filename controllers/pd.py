@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import ControlContext, ControlLaw, Controller, check_positive
+from gaitopt._util.validate import show
+
+from .base import ControlContext, ControlLaw, Controller, check_positive, check_scalar
 
 __all__ = ["PD"]
 
@@ -36,9 +38,13 @@ class PD(Controller):
     ) -> None:
         self.kp = check_positive("kp", kp)
         self.kd = check_positive("kd", kd)
+        if not isinstance(feedforward, (bool, np.bool_)):
+            raise ValueError(
+                f"feedforward: must be true or false (a bool), got {show(feedforward)}"
+            )
         self.feedforward = bool(feedforward)
         if sample_time is not None:
-            sample_time = float(check_positive("sample_time", sample_time))
+            sample_time = check_scalar("sample_time", sample_time)
         self.sample_time = sample_time
 
     @property

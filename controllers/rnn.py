@@ -123,9 +123,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from gaitopt._util.validate import integer, interval, number
+from gaitopt._util.validate import integer, interval, number, show
 
-from .base import check_positive
+from .base import check_scalar
 
 __all__ = ["MIN_HALF_RANGE", "RecurrentRBF"]
 
@@ -222,41 +222,41 @@ class RecurrentRBF:
     ) -> None:
         self.n_fields = integer("n_fields", n_fields, lo=1)
         if not isinstance(inputs, str) or inputs not in _INPUTS:
-            raise ValueError(f"inputs: must be one of {_INPUTS}, got {inputs!r}")
+            raise ValueError(f"inputs: must be one of {_INPUTS}, got {show(inputs)}")
         self.inputs = inputs
         self.width_factor = number("width_factor", width_factor, lo=0.0, lo_open=True)
-        self.e_scale = float(check_positive("e_scale", e_scale))
-        self.de_scale = float(check_positive("de_scale", de_scale))
+        self.e_scale = check_scalar("e_scale", e_scale)
+        self.de_scale = check_scalar("de_scale", de_scale)
         self.width = number("width", width, lo=0.0, lo_open=True)
-        self.k_w = float(check_positive("k_w", k_w))
-        self.k_m = float(check_positive("k_m", k_m))
-        self.k_sigma = float(check_positive("k_sigma", k_sigma))
-        self.k_r = float(check_positive("k_r", k_r))
-        self.w_max = float(check_positive("w_max", w_max))
+        self.k_w = check_scalar("k_w", k_w)
+        self.k_m = check_scalar("k_m", k_m)
+        self.k_sigma = check_scalar("k_sigma", k_sigma)
+        self.k_r = check_scalar("k_r", k_r)
+        self.w_max = check_scalar("w_max", w_max)
         self.m_bounds = interval("m_bounds", m_bounds, allow_inf=False)
         slo, shi = interval("sigma_bounds", sigma_bounds, allow_inf=False)
         if not 0 < slo:
             raise ValueError(
-                f"sigma_bounds: need 0 < low < high (widths > 0), got {sigma_bounds!r}"
+                f"sigma_bounds: need 0 < low < high (widths > 0), got {show(sigma_bounds)}"
             )
         if not slo <= self.width <= shi:
             raise ValueError(f"width: must lie in sigma_bounds {sigma_bounds}, got {width}")
         self.sigma_bounds = (slo, shi)
-        self.r_max = float(check_positive("r_max", r_max))
-        self.delay = float(check_positive("delay", delay))
-        self.leak = float(check_positive("leak", leak, allow_zero=True))
+        self.r_max = check_scalar("r_max", r_max)
+        self.delay = check_scalar("delay", delay)
+        self.leak = check_scalar("leak", leak, allow_zero=True)
         if isinstance(dead_zone, (bool, np.bool_)):
             where = "outside" if dead_zone else "everywhere"
         elif isinstance(dead_zone, str) and dead_zone in ("outside", "inside"):
             where = dead_zone
         else:
             raise ValueError(
-                f"dead_zone: must be False, True, 'outside' or 'inside', got {dead_zone!r}"
+                f"dead_zone: must be False, True, 'outside' or 'inside', got {show(dead_zone)}"
             )
         #: Where the network adapts: "everywhere", "outside" or "inside" the layer.
         self.adapt_where = where
         if not isinstance(adapt_fields, (bool, np.bool_)):
-            raise ValueError(f"adapt_fields: must be a bool, got {adapt_fields!r}")
+            raise ValueError(f"adapt_fields: must be a bool, got {show(adapt_fields)}")
         self.dead_zone: bool | str = dead_zone if isinstance(dead_zone, str) else bool(dead_zone)
         self.adapt_fields = bool(adapt_fields)
         # Set by fitted() (state inputs): normalisation, centres, widths.
