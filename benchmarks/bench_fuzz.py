@@ -5,7 +5,8 @@ Each gait mutant is read by ``gaitopt.load_gait``, each library mutant is
 opened with ``GaitLibrary`` and used (``summary``, every stored gait and
 stability record, ``query``), in a child process (a crash of the
 interpreter is counted, not fatal). Outcomes: ``ok`` (it loads: the
-mutation hit raw data, which HDF5 does not checksum), ``error`` (a
+mutation hit bytes that nothing reads, such as free space or padding; headers
+are checksummed by HDF5 and arrays by Fletcher-32), ``error`` (a
 ``ValueError``/``OSError`` naming the file), ``uncaught:<type>`` (any other
 exception), ``crash`` (the child died) and ``hang`` (no answer within the
 child's time limit). Targets: 0 crashes, 0 hangs and 0 uncaught exceptions.
