@@ -421,7 +421,7 @@ def _edit(path: Path, node: str, key: str, value: str) -> None:
         ("/", "grid_json", "null", "grid_json must be a JSON object"),
         ("/", "robot_json", "[" * 100_000 + "]" * 100_000, "the header"),
         ("/", "spec_json", '{"duration": -1}', "damaged library header"),
-        ("/", "version", "one", "the format attributes"),
+        ("/", "version", "one", "version: must be a scalar integer"),
         ("/gaits/speed=0.3,slope=0.05", "point_json", "{not json", "/gaits/speed=0.3"),
         ("/gaits/speed=0.3,slope=0.05", "point_json", '{"speed": "0.3"}', "finite number"),
         ("/gaits/speed=0.3,slope=0.05", "point_json", '{"mass": 0.3}', "not the grid's"),
