@@ -21,21 +21,6 @@ from gaitopt.optim import solve
 ROOT = os.geteuid() == 0
 
 
-@pytest.fixture
-def fresh(monkeypatch, tmp_path) -> Path:
-    """A new cache folder (not yet created) and a codegen with no process state."""
-    cache = tmp_path / "cache"
-    monkeypatch.setenv("GAITOPT_CACHE_DIR", str(cache))
-    for var in ("GAITOPT_CC", "GAITOPT_CFLAGS"):
-        monkeypatch.delenv(var, raising=False)
-    for attr in ("_loaded", "_verified"):
-        monkeypatch.setattr(codegen, attr, {})
-    monkeypatch.setattr(codegen, "_warned", set())
-    monkeypatch.setattr(codegen, "_broken_toolchains", set())
-    monkeypatch.setattr(codegen, "stats", dict.fromkeys(codegen.stats, 0))
-    return cache
-
-
 def _fns(tag: str) -> list[ca.Function]:
     x = ca.SX.sym("x", 3)
     return [
