@@ -60,10 +60,11 @@ def atomic_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
         fh.flush()
 
 
-#: Files already checked by :func:`check_contained`, by (device, inode, size,
-#: modification and change times): a library read gait by gait is walked once,
-#: not per gait. Only files unmodified for :data:`_SETTLED` seconds are kept, so
-#: that an edit cannot hide within the file system's timestamp resolution.
+#: Files already checked by :func:`check_contained` (and read in the sandbox where
+#: needed), by (device, inode, size, modification and change times): a library
+#: read gait by gait is walked once, not per gait. Only files unmodified for
+#: :data:`_SETTLED` seconds are kept, so that an edit cannot hide within the file
+#: system's timestamp resolution.
 _CONTAINED: set[tuple[int, ...]] = set()
 _SETTLED = 2.0
 
@@ -150,14 +151,15 @@ def read_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
         kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file"
         raise ValueError(f"{path}: is {kind}, expected an HDF5 file")
     key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
-    checksummed = _is_checksummed(path)
+    checked = key in _CONTAINED  # this version of the file passed every check below
+    checksummed = checked or _is_checksummed(path)
     if not checksummed:  # nothing read here is checked: try it in a child first
         _read_in_sandbox(path)
     try:
         with h5py.File(path, "r") as fh:
-            if checksummed and _has_variable_length(fh):
-                _read_in_sandbox(path)
-            if key not in _CONTAINED:
+            if not checked:
+                if checksummed and _has_variable_length(fh):
+                    _read_in_sandbox(path)
                 check_contained(fh, path)
                 if time.time() - max(st.st_mtime, st.st_ctime) > _SETTLED:
                     _CONTAINED.add(key)

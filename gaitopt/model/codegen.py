@@ -640,6 +640,16 @@ def _library_path(functions: Sequence[ca.Function], *, name: str | None = None) 
     return cache_dir().resolve() / f"{label}-{_key(source, cc, _cflags())}.so"
 
 
+def _usable_root() -> tuple[Path, bool] | None:
+    """The cache folder and whether it is writable, or ``None`` (with one warning per
+    cause) when it cannot be used and the caller falls back to the VM."""
+    try:
+        return _cache_root()
+    except _CacheProblem as exc:
+        warn_fallback(exc.cause, str(exc))
+        return None
+
+
 def compile_functions(
     functions: Sequence[ca.Function], *, name: str | None = None
 ) -> list[ca.Function]:
@@ -672,11 +682,10 @@ def compile_functions(
     flags = _cflags()
     label = name or names[0]
     source = generate_sources(functions, label)[f"{label}.c"]
-    try:
-        root, writable = _cache_root()
-    except _CacheProblem as exc:
-        warn_fallback(exc.cause, str(exc))
+    found = _usable_root()
+    if found is None:
         return functions
+    root, writable = found
     target = root / f"{label}-{_key(source, cc, flags)}.so"
     with _lock:
         if all((str(target), n) in _loaded for n in names):
@@ -731,11 +740,10 @@ def cached_library(key_parts: Sequence[str], label: str, source: Callable[[], st
     for part in (*key_parts, ca.__version__, _compiler_version(cc), _flag_key(flags), sys.platform):
         h.update(str(part).encode())
         h.update(b"\0")
-    try:
-        root, writable = _cache_root()
-    except _CacheProblem as exc:
-        warn_fallback(exc.cause, str(exc))
+    found = _usable_root()
+    if found is None:
         return None
+    root, writable = found
     target = root / f"{label}-{h.hexdigest()[:32]}.so"
     with _lock:
         return _obtain(target, writable, source, cc, flags)
