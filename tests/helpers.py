@@ -7,6 +7,8 @@ Importable as ``from helpers import arr`` because pytest puts this folder on
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -31,3 +33,18 @@ def random_states(
 def arr(x: Any) -> np.ndarray:
     """A CasADi DM (or anything array-like) as a squeezed float array."""
     return np.asarray(x, dtype=float).squeeze()
+
+
+def process_group(pgid: int) -> list[int]:
+    """Live processes of a process group, from /proc."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = Path(f"/proc/{d}/stat").read_text()
+            except OSError:
+                continue
+            fields = stat[stat.rindex(")") + 2 :].split()
+            if fields[0] not in ("Z", "X") and int(fields[2]) == pgid:
+                out.append(int(d))
+    return out

@@ -17,6 +17,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from helpers import process_group
 
 import gaitopt
 from gaitopt import problems
@@ -215,21 +216,6 @@ _KILLED = textwrap.dedent(
 )
 
 
-def _group(pgid: int) -> list[int]:
-    """Live processes of a process group, from /proc."""
-    out = []
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                stat = Path(f"/proc/{d}/stat").read_text()
-            except OSError:
-                continue
-            fields = stat[stat.rindex(")") + 2 :].split()
-            if fields[0] not in ("Z", "X") and int(fields[2]) == pgid:
-                out.append(int(d))
-    return out
-
-
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 def test_pool_workers_exit_when_the_parent_is_killed(library, tmp_path) -> None:
     """SIGKILL a run with 2 workers: its workers and the resource tracker end."""
@@ -245,15 +231,15 @@ def test_pool_workers_exit_when_the_parent_is_killed(library, tmp_path) -> None:
         while not out.exists() and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.02)
         assert proc.poll() is None, "the run ended before it could be killed"
-        assert len(_group(proc.pid)) >= 3  # the parent and its 2 workers (and tracker)
+        assert len(process_group(proc.pid)) >= 3  # the parent and its 2 workers (and tracker)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
         deadline = time.monotonic() + 10
-        while _group(proc.pid) and time.monotonic() < deadline:
+        while process_group(proc.pid) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert _group(proc.pid) == []
+        assert process_group(proc.pid) == []
     finally:
-        for pid in _group(proc.pid):
+        for pid in process_group(proc.pid):
             os.kill(pid, signal.SIGKILL)
     assert len(GaitLibrary(out).entries) >= 1
 

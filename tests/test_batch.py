@@ -3,9 +3,17 @@
 from __future__ import annotations
 
 import math
+import multiprocessing
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
 
 import numpy as np
 import pytest
+from helpers import process_group
 
 from gaitopt import controllers
 from gaitopt.sim.batch import Rollout, RolloutResult, rollouts
@@ -335,3 +343,41 @@ def test_delta_is_computed_on_the_kept_samples(setup, mixed) -> None:
     for j in (0, 1, 777, t.size - 1):
         one = loop.ctx.delta(t[j : j + 1], X[:, j : j + 1], D[:, j : j + 1])
         np.testing.assert_array_equal(one[:, 0], whole[:, j])
+
+
+@pytest.mark.skipif(
+    not os.path.exists("/proc/self/stat") or "fork" not in multiprocessing.get_all_start_methods(),
+    reason="needs /proc and fork",
+)
+def test_forked_workers_end_with_their_parent(tmp_path) -> None:
+    """The runner's forked pool (as ``parallel="processes"`` starts it) does not outlive
+    a parent killed by SIGKILL: its workers are gone within seconds, not reparented."""
+    ready = tmp_path / "ready"
+    code = textwrap.dedent(
+        """
+        import multiprocessing, os, sys, time
+        from gaitopt._util.processes import exit_with_parent
+        ctx = multiprocessing.get_context("fork")
+        with ctx.Pool(2, initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
+            pool.map_async(time.sleep, [60, 60], chunksize=1)
+            open(sys.argv[1], "w").write("ready")
+            time.sleep(60)
+        """
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code, str(ready)], start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not ready.exists() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert ready.exists()
+        assert len(process_group(proc.pid)) >= 3  # the parent and its two workers
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 10
+        while process_group(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        left = process_group(proc.pid)
+    finally:
+        for pid in process_group(proc.pid):
+            os.kill(pid, signal.SIGKILL)
+    assert left == []

@@ -19,11 +19,8 @@ streams results back to its single writer from any of them:
     (one thread each: Ipopt with MUMPS is single-threaded, and processes
     keep CasADi's solvers apart).
 
-Pool workers exit when their parent process dies, even by SIGKILL: on Linux
-each asks the kernel for a SIGTERM at its parent's death
-(``prctl(PR_SET_PDEATHSIG)``), and everywhere a watchdog thread checks once a
-second that its parent is still the one that started it (the multiprocessing
-resource tracker then ends too, its last user gone).
+Pool workers exit when their parent process dies, even by SIGKILL
+(:func:`gaitopt._util.processes.exit_with_parent`).
 
 Dask is optional (``pip install "gaitopt[dask]"``); asking for it without the
 package is a clear error, and so is a scheduler that does not answer within
@@ -34,53 +31,21 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
-import ctypes
-import ctypes.util
 import importlib.util
 import multiprocessing
 import os
 import re
-import signal
 import socket
-import sys
-import threading
-import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
+from .._util.processes import exit_with_parent
 from .._util.validate import integer, number
 
 __all__ = ["DASK_TIMEOUT", "DaskBackend", "InProcess", "ProcessPool", "make_backend"]
 
 #: Seconds to wait for a Dask scheduler to answer before giving up.
 DASK_TIMEOUT = 3.0
-
-#: Seconds between a pool worker's checks that its parent is alive.
-WATCHDOG_PERIOD = 1.0
-
-_PR_SET_PDEATHSIG = 1
-
-
-def _exit_with_parent(parent: int) -> None:
-    """Pool-worker initializer: end this process when ``parent`` (the pid that
-    started it) dies (see the module docstring)."""
-    if sys.platform.startswith("linux"):
-        try:
-            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
-        except (OSError, AttributeError):  # pragma: no cover - an unusual libc
-            pass
-    if os.getppid() != parent:  # the parent died before the request above
-        os._exit(1)
-
-    def watch() -> None:
-        while True:
-            time.sleep(WATCHDOG_PERIOD)
-            if os.getppid() != parent:
-                os._exit(1)
-
-    threading.Thread(target=watch, name="gaitopt-parent-watchdog", daemon=True).start()
-
 
 #: Thread-count variables set to 1 in pool workers (unless already set).
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -121,7 +86,7 @@ class ProcessPool:
             self._pool = cf.ProcessPoolExecutor(
                 max_workers=self.workers,
                 mp_context=multiprocessing.get_context("spawn"),
-                initializer=_exit_with_parent,
+                initializer=exit_with_parent,
                 initargs=(os.getpid(),),
             )
             # Start every worker now, while the environment says one thread.

@@ -59,6 +59,7 @@ import casadi as ca
 import numpy as np
 
 from .._util import atomic
+from .._util.processes import exit_with_parent
 from .._util.validate import WrongType, integer, is_number, number, show
 from ..controllers.base import Controller
 from ..model.biped import BipedModel
@@ -732,7 +733,9 @@ def _in_processes(
     global _FORKED
     _FORKED = (job, compiled, workers, batch_size)
     try:
-        with multiprocessing.get_context("fork").Pool(workers) as pool:
+        with multiprocessing.get_context("fork").Pool(
+            workers, initializer=exit_with_parent, initargs=(os.getpid(),)
+        ) as pool:
             parts = pool.map(_forked_worker, range(workers))
     finally:
         _FORKED = None
