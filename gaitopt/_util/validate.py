@@ -29,6 +29,7 @@ __all__ = [
     "is_number",
     "mapping_keys",
     "number",
+    "positive",
     "positive_array",
     "sequence",
     "show",
@@ -125,6 +126,17 @@ def number(
     if hi is not None and (v > hi or (hi_open and v == hi)):
         raise ValueError(f"{name}: must be {'<' if hi_open else '<='} {hi:g}, got {v}")
     return v
+
+
+def positive(name: str, value: Any, hi: float | None = None) -> float:
+    """A finite number > 0 (and < ``hi`` if given), such as a step or a tolerance; the
+    message states the whole range (``"rtol: must be a finite number > 0 and < 1, got
+    -1"``)."""
+    what = "a finite number > 0" + ("" if hi is None else f" and < {hi:g}")
+    try:
+        return number(name, value, lo=0.0, lo_open=True, hi=hi, hi_open=True)
+    except ValueError as exc:
+        raise type(exc)(f"{name}: must be {what}, got {show(value)}") from None
 
 
 def integer(name: str, value: Any, *, lo: int | None = None, hi: int | None = None) -> int:

@@ -31,7 +31,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .._util.tables import format_table
-from .._util.validate import WrongType, integer, number, show
+from .._util.validate import WrongType, integer, positive, show
 from ..controllers.base import Controller
 from ..model.bezier import bezier
 from ..model.biped import BipedModel
@@ -122,15 +122,6 @@ class LimitCycle:
         return format_table(["quantity", "value"], rows)
 
 
-def _tolerance(name: str, value: Any, hi: float | None = None) -> float:
-    """A tolerance: a finite number > 0 (and < ``hi``)."""
-    what = "a finite number > 0" + ("" if hi is None else f" and < {hi:g}")
-    try:
-        return number(name, value, lo=0.0, lo_open=True, hi=hi, hi_open=True)
-    except ValueError as exc:
-        raise type(exc)(f"{name}: must be {what}, got {show(value)}") from None
-
-
 class _Map:
     """The return map of one closed loop, evaluated by the adaptive integrator."""
 
@@ -152,8 +143,8 @@ class _Map:
         self.model = model
         self.controller = controller
         self.reference = reference
-        self.rtol = _tolerance("rtol", rtol, hi=1.0)
-        self.atol = _tolerance("atol", atol)
+        self.rtol = positive("rtol", rtol, hi=1.0)
+        self.atol = positive("atol", atol)
         self.cl = closed_loop(model, controller, reference, disturbances, faults)
         self.n = model.nx + self.cl.nz
 
@@ -387,7 +378,7 @@ def find_limit_cycle(
     reference, guess = _loop_and_start(model, controller, reference, guess, "guess")
     if not isinstance(jacobian, str) or jacobian not in ("fd", "sensitivity"):
         raise ValueError(f"jacobian: must be 'fd' or 'sensitivity', got {show(jacobian)}")
-    tol = _tolerance("tol", tol)
+    tol = positive("tol", tol)
     max_iter = integer("max_iter", max_iter, lo=1, hi=1000)
     pm = _Map(model, controller, reference, rtol, atol)
     x = _start_state(pm, guess, "guess")

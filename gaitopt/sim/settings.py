@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args
 
-from .._util.validate import WrongType, integer, number, show
+from .._util.validate import WrongType, integer, number, positive, show
 from .closed_loop import FallLimits
 
 __all__ = ["INTEGRATORS", "SIM_STATUSES", "SimSettings", "SimStatus"]
@@ -37,15 +37,6 @@ SIM_STATUSES: tuple[str, ...] = get_args(SimStatus)
 #: The integrators: fixed-step RK4 in compiled chunks, or SciPy's DOP853.
 Integrator = Literal["rk4", "adaptive"]
 INTEGRATORS: tuple[str, ...] = get_args(Integrator)
-
-
-def _positive(name: str, value: Any, hi: float | None = None) -> float:
-    """A finite number > 0 (and < ``hi`` if given)."""
-    what = "a finite number > 0" + ("" if hi is None else f" and < {hi:g}")
-    try:
-        return number(name, value, lo=0.0, lo_open=True, hi=hi, hi_open=True)
-    except ValueError as exc:
-        raise type(exc)(f"{name}: must be {what}, got {show(value)}") from None
 
 
 #: Most RK4 steps per compiled call (each call's output buffers hold them all).
@@ -97,10 +88,10 @@ class SimSettings:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "h", _positive("h", self.h))
-        s(self, "event_tol", _positive("event_tol", self.event_tol, hi=1.0))
-        s(self, "rtol", _positive("rtol", self.rtol, hi=1.0))
-        s(self, "atol", _positive("atol", self.atol))
+        s(self, "h", positive("h", self.h))
+        s(self, "event_tol", positive("event_tol", self.event_tol, hi=1.0))
+        s(self, "rtol", positive("rtol", self.rtol, hi=1.0))
+        s(self, "atol", positive("atol", self.atol))
         if not isinstance(self.integrator, str) or self.integrator not in INTEGRATORS:
             raise ValueError(
                 f"integrator: must be 'rk4' or 'adaptive', got {show(self.integrator)}"
