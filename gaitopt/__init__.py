@@ -9,8 +9,9 @@ robot and model
     :class:`RobotSpec` (:class:`Link`, :class:`PointMass`, :class:`Contact`),
     :func:`load_robot`, :func:`build_model` -> :class:`BipedModel`
 gaits
-    :class:`GaitSpec` (:class:`HZD`, :class:`SolverOptions`),
-    :func:`optimize_gait` -> :class:`Gait`, :func:`load_gait`,
+    :class:`GaitSpec` (:class:`HZD`, :class:`SolverOptions`, :class:`StabilityCheck`),
+    :func:`optimize_gait` -> :class:`Gait` (with a :class:`StabilityReport`),
+    :func:`load_gait`,
     :func:`check_gait`, :func:`resimulate`
 closed loop
     :func:`simulate` -> :class:`SimResult`, :func:`load_sim`,
@@ -37,8 +38,9 @@ almost nothing and loads neither SciPy nor matplotlib; ``gaitopt.simulate``
 loads the simulation, ``gaitopt.plots`` matplotlib.
 """
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
+from ._util import hooks as _hooks
 from ._util.lazy import lazy_exports
 from ._version import __version__
 
@@ -59,6 +61,8 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
     "GaitSpec": ("gaitopt.optim", "GaitSpec"),
     "Resimulation": ("gaitopt.optim", "Resimulation"),
     "SolverOptions": ("gaitopt.optim", "SolverOptions"),
+    "StabilityCheck": ("gaitopt.optim", "StabilityCheck"),
+    "StabilityReport": ("gaitopt.optim", "StabilityReport"),
     "check_gait": ("gaitopt.optim", "check_gait"),
     "load_gait": ("gaitopt.optim", "load_gait"),
     "optimize_gait": ("gaitopt.optim", "optimize_gait"),
@@ -118,6 +122,8 @@ if TYPE_CHECKING:  # what static tools see; tests/test_layout.py checks it match
         GaitSpec,
         Resimulation,
         SolverOptions,
+        StabilityCheck,
+        StabilityReport,
         check_gait,
         load_gait,
         optimize_gait,
@@ -172,6 +178,8 @@ __all__ = [
     "SimResult",
     "SimSettings",
     "SolverOptions",
+    "StabilityCheck",
+    "StabilityReport",
     "__version__",
     "animation",
     "build_model",
@@ -196,3 +204,14 @@ __all__ = [
 
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+
+
+def _evaluate_stability(model: Any, gait: Any, check: Any) -> Any:
+    """The stability check the optimiser calls (:func:`gaitopt.sim.stability.evaluate`),
+    lent to it as a hook so that the optimiser imports no layer above it."""
+    from .sim.stability import evaluate
+
+    return evaluate(model, gait, check)
+
+
+_hooks.register("stability", _evaluate_stability)

@@ -242,7 +242,8 @@ def test_stability_is_stored_on_request(five_link_problem, tmp_path) -> None:
     assert lib.stability_controller == "computed-torque"
     for key in lib.entries:
         st = lib.stability(key)
-        assert st is not None and st["status"] == "converged"
+        assert st is not None and st["status"] in ("stable", "unstable")
+        assert st["method"] == "restricted_map+closed_loop"
         gait = lib.gait(key)
         direct = find_limit_cycle(model, ComputedTorque(), gait)
         np.testing.assert_allclose(

@@ -24,7 +24,7 @@ from ..model.biped import _renamed, build_model
 from ..optim.gait import load_gait
 from ..optim.schemes import SCHEMES
 from ..optim.solve import optimize_gait
-from ..optim.spec import HZD, SolverOptions
+from ..optim.spec import HZD, STABILITY_CONTROLLERS, SolverOptions, StabilityCheck
 from ..problems import scenarios
 
 # The simulator, the limit-cycle search (scipy.integrate) and the experiments are
@@ -151,8 +151,9 @@ def cmd_codegen(args: argparse.Namespace) -> int:
     return 0
 
 
-def _spec_from_args(args: argparse.Namespace):
-    """The preset's default gait problem with the options given on the command line."""
+def _spec_from_args(args: argparse.Namespace, check_stability: bool = False):
+    """The preset's default gait problem with the options given on the command line
+    (``check_stability``: with the stability check of the ``--stability-*`` options)."""
     try:
         mod = problems.module(args.problem)
     except ValueError as exc:
@@ -186,15 +187,25 @@ def _spec_from_args(args: argparse.Namespace):
             value = getattr(args, key)
             if value is not None:
                 changes[key] = value
-        if args.hzd is not None or args.bezier is not None or args.phase is not None:
+        hzd_options = (args.bezier, args.phase, args.max_delta2)
+        if args.hzd is not None or any(v is not None for v in hzd_options):
             if args.hzd is False:
+                if args.max_delta2 is not None:
+                    raise ValueError("--max-delta2: bounds the HZD restricted map; drop --no-hzd")
                 changes["hzd"] = None
             else:
                 base = spec.hzd or HZD()
                 changes["hzd"] = HZD(
                     bezier_degree=args.bezier if args.bezier is not None else base.bezier_degree,
                     phase=args.phase if args.phase is not None else base.phase,
+                    max_delta2=args.max_delta2 if args.max_delta2 is not None else base.max_delta2,
                 )
+        if check_stability:
+            changes["stability"] = StabilityCheck(
+                controller=args.stability_controller or "computed-torque",
+                closed_loop=True if args.closed_loop_stability else None,
+                enforce=bool(args.enforce_stability),
+            )
         solver = spec.solver
         sol_changes = {
             k: getattr(args, k)
@@ -211,7 +222,7 @@ def _spec_from_args(args: argparse.Namespace):
 
 def cmd_optimize(args: argparse.Namespace) -> int:
     """Optimise a gait of a preset; print its summary and save it."""
-    robot, spec = _spec_from_args(args)
+    robot, spec = _spec_from_args(args, check_stability=not args.no_stability)
     out = _out_file(args.out, args.overwrite)
     print(
         f"optimising a {robot.name} gait ({spec.transcription}, N = {spec.intervals}"
@@ -224,6 +235,11 @@ def cmd_optimize(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CLIError(str(exc)) from None
     print(gait.summary())
+    if gait.stability is not None:
+        print(f"stability: {gait.stability.summary()}")
+        if gait.stability.status == "unstable":
+            hint = "" if spec.stability and spec.stability.enforce else "; try --enforce-stability"
+            print(f"warning: this gait is not stable under its controller{hint}")
     if out is not None:
         path = _save_result(out, gait.save, gait.success, args.overwrite)
         print(f"saved {path}")
@@ -564,7 +580,12 @@ def cmd_library_generate(args: argparse.Namespace) -> int:
         raise _library_error(exc) from None
     spec_args = argparse.Namespace(**vars(args))
     spec_args.speed = spec_args.step_length = spec_args.slope = None
-    robot, spec = _spec_from_args(spec_args)
+    given = (
+        args.stability_controller,
+        args.closed_loop_stability or None,
+        args.enforce_stability or None,
+    )
+    robot, spec = _spec_from_args(spec_args, check_stability=any(v is not None for v in given))
     if "speed" in axes and "step_length" not in axes and spec.step_length is None:
         raise CLIError("--speed: the preset's gait has no step length; give --step-length too")
     model = build_model(robot)
@@ -652,6 +673,11 @@ def _add_gait_options(p: argparse.ArgumentParser, ranges: bool = False) -> None:
     )
     p.add_argument("--bezier", type=int, help="Bezier degree M (implies --hzd)")
     p.add_argument(
+        "--max-delta2",
+        type=float,
+        help="HZD: bound on the restricted map's delta_zero^2, in (0, 1) (implies --hzd)",
+    )
+    p.add_argument(
         "--phase", choices=["hip_position", "stance_leg_angle"], help="HZD phase variable"
     )
     p.add_argument("--tol", type=float, help="Ipopt tolerance")
@@ -659,6 +685,21 @@ def _add_gait_options(p: argparse.ArgumentParser, ranges: bool = False) -> None:
     p.add_argument("--max-cpu-time", type=float, help="Ipopt CPU-time limit, s")
     p.add_argument("--compile", choices=["auto", "yes", "no"], help="compiled NLP functions")
     p.add_argument("--print-level", type=int, help="Ipopt print level (0-12)")
+    p.add_argument(
+        "--stability-controller",
+        choices=list(STABILITY_CONTROLLERS),
+        help="the stability check's controller (default computed-torque)",
+    )
+    p.add_argument(
+        "--closed-loop-stability",
+        action="store_true",
+        help="check HZD gaits' closed-loop Poincare eigenvalues too",
+    )
+    p.add_argument(
+        "--enforce-stability",
+        action="store_true",
+        help="if the gait is unstable, solve again under the HZD restriction with delta^2 <= 0.9",
+    )
 
 
 class _Parser(argparse.ArgumentParser):
@@ -714,6 +755,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--problem", required=True, help="preset name (see `gaitopt problems`)")
     _add_gait_options(p)
+    p.add_argument(
+        "--no-stability",
+        action="store_true",
+        help="skip the stability check of the gait found (on by default)",
+    )
     p.add_argument("--out", help="save the gait to this HDF5 file")
     p.add_argument(
         "--overwrite",

@@ -44,7 +44,7 @@ from ..model.biped import BipedModel, build_model
 from ..model.robot import RobotSpec
 from ..optim.gait import Gait, read_gait
 from ..optim.solve import _structure, optimize_gait, prepare
-from ..optim.spec import GaitSpec
+from ..optim.spec import GaitSpec, StabilityCheck
 from ..optim.transcription import structure_hash
 from .executors import DASK_TIMEOUT, make_backend
 from .grid import MAX_POINTS, Grid, GridPoint, robot_for, spec_for
@@ -52,8 +52,10 @@ from .store import _DECODE_ERRORS, Entry, LibraryWriter, read_header, read_index
 
 __all__ = ["LibraryReport", "generate"]
 
-#: The controller of the optional stability analysis.
-STABILITY_CONTROLLER = "computed-torque"
+#: The check of ``stability=True`` (when the base spec has none): the Poincare
+#: eigenvalues of the closed loop's cycle under computed torque (and for HZD gaits the
+#: restricted map).
+STABILITY_CHECK = StabilityCheck(closed_loop=True, method="cycle")
 
 _MODELS: dict[str, Any] = {}
 
@@ -64,32 +66,6 @@ def _model(robot_dict: dict[str, Any]) -> Any:
     if key not in _MODELS:
         _MODELS[key] = build_model(RobotSpec.from_dict(robot_dict))
     return _MODELS[key]
-
-
-def _stability(model: Any, gait: Any) -> dict[str, Any]:
-    # Lazy: the simulator pulls in scipy.integrate (a second to import), which only
-    # the stability analysis needs; a command that fails early should fail at once.
-    from ..controllers import ComputedTorque
-    from ..sim.poincare import find_limit_cycle
-
-    try:
-        lc = find_limit_cycle(model, ComputedTorque(), gait)
-    except (ValueError, RuntimeError) as exc:
-        return {
-            "status": "error",
-            "message": str(exc),
-            "eigenvalues": [],
-            "stable": False,
-            "controller": STABILITY_CONTROLLER,
-        }
-    return {
-        "status": lc.status,
-        "message": lc.message,
-        "eigenvalues": np.asarray(lc.eigenvalues, complex),
-        "stable": bool(lc.stable),
-        "period": float(lc.period),
-        "controller": STABILITY_CONTROLLER,
-    }
 
 
 def _warm_start_problem(model: Any, spec: Any, guess: Any) -> str:
@@ -152,8 +128,8 @@ def solve_point(task: dict[str, Any]) -> Entry:
         entry.gait = gait
         entry.status = "solved" if gait.success else "failed"
         entry.message = gait.message
-        if task.get("stability") and gait.success:
-            entry.stability = _stability(model, gait)
+        if gait.stability is not None:
+            entry.stability = gait.stability.as_dict()
     except Exception as exc:
         entry.status = "error"
         entry.message = "; ".join([f"{type(exc).__name__}: {exc}", *notes])
@@ -208,13 +184,14 @@ class LibraryReport:
         return format_table(["library", "value"], rows, title=f"Library {self.path}")
 
 
-def _header(model: Any, base_spec: Any, grid: Grid, stability: bool) -> dict[str, Any]:
+def _header(model: Any, base_spec: Any, grid: Grid) -> dict[str, Any]:
+    check = base_spec.stability
     return {
         "model_hash": model.hash,
         "robot": model.robot.to_dict(),
         "spec": base_spec.to_dict(),
         "grid": grid.to_dict(),
-        "stability": STABILITY_CONTROLLER if stability else "",
+        "stability": "" if check is None else check.controller,
     }
 
 
@@ -303,8 +280,12 @@ def generate(
     retry_failed : bool
         With ``resume``, solve the stored failed points again.
     stability : bool
-        Also store each solved gait's Poincaré eigenvalues under computed
-        torque (:func:`gaitopt.sim.poincare.find_limit_cycle`).
+        Check each solved gait's stability with :data:`STABILITY_CHECK` (the
+        Poincaré eigenvalues of the closed loop's cycle under computed torque,
+        :func:`gaitopt.find_limit_cycle`, and for HZD gaits the restricted map)
+        when ``base_spec.stability`` is ``None``; a base spec with its own
+        ``stability`` check is used as it is. Each gait's report is stored
+        with it (``gait.stability``, and the point's ``stability`` group).
     continuation : bool
         Warm-start each point from its chain's last solved gait (default);
         ``False`` solves every point cold (for comparison).
@@ -341,8 +322,10 @@ def generate(
         )
     if callable(base_spec.cost):
         raise ValueError("base_spec.cost: a library needs a named cost (callables are code)")
+    if stability and base_spec.stability is None:
+        base_spec = base_spec.replace(stability=STABILITY_CHECK)
     path = _check_out(out)
-    header = _header(model, base_spec, grid, stability)
+    header = _header(model, base_spec, grid)
     writer = LibraryWriter(path)
     if path.exists() and resume:
         try:
@@ -388,7 +371,6 @@ def generate(
             "guess": guess if continuation else None,
             "guess_key": guess_key,
             "note": note,
-            "stability": stability,
         }
 
     def stored_gait(key: str) -> tuple[Any, str]:

@@ -24,10 +24,14 @@ h5py:
                                 :mod:`gaitopt.optim.gait` (status, metrics,
                                 solver statistics, trajectories, Bezier
                                 coefficients, model hash)
-``/gaits/<key>/stability``      (on request) attributes ``status``,
-                                ``message``, ``stable``, ``max_abs``,
-                                ``period``, ``controller``; dataset
-                                ``eigenvalues`` (complex128)
+``/gaits/<key>/stability``      (with a stability check) the gait's
+                                stability report, the ``/stability`` group
+                                of :mod:`gaitopt.optim.stability`:
+                                attributes ``status``, ``message``,
+                                ``stable``, ``controller``, ``method``,
+                                ``radius``, ``max_abs``, ``delta2``,
+                                ``period``, ...; dataset ``eigenvalues``
+                                (complex128)
 ==============================  ==============================================
 
 Crash safety: every commit copies the file to a temporary file in the same
@@ -126,7 +130,7 @@ def _write_entry(gaits: h5py.Group, e: Entry) -> None:
             "elapsed": float(e.elapsed),
         },
     )
-    if e.stability is not None:
+    if e.stability is not None and "stability" not in g:  # not already the gait's report
         st = g.create_group("stability")
         ev = np.asarray(e.stability.get("eigenvalues", []), complex)
         write_array(st, "eigenvalues", ev)

@@ -15,12 +15,15 @@
 :mod:`~gaitopt.optim.assemble`        a :class:`Gait` from an NLP solution
 :mod:`~gaitopt.optim.gait`            :class:`Gait`, the result, and its file
 :mod:`~gaitopt.optim.verify`          independent checks of a gait
+:mod:`~gaitopt.optim.stability`       the stability report of a gait, and its
+                                      file group
 ====================================  ============================================
 """
 
 from .gait import Gait, load_gait
 from .solve import clear_solver_cache, optimize_gait, prepare
-from .spec import HZD, GaitSpec, SolverOptions
+from .spec import HZD, GaitSpec, SolverOptions, StabilityCheck
+from .stability import StabilityReport
 from .verify import GaitCheck, Resimulation, check_gait, resimulate
 
 __all__ = [
@@ -30,6 +33,8 @@ __all__ = [
     "GaitSpec",
     "Resimulation",
     "SolverOptions",
+    "StabilityCheck",
+    "StabilityReport",
     "check_gait",
     "clear_solver_cache",
     "load_gait",

@@ -170,4 +170,10 @@ def _metrics(
         dy0 = model.B.T @ DQ[:, 0] - bezier_derivative(alpha, 0.0) * dth0 / (th_m - th_p)
         metrics["hzd_output_error"] = float(np.abs(np.array(ys)).max())
         metrics["hzd_invariance_error"] = float(np.abs(dy0).max())
+        # The NLP's delta_zero^2 (HZD.max_delta2): the squared ratio of the angular
+        # momenta about the stance foot after and before the impact.
+        H = model.angular_momentum
+        sigma_plus = float(H(Q[:, 0], DQ[:, 0], np.zeros(2)))
+        sigma_minus = float(H(Q[:, -1], DQ[:, -1], np.zeros(2)))
+        metrics["hzd_delta2"] = (sigma_plus / sigma_minus) ** 2 if sigma_minus else float("inf")
     return metrics

@@ -24,6 +24,8 @@ h5py:
 ``/timing`` attributes     ``setup``, ``solve``, ``evaluation``, ``total`` (s)
 ``/solver/w,lam_x,lam_g``  the NLP's primal and dual solution (warm starts);
                            attribute ``structure`` (hash of the NLP structure)
+``/stability``             (optional) the stability report of the gait:
+                           :mod:`gaitopt.optim.stability`
 =========================  ===================================================
 
 Loading (:func:`read_gait`) checks every field before trusting it: the
@@ -58,6 +60,7 @@ from .._version import __version__
 from ..model.robot import RobotSpec
 from .schemes import make_scheme
 from .spec import GaitSpec
+from .stability import StabilityReport, read_report
 
 __all__ = [
     "GAIT_FORMAT_VERSION",
@@ -138,6 +141,10 @@ class Gait:
         The problem, the robot and the model's content hash.
     constraint_violation : float
         Largest constraint violation at the returned point.
+    stability : StabilityReport, optional
+        The stability check of ``spec.stability`` (:mod:`gaitopt.optim.stability`);
+        its numbers are also in ``metrics`` (``stability_radius``,
+        ``stability_stable``, ...).
     """
 
     status: Status
@@ -168,6 +175,7 @@ class Gait:
     phase_range: tuple[float, float] | None = None
     phase: str | None = None
     solver_state: dict[str, Any] = field(default_factory=dict, repr=False)
+    stability: StabilityReport | None = None
 
     # ------------------------------------------------------------ access
     @property
@@ -227,10 +235,13 @@ class Gait:
             "periodicity_residual": "",
             "hzd_output_error": "rad",
             "hzd_invariance_error": "rad/s",
+            "stability_time": "s",
         }
         for key, value in m.items():
             unit = units.get(key, "")
             rows.append([key.replace("_", " "), f"{value:.5g} {unit}".strip()])
+        if self.stability is not None:
+            rows.append(["stability", self.stability.summary()])
         for key in ("setup", "solve", "evaluation", "total"):
             if key in self.timing:
                 rows.append([f"time: {key}", f"{self.timing[key] * 1e3:.1f} ms"])
@@ -291,6 +302,8 @@ class Gait:
             if key in self.solver_state:
                 write_array(sv, key, self.solver_state[key], float)
         write_attrs(sv, {"structure": self.solver_state.get("structure", "")})
+        if self.stability is not None:
+            self.stability.write(fh)
 
 
 def load_gait(path: str | os.PathLike[str], model: Any = None) -> Gait:
@@ -527,4 +540,5 @@ def read_gait(fh: h5py.Group, path: Any = "<group>", model: Any = None) -> Gait:
         phase_range=phase_range,
         phase=a["phase"] or None,
         solver_state=solver_state,
+        stability=read_report(fh["stability"], path) if "stability" in fh else None,
     )

@@ -19,6 +19,7 @@ exception.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import threading
@@ -37,7 +38,8 @@ from .assemble import Solution, gait_from_solution
 from .gait import Gait
 from .guess import check_guess, generic_guess, guess_from_gait
 from .ipopt import NEIGHBOUR_MAX_ITER, WARM_MAX_ITER, Mode, ipopt_options, map_status
-from .spec import GaitSpec, check_cost
+from .spec import HZD, GaitSpec, StabilityCheck, check_cost
+from .stability import evaluate_stability
 from .transcription import Transcription, structure_hash, structure_key
 from .warmstart import run, uses_multipliers, uses_solution
 
@@ -230,6 +232,11 @@ def _violation(x: np.ndarray, g: np.ndarray, b: dict[str, np.ndarray]) -> float:
 
 
 # ------------------------------------------------------------------ solve
+#: ``StabilityCheck(enforce=True)`` re-solves with ``max_delta2`` this fraction of the
+#: check's ``max_radius``: a margin for the closed loop's faster transverse modes.
+ENFORCE_MARGIN = 0.9
+
+
 def optimize_gait(model: BipedModel, spec: GaitSpec, guess: Gait | None = None) -> Gait:
     """Find a periodic walking gait of ``model`` that meets ``spec``.
 
@@ -277,7 +284,56 @@ def optimize_gait(model: BipedModel, spec: GaitSpec, guess: Gait | None = None) 
         if guess.solver_state.get("structure") == key:
             layout = _structure(model, spec, key).transcription.layout
             sizes = (layout.n_w, layout.n_g)
-    return run(model, spec, guess, _attempt, sizes)
+    gait = run(model, spec, guess, _attempt, sizes)
+    if spec.stability is None or not gait.success:
+        return gait
+    gait = with_stability(model, gait, spec.stability)
+    if (
+        spec.stability.enforce
+        and gait.stability is not None
+        and gait.stability.status == "unstable"
+    ):
+        return _stabilised(model, spec, gait)
+    return gait
+
+
+def with_stability(model: BipedModel, gait: Gait, check: StabilityCheck) -> Gait:
+    """``gait`` with the stability report of ``check`` (``gait.stability``, and its
+    numbers in ``gait.metrics``; :mod:`gaitopt.optim.stability`)."""
+    report = evaluate_stability(model, gait, check)
+    return dataclasses.replace(gait, stability=report, metrics={**gait.metrics, **report.metrics()})
+
+
+def _stabilised(model: BipedModel, spec: GaitSpec, gait: Gait) -> Gait:
+    """The outer loop of ``StabilityCheck(enforce=True)``: solve again under the HZD
+    restriction with ``max_delta2 = ENFORCE_MARGIN * max_radius``, from ``gait``."""
+    check = spec.stability
+    assert check is not None and gait.stability is not None
+    bound = ENFORCE_MARGIN * check.max_radius
+    if spec.hzd is None:
+        hzd = HZD(check.bezier_degree, max_delta2=bound)
+        how = f"the HZD restriction (Bezier degree {check.bezier_degree}, delta^2 <= {bound:.3g})"
+    else:
+        hzd = dataclasses.replace(spec.hzd, max_delta2=min(bound, spec.hzd.max_delta2 or 1.0))
+        how = f"delta^2 <= {hzd.max_delta2:.3g}"
+    again = optimize_gait(
+        model, spec.replace(hzd=hzd, stability=dataclasses.replace(check, enforce=False)), gait
+    )
+    first = f"the gait first found was {gait.stability.summary()} (cost {gait.cost:.6g})"
+    if again.success and again.stability is not None and again.stability.stable:
+        timing = {k: v + gait.timing.get(k, 0.0) for k, v in again.timing.items()}
+        return dataclasses.replace(
+            again,
+            message=f"{again.message}; stabilised by {how}: {first}",
+            iterations=again.iterations + gait.iterations,
+            timing=timing,
+        )
+    outcome = again.stability.summary() if again.stability is not None else again.message
+    return dataclasses.replace(
+        gait,
+        message=f"{gait.message}; not stabilised: solving again under {how} gave "
+        f"{again.status} ({outcome})",
+    )
 
 
 def prepare(model: BipedModel, spec: GaitSpec) -> None:

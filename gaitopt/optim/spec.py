@@ -26,6 +26,8 @@ import numpy as np
 
 from .._util.validate import (
     WrongType,
+    boolean,
+    choice,
     integer,
     interval,
     is_number,
@@ -37,12 +39,14 @@ from .._util.validate import (
 from ..model.biped import BipedModel
 from .schemes import SCHEMES, Scheme, make_scheme
 
-__all__ = ["COSTS", "HZD", "GaitSpec", "SolverOptions"]
+__all__ = ["COSTS", "HZD", "GaitSpec", "SolverOptions", "StabilityCheck"]
 
 #: Built-in cost functionals.
 COSTS = ("torque_squared_per_distance", "torque_squared", "cost_of_transport")
 #: The phase variables of :meth:`gaitopt.model.biped.BipedModel.phase_variable`.
 PHASES = BipedModel.PHASES
+#: Controllers a :class:`StabilityCheck` can name (``gaitopt.controllers``, default gains).
+STABILITY_CONTROLLERS = ("computed-torque", "pd")
 LINEAR_SOLVERS = ("mumps", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso", "spral")
 
 
@@ -65,10 +69,27 @@ class HZD:
         hip's distance from the stance foot along the ground; or
         ``"stance_leg_angle"``, the angle of the line from the stance foot to
         the hip from the ground normal (positive when the hip is ahead).
+    max_delta2 : float, optional
+        Upper bound on ``delta_zero^2``, the slope of the restricted Poincare
+        map of the zero dynamics (Westervelt, Grizzle and Koditschek, IEEE
+        TAC 2003), in (0, 1). On the zero dynamics the angular momentum about
+        the stance foot, ``sigma``, is the one velocity left, and the impact
+        scales it by ``delta_zero = sigma+ / sigma-``; in the coordinate
+        ``zeta = sigma^2 / 2`` the restricted map is ``zeta -> delta_zero^2
+        zeta - V_zero(theta-)``, so ``delta_zero^2`` is its eigenvalue. The
+        NLP bounds ``(sigma(x+) / sigma(x-))^2`` at its own post- and
+        pre-impact states. With the step's periodicity (which makes the gait
+        the map's fixed point, ``zeta* = zeta(x-) > 0``) and the
+        non-decreasing phase, a bound below 1 is the condition that the fixed
+        point exists and is exponentially stable on the zero dynamics.
+        ``None`` (default): not bounded (``delta_zero^2`` is still reported,
+        ``metrics["hzd_delta2"]``). The bound is a number of the NLP, not its
+        structure: one compiled NLP serves every bound.
     """
 
     bezier_degree: int = 5
     phase: str = "hip_position"
+    max_delta2: float | None = None
 
     def __post_init__(self) -> None:
         degree = integer("hzd.bezier_degree", self.bezier_degree)
@@ -79,6 +100,91 @@ class HZD:
             raise ValueError(
                 f"hzd.phase: must be one of {', '.join(PHASES)}, got {show(self.phase)}"
             )
+        if self.max_delta2 is not None:
+            bound = number(
+                "hzd.max_delta2", self.max_delta2, lo=0.0, hi=1.0, lo_open=True, hi_open=True
+            )
+            object.__setattr__(self, "max_delta2", bound)
+
+
+@dataclass(frozen=True)
+class StabilityCheck:
+    """How :func:`gaitopt.optimize_gait` evaluates the stability of the gait it found.
+
+    The evaluation is part of the result: ``gait.stability`` (a
+    :class:`gaitopt.optim.stability.StabilityReport`), its numbers in
+    ``gait.metrics`` (``stability_radius``, ``stability_stable``, ...) and the
+    gait file's ``/stability`` group.
+
+    - HZD gaits: the restricted Poincare map of the zero dynamics
+      (:func:`gaitopt.restricted_map`): ``delta_zero^2`` and its fixed point,
+      compared with the gait's own. It holds for every controller that keeps
+      the virtual constraints (output dynamics faster than a step), and costs
+      milliseconds. With ``closed_loop=True`` also the eigenvalues below.
+    - Free gaits: the eigenvalues of the Poincare map of the closed loop
+      under ``controller`` tracking the gait (:func:`gaitopt.find_limit_cycle`
+      from the gait's post-impact state).
+
+    Parameters
+    ----------
+    controller : {"computed-torque", "pd"}
+        The closed loop's controller, with its default gains (default
+        computed torque).
+    closed_loop : bool, optional
+        Compute the closed loop's Poincare eigenvalues; ``None`` (default):
+        for free gaits only.
+    method : {"gait", "cycle"}
+        How the closed loop's eigenvalues are found. ``"gait"`` (default):
+        the Jacobian of the return map at the gait's post-impact state, by
+        central differences of one-step runs of the simulator (RK4 at 1 ms),
+        about a second. ``"cycle"``: Newton's method on the return map to the
+        closed loop's own cycle near the gait, with the adaptive integrator
+        (:func:`gaitopt.find_limit_cycle`), tens of seconds; the two agree to
+        about 1e-4 where the controller tracks the gait.
+    max_radius : float
+        The gait is stable when the spectral radius (``delta_zero^2`` of the
+        restricted map, ``max |lambda|`` of the closed loop) is below this, in
+        (0, 1] (default 1).
+    enforce : bool
+        When the gait found is not stable, solve again with what stabilises it
+        and return that gait (default False): a free gait is re-solved under
+        the HZD restriction ``HZD(bezier_degree, max_delta2=0.9 max_radius)``,
+        warm-started from the free gait; an HZD gait with ``max_delta2 = 0.9
+        max_radius``. The result's message says so; if that fails too, the
+        first gait is returned with its report.
+    bezier_degree : int
+        The Bezier degree of that HZD restriction, 3 to 10 (default 5).
+    """
+
+    controller: str = "computed-torque"
+    closed_loop: bool | None = None
+    method: str = "gait"
+    max_radius: float = 1.0
+    enforce: bool = False
+    bezier_degree: int = 5
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(
+            self,
+            "controller",
+            choice("stability.controller", self.controller, STABILITY_CONTROLLERS),
+        )
+        if self.closed_loop is not None:
+            s(self, "closed_loop", boolean("stability.closed_loop", self.closed_loop))
+        s(self, "method", choice("stability.method", self.method, ("gait", "cycle")))
+        radius = number("stability.max_radius", self.max_radius, lo=0.0, hi=1.0, lo_open=True)
+        s(self, "max_radius", radius)
+        s(self, "enforce", boolean("stability.enforce", self.enforce))
+        s(
+            self,
+            "bezier_degree",
+            integer("stability.bezier_degree", self.bezier_degree, lo=3, hi=10),
+        )
+
+    def wants_closed_loop(self, hzd: bool) -> bool:
+        """Whether the closed loop's eigenvalues are computed for an HZD (or a free) gait."""
+        return (not hzd) if self.closed_loop is None else bool(self.closed_loop)
 
 
 @dataclass(frozen=True)
@@ -260,6 +366,12 @@ class GaitSpec:
     cot_regularization : float
         Weight of the torque-squared term in the cost of transport,
         J / (N^2 m^2 s), >= 0 (default 1e-3).
+
+    Result:
+
+    stability : StabilityCheck, optional
+        Evaluate the stability of the gait found (and optionally enforce it);
+        ``None`` (default) skips it. Not part of the NLP's structure.
     """
 
     step_length: float | None = None
@@ -283,6 +395,7 @@ class GaitSpec:
     hzd: HZD | None = None
     solver: SolverOptions = field(default_factory=SolverOptions)
     cot_regularization: float = 1e-3
+    stability: StabilityCheck | None = None
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -389,6 +502,12 @@ class GaitSpec:
             s(self, "hzd", _nested("hzd", HZD, self.hzd, optional=True))
         s(self, "solver", _nested("solver", SolverOptions, self.solver))
         s(self, "cot_regularization", number("cot_regularization", self.cot_regularization, lo=0.0))
+        if self.stability is not None:
+            s(
+                self,
+                "stability",
+                _nested("stability", StabilityCheck, self.stability, optional=True),
+            )
 
     @staticmethod
     def _limits(name: str, value: Any) -> Mapping[str, tuple[float, float]]:
@@ -437,7 +556,7 @@ class GaitSpec:
             v = getattr(self, f.name)
             if f.name == "cost" and callable(v):
                 v = "<callable>"
-            elif isinstance(v, (HZD, SolverOptions)):
+            elif isinstance(v, (HZD, SolverOptions, StabilityCheck)):
                 v = dataclasses.asdict(v)
             elif isinstance(v, Mapping):
                 v = {k: list(r) for k, r in v.items()}

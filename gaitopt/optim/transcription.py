@@ -49,6 +49,9 @@ Constraint blocks ``g`` (in order):
                 rate at impact, lift-off velocity of the trailing foot,
                 impulse normal component and friction cone
 ``hzd``         (HZD) phase at the start and the end, output rates at start
+                (trapezoidal, Radau), and ``delta_zero^2 = (sigma(x_0) /
+                sigma(x_N))^2`` (``sigma`` the angular momentum about the
+                stance foot) below ``HZD.max_delta2``
 ==============  ==============================================================
 
 Which points each point block covers, and an interval's stencil, are the
@@ -96,7 +99,7 @@ __all__ = [
 ]
 
 #: Version of the NLP layout; part of the cache key of compiled NLPs.
-NLP_FORMAT = 3
+NLP_FORMAT = 4
 
 inf = np.inf
 
@@ -228,6 +231,12 @@ def _joint_limits(c: BoundContext, side: int) -> np.ndarray:
 def _friction_upper(c: BoundContext) -> float:
     """Friction-cone rows ``|F_t| - mu F_n <= 0`` (none without a friction coefficient)."""
     return inf if c.spec.mu is None else 0.0
+
+
+def _max_delta2(c: BoundContext) -> float:
+    """The HZD row ``delta_zero^2 <= max_delta2`` (not bounded without one)."""
+    hzd = c.spec.hzd
+    return inf if hzd is None or hzd.max_delta2 is None else hzd.max_delta2
 
 
 def _speed(c: BoundContext, default: float) -> float:
@@ -400,6 +409,7 @@ class Layout:
             rows = [Rows("theta_start", 1, 0.0, 0.0), Rows("theta_end", 1, 0.0, 0.0)]
             if not self.scheme.hzd_rates_at_knots:
                 rows.append(Rows("output_rate", self.nu, 0.0, 0.0))
+            rows.append(Rows("delta2", 1, -inf, _max_delta2))
             return tuple(rows)
         raise KeyError(block)
 
@@ -849,7 +859,17 @@ class Transcription:
             alpha, theta = hz
             th0, dth0 = self.phase_function(x0s[:nq], x0s[nq:], pr)
             thN, _ = self.phase_function(qN, dqN, pr)
-            rows = {"theta_start": theta[0] - th0, "theta_end": theta[1] - thN}
+            # delta_zero^2 = (sigma+ / sigma-)^2, sigma the angular momentum about the
+            # stance foot (conserved about the impacting foot, which becomes the stance
+            # foot after the relabelling).
+            origin = ca.DM.zeros(2)
+            sig_plus = P["angular_momentum"](q=x0s[:nq], dq=x0s[nq:], about=origin, p=pr)["H"]
+            sig_minus = P["angular_momentum"](q=qN, dq=dqN, about=origin, p=pr)["H"]
+            rows = {
+                "theta_start": theta[0] - th0,
+                "theta_end": theta[1] - thN,
+                "delta2": (sig_plus / sig_minus) ** 2,
+            }
             if not sch.hzd_rates_at_knots:
                 rows["output_rate"] = ca.DM(model.B).T @ x0s[nq:] - bezier_derivative(
                     alpha, 0.0

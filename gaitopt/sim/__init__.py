@@ -14,8 +14,10 @@
 :mod:`~gaitopt.sim.simulation`         :func:`simulate`: one loop, two integrators
 :mod:`~gaitopt.sim.batch`              :func:`rollouts`: many runs, batched in
                                        compiled code
-:mod:`~gaitopt.sim.poincare`           limit cycles, Poincare maps, the zero
-                                       dynamics' restricted map
+:mod:`~gaitopt.sim.poincare`           limit cycles, Poincare maps
+:mod:`~gaitopt.sim.zero_dynamics`      the zero dynamics' restricted map (HZD)
+:mod:`~gaitopt.sim.stability`          the stability check of an optimised
+                                       gait
 :mod:`~gaitopt.sim.metrics`            tracking metrics
 =====================================  ===========================================
 """
@@ -36,14 +38,9 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
         "events": ("Events",),
         "metrics": ("learning_metrics", "tracking_error", "tracking_metrics"),
         "plant": ("Plant",),
-        "poincare": (
-            "LimitCycle",
-            "LimitCycleStatus",
-            "RestrictedMap",
-            "find_limit_cycle",
-            "restricted_map",
-            "return_map",
-        ),
+        "poincare": ("LimitCycle", "LimitCycleStatus", "find_limit_cycle", "return_map"),
+        "stability": ("poincare_jacobian",),
+        "zero_dynamics": ("RestrictedMap", "restricted_map"),
         "reference": ("PhaseReference", "Reference", "TimeReference", "reference_from_gait"),
         "settings": ("SimSettings", "SimStatus"),
         "simulation": ("SimResult", "load_sim", "simulate"),
@@ -58,17 +55,12 @@ if TYPE_CHECKING:  # what static tools see; tests/test_layout.py checks it match
     from .events import Events
     from .metrics import learning_metrics, tracking_error, tracking_metrics
     from .plant import Plant
-    from .poincare import (
-        LimitCycle,
-        LimitCycleStatus,
-        RestrictedMap,
-        find_limit_cycle,
-        restricted_map,
-        return_map,
-    )
+    from .poincare import LimitCycle, LimitCycleStatus, find_limit_cycle, return_map
     from .reference import PhaseReference, Reference, TimeReference, reference_from_gait
     from .settings import SimSettings, SimStatus
     from .simulation import SimResult, load_sim, simulate
+    from .stability import poincare_jacobian
+    from .zero_dynamics import RestrictedMap, restricted_map
 
 __all__ = [
     "ClosedLoop",
@@ -94,6 +86,7 @@ __all__ = [
     "find_limit_cycle",
     "learning_metrics",
     "load_sim",
+    "poincare_jacobian",
     "reference_from_gait",
     "restricted_map",
     "return_map",

@@ -14,11 +14,9 @@ along the step, the saltation matrix at the touchdown, and the impact map's
 Jacobian). The map is evaluated with the adaptive integrator (DOP853) for
 accuracy.
 
-For gaits with hybrid zero dynamics, :func:`restricted_map` computes the
-one-dimensional restricted Poincaré map on the zero dynamics (Westervelt,
-Grizzle and Koditschek 2003): with ``zeta = sigma^2 / 2`` (``sigma`` the
-angular momentum about the stance foot just before impact), ``rho(zeta) =
-delta^2 zeta - V(theta-)``, stable when ``0 < delta^2 < 1``.
+For gaits with hybrid zero dynamics, :func:`restricted_map` (from
+:mod:`gaitopt.sim.zero_dynamics`, re-exported here) computes the
+one-dimensional restricted Poincaré map on the zero dynamics.
 """
 
 from __future__ import annotations
@@ -33,7 +31,6 @@ from scipy.integrate import solve_ivp
 from .._util.tables import format_table
 from .._util.validate import WrongType, integer, positive, show
 from ..controllers.base import Controller
-from ..model.bezier import bezier
 from ..model.biped import BipedModel
 from ..model.codegen import FastFunction
 from ..optim.gait import Gait
@@ -41,6 +38,7 @@ from .closed_loop import closed_loop
 from .reference import Reference, reference_from_gait
 from .settings import SimSettings
 from .simulation import simulate, state_vector
+from .zero_dynamics import RestrictedMap, restricted_map
 
 __all__ = [
     "LIMIT_CYCLE_STATUSES",
@@ -429,118 +427,4 @@ def find_limit_cycle(
         message=message,
         iterations=it,
         method=jacobian,
-    )
-
-
-# ------------------------------------------------------ restricted HZD map
-@dataclass(frozen=True)
-class RestrictedMap:
-    """The restricted Poincaré map of an HZD gait (see the module docstring).
-
-    Attributes
-    ----------
-    delta2 : float
-        ``delta^2``, the square of the ratio of the angular momenta about the
-        stance foot just after and just before impact; the slope of the map.
-    V_minus : float
-        ``V(theta-) = -int_{theta+}^{theta-} I(theta) m g x_com(theta) dtheta``:
-        minus the change of ``zeta = sigma^2 / 2`` over a step on the zero
-        dynamics, (kg m^2/s)^2, so that ``zeta-(k+1) = delta^2 zeta-(k) -
-        V_minus``.
-    zeta_star : float
-        The fixed point, ``zeta* = -V_minus / (1 - delta^2)``.
-    zeta_gait : float
-        ``sigma^2 / 2`` just before impact on the gait itself.
-    stable : bool
-        ``0 < delta^2 < 1`` and ``zeta* > 0``.
-    """
-
-    delta2: float
-    V_minus: float
-    zeta_star: float
-    zeta_gait: float
-    stable: bool
-
-    def __call__(self, zeta: float) -> float:
-        """``rho(zeta)``: the next pre-impact ``sigma^2 / 2``."""
-        return self.delta2 * zeta - self.V_minus
-
-
-def restricted_map(model: BipedModel, gait: Gait, n_quad: int = 400) -> RestrictedMap:
-    """The restricted Poincaré map of an HZD gait on its zero dynamics.
-
-    On the zero dynamics the configuration is a function of the phase,
-    ``q = q(theta)`` (the virtual constraints and the phase's definition,
-    solved by Newton's method), the angular momentum about the stance foot is
-    ``sigma = I(theta) dtheta/dt`` with ``I(theta) = H(q(theta), q'(theta))``,
-    and only gravity's moment about the foot changes it: ``dsigma/dt = m g
-    x_com`` (clockwise positive, like the angles). So ``d(sigma^2/2)/dtheta =
-    I(theta) m g x_com(theta)``, integrated by the trapezoidal rule on
-    ``n_quad`` intervals; the impact maps ``sigma-`` to ``delta sigma-``.
-    """
-    if gait.bezier is None or gait.phase_range is None:
-        raise ValueError("gait: the restricted map needs an HZD gait")
-    nq = model.nq
-    q = ca.SX.sym("q", nq)
-    phase = model.phase_variable(gait.phase or "hip_position")
-    th = phase(q, ca.DM.zeros(nq), model.p_nominal)[0]
-    alpha = ca.DM(gait.bezier)
-    th_p, th_m = gait.phase_range
-    s = (th - th_p) / (th_m - th_p)
-    cons = ca.vertcat(ca.DM(model.B).T @ q - bezier(alpha, s))
-    theta_sym = ca.SX.sym("theta")
-    G = ca.vertcat(cons, th - theta_sym)
-    solve_q = ca.Function("zd_q", [q, theta_sym], [G, ca.jacobian(G, q)])
-    dq_dth = ca.SX.sym("dq_dth", nq)
-    H = model.angular_momentum(q, dq_dth, ca.DM.zeros(2))
-    inertia_fn = ca.Function("zd_I", [q, dq_dth], [H])
-    com = model.com(q, ca.DM.zeros(nq))[0]
-    # Clockwise-positive angular momentum about the foot: dsigma/dt = m g x_com.
-    torque_fn = ca.Function("zd_torque", [q], [model.total_mass * model.robot.g * com[0]])
-
-    def q_of(theta: float, q0: np.ndarray) -> np.ndarray:
-        qk = q0.copy()
-        for _ in range(50):
-            r, Jr = (np.asarray(v, float) for v in solve_q(qk, theta))
-            r = r.ravel()
-            step = np.linalg.solve(Jr, r)
-            qk = qk - step
-            if np.abs(step).max() < 1e-13:
-                break
-        return qk
-
-    thetas = np.linspace(th_p, th_m, n_quad + 1)
-    qs = [gait.x_plus[:nq].copy()]
-    for thk in thetas:
-        qs.append(q_of(thk, qs[-1]))
-    qs = qs[1:]
-    dth = thetas[1] - thetas[0]
-    samples = []
-    for k, qk in enumerate(qs):
-        k0, k1 = max(k - 1, 0), min(k + 1, len(qs) - 1)
-        dqk = (qs[k1] - qs[k0]) / (thetas[k1] - thetas[k0])
-        inertia = float(inertia_fn(qk, dqk))
-        samples.append(inertia * float(torque_fn(qk)))
-    integrand = np.array(samples)
-    dzeta = float(np.sum((integrand[1:] + integrand[:-1]) / 2) * dth)  # zeta- - zeta+
-    # delta: the impact conserves the angular momentum about the impacting
-    # foot, which becomes the new stance foot, so delta = H(about the swing
-    # foot) / H(about the stance foot) just before impact, on Z.
-    q_minus = qs[-1]
-    dq_minus = (qs[-1] - qs[-2]) / dth
-    about_swing = float(
-        model.angular_momentum(q_minus, dq_minus, model.point("swing_foot", q_minus))
-    )
-    about_stance = float(model.angular_momentum(q_minus, dq_minus, np.zeros(2)))
-    delta2 = (about_swing / about_stance) ** 2
-    V_minus = -dzeta
-    zeta_star = -V_minus / (1 - delta2) if delta2 != 1 else np.inf
-    # The gait's own pre-impact zeta.
-    sig = float(model.angular_momentum(gait.x_minus[:nq], gait.x_minus[nq:], np.zeros(2)))
-    return RestrictedMap(
-        delta2=delta2,
-        V_minus=V_minus,
-        zeta_star=zeta_star,
-        zeta_gait=0.5 * sig**2,
-        stable=bool(0 < delta2 < 1 and zeta_star > 0),
     )

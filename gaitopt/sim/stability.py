@@ -1,0 +1,184 @@
+"""The stability check of an optimised gait (:class:`~gaitopt.optim.spec.StabilityCheck`).
+
+:func:`evaluate` is what :func:`gaitopt.optimize_gait` calls (through the hook
+the top-level package registers) for a spec with ``stability=...``:
+
+- HZD gaits: the restricted Poincare map of the zero dynamics
+  (:func:`~gaitopt.sim.zero_dynamics.restricted_map`): ``delta_zero^2``, its fixed
+  point ``zeta*`` and the gait's own ``zeta``. Stable when ``delta_zero^2 <
+  max_radius`` and ``zeta* > 0``.
+- Free gaits (and HZD gaits with ``closed_loop=True``): the Poincare map of
+  the closed loop under the check's controller, tracking the gait with its
+  default reference. With ``method="gait"`` (default) as the simulator runs
+  it (RK4 at 1 ms, the touchdown located to 1e-10 s): its Jacobian at the
+  gait's post-impact state, by central differences (relative step
+  :data:`FD_STEP`) of one-step runs, restricted to the section
+  (:func:`poincare_jacobian`). The message also gives how far the closed
+  loop's first step lands from the gait's post-impact state (``return
+  residual``); it is small when the controller tracks the gait, and then the
+  Jacobian is that of the closed loop's cycle near the gait. With
+  ``method="cycle"``, Newton's method on the adaptive integrator's map
+  (:func:`~gaitopt.sim.poincare.find_limit_cycle`) finds that cycle first,
+  tens of times slower. The verdict is the spectral radius.
+
+A failed evaluation (the closed loop falls within one step, a singular
+section, an exception of the simulator) is a report with status ``"error"``,
+never an exception.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from ..model.biped import BipedModel
+from ..optim.gait import Gait
+from ..optim.spec import StabilityCheck
+from ..optim.stability import StabilityReport
+
+__all__ = ["FD_STEP", "evaluate", "poincare_jacobian"]
+
+#: Relative step of the central differences of the closed loop's return map.
+FD_STEP = 1e-6
+
+
+def _controller(name: str) -> Any:
+    from ..controllers import PD, ComputedTorque
+
+    return {"computed-torque": ComputedTorque, "pd": PD}[name]()
+
+
+def poincare_jacobian(
+    model: BipedModel, controller: Any, gait: Gait, eps: float = FD_STEP
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """The closed loop's return map at the gait's post-impact state.
+
+    Returns
+    -------
+    eigenvalues : numpy.ndarray
+        Of the Jacobian restricted to the section, largest modulus first.
+    jacobian : numpy.ndarray
+        The full Jacobian ``(n, n)`` (``n`` the plant's and controller's states).
+    residual : float
+        ``max |P(x+) - x+|`` of the unperturbed step.
+    period : float
+        The unperturbed step's duration, s.
+
+    Raises
+    ------
+    RuntimeError
+        When a one-step run does not end in a touchdown (a fall).
+    """
+    from .poincare import _Map
+    from .simulation import simulate
+
+    ref_map = _Map(model, controller, gait_reference(model, gait), 1e-10, 1e-10)
+    reference = ref_map.reference
+    nx = model.nx
+    n = ref_map.n
+    x0 = np.asarray(gait.x_plus, float)
+    start = np.concatenate([x0, controller.initial_state(model)]) if n > nx else x0
+
+    def step(state: np.ndarray) -> tuple[np.ndarray, float]:
+        run = simulate(
+            model,
+            controller,
+            reference,
+            x0=state[:nx],
+            z0=state[nx:] if n > nx else None,
+            t_final=10.0 * gait.duration,
+            max_steps=1,
+        )
+        if run.status != "max_steps":
+            raise RuntimeError(f"a one-step run did not reach a touchdown: {run.message}")
+        out = run.events["x_plus"][:, 0]
+        if n > nx:
+            out = np.concatenate([out, run.events["z_plus"][:, 0]])
+        return out, float(run.events["t"][0])
+
+    P0, period = step(start)
+    J = np.zeros((n, n))
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = eps * max(1.0, abs(start[j]))
+        J[:, j] = (step(start + e)[0] - step(start - e)[0]) / (2 * e[j])
+    V = ref_map.section_basis(start)
+    eig = np.linalg.eigvals(V.T @ J @ V)
+    eig = eig[np.argsort(-np.abs(eig))]
+    return eig, J, float(np.abs(P0 - start).max()), period
+
+
+def gait_reference(model: BipedModel, gait: Gait) -> Any:
+    """The default reference of a gait (phase-based for HZD gaits, time-based otherwise)."""
+    from .reference import reference_from_gait
+
+    return reference_from_gait(model, gait)
+
+
+def evaluate(model: BipedModel, gait: Gait, check: StabilityCheck) -> StabilityReport:
+    """The stability report of ``gait`` under ``check`` (see the module docstring).
+
+    Never raises for a failed evaluation: the report's ``status`` is
+    ``"error"`` and its message says why.
+    """
+    t0 = time.perf_counter()
+    hzd = gait.bezier is not None
+    closed = check.wants_closed_loop(hzd)
+    methods = (["restricted_map"] if hzd else []) + (["closed_loop"] if closed else [])
+    fields: dict[str, Any] = {"controller": check.controller, "method": "+".join(methods)}
+    notes = []
+    radius = np.nan
+    ok = True
+    try:
+        if hzd:
+            from .zero_dynamics import restricted_map
+
+            rm = restricted_map(model, gait)
+            fields.update(delta2=rm.delta2, zeta_star=rm.zeta_star, zeta_gait=rm.zeta_gait)
+            radius = abs(rm.delta2)
+            ok = bool(rm.zeta_star > 0)
+            notes.append(
+                f"restricted map: delta^2 = {rm.delta2:.4g}, fixed point zeta* = "
+                f"{rm.zeta_star:.5g} (the gait's zeta = {rm.zeta_gait:.5g})"
+            )
+            if not ok:
+                notes.append("the zero dynamics have no fixed point with zeta > 0")
+        if closed:
+            controller = _controller(check.controller)
+            if check.method == "cycle":
+                from .poincare import find_limit_cycle
+
+                lc = find_limit_cycle(model, controller, gait)
+                if not lc.success:
+                    raise RuntimeError(f"no closed-loop cycle near the gait: {lc.message}")
+                eig, period, where = lc.eigenvalues, lc.period, f"its cycle ({lc.message})"
+            else:
+                eig, _, residual, period = poincare_jacobian(model, controller, gait)
+                where = f"the gait's post-impact state (return residual {residual:.1e})"
+            fields.update(eigenvalues=eig, period=period)
+            radius = float(np.abs(eig).max()) if eig.size else np.nan
+            notes.append(
+                f"closed loop under {check.controller}: max |lambda| = {radius:.4g} at {where}"
+            )
+    except (RuntimeError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        return StabilityReport(
+            status="error",
+            message=f"the stability evaluation failed: {type(exc).__name__}: {exc}",
+            time=time.perf_counter() - t0,
+            radius=float(radius),
+            **fields,
+        )
+    stable = bool(ok and np.isfinite(radius) and radius < check.max_radius)
+    verdict = "stable" if stable else "unstable"
+    below = bool(radius < check.max_radius)
+    bound = f"spectral radius {radius:.4g} {'<' if below else '>='} {check.max_radius:g}"
+    return StabilityReport(
+        status=verdict,
+        message=f"{verdict}: {bound}; " + "; ".join(notes),
+        stable=stable,
+        radius=float(radius),
+        time=time.perf_counter() - t0,
+        **fields,
+    )
