@@ -16,11 +16,19 @@ Run: ``python benchmarks/bench_gait.py [--repeats 3]``
     Target: <= 2 s total.
 (d) peak resident memory of (a) and (b), each in its own process. Target:
     <= 300 MB.
+(e) stability: the HZD gait with the stability constraint ``HZD(max_delta2=...)``
+    against the same problem without it (wall time, cost, delta_zero^2 in the NLP,
+    from the restricted map, and the closed loop's max |lambda| under computed
+    torque), five_link (the experiments' gait) and RABBIT; and each preset's
+    default gait's stability check (``StabilityCheck()``) against its solve, in
+    one process and in a fresh one. Target: the check <= 25 % of the solve.
+    ``--only stability`` runs this part alone.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -147,7 +155,11 @@ def naive_opti(model: gaitopt.BipedModel, spec: gaitopt.GaitSpec) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--only", choices=["stability"], help="run one part only")
     args = parser.parse_args()
+    if args.only == "stability":
+        stability_tables(args.repeats)
+        return
     print(
         f"machine: {platform.machine()} ({os.cpu_count()} cores), python "
         f"{platform.python_version()}, casadi {ca.__version__}"
@@ -331,8 +343,153 @@ def main() -> None:
             title="(c) Speed sweep 0.15 ... 1.05 m/s, 10 gaits",
         )
     )
+    stability_tables(args.repeats)
     usage = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"\nthis benchmark process peaked at {usage:.0f} MB")
+
+
+_CHECK_CHILD = """
+import json, sys, time
+import gaitopt
+from gaitopt import problems
+robot, spec = problems.default_problem(sys.argv[1])
+model = gaitopt.build_model(robot)
+gait = gaitopt.optimize_gait(model, spec.replace(stability=gaitopt.StabilityCheck()))
+print(json.dumps({"solve": gait.timing["total"], "check": gait.stability.time,
+                  "status": gait.stability.status, "radius": gait.stability.radius}))
+"""
+
+
+def _best(repeats: int, fn, *args):
+    """The fastest of ``repeats`` calls ``fn(*args)``: (wall time, result)."""
+    best = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn(*args)
+        wall = time.perf_counter() - t0
+        if best is None or wall < best[0]:
+            best = (wall, out)
+    assert best is not None
+    return best
+
+
+def stability_tables(repeats: int) -> None:
+    """Part (e) of the module docstring."""
+    from gaitopt.optim.spec import HZD, StabilityCheck
+    from gaitopt.sim.stability import evaluate
+
+    closed = StabilityCheck(closed_loop=True)
+    cases = []
+    robot, spec = problems.default_problem("five_link")
+    cases.append(("five_link", robot, spec.replace(hzd=HZD(5), mid_step_clearance=0.05)))
+    robot, spec = problems.default_problem("rabbit")
+    cases.append(("rabbit", robot, spec.replace(hzd=HZD(5))))
+    rows = []
+    for name, robot, spec in cases:
+        model = gaitopt.build_model(robot)
+        base = None
+        for bound in (None, 0.5, 0.4, 0.3):
+            sp = spec.replace(hzd=dataclasses.replace(spec.hzd, max_delta2=bound))
+            gaitopt.optimize_gait(model, sp)  # warm
+            wall, gait = _best(repeats, gaitopt.optimize_gait, model, sp)
+            base = gait if bound is None else base
+            rm = gaitopt.restricted_map(model, gait)
+            report = evaluate(model, gait, closed)
+            rows.append(
+                [
+                    name,
+                    "-" if bound is None else f"{bound:g}",
+                    gait.status,
+                    gait.iterations,
+                    wall,
+                    wall / _best_wall(rows, name, wall),
+                    gait.cost,
+                    gait.cost / base.cost,
+                    gait.metrics["hzd_delta2"],
+                    rm.delta2,
+                    report.max_abs,
+                ]
+            )
+    print()
+    print(
+        format_table(
+            [
+                "robot",
+                "max_delta2",
+                "status",
+                "iterations",
+                "wall [s]",
+                "wall / unbounded",
+                "cost",
+                "cost / unbounded",
+                "delta^2 (NLP)",
+                "delta^2 (restricted map)",
+                "max |lambda| (closed loop)",
+            ],
+            rows,
+            [None, None, None, "d", ".3f", ".2f", ".1f", ".3f", ".4f", ".4f", ".4f"],
+            title="(e1) HZD gaits with the stability constraint (best of the repeats, warm cache)",
+        )
+    )
+    rows = []
+    for name in problems.names():
+        robot, spec = problems.default_problem(name)
+        model = gaitopt.build_model(robot)
+        check = StabilityCheck()
+        gaitopt.optimize_gait(model, spec.replace(stability=check))  # warm
+        solve, gait = _best(repeats, gaitopt.optimize_gait, model, spec)
+        check_wall, report = _best(repeats, evaluate, model, gait, check)
+        out = subprocess.run(
+            [sys.executable, "-c", _CHECK_CHILD, name], capture_output=True, text=True, check=True
+        )
+        fresh = json.loads(out.stdout.strip().splitlines()[-1])
+        ratio = check_wall / solve
+        rows.append(
+            [
+                name,
+                "HZD" if spec.hzd is not None else "free",
+                report.method,
+                report.status,
+                report.radius,
+                solve,
+                check_wall,
+                ratio,
+                fresh["solve"],
+                fresh["check"],
+                fresh["check"] / fresh["solve"],
+                "met" if ratio <= 0.25 else "NOT met",
+            ]
+        )
+    print()
+    print(
+        format_table(
+            [
+                "preset",
+                "gait",
+                "check",
+                "verdict",
+                "radius",
+                "solve [s]",
+                "check [s]",
+                "check / solve",
+                "fresh: solve [s]",
+                "fresh: check [s]",
+                "fresh: check / solve",
+                "<= 25 %",
+            ],
+            rows,
+            [None, None, None, None, ".4f", ".3f", ".3f", ".2f", ".3f", ".3f", ".2f", None],
+            title="(e2) The default gaits' stability check (StabilityCheck()) against their solve",
+        )
+    )
+
+
+def _best_wall(rows: list, name: str, wall: float) -> float:
+    """The unbounded case's wall time of ``name`` (the first row of its block)."""
+    for row in rows:
+        if row[0] == name:
+            return row[4]
+    return wall
 
 
 if __name__ == "__main__":
