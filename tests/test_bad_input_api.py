@@ -465,12 +465,13 @@ NESTED: list[Case] = [
     (
         "hzd-unknown-key",
         lambda c: GaitSpec(step_length=0.5, hzd={"bezier": 5}),
-        r"^hzd: unknown keys \['bezier'\]; allowed: \['bezier_degree', 'phase'\]",
+        r"^hzd: unknown keys \['bezier'\]; allowed: \['bezier_degree', 'max_delta2', 'phase'\]",
     ),
     (
         "hzd-int",
         lambda c: GaitSpec(step_length=0.5, hzd=5),
-        r"^hzd: must be an HZD\(\.\.\.\) or a mapping with keys \{bezier_degree, phase\} or None",
+        r"^hzd: must be an HZD\(\.\.\.\) or a mapping with keys \{bezier_degree, phase, "
+        r"max_delta2\} or None",
     ),
     ("hzd-str", lambda c: GaitSpec(step_length=0.5, hzd="hip_position"), r"^hzd: must be an HZD"),
     ("hzd-int-key", lambda c: GaitSpec(step_length=0.5, hzd={1: 2}), r"^hzd: keys must be strings"),

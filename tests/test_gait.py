@@ -339,9 +339,11 @@ def test_cli_optimize_and_show(tmp_path, capsys) -> None:
     assert rc == 0
     assert "optimal" in text and "step length" in text
     gait = load_gait(out)
+    # The CLI checks the stability of what it found, by default.
     assert gait.spec == problems.default_gait("five_link").replace(
-        solver=SolverOptions(compile="no")
+        solver=SolverOptions(compile="no"), stability=gaitopt.StabilityCheck()
     )
+    assert gait.stability is not None and "stability: " in text
     assert main(["show", str(out)]) == 0
     assert "cost of transport" in capsys.readouterr().out
     assert main(["optimize", "--problem", "walker"]) == 2
