@@ -36,7 +36,7 @@ import numpy as np
 from ..model.biped import BipedModel
 from ..optim.gait import Gait
 from ..optim.spec import StabilityCheck
-from ..optim.stability import StabilityReport
+from ..optim.stability import StabilityReport, StabilityStatus
 
 __all__ = ["FD_STEP", "evaluate", "poincare_jacobian"]
 
@@ -171,7 +171,7 @@ def evaluate(model: BipedModel, gait: Gait, check: StabilityCheck) -> StabilityR
             **fields,
         )
     stable = bool(ok and np.isfinite(radius) and radius < check.max_radius)
-    verdict = "stable" if stable else "unstable"
+    verdict: StabilityStatus = "stable" if stable else "unstable"
     below = bool(radius < check.max_radius)
     bound = f"spectral radius {radius:.4g} {'<' if below else '>='} {check.max_radius:g}"
     return StabilityReport(
