@@ -10,15 +10,15 @@ the top-level package registers) for a spec with ``stability=...``:
 - Free gaits (and HZD gaits with ``closed_loop=True``): the Poincare map of
   the closed loop under the check's controller, tracking the gait with its
   default reference. With ``method="gait"`` (default) as the simulator runs
-  it (RK4 at 1 ms, the touchdown located to 1e-10 s): its Jacobian at the
-  gait's post-impact state, by central differences (relative step
-  :data:`FD_STEP`) of one-step runs, restricted to the section
-  (:func:`poincare_jacobian`). The message also gives how far the closed
-  loop's first step lands from the gait's post-impact state (``return
-  residual``); it is small when the controller tracks the gait, and then the
-  Jacobian is that of the closed loop's cycle near the gait. With
-  ``method="cycle"``, Newton's method on the adaptive integrator's map
-  (:func:`~gaitopt.sim.poincare.find_limit_cycle`) finds that cycle first,
+  it (RK4 at 1 ms, the touchdown located to 1e-10 s): its Jacobian by
+  central differences (relative step :data:`FD_STEP`) of one-step runs,
+  restricted to the section (:func:`poincare_jacobian`), at the gait's
+  post-impact state, or -- when the closed loop's first step lands farther
+  than :data:`NEWTON_TOL` from it -- at the simulator's own cycle, after at
+  most :data:`NEWTON_STEPS` Newton steps from the gait (the message says
+  which, with the return residual there). With ``method="cycle"``, Newton's
+  method on the adaptive integrator's map
+  (:func:`~gaitopt.sim.poincare.find_limit_cycle`) finds the cycle to 1e-10,
   tens of times slower. The verdict is the spectral radius.
 
 A failed evaluation (the closed loop falls within one step, a singular
@@ -38,10 +38,14 @@ from ..optim.gait import Gait
 from ..optim.spec import StabilityCheck
 from ..optim.stability import StabilityReport, StabilityStatus
 
-__all__ = ["FD_STEP", "evaluate", "poincare_jacobian"]
+__all__ = ["FD_STEP", "NEWTON_STEPS", "NEWTON_TOL", "evaluate", "poincare_jacobian"]
 
 #: Relative step of the central differences of the closed loop's return map.
 FD_STEP = 1e-6
+#: The fast check moves to the closed loop's own cycle (Newton on the RK4 map, at most
+#: :data:`NEWTON_STEPS` steps) while its return residual exceeds this.
+NEWTON_TOL = 1e-3
+NEWTON_STEPS = 4
 
 
 def _controller(name: str) -> Any:
@@ -51,9 +55,20 @@ def _controller(name: str) -> Any:
 
 
 def poincare_jacobian(
-    model: BipedModel, controller: Any, gait: Gait, eps: float = FD_STEP
-) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """The closed loop's return map at the gait's post-impact state.
+    model: BipedModel,
+    controller: Any,
+    gait: Gait,
+    eps: float = FD_STEP,
+    newton: int = 0,
+    tol: float = NEWTON_TOL,
+) -> tuple[np.ndarray, np.ndarray, float, float, int]:
+    """The closed loop's return map near the gait's post-impact state.
+
+    The map is the simulator's (RK4 at 1 ms, touchdowns located to 1e-10 s);
+    its Jacobian comes from central differences of one-step runs (relative
+    step ``eps``). With ``newton > 0``, up to that many Newton steps move
+    the point from the gait's post-impact state towards the closed loop's own
+    fixed point while its return residual exceeds ``tol``.
 
     Returns
     -------
@@ -62,9 +77,11 @@ def poincare_jacobian(
     jacobian : numpy.ndarray
         The full Jacobian ``(n, n)`` (``n`` the plant's and controller's states).
     residual : float
-        ``max |P(x+) - x+|`` of the unperturbed step.
+        ``max |P(x) - x|`` at the returned point.
     period : float
-        The unperturbed step's duration, s.
+        That step's duration, s.
+    steps : int
+        Newton steps taken.
 
     Raises
     ------
@@ -79,7 +96,7 @@ def poincare_jacobian(
     nx = model.nx
     n = ref_map.n
     x0 = np.asarray(gait.x_plus, float)
-    start = np.concatenate([x0, controller.initial_state(model)]) if n > nx else x0
+    x = np.concatenate([x0, controller.initial_state(model)]) if n > nx else x0
 
     def step(state: np.ndarray) -> tuple[np.ndarray, float]:
         run = simulate(
@@ -98,16 +115,32 @@ def poincare_jacobian(
             out = np.concatenate([out, run.events["z_plus"][:, 0]])
         return out, float(run.events["t"][0])
 
-    P0, period = step(start)
-    J = np.zeros((n, n))
-    for j in range(n):
-        e = np.zeros(n)
-        e[j] = eps * max(1.0, abs(start[j]))
-        J[:, j] = (step(start + e)[0] - step(start - e)[0]) / (2 * e[j])
-    V = ref_map.section_basis(start)
+    def jacobian(state: np.ndarray) -> np.ndarray:
+        J = np.zeros((n, n))
+        for j in range(n):
+            e = np.zeros(n)
+            e[j] = eps * max(1.0, abs(state[j]))
+            J[:, j] = (step(state + e)[0] - step(state - e)[0]) / (2 * e[j])
+        return J
+
+    P, period = step(x)
+    J = jacobian(x)
+    taken = 0
+    while taken < newton and np.abs(P - x).max() > tol:
+        trial = x + np.linalg.solve(J - np.eye(n), -(P - x))
+        try:
+            P_trial, period_trial = step(trial)
+        except RuntimeError:
+            break  # the Newton step left the basin: keep the last point
+        if np.abs(P_trial - trial).max() >= np.abs(P - x).max():
+            break
+        x, P, period = trial, P_trial, period_trial
+        J = jacobian(x)
+        taken += 1
+    V = ref_map.section_basis(x)
     eig = np.linalg.eigvals(V.T @ J @ V)
     eig = eig[np.argsort(-np.abs(eig))]
-    return eig, J, float(np.abs(P0 - start).max()), period
+    return eig, J, float(np.abs(P - x).max()), period, taken
 
 
 def gait_reference(model: BipedModel, gait: Gait) -> Any:
@@ -155,8 +188,14 @@ def evaluate(model: BipedModel, gait: Gait, check: StabilityCheck) -> StabilityR
                     raise RuntimeError(f"no closed-loop cycle near the gait: {lc.message}")
                 eig, period, where = lc.eigenvalues, lc.period, f"its cycle ({lc.message})"
             else:
-                eig, _, residual, period = poincare_jacobian(model, controller, gait)
-                where = f"the gait's post-impact state (return residual {residual:.1e})"
+                eig, _, residual, period, steps = poincare_jacobian(
+                    model, controller, gait, newton=NEWTON_STEPS
+                )
+                where = (
+                    "the gait's post-impact state"
+                    if steps == 0
+                    else f"the simulator's cycle, {steps} Newton steps from the gait"
+                ) + f" (return residual {residual:.1e})"
             fields.update(eigenvalues=eig, period=period)
             radius = float(np.abs(eig).max()) if eig.size else np.nan
             notes.append(
