@@ -136,8 +136,8 @@ class StabilityReport:
         text = ", ".join(parts)
         return text if self.status in ("stable", "unstable") else f"{text}: {self.message}"
 
-    def as_dict(self) -> dict[str, Any]:
-        """Plain data (the library's index of a point)."""
+    def _scalars(self) -> dict[str, Any]:
+        """The scalar fields, as the file's attributes hold them."""
         return {
             "status": self.status,
             "message": self.message,
@@ -147,31 +147,21 @@ class StabilityReport:
             "radius": float(self.radius),
             "max_abs": self.max_abs,
             "delta2": float(self.delta2),
+            "zeta_star": float(self.zeta_star),
+            "zeta_gait": float(self.zeta_gait),
             "period": float(self.period),
-            "eigenvalues": np.asarray(self.eigenvalues, complex),
+            "time": float(self.time),
         }
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data (the library's index of a point): the scalars and the eigenvalues."""
+        return {**self._scalars(), "eigenvalues": np.asarray(self.eigenvalues, complex)}
 
     def write(self, node: h5py.Group) -> None:
         """Write the report as the group ``stability`` of ``node``."""
         st = node.create_group("stability")
         write_array(st, "eigenvalues", np.asarray(self.eigenvalues, complex))
-        write_attrs(
-            st,
-            {
-                "status": self.status,
-                "message": self.message,
-                "stable": bool(self.stable),
-                "controller": self.controller,
-                "method": self.method,
-                "radius": float(self.radius),
-                "max_abs": self.max_abs,
-                "delta2": float(self.delta2),
-                "zeta_star": float(self.zeta_star),
-                "zeta_gait": float(self.zeta_gait),
-                "period": float(self.period),
-                "time": float(self.time),
-            },
-        )
+        write_attrs(st, self._scalars())
 
 
 def read_report(node: h5py.Group, path: Any) -> StabilityReport:
