@@ -336,6 +336,103 @@ def test_interpolation_flags_a_blend_that_is_not_periodic(in_process) -> None:
     assert "above tol" in gi.message
 
 
+# ------------------------------------------------------------ refinement
+#: The README's interpolation point, inside the README test's smaller grid (the
+#: same four corners as the README's own grid).
+README_POINT = {"speed": 0.75, "slope": 0.01}
+
+
+@pytest.fixture(scope="module")
+def readme_library(five_link_problem, tmp_path_factory):
+    """The README's HZD library on its test's grid, a blend and a refinement at the
+    README's point, and a cold solve there."""
+    model, spec = five_link_problem
+    spec = spec.replace(hzd=gaitopt.HZD(5), mid_step_clearance=0.05)
+    path = tmp_path_factory.mktemp("readme") / "lib.h5"
+    generate(model, spec, {"speed": [0.7, 0.8], "slope": [0.0, 0.02]}, path, progress=False)
+    lib = GaitLibrary(path)
+    at = gaitopt.build_model(model.robot.replace(slope=0.01))
+    cold = gaitopt.optimize_gait(at, spec.replace(speed=0.75, duration=None))
+    return model, lib, at, cold
+
+
+def test_refined_interpolation_is_an_optimised_periodic_gait(readme_library) -> None:
+    """At the README's point the blend does not close (residual 0.08); refined, it is an
+    optimal periodic gait in fewer iterations than a cold solve, at a lower cost (the
+    cold solve finds another local optimum, 1 % costlier, there) that a warm start from
+    the nearest grid gait finds too."""
+    model, lib, at, cold = readme_library
+    blend = lib.interpolate(**README_POINT)
+    assert blend.status == "not_periodic" and blend.metrics["periodicity_residual"] > 0.05
+    assert blend.solver_state["w"].shape == lib.query(**README_POINT).solver_state["w"].shape
+    gait = lib.interpolate(**README_POINT, refine=True, model=model)
+    assert gait.status == "optimal" and gait.success, gait.message
+    assert gait.message.startswith("refined from the interpolant (periodicity residual 7.9")
+    assert f"in {gait.iterations} Ipopt iterations" in gait.message
+    assert gait.metrics["periodicity_residual"] < 1e-9
+    assert gait.metrics["interpolant_residual"] == blend.metrics["periodicity_residual"]
+    assert gait.metrics["speed"] == pytest.approx(0.75, rel=1e-9)
+    assert gait.robot.slope == 0.01 and gait.model_hash == at.hash
+    assert cold.success and 0 < gait.iterations < cold.iterations
+    assert gait.cost < cold.cost * (1 - 1e-3)
+    nearest = gaitopt.optimize_gait(at, gait.spec, guess=lib.query(**README_POINT))
+    assert nearest.success
+    assert gait.cost == pytest.approx(nearest.cost, rel=1e-6)
+    # "auto" refines this blend, which is above tol, to the same gait.
+    auto = lib.interpolate(**README_POINT, refine="auto")
+    assert auto.status == "optimal" and auto.cost == pytest.approx(gait.cost, rel=1e-12)
+
+
+def test_refined_interpolation_finds_the_cold_solves_optimum(readme_library) -> None:
+    """Where the cold solve finds the same local optimum, the refined gait has its cost
+    to 1e-6, in fewer iterations."""
+    _, lib, at, _ = readme_library
+    spec = lib.base_spec.replace(speed=0.72, duration=None)
+    cold = gaitopt.optimize_gait(at, spec)
+    gait = lib.interpolate(speed=0.72, slope=0.01, refine=True)
+    assert gait.status == cold.status == "optimal", gait.message
+    assert gait.metrics["periodicity_residual"] < 1e-9
+    assert gait.cost == pytest.approx(cold.cost, rel=1e-6)
+    assert gait.iterations < cold.iterations
+
+
+def test_interpolation_without_refinement_is_the_blend(readme_library) -> None:
+    _, lib, _, _ = readme_library
+    plain = lib.interpolate(**README_POINT)
+    off = lib.interpolate(**README_POINT, refine=False, tol=0.05)
+    assert off.status == plain.status == "not_periodic" and off.iterations == 0
+    assert off.message == plain.message and off.cost == plain.cost
+    np.testing.assert_array_equal(off.q, plain.q)
+    # "auto" leaves a blend within tol alone: at a grid point it is that gait.
+    at_grid = lib.interpolate(speed=0.7, slope=0.0, refine="auto")
+    assert at_grid.status == "interpolated" and at_grid.iterations == 0
+    assert "refined" not in at_grid.message
+
+
+def test_refinement_that_cannot_converge_returns_the_blend(readme_library) -> None:
+    _, lib, _, _ = readme_library
+    gait = lib.interpolate(**README_POINT, refine=True, refine_max_iter=1)
+    assert gait.status == "not_periodic" and not gait.success
+    assert gait.iterations == 0 and gait.metrics["periodicity_residual"] > 0.05
+    assert "the refinement from it failed after" in gait.message
+    assert "(at most 1 per attempt): max_iterations" in gait.message
+
+
+def test_refinement_refuses_another_model_and_bad_options(readme_library) -> None:
+    model, lib, _, _ = readme_library
+    other = gaitopt.build_model(model.robot.replace(slope=0.02))
+    with pytest.raises(ValueError, match=rf"model: .* was built for model {model.hash}, not "):
+        lib.interpolate(**README_POINT, refine=True, model=other)
+    with pytest.raises(ValueError, match="model: expected a BipedModel or None, got str"):
+        lib.interpolate(**README_POINT, model="five_link")
+    with pytest.raises(ValueError, match=r"refine: must be one of 'auto', got 'yes'"):
+        lib.interpolate(**README_POINT, refine="yes")
+    with pytest.raises(ValueError, match="refine: must be True, False or 'auto', got 1"):
+        lib.interpolate(**README_POINT, refine=1)
+    with pytest.raises(ValueError, match="refine_max_iter: must be"):
+        lib.interpolate(**README_POINT, refine=True, refine_max_iter=0)
+
+
 def test_library_cli(five_link_problem, tmp_path, capsys) -> None:
     from gaitopt.apps.cli import main
 

@@ -4,6 +4,7 @@
 >>> len(lib), lib.grid                                 # doctest: +SKIP
 >>> gait = lib.query(speed=0.72, slope=0.01)           # the nearest solved gait
 >>> between = lib.interpolate(speed=0.72, slope=0.01)  # a gait between grid points
+>>> refined = lib.interpolate(speed=0.72, slope=0.01, refine="auto")  # periodic
 >>> table = lib.summary()                              # structured array (or DataFrame)
 
 ``len(lib)`` counts the solved gaits and iteration yields them (as
@@ -27,7 +28,29 @@ model's impact map at the request's slope (a solved gait has it near 1e-12),
 and for HZD gaits ``metrics["zero_dynamics_mismatch"]`` compares the
 restricted Poincaré map's fixed point with the blended gait's own ``sigma^2 /
 2`` before impact. Above ``tol`` (default 0.05) the gait's ``status`` is
-``not_periodic`` and ``success`` is False.
+``not_periodic`` and ``success`` is False. The blend also carries its
+corners' solver states blended with the same weights (NLP variables and
+multipliers, where every corner has one of the same structure), so that it
+warm-starts :func:`~gaitopt.optim.solve.optimize_gait` like a neighbour
+(Ipopt's primal-dual warm start).
+
+**Refinement** (``interpolate(..., refine=True)``, or ``refine="auto"`` to
+refine only a blend above ``tol``): the request's own problem (the grid
+point's spec and robot, :func:`~gaitopt.library.grid.spec_for` and
+:func:`~gaitopt.library.grid.robot_for`) is solved by
+:func:`~gaitopt.optim.solve.optimize_gait` warm-started from the blend, each
+attempt capped at ``refine_max_iter`` iterations (default
+:data:`REFINE_MAX_ITER`). The model is the one given (``model=``, or to the
+constructor; its hash must be the library's) or is built from the stored
+robot. The result is then an optimised gait at the request, with the solver's
+status (``optimal``, ...), its iterations, and a message saying it was refined
+from the interpolant (``metrics["interpolant_residual"]`` keeps the blend's
+residual). A refinement that fails returns the blend with its own status
+(``interpolated`` or ``not_periodic``) and the solver's outcome in its
+message; it never raises. The default is ``refine=False``: a blend needs no
+solver and no compiled NLP, and keeps the status vocabulary below. Where the
+problem has several local optima a refined gait need not be the one a cold
+solve finds (``benchmarks/bench_library.py`` shows where).
 
 Status vocabularies
 -------------------
@@ -39,8 +62,9 @@ A library entry has its own vocabulary; its gaits use the one vocabulary of
   (the stored gait's ``status`` says why) or ``error`` (no gait was produced).
 * stored gaits carry an Ipopt outcome (:data:`~gaitopt.optim.gait.SOLVE_STATUSES`:
   ``optimal``, ``acceptable``, ...);
-* a gait made by :meth:`GaitLibrary.interpolate`, which no solver produced,
-  carries one of :data:`~gaitopt.optim.gait.INTERPOLATION_STATUSES`:
+* a gait made by :meth:`GaitLibrary.interpolate` without refinement (or
+  whose refinement failed), which no solver produced, carries one of
+  :data:`~gaitopt.optim.gait.INTERPOLATION_STATUSES`:
   ``interpolated`` (it closes through the impact map within ``tol``;
   ``success`` True) or ``not_periodic`` (it does not; ``success`` False).
   Stored gaits never carry these.
@@ -58,17 +82,44 @@ from typing import Any
 import numpy as np
 
 from .._util.h5io import read_h5
-from .._util.validate import number
+from .._util.validate import WrongType, choice, integer, number, show
 from ..model.biped import BipedModel, build_model, model_hash
 from ..model.robot import RobotSpec
 from ..optim.gait import INTERPOLATION_STATUSES, Gait, InterpolationStatus, read_gait
+from ..optim.solve import optimize_gait
 from ..optim.spec import GaitSpec
+from ..optim.warmstart import usable_state
 from .grid import Grid, GridPoint, robot_for, spec_for
 from .store import _DECODE_ERRORS, read_header, read_index
 
-__all__ = ["INTERPOLATION_STATUSES", "GaitLibrary", "InterpolationStatus"]
+__all__ = ["INTERPOLATION_STATUSES", "REFINE_MAX_ITER", "GaitLibrary", "InterpolationStatus"]
 
 #: The ``status`` of an interpolated gait (see the module docstring).
+
+
+#: The default Ipopt iteration cap of each attempt of a refinement
+#: (:meth:`GaitLibrary.interpolate`): on the five_link HZD libraries of
+#: ``benchmarks/bench_library.py`` a refinement converges in 9 to 26 iterations.
+REFINE_MAX_ITER = 50
+
+
+def _blend_state(gaits: list[Gait], w: np.ndarray) -> dict[str, Any]:
+    """The corners' solver states blended with the weights ``w`` (NLP variables and
+    multipliers), where every corner has a usable one of the same structure; else
+    empty."""
+    states = [g.solver_state for g in gaits]
+    if not all(usable_state(st) and {"lam_x", "lam_g"} <= set(st) for st in states):
+        return {}
+    keys = ("w", "lam_x", "lam_g")
+    shapes = {tuple(np.shape(st[k]) for k in keys) for st in states}
+    if len({st.get("structure") for st in states}) != 1 or len(shapes) != 1:
+        return {}
+    out: dict[str, Any] = {
+        k: np.tensordot(w, np.stack([np.asarray(st[k], float) for st in states]), axes=1)
+        for k in keys
+    }
+    out["structure"] = states[0]["structure"]
+    return out
 
 
 class GaitLibrary:
@@ -111,6 +162,8 @@ class GaitLibrary:
                     f"{sorted(row['point'])}, not the grid's {list(self.grid.names)}"
                 )
         self._models: dict[str, Any] = {}
+        if model is not None:
+            self._models[model.hash] = model
 
     @classmethod
     def open(cls, path: str | os.PathLike[str], model: Any = None) -> GaitLibrary:
@@ -214,22 +267,81 @@ class GaitLibrary:
             self._models[h] = build_model(robot)
         return self._models[h]
 
-    def interpolate(self, tol: float = 0.05, **values: float) -> Gait:
+    def _check_model(self, model: Any) -> None:
+        """Refuse a ``model`` of another hash; remember the library's own."""
+        if not isinstance(model, BipedModel):
+            raise WrongType(f"model: expected a BipedModel or None, got {type(model).__name__}")
+        if model.hash != self.model_hash:
+            raise ValueError(
+                f"model: {self.path} was built for model {self.model_hash}, not for this "
+                f"model ({model.hash}); pass the library's model, or none to build it from "
+                "the stored robot"
+            )
+        self._models.setdefault(model.hash, model)
+
+    def interpolate(
+        self,
+        tol: float = 0.05,
+        *,
+        refine: bool | str = False,
+        refine_max_iter: int = REFINE_MAX_ITER,
+        model: Any = None,
+        **values: float,
+    ) -> Gait:
         """A gait between the grid points around ``values`` (see the module docstring).
+
+        Parameters
+        ----------
+        tol : float
+            The largest periodicity residual (and, for HZD, relative
+            zero-dynamics mismatch) of a blend that counts as periodic, > 0
+            (default 0.05).
+        refine : {False, True, "auto"}
+            ``False`` (default): return the blend. ``True``: solve the
+            request's own problem warm-started from the blend and return the
+            optimised gait. ``"auto"``: refine only a blend above ``tol``
+            (status ``not_periodic``). See "Refinement" in the module
+            docstring.
+        refine_max_iter : int
+            Ipopt iteration cap of each attempt of the refinement, >= 1
+            (default :data:`REFINE_MAX_ITER`; the spec's own ``max_iter``
+            where smaller).
+        model : BipedModel, optional
+            The library's model (its hash must be the library's), used for
+            the request's robot when that is the library's robot; otherwise
+            (another slope, or none given) the model is built from the stored
+            robot, once per robot (a model given to the constructor counts as
+            given here).
+        **values : float
+            The request, one value per grid axis (an axis with one value may
+            be left out).
 
         Returns
         -------
         Gait
-            Its ``status`` is one of :data:`INTERPOLATION_STATUSES`
-            (``interpolated`` or ``not_periodic``), never a solver's.
+            Unrefined, its ``status`` is one of :data:`INTERPOLATION_STATUSES`
+            (``interpolated`` or ``not_periodic``), never a solver's. Refined,
+            the solver's status (``optimal``, ...), with a message saying it
+            was refined from the interpolant and in how many iterations; a
+            refinement that fails returns the blend (its own status) with the
+            solver's outcome in its message, never raises.
 
         Raises
         ------
         ValueError
-            A value outside the grid, a missing axis, or a corner that is not
-            solved.
+            A value outside the grid, a missing axis, a corner that is not
+            solved, a bad option, or a ``model`` of another hash.
         """
         number("tol", tol, lo=0.0, lo_open=True)
+        if isinstance(refine, str):
+            mode = choice("refine", refine, ("auto",))
+        elif isinstance(refine, (bool, np.bool_)):
+            mode = "always" if refine else "never"
+        else:
+            raise WrongType(f"refine: must be True, False or 'auto', got {show(refine)}")
+        refine_max_iter = integer("refine_max_iter", refine_max_iter, lo=1)
+        if model is not None:
+            self._check_model(model)
         req = self._request(values, need_all=True)
         corners: list[tuple[tuple[int, ...], float]] = [((), 1.0)]
         for axis in self.grid.names:
@@ -257,7 +369,32 @@ class GaitLibrary:
                 raise ValueError(f"interpolate: the grid point {p.key} is {why}, not solved")
             gaits.append(self.gait(p.key))
             weights.append(wt)
-        return self._blend(gaits, np.asarray(weights) / np.sum(weights), req, tol)
+        blend = self._blend(gaits, np.asarray(weights) / np.sum(weights), req, tol)
+        if mode == "always" or (mode == "auto" and not blend.success):
+            return self._refine(blend, refine_max_iter)
+        return blend
+
+    def _refine(self, blend: Gait, max_iter: int) -> Gait:
+        """The request's problem solved from ``blend`` (see the module docstring)."""
+        model = self._model_for(blend.robot)
+        spec = blend.spec
+        if max_iter < spec.solver.max_iter:
+            spec = spec.replace(solver=dataclasses.replace(spec.solver, max_iter=max_iter))
+        gait = optimize_gait(model, spec, guess=blend)
+        residual = blend.metrics["periodicity_residual"]
+        budget = f"{gait.iterations} Ipopt iterations (at most {max_iter} per attempt)"
+        if not gait.success:
+            message = (
+                f"{blend.message}; the refinement from it failed after {budget}: "
+                f"{gait.status}: {gait.message}"
+            )
+            return dataclasses.replace(blend, message=message)
+        message = (
+            f"refined from the interpolant (periodicity residual {residual:.2e}) in {budget}: "
+            f"{gait.message}"
+        )
+        metrics = {**gait.metrics, "interpolant_residual": residual}
+        return dataclasses.replace(gait, metrics=metrics, message=message)
 
     def _blend(self, gaits: list[Gait], w: np.ndarray, req: dict[str, float], tol: float) -> Gait:
         g0 = gaits[0]
@@ -337,6 +474,7 @@ class GaitLibrary:
             bezier=bezier,
             phase_range=phase_range,
             phase=g0.phase,
+            solver_state=_blend_state(gaits, w),
         )
         if bezier is not None:
             from ..sim.poincare import restricted_map  # lazy: scipy.integrate is slow to load

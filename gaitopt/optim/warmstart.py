@@ -6,8 +6,9 @@ A solve is a sequence of *attempts*, each an Ipopt run in one start mode
 
 1. the guess's start (:func:`start_mode`): ``"resolve"`` for the same
    problem, ``"neighbour"`` (Ipopt's primal-dual warm start) for the same
-   structure with other numbers, ``"primal"`` for a gait of another
-   structure;
+   structure with other numbers (and for a gait that no solver produced, such
+   as an interpolated one carrying its corners' blended solver state: it is not
+   a solution of the problem), ``"primal"`` for a gait of another structure;
 2. if a ``"neighbour"`` start fails: ``"restart"`` from its primal solution
    alone (message: "after a failed primal-dual warm start");
 3. if that fails too: the cold sequence below (message: "after a failed warm
@@ -30,7 +31,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..model.biped import BipedModel
-from .gait import Gait
+from .gait import INTERPOLATION_STATUSES, Gait
 from .ipopt import Mode
 from .spec import GaitSpec
 from .transcription import structure_hash
@@ -103,7 +104,11 @@ def start_mode(
         return "primal"
     if not usable_state(state, sizes):
         return "primal"
-    if same_problem(guess.spec, spec) and guess.model_hash == model.hash:
+    if (
+        same_problem(guess.spec, spec)
+        and guess.model_hash == model.hash
+        and guess.status not in INTERPOLATION_STATUSES
+    ):
         return "resolve"
     return "neighbour"
 
