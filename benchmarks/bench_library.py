@@ -294,19 +294,32 @@ def interpolation(model: gaitopt.BipedModel, spec: gaitopt.GaitSpec) -> None:
             path = Path(tmp, f"spacing{spacing}.h5")
             generate(model, spec, {"speed": speeds}, path, progress=False)
             lib = GaitLibrary(path, model)
-            res = [
-                lib.interpolate(speed=(a + b) / 2).metrics["periodicity_residual"]
-                for a, b in itertools.pairwise(speeds)
-            ]
+            mids = [(a + b) / 2 for a, b in itertools.pairwise(speeds)]
+            res = [lib.interpolate(speed=v).metrics["periodicity_residual"] for v in mids]
+            upper = [r for v, r in zip(mids, res) if v > 0.8]
             srows.append(
-                [spacing, len(res), float(np.median(res)), max(res), sum(r <= 0.05 for r in res)]
+                [
+                    spacing,
+                    len(res),
+                    float(np.median(res)),
+                    max(res),
+                    max(upper),
+                    sum(r <= 0.05 for r in res),
+                ]
             )
         print()
         print(
             format_table(
-                ["spacing [m/s]", "midpoints", "median residual", "max residual", "<= tol 0.05"],
+                [
+                    "spacing [m/s]",
+                    "midpoints",
+                    "median residual",
+                    "max residual",
+                    "max residual above 0.8 m/s",
+                    "<= tol 0.05",
+                ],
                 srows,
-                [".2f", "d", ".2e", ".2e", "d"],
+                [".2f", "d", ".2e", ".2e", ".2e", "d"],
                 title="Plain blend at the midpoints of speed sweeps 0.6 ... 1.0 m/s (slope 0)",
             )
         )

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -392,6 +394,9 @@ def test_warm_start_policy_is_the_documented_sequence(models) -> None:
     guess = _fake_gait(model, spec, True, 10, structure_hash(model, spec))
     assert start_mode(model, spec, guess) == "resolve"
     assert start_mode(model, near, guess) == "neighbour"
+    # A gait no solver produced (a library blend) is not a solution of the same problem.
+    blend = dataclasses.replace(guess, status="interpolated")
+    assert start_mode(model, spec, blend) == "neighbour"
     assert start_mode(model, near.replace(intervals=7), guess) == "primal"
     assert start_mode(model, near, None) == "cold"
 

@@ -123,6 +123,13 @@ CHECKS: dict[str, str] = {
         assert (gait.spec.speed, gait.robot.slope) == (0.7, 0.0)
         assert between.status in INTERPOLATION_STATUSES
         assert abs(between.duration - gait.spec.step_length / 0.75) < 1e-9
+        # As the README says: the blend does not close there, the refined gait does.
+        assert between.status == "not_periodic", between.message
+        assert 0.05 < between.metrics["periodicity_residual"] < 0.1
+        assert refined.status == "optimal", refined.message
+        assert refined.message.startswith("refined from the interpolant")
+        assert refined.metrics["periodicity_residual"] < 1e-9
+        assert abs(refined.metrics["speed"] - 0.75) < 1e-9
     """,
 }
 
