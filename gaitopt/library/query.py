@@ -45,7 +45,9 @@ constructor; its hash must be the library's) or is built from the stored
 robot. The result is then an optimised gait at the request, with the solver's
 status (``optimal``, ...), its iterations, and a message saying it was refined
 from the interpolant (``metrics["interpolant_residual"]`` keeps the blend's
-residual). A refinement that fails returns the blend with its own status
+residual; where the warm start fails, the solver's own fallbacks, a cold
+solve among them, run under the same cap, and the message names them). A
+refinement that fails returns the blend with its own status
 (``interpolated`` or ``not_periodic``) and the solver's outcome in its
 message; it never raises. The default is ``refine=False``: a blend needs no
 solver and no compiled NLP, and keeps the status vocabulary below. Where the
