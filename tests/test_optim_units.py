@@ -383,7 +383,12 @@ def _fake_gait(model, spec: GaitSpec, success: bool, iterations: int, structure:
         impulse=np.zeros(2),
         metrics={},
         constraint_violation=0.0,
-        solver_state={"w": np.zeros(1), "structure": structure},
+        solver_state={
+            "w": np.zeros(1),
+            "lam_x": np.zeros(1),
+            "lam_g": np.zeros(1),
+            "structure": structure,
+        },
     )
 
 
@@ -399,6 +404,9 @@ def test_warm_start_policy_is_the_documented_sequence(models) -> None:
     assert start_mode(model, spec, blend) == "neighbour"
     assert start_mode(model, near.replace(intervals=7), guess) == "primal"
     assert start_mode(model, near, None) == "cold"
+    # A solution without its multipliers restarts from the solution alone.
+    state = {k: v for k, v in guess.solver_state.items() if k != "lam_g"}
+    assert start_mode(model, near, dataclasses.replace(guess, solver_state=state)) == "restart"
 
     def recorder(outcomes: list[bool]):
         calls = []

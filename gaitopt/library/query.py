@@ -479,7 +479,7 @@ class GaitLibrary:
             solver_state=_blend_state(gaits, w),
         )
         if bezier is not None:
-            from ..sim.poincare import restricted_map  # lazy: scipy.integrate is slow to load
+            from ..sim.zero_dynamics import restricted_map
 
             rm = restricted_map(model, gait)
             mismatch = abs(rm.zeta_star - rm.zeta_gait) / max(abs(rm.zeta_gait), 1e-12)

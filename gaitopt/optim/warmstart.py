@@ -95,7 +95,8 @@ def start_mode(
 
     A guess of the same structure whose solver state is unusable
     (:func:`usable_state`: damaged, or of other sizes) starts ``"primal"``,
-    from its trajectories.
+    from its trajectories; one with a solution ``w`` but without both
+    multiplier vectors starts ``"restart"``, from that solution.
     """
     if guess is None:
         return "cold"
@@ -104,6 +105,8 @@ def start_mode(
         return "primal"
     if not usable_state(state, sizes):
         return "primal"
+    if not all(k in state for k in ("lam_x", "lam_g")):
+        return "restart"  # its solution without multipliers: a primal restart from it
     if (
         same_problem(guess.spec, spec)
         and guess.model_hash == model.hash
