@@ -102,11 +102,21 @@ def test_skips_still_match_the_docs() -> None:
         assert any(b.startswith(start) for b in blocks), f"{page}: {start!r} is gone"
 
 
+#: page -> the folder its code ran in during this session (the files it wrote).
+_RAN: dict[str, Path] = {}
+
+
 @pytest.mark.parametrize("page", pages())
 def test_page_code_runs(page: str, tmp_path: Path) -> None:
     before, renames = NEEDS.get(page, ((), {}))
     for other in before:
-        run_page(other, tmp_path)
+        if other in _RAN:  # its own test ran it already: reuse what it wrote
+            for path in _RAN[other].iterdir():
+                if path.is_file() and path.suffix != ".py":
+                    shutil.copyfile(path, tmp_path / path.name)
+        else:
+            run_page(other, tmp_path)
     for written, read in renames.items():
         shutil.copyfile(tmp_path / written, tmp_path / read)
     run_page(page, tmp_path)
+    _RAN[page] = tmp_path
