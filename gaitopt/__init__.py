@@ -22,7 +22,8 @@ stability
     :func:`find_limit_cycle` -> :class:`LimitCycle`, :func:`restricted_map`
 libraries
     :func:`generate_library` -> :class:`LibraryReport`, :class:`GaitLibrary`,
-    :class:`Grid`
+    :class:`Grid`; :class:`LibraryReference` (gait transitions in closed loop)
+    -> :class:`TransitionReport`
 
 modules the README uses as ``gaitopt.<name>``
     :mod:`controllers` (:mod:`gaitopt.controllers`), :mod:`problems`
@@ -85,7 +86,9 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
     # libraries
     "GaitLibrary": ("gaitopt.library", "GaitLibrary"),
     "Grid": ("gaitopt.library", "Grid"),
+    "LibraryReference": ("gaitopt.library", "LibraryReference"),
     "LibraryReport": ("gaitopt.library", "LibraryReport"),
+    "TransitionReport": ("gaitopt.library", "TransitionReport"),
     "generate_library": ("gaitopt.library", "generate"),
     # modules
     "animation": ("gaitopt.viz.animation", None),
@@ -99,7 +102,7 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
 if TYPE_CHECKING:  # what static tools see; tests/test_layout.py checks it matches _EXPORTS
     from . import controllers, problems
     from .apps import experiments
-    from .library import GaitLibrary, Grid, LibraryReport
+    from .library import GaitLibrary, Grid, LibraryReference, LibraryReport, TransitionReport
     from .library import generate as generate_library
     from .model import (
         BipedModel,
@@ -157,6 +160,7 @@ __all__ = [
     "GaitSpec",
     "Grid",
     "JointTorque",
+    "LibraryReference",
     "LibraryReport",
     "LimitCycle",
     "Link",
@@ -172,6 +176,7 @@ __all__ = [
     "SimResult",
     "SimSettings",
     "SolverOptions",
+    "TransitionReport",
     "__version__",
     "animation",
     "build_model",

@@ -5,6 +5,9 @@
 :class:`GaitLibrary`           open a library: lookup, interpolation, summary
 :class:`Grid`                  the axes (``speed``, ``step_length``, ``slope``)
 :func:`parse_range`            ``"0.3:1.2:0.1"`` to values
+:class:`LibraryReference`      gait transitions: the library's gait per step
+                               in closed loop (:mod:`~gaitopt.library.transitions`)
+:class:`TransitionReport`      such a run, step by step
 =============================  =================================================
 
 The library's status vocabularies (``entry_status`` of a stored point:
@@ -19,6 +22,7 @@ from .generate import LibraryReport, generate
 from .grid import Grid, GridPoint, parse_range
 from .query import INTERPOLATION_STATUSES, GaitLibrary, InterpolationStatus
 from .store import ENTRY_STATUSES, EntryStatus
+from .transitions import LibraryReference, TransitionReport
 
 __all__ = [
     "ENTRY_STATUSES",
@@ -28,7 +32,9 @@ __all__ = [
     "Grid",
     "GridPoint",
     "InterpolationStatus",
+    "LibraryReference",
     "LibraryReport",
+    "TransitionReport",
     "generate",
     "parse_range",
 ]

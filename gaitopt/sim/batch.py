@@ -23,6 +23,12 @@ located by Brent's method, falls, divergence) and the same
 :class:`~gaitopt.sim.simulation.RunLoop` (impacts, statuses). A run's samples
 are therefore those of ``simulate`` with the same parameters, to the bit.
 A finished run leaves the window, the next run of the group enters it.
+A reference whose numbers change at impacts
+(:attr:`~gaitopt.sim.reference.Reference.switching`, e.g.
+:class:`gaitopt.library.LibraryReference`) is refused with a
+:class:`ValueError`: a window writes its runs' numbers into the mapped
+chunk's inputs when the window changes, not at a run's impacts; run such
+references with :func:`~gaitopt.sim.simulate`.
 
 Memory
 ------
@@ -676,6 +682,7 @@ class _Job:
                 build=0.0,
                 wall=t1 - t0,
                 compiled=p.cl.is_compiled,
+                cl_key=p.cl.structure(),
             )
             info["label"] = dict(r.label)
         result = SimResult(info=info, **out)
@@ -766,7 +773,8 @@ def rollouts(
         The robot (and the controllers' nominal model).
     reference : Reference or Gait or None
         What the controllers track (a Gait becomes its default reference);
-        also the default initial state.
+        also the default initial state. Not a switching reference (see the
+        module docstring).
     runs : sequence of Rollout
         The runs (at least one).
     settings : SimSettings, optional
@@ -821,6 +829,12 @@ def rollouts(
         raise ValueError(
             f"reference: its states have {np.asarray(reference.x0).size} entries, the model "
             f"{model.nx} (a reference of another model)"
+        )
+    if reference is not None and reference.switching:
+        raise ValueError(
+            f"reference: a {type(reference).__name__} changes its numbers at impacts, which "
+            "the batched runs do not support (a window's numbers change when runs enter it); "
+            "run each with gaitopt.simulate"
         )
     if not isinstance(runs, (list, tuple)):
         raise WrongType(f"runs: expected a list or tuple of Rollout, got {type(runs).__name__}")

@@ -36,6 +36,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
+from .._util.validate import WrongType
 from ..model.codegen import FastFunction
 from .closed_loop import ClosedLoop
 from .settings import SimSettings
@@ -77,6 +78,9 @@ class RunContext:
         self.data_dict = cl.data()
         self.data = list(self.data_dict.values())
         self.faults = self.data_dict["faults"]
+        #: The run's numbers by sample: (index of the first sample, inputs) in
+        #: order; a reference that changes its numbers at impacts adds entries.
+        self.history: list[tuple[int, list[np.ndarray]]] = [(0, self.data)]
         # The run's numbers (the inputs after X, t, h) are copied into the input
         # buffers once; later calls pass only the arguments that change
         # (FastFunction copies the arguments it is given).
@@ -87,10 +91,45 @@ class RunContext:
         self.ds = cl.diag_slices()
         self.n_d = sum(n for _, n in cl.diag_names)
         self.n_delta = int(fns["delta"].size1_out(0))
-        self._delta: FastFunction | None = None  # made on the first use
+        self._delta_fn: FastFunction | None = None  # made on the first use
+        self._delta_data: list[np.ndarray] | None = None  # the numbers in its buffers
         self.guard = settings.guard_for(cl.model)
         self.hip_min = settings.hip_min(cl.model)
         self.fall = settings.fall
+
+    def set_reference_data(self, values: dict[str, Any], first_sample: int) -> None:
+        """Replace reference inputs of the compiled functions from sample ``first_sample``
+        on (``values``: name -> array of the shape in ``cl.reference.data``; see
+        :meth:`~gaitopt.sim.reference.Reference.at_impact`). The functions are
+        the same; only their inputs change."""
+        ref = self.cl.reference
+        if not isinstance(values, dict):
+            raise WrongType(
+                f"reference.at_impact: must return a dict of arrays or None, got "
+                f"{type(values).__name__}"
+            )
+        data = dict(self.data_dict)
+        for k, v in values.items():
+            if ref is None or k not in ref.data:
+                known = "" if ref is None else ", ".join(ref.data)
+                raise ValueError(f"reference.at_impact: {k!r} is not one of its data ({known})")
+            a = np.asarray(v)
+            if a.dtype.kind not in "fiu" or a.shape != np.shape(ref.data[k]):
+                raise ValueError(
+                    f"reference.at_impact: {k} must be real numbers of shape "
+                    f"{np.shape(ref.data[k])} (the compiled loop's input), got {a.dtype} "
+                    f"{a.shape}"
+                )
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"reference.at_impact: {k} holds values that are not finite")
+            data[f"ref_{k}"] = np.asarray(a, float).ravel(order="F")
+        self.data_dict = data
+        self.data = list(data.values())
+        self._step(np.zeros(self.cl.n_X), 0.0, 0.0, *self.data)
+        if self.history[-1][0] == first_sample:
+            self.history[-1] = (first_sample, self.data)
+        else:
+            self.history.append((first_sample, self.data))
 
     def step(self, X: np.ndarray, t: float, h: float) -> list[np.ndarray]:
         """One compiled RK4 step ``(X_next, diag)`` (views of buffers: copy to keep)."""
@@ -108,13 +147,27 @@ class RunContext:
         out = np.empty((self.n_delta, n))
         if self.n_delta == 0 or n == 0:
             return out
+        # Each sample with the numbers of its step.
+        starts = [min(i, n) for i, _ in self.history] + [n]
+        for (i0, data), i1 in zip(self.history, starts[1:]):
+            if i1 > i0:
+                out[:, i0:i1] = self._delta(t[i0:i1], X[:, i0:i1], D[:, i0:i1], data)
+        return out
+
+    def _delta(
+        self, t: np.ndarray, X: np.ndarray, D: np.ndarray, data: list[np.ndarray]
+    ) -> np.ndarray:
+        """:meth:`delta` of samples that share the numbers ``data``."""
+        n = t.size
+        out = np.empty((self.n_delta, n))
         ds = self.ds
         U = D[ds["u_command"] if "u_command" in ds else ds["u"]]
         X = X[self.cl.loop.delta_rows]
-        f = self._delta
-        first = f is None
+        f = self._delta_fn
+        first = f is None or self._delta_data is not data
         if f is None:
-            f = self._delta = FastFunction(self.fns["delta"])
+            f = self._delta_fn = FastFunction(self.fns["delta"])
+        self._delta_data = data
         B = int(self.fns["delta"].size2_in(1))
         for k in range(0, n, B):
             m = min(B, n - k)
@@ -125,7 +178,7 @@ class RunContext:
                 idx = np.r_[np.arange(m), fill]
                 Xb, tb, Ub = Xb[:, idx], tb[idx], Ub[:, idx]
             # Column-major: one sample after the other.
-            res = f(Xb.T, tb, Ub.T, *(self.data if first else ()))
+            res = f(Xb.T, tb, Ub.T, *(data if first else ()))
             first = False
             out[:, k : k + m] = res[0].reshape(self.n_delta, B, order="F")[:, :m]
         return out
@@ -216,6 +269,10 @@ class Integrator(Protocol):
         """Integrate from ``X`` at ``t`` to the next event or stop."""
         ...
 
+    def rebind(self) -> None:
+        """Use the context's numbers from the next call on (they changed at an impact)."""
+        ...
+
 
 class FixedStepRK4:
     """Fixed-step RK4 in compiled chunks (see the module docstring)."""
@@ -234,6 +291,10 @@ class FixedStepRK4:
             ds["swing_distance"].start,
             ds["swing_height_rate"].start,
         )
+
+    def rebind(self) -> None:
+        """Pass the context's numbers (changed at an impact) with the next chunk."""
+        self._bound = False
 
     def times(self, t: float) -> np.ndarray:
         """The start times of the steps of the chunk from ``t``."""
@@ -352,6 +413,11 @@ class AdaptiveDOP853:
         # events at one time, one step of h is integrated without the event.
         self._stalled_at: float | None = None
         self._quiet_until = -np.inf
+
+    def rebind(self) -> None:
+        """Put the context's numbers (changed at an impact) into the buffers."""
+        cl = self.ctx.cl
+        self._rhs(np.zeros(cl.n_cont), 0.0, np.zeros(cl.model.p_nominal.size), *self.ctx.data)
 
     def advance(self, X: np.ndarray, t: float) -> Segment:
         ctx, h = self.ctx, self.h

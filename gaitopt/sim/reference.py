@@ -21,6 +21,20 @@ the control laws of :mod:`controllers`:
 The numbers (polynomial tables, Bezier coefficients) are inputs of the
 compiled closed loop, so one compiled loop serves every gait of the same
 structure.
+
+Numbers that change at impacts
+------------------------------
+A reference may change its numbers at every impact: :func:`~gaitopt.sim.simulate`
+calls :meth:`Reference.at_impact` after each impact (when
+:attr:`Reference.switching` is true) with the number of the step that begins,
+the impact time and the post-impact state. It returns ``None`` (keep the
+numbers) or new arrays for some or all of :attr:`Reference.data`, each of
+the same shape: they replace the inputs of the compiled loop from that step
+on, and the loop is not rebuilt (the structure, :meth:`Reference.structure`,
+depends on the shapes only). The batched runner
+(:func:`~gaitopt.sim.rollouts`) refuses such references.
+:class:`gaitopt.library.LibraryReference` (gait transitions from a gait
+library) is one.
 """
 
 from __future__ import annotations
@@ -43,8 +57,32 @@ class Reference:
 
     kind: str = ""
     gait: Gait
-    #: Inputs of the compiled loop: name to numeric array.
+    #: Inputs of the compiled loop: name to numeric array (at the start of a run).
     data: dict[str, np.ndarray]
+    #: Whether :meth:`at_impact` may change the numbers (see the module docstring).
+    switching: bool = False
+
+    def at_impact(self, step: int, t: float, x_plus: np.ndarray) -> dict[str, np.ndarray] | None:
+        """The numbers of the step that begins after an impact (see the module docstring).
+
+        Parameters
+        ----------
+        step : int
+            The step that begins (1 after the first impact; the run starts
+            with step 0 and :attr:`data`).
+        t : float
+            The impact time, s.
+        x_plus : (2 nq,) array
+            The post-impact state (model labelling).
+
+        Returns
+        -------
+        dict or None
+            New arrays by name (a subset of :attr:`data`'s keys, the same
+            shapes), or None to keep the current numbers. This default
+            keeps them.
+        """
+        return None
 
     @property
     def duration(self) -> float:

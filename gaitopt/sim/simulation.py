@@ -120,7 +120,11 @@ class SimResult:
         also readable as a mapping (``events["t"]``).
     info : dict
         The run's settings, the model hash and the robot, timing (``wall``,
-        ``build``, ``run``) and the number of right-hand-side evaluations.
+        ``build``, ``run``), the number of right-hand-side evaluations, the
+        closed loop's structure key (``loop``: one compiled loop per key) and
+        how many times the reference changed its numbers at an impact
+        (``reference_updates``; see
+        :meth:`~gaitopt.sim.reference.Reference.at_impact`).
     """
 
     status: SimStatus
@@ -430,6 +434,7 @@ def simulate(
         build=t_build - t_start,
         wall=t_end - t_start,
         compiled=cl.is_compiled,
+        cl_key=cl.structure(),
     )
     return SimResult(info=info, **out)
 
@@ -603,6 +608,7 @@ def _info(
     build: float,
     wall: float,
     compiled: bool,
+    cl_key: str = "",
 ) -> dict[str, Any]:
     """A result's ``info`` (pops the timing entries of :func:`_collect`'s ``out``)."""
     return {
@@ -624,6 +630,8 @@ def _info(
         "wall": wall,
         "rhs_evaluations": out.pop("rhs_evaluations"),
         "compiled": compiled,
+        "loop": cl_key,
+        "reference_updates": out.pop("reference_updates", 0),
     }
 
 
@@ -790,6 +798,8 @@ class RunLoop:
         self.status: SimStatus = "completed"
         self.message = f"reached t_final = {t_final} s"
         self.n_rhs = 0
+        #: How many times the reference changed its numbers (at impacts).
+        self.updates = 0
         self.done = not self.t < t_final - self.integ.t_margin
 
     def feed(self, seg: integrators.Segment) -> None:
@@ -807,6 +817,15 @@ class RunLoop:
                 self.done = True
                 return
             self.X, self.t = X_plus, seg.t_end
+            ref = self.cl.reference
+            if ref is not None and ref.switching:
+                # New numbers for the step that begins: inputs, not a new loop.
+                x = X_plus[self.cl.offsets["x"]].copy()
+                new = ref.at_impact(len(self.book.events), seg.t_end, x)
+                if new is not None:
+                    self.ctx.set_reference_data(new, self.book.n)
+                    self.integ.rebind()
+                    self.updates += 1
         else:
             self.X, self.t = seg.X_end, seg.t_end
         self.done = not self.t < self.t_final - self.integ.t_margin
@@ -835,7 +854,9 @@ def _run(
     loop = RunLoop(cl, settings, fns, x0, z0, t_final)
     while not loop.done:
         loop.feed(loop.integ.advance(loop.X, loop.t))
-    return loop.collect(build, time.perf_counter() - t0)
+    out = loop.collect(build, time.perf_counter() - t0)
+    out["reference_updates"] = loop.updates
+    return out
 
 
 def _collect(
