@@ -29,6 +29,8 @@ are vertical lines with the gid ``"impact"`` at the impact times.
                              speed
 :func:`survival_maps`        robustness maps: which runs of a two-parameter
                              sweep walked, one panel per controller
+:func:`speed_profile`        speed per step against time, with the target of a
+                             gait transition (:class:`~gaitopt.library.LibraryReference`)
 ===========================  ====================================================
 
 The world frame: the first stance foot is the origin; at each impact the new
@@ -60,6 +62,7 @@ __all__ = [
     "library_metrics",
     "library_stability",
     "phase_portraits",
+    "speed_profile",
     "stride_length",
     "torques",
     "tracking",
@@ -516,5 +519,60 @@ def survival_maps(
         ax.set_xlabel(second_label, fontsize=7)
         ax.set_ylabel(first_label, fontsize=7)
     fig.suptitle(f"{title} (green: walked, red: fell)", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+# ------------------------------------------------------------ transitions
+def speed_profile(run: Any, report: Any = None, tol: float = 0.05) -> Figure:
+    """Speed per step (step length over duration, at each impact) against time.
+
+    Parameters
+    ----------
+    run : SimResult
+        A walk.
+    report : TransitionReport, optional
+        Its :meth:`~gaitopt.library.LibraryReference.report`: adds the target
+        speed per step (a step line) and its band of ``tol`` (gids
+        ``"speed"``, ``"target"``, ``"band"``; impacts are markers on the
+        speed line).
+    tol : float
+        The band's relative width.
+    """
+    if not (hasattr(run, "events") and hasattr(run, "x")):
+        raise TypeError(f"run: expected a SimResult, got {type(run).__name__}")
+    ev = run.events
+    if not np.size(ev["t"]):
+        raise ValueError("run: no impacts, so no step speeds")
+    t_imp = np.asarray(ev["t"], float)
+    speed = np.asarray(ev["speed"], float)
+    fig, ax = _subplots(figsize=(7, 3.2))
+    if report is not None:
+        rows = report.rows
+        if "target_speed" not in (rows.dtype.names or ()):
+            raise ValueError("report: its schedule has no speed axis")
+        n = min(len(rows), t_imp.size)
+        starts = np.asarray(rows["t_start"][:n], float)
+        edges = np.r_[starts, t_imp[n - 1]] if n else np.zeros(0)
+        target = np.asarray(rows["target_speed"][:n], float)
+        if n:
+            ax.stairs(target, edges, color="0.3", ls="--", lw=1.0, label="target", gid="target")
+            ax.stairs(
+                target * (1 + tol),
+                edges,
+                baseline=target * (1 - tol),
+                fill=True,
+                color="0.85",
+                label=f"±{tol:.0%}",
+                gid="band",
+            )
+    ax.plot(t_imp, speed, "o-", ms=3, color="C0", label="speed (per step)", gid="speed")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("speed [m/s]")
+    ax.legend(fontsize=7, loc="best")
+    status = getattr(run, "status", "")
+    ax.set_title(
+        f"Speed per step ({len(speed)} steps{', ' + status if status else ''})", fontsize=9
+    )
     fig.tight_layout()
     return fig
