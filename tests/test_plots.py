@@ -232,7 +232,7 @@ def test_demo_writes_every_promised_file(tmp_path, capsys) -> None:
     out = tmp_path / "results"
     assert main(["demo", "--out", str(out), "--quick", "--states", "200"]) == 0
     text = capsys.readouterr().out
-    for stage in ("[1/4]", "[2/4]", "[3/4]", "[4/4]"):
+    for stage in ("[1/5]", "[2/5]", "[3/5]", "[4/5]", "[5/5]"):
         assert stage in text
     for name in FIGURES:
         with Image.open(out / f"{name}.png") as im:
@@ -248,3 +248,12 @@ def test_demo_writes_every_promised_file(tmp_path, capsys) -> None:
     gait = gaitopt.load_gait(out / "gait.h5")
     assert gait.success
     assert "stable" in text and "adaptive-smc+rnn" in text
+    # The speed change: the per-step table printed and written, its plot and animation.
+    md = (out / "speed_change.md").read_text()
+    assert md.splitlines()[0].startswith("| step |") and md.split("\n\n")[0] in text
+    assert "steps to within 5%" in md and "run: max_steps" in md
+    with Image.open(out / "speed_profile.png") as im:
+        assert im.format == "PNG"
+    with Image.open(out / "speed_change.gif") as im:
+        assert im.n_frames > 10
+    assert len(gaitopt.GaitLibrary(out / "speed_library.h5")) == 5

@@ -1,14 +1,15 @@
 """Gait transitions from a gait library in closed loop (gaitopt.library.transitions).
 
-Each robot walks 0.4 -> 0.9 -> 0.5 m/s on a small HZD library (three grid
-points, the targets among them) under computed torque. The steps to get
-within 5 % of a target, measured on these libraries (see
-docs/howto/transitions.md for the full libraries):
+Each robot walks 0.4 -> 0.9 -> 0.5 m/s (switches at steps 6 and 16, 30
+steps) on a small HZD library (speeds 0.3, 0.4, 0.5, 0.7, 0.9 m/s, the
+targets among them; five_link on 20 intervals, RABBIT on 12) under computed
+torque. The steps to get within 5 % of a target (and stay there), as the
+test prints them (see docs/howto/transitions.md for the full libraries):
 
 =========  ===========  ===========  ==================
 robot      0.4 -> 0.9   0.9 -> 0.5   bound asserted (N)
 =========  ===========  ===========  ==================
-five_link  3            5            6
+five_link  3            3            6
 RABBIT     5            10           12
 =========  ===========  ===========  ==================
 
@@ -30,10 +31,12 @@ from gaitopt.model import codegen
 from gaitopt.sim.closed_loop import LOOP_CACHE, closed_loop
 from gaitopt.sim.reference import reference_from_gait
 
-SPEEDS = [0.4, 0.5, 0.7, 0.9]
+SPEEDS = [0.3, 0.4, 0.5, 0.7, 0.9]
 SCHEDULE = [(0, {"speed": 0.4}), (6, {"speed": 0.9}), (16, {"speed": 0.5})]
 STEPS = 30
-#: The library's mesh and the bound on the steps to within 5 % of a target.
+#: The library's mesh and the bound on the steps to within 5 % of a target. five_link's
+#: slow gaits (1.25 s steps at 0.4 m/s) need 20 intervals: on 12 its 0.4 m/s gait settles
+#: at 0.45 m/s under computed torque.
 SETUP = {"five_link": (20, 6), "rabbit": (12, 12)}
 
 
@@ -44,11 +47,7 @@ def _problem(name: str) -> tuple[gaitopt.BipedModel, gaitopt.GaitSpec]:
     return gaitopt.build_model(robot), spec.replace(intervals=SETUP[name][0])
 
 
-@pytest.fixture(
-    scope="module",
-    # five_link's library takes about 40 s to solve at the mesh its slow gaits need.
-    params=[pytest.param("five_link", marks=pytest.mark.slow), "rabbit"],
-)
+@pytest.fixture(scope="module", params=sorted(SETUP))
 def walk(request, tmp_path_factory):
     """A robot, its library, the reference and the transition run."""
     name = request.param
@@ -151,11 +150,14 @@ def test_time_based_blend_matches_the_post_impact_state(walk) -> None:
 
     np.testing.assert_allclose(end(table), end(old), atol=1e-9)
     assert int(N) == table.shape[1]
-    # Time-based tracking does not stabilise the zero dynamics (RABBIT falls in the
-    # step after the jump to 0.9 m/s), but the switch itself is continuous.
-    walked = gaitopt.simulate(model, ComputedTorque(), ref, t_final=60.0, max_steps=7)
-    assert walked.n_steps >= 6, walked.message
-    i = _after(walked, 5)
+    # Time-based tracking does not stabilise these gaits' zero dynamics (the walkers
+    # fall within a few steps), but the switch itself is continuous: switch at once.
+    early = [(0, {"speed": 0.4}), (1, {"speed": 0.5})]
+    ref = LibraryReference(lib, early, model, kind="time")
+    walked = gaitopt.simulate(model, ComputedTorque(), ref, t_final=60.0, max_steps=2)
+    assert walked.n_steps >= 1, walked.message
+    i = _after(walked, 0)
+    assert walked.t[i] == walked.events["t"][0] and walked.t[-1] > walked.t[i] + 0.1
     np.testing.assert_allclose(walked.signals["signal_y"][:, i], 0, atol=1e-10)
     np.testing.assert_allclose(walked.signals["signal_dy"][:, i], 0, atol=1e-8)
 
@@ -200,7 +202,7 @@ def test_switching_references_are_refused_by_rollouts(walk) -> None:
         ([(1, {"speed": 0.5})], r"schedule\[0\].step: the first entry must be step 0"),
         ([(0, {"speed": 0.5}), (0, {"speed": 0.9})], r"schedule\[1\].step: steps must increase"),
         ([(0.0, {"speed": 0.5})], r"schedule\[0\].step: must be an integer"),
-        ([(0, {"speed": 1.2})], r"schedule\[0\].speed: must be in the grid \[0.4, 0.9\]"),
+        ([(0, {"speed": 1.2})], r"schedule\[0\].speed: must be in the grid \[0.3, 0.9\]"),
         ([(0, {"speed": "fast"})], r"schedule\[0\].speed: must be a number"),
         ([(0, {"pace": 0.5})], r"schedule\[0\]: 'pace' is not an axis of the library"),
         ([(0, {})], r"schedule\[0\]: give a value for speed"),

@@ -19,9 +19,14 @@
    shown too; and the eigenvalues), a GIF of that walk and a filmstrip, the
    gait (``gait.h5``), and the summary table (``summary.md``,
    ``summary.csv``), which is printed too.
+5. **Speed change** -- RABBIT walks 0.4 -> 0.9 -> 0.5 m/s on an HZD gait
+   library (:func:`speed_change`: the library ``speed_library.h5``, the
+   per-step table ``speed_change.md``, printed too, the speed plot
+   ``speed_profile.png`` and the animation ``speed_change.gif``).
 
-``quick=True`` walks 6 steps per run instead of 20 and animates 2 s (for the
-tests).
+``quick=True`` walks 6 steps per run instead of 20, animates 2 s, and makes
+the speed change's library small (five gaits on 12 intervals) and its walk
+short (for the tests).
 """
 
 from __future__ import annotations
@@ -40,15 +45,17 @@ from .._util.atomic import write_text, write_with
 from .._util.progress import Progress, line_sink
 from .._util.tables import format_table
 from ..controllers import ComputedTorque
+from ..library import GaitLibrary, LibraryReference, generate, parse_range
 from ..model import codegen
 from ..model.biped import build_model
 from ..sim.poincare import find_limit_cycle, restricted_map
+from ..sim.simulation import simulate
 from ..viz import animation as animate
 from ..viz import plots
 from ..viz.plots import walk_of
 from . import evaluation, experiments
 
-__all__ = ["FIGURES", "model_table", "run"]
+__all__ = ["FIGURES", "model_table", "run", "speed_change"]
 
 #: The figures the demo writes (file stem to what it shows).
 FIGURES = {
@@ -180,12 +187,12 @@ def run(
     t_start = time.perf_counter()
     written: dict[str, Path] = {}
 
-    say("[1/4] models: deriving and compiling the presets")
+    say("[1/5] models: deriving and compiling the presets")
     table, models = model_table(states, say)
     say(table)
     model = models["five_link"]
 
-    say("[2/4] gait: optimising the five-link HZD gait and checking its stability")
+    say("[2/5] gait: optimising the five-link HZD gait and checking its stability")
     gait = experiments.paper_gait(model)
     written["gait"] = gait.save(out / "gait.h5")
     lc = find_limit_cycle(model, ComputedTorque(), gait)
@@ -210,7 +217,7 @@ def run(
     )
 
     steps = 6 if quick else 20
-    say(f"[3/4] control: the paper's scenarios with the five controllers ({steps} steps)")
+    say(f"[3/5] control: the paper's scenarios with the five controllers ({steps} steps)")
     tuning = evaluation.default_tuning(model, gait, progress=lambda line: say(f"  {line}"))
     results = []
     for conf, ctrls in (
@@ -235,7 +242,7 @@ def run(
     )
     written["summary_csv"] = write_text(out / "summary.csv", result.csv())
 
-    say("[4/4] output: figures, animation and tables")
+    say("[4/5] output: figures, animation and tables")
     with_smc = result.runs[("tuned", "A", "", "adaptive-smc+rnn")]
     without = result.runs[("tuned", "A", "", "smc")]
     published = result.runs[("as published", "A", "", "smc")]
@@ -268,8 +275,67 @@ def run(
     say("")
     say(tuning.table())
     say(result.table())
+
+    say("[5/5] speed change: RABBIT through 0.4 -> 0.9 -> 0.5 m/s on an HZD gait library")
+    change = speed_change(out, quick, say)
+    written.update(change["paths"])
     say(f"demo finished in {time.perf_counter() - t_start:.1f} s; results in {out}/")
-    return {"paths": written, "result": result, "limit_cycle": lc, "gait": gait}
+    return {
+        "paths": written,
+        "result": result,
+        "limit_cycle": lc,
+        "gait": gait,
+        "speed_change": change["report"],
+    }
+
+
+def speed_change(out: str | Path, quick: bool = False, progress: Progress = True) -> dict[str, Any]:
+    """RABBIT through 0.4 -> 0.9 -> 0.5 m/s on a gait library, under computed torque.
+
+    Generates an HZD library over speed (``quick``: 0.3, 0.4, 0.5, 0.7 and 0.9
+    m/s on 12 intervals; else 0.3:1.0:0.1 on the default 25), walks the
+    schedule with a :class:`~gaitopt.library.LibraryReference` and writes
+    ``speed_library.h5``, ``speed_change.md`` (the per-step table and the
+    steps to within 5 % of each target), ``speed_profile.png`` and
+    ``speed_change.gif`` into ``out``.
+
+    Returns
+    -------
+    dict
+        ``paths`` (name -> written file), ``report`` (the
+        :class:`~gaitopt.library.TransitionReport`) and ``run``.
+    """
+    say = line_sink(progress) or (lambda line: None)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    robot, spec = problems.default_problem("rabbit")
+    speeds = [0.3, 0.4, 0.5, 0.7, 0.9] if quick else parse_range("0.3:1.0:0.1", "speed")
+    if quick:
+        spec = spec.replace(intervals=12)
+    model = build_model(robot)
+    lib_path = out / "speed_library.h5"
+    say(f"  generating the library ({len(speeds)} speeds, {spec.intervals} intervals) ...")
+    generate(model, spec, {"speed": speeds}, lib_path, overwrite=True, progress=False)
+    lib = GaitLibrary(lib_path)
+    first, second, steps = (4, 10, 16) if quick else (8, 20, 32)
+    schedule = [(0, {"speed": 0.4}), (first, {"speed": 0.9}), (second, {"speed": 0.5})]
+    ref = LibraryReference(lib, schedule, model)
+    run = simulate(model, ComputedTorque(), ref, t_final=60.0, max_steps=steps)
+    report = ref.report(run)
+    text = f"{report.table()}\n\n{report.settling_table()}\n"
+    paths = {
+        "speed_library": lib_path,
+        "speed_change_md": write_text(out / "speed_change.md", text),
+        "speed_profile": _save(plots.speed_profile(run, report), out / "speed_profile.png"),
+        "speed_change_gif": animate.animate(
+            run, out / "speed_change.gif", model=model, fps=10, speed=2.0, dpi=60
+        ),
+    }
+    say(report.table())
+    say(report.settling_table())
+    say("  speed_profile.png: speed per step against its target")
+    say("  speed_change.gif: RABBIT changing speed (twice real time)")
+    return {"paths": paths, "report": report, "run": run}
 
 
 def _clip(run: Any, t_end: float) -> Any:

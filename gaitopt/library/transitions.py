@@ -459,7 +459,8 @@ class TransitionReport:
             if i < len(r) and keys[i] == keys[start]:
                 continue
             seg = r[start:i]
-            target = float(seg["target_speed"][0]) if "target_speed" in r.dtype.names else math.nan
+            has_speed = "target_speed" in (r.dtype.names or ())
+            target = float(seg["target_speed"][0]) if has_speed else math.nan
             reached = -1
             if math.isfinite(target):
                 ok = np.abs(seg["speed"] / target - 1) <= self.tol
