@@ -12,11 +12,12 @@ from nbclient import NotebookClient
 NOTEBOOKS = sorted((Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
 
 
-def test_the_three_notebooks_exist() -> None:
+def test_the_four_notebooks_exist() -> None:
     assert [p.stem for p in NOTEBOOKS] == [
         "01_optimise_a_gait",
         "02_compare_gaits",
         "03_tracking_under_disturbance",
+        "04_speed_transitions",
     ]
 
 
@@ -48,5 +49,8 @@ def test_notebook_runs(path: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPat
         assert "optimal" in text and "stable: True" in text
     elif path.stem.startswith("02"):
         assert "solved now" in text and "interpolated" in text
+    elif path.stem.startswith("04"):
+        assert "steps to within 5%" in text and "run: max_steps" in text
+        assert "reference updates: 23" in text  # every impact but the last, one loop
     else:
         assert "adaptive-smc+rnn" in text and "walked 6" in text

@@ -59,6 +59,7 @@ GROUPS: tuple[tuple[str, ...], ...] = (
     ("A model in a few lines", "Gait libraries"),
     ("Gait optimisation",),
     ("Closed-loop simulation and stability", "The paper's controllers and experiments"),
+    ("Gait transitions",),
 )
 
 #: Sections whose code needs names an earlier section defines (section -> names).
@@ -115,6 +116,14 @@ CHECKS: dict[str, str] = {
         import numpy as np
         assert run.status == "completed", run.message  # walks through B +30 %
         assert np.all(np.isfinite(run.signals["signal_delta_hat"]))
+    """,
+    "Gait transitions": """
+        import numpy as np
+        assert run.status == "max_steps", run.message
+        settle = report.settling()
+        assert list(settle["target_speed"]) == [0.4, 0.9, 0.5]
+        assert np.all(settle["steps_to_target"] >= 0) and np.all(settle["steps_to_target"] <= 12)
+        assert run.info["reference_updates"] == 29
     """,
     "Gait libraries": """
         from gaitopt.library.query import INTERPOLATION_STATUSES
