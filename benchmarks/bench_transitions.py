@@ -15,10 +15,10 @@ schedule 0.4 m/s (steps 0-9), 0.9 m/s (10-24), 0.5 m/s (25-44) with a
 * ``blend="switch"`` with ``max_change={"speed": 0.1}`` (intermediate gaits,
   at most 0.1 m/s per step).
 
-Printed per robot and variant: the steps to within 5 % of each target (and
-staying there), the final speed of each stretch, the peak torque of the
-switch steps and of the whole run, and the largest RMS output error of a
-step; whether the walker fell.
+Printed per robot and variant (and the per-step table of the default): the
+steps to within 5 % of each target (and staying there), the final speed of
+each stretch, the peak torque of the switch steps and of the whole run, and
+the largest RMS output error of a step; whether the walker fell.
 """
 
 from __future__ import annotations
@@ -99,6 +99,8 @@ def main() -> None:
                     wall,
                 ]
             )
+            if label == "blend at switches":
+                print(rep.table())  # every step of the default variant
             print(rep.settling_table())
     print()
     print(
