@@ -167,7 +167,7 @@ def test_rate_limited_targets_pass_through_intermediate_gaits(walk) -> None:
     ref = LibraryReference(lib, SCHEDULE, model, max_change={"speed": 0.2})
     run = gaitopt.simulate(model, ComputedTorque(), ref, t_final=60.0, max_steps=12)
     rep = ref.report(run)
-    assert list(rep.rows["gait"][5:10]) == [
+    assert rep.rows["gait"][5:10].tolist() == [
         "speed=0.4",
         "speed=0.6",
         "speed=0.8",
