@@ -228,7 +228,8 @@ class LibraryReference(Reference):
         key = self._key(targets)
         g = self._gaits.get(key)
         if g is None:
-            g = self.library.interpolate(tol=self.tol, **targets)
+            axes: dict[str, Any] = dict(targets)  # grid axes only (checked by the schedule)
+            g = self.library.interpolate(tol=self.tol, **axes)
             self._gaits[key] = g
         return g
 
