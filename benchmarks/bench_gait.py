@@ -2,7 +2,9 @@
 
 Run: ``python benchmarks/bench_gait.py [--repeats 3]``
 
-(a) five_link default gait (Hermite-Simpson, N = 20): wall time of
+(a) five_link free trajectory (the default gait without its virtual
+    constraints and mid-step clearance, ``problems.default_problem("five_link",
+    **FREE)``; Hermite-Simpson, N = 20): wall time of
     ``optimize_gait(model, spec)`` with the compile cache warm, in a fresh
     process (the time a CLI call pays) and repeated in one process; next to
     the same problem written directly with ``casadi.Opti`` and
@@ -40,12 +42,17 @@ from gaitopt.optim.transcription import Transcription
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
+#: The five_link default gait's changes to its free trajectory (no virtual
+#: constraints, no mid-step clearance), the problem of (a) and (c).
+FREE = {"hzd": None, "mid_step_clearance": None}
+CHANGES = {"five_link": FREE, "rabbit": {}}
+
 _CHILD = """
 import json, resource, sys, time
 import gaitopt
 from gaitopt import problems
 name = sys.argv[1]
-robot, spec = problems.default_problem(name)
+robot, spec = problems.default_problem(name, **json.loads(sys.argv[2]))
 t0 = time.perf_counter()
 model = gaitopt.build_model(robot)
 t1 = time.perf_counter()
@@ -59,13 +66,16 @@ print(json.dumps({"model": t1 - t0, "optimize": t2 - t1, "status": gait.status,
 
 def child(name: str) -> dict:
     out = subprocess.run(
-        [sys.executable, "-c", _CHILD, name], capture_output=True, text=True, check=True
+        [sys.executable, "-c", _CHILD, name, json.dumps(CHANGES[name])],
+        capture_output=True,
+        text=True,
+        check=True,
     )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def naive_opti(model: gaitopt.BipedModel, spec: gaitopt.GaitSpec) -> dict:
-    """The five_link default gait written directly with casadi.Opti (expand=True)."""
+    """The five_link free gait written directly with casadi.Opti (expand=True)."""
     t0 = time.perf_counter()
     nq, nu = model.nq, model.nu
     nx, N = 2 * nq, spec.intervals
@@ -154,14 +164,14 @@ def main() -> None:
     )
     # Warm the compile cache (and report the cold compile once).
     for name in ("five_link", "rabbit"):
-        robot, spec = problems.default_problem(name)
+        robot, spec = problems.default_problem(name, **CHANGES[name])
         t0 = time.perf_counter()
         gaitopt.optimize_gait(gaitopt.build_model(robot), spec)
         print(f"warm-up {name}: {time.perf_counter() - t0:.2f} s (includes any first compile)")
 
     rows = []
-    # (a) five_link.
-    robot, spec = problems.default_problem("five_link")
+    # (a) five_link, free trajectory.
+    robot, spec = problems.default_problem("five_link", **FREE)
     model = gaitopt.build_model(robot)
     fresh = [child("five_link") for _ in range(args.repeats)]
     best_fresh = min(fresh, key=lambda r: r["optimize"])

@@ -46,7 +46,7 @@ def main() -> None:
     speeds = [round(float(v), 6) for v in np.linspace(0.5, 1.0, args.points)]
     specs = {
         "HZD (Bezier 5)": base.replace(hzd=gaitopt.HZD(5), mid_step_clearance=0.05),
-        "free trajectory": base,
+        "free trajectory": base.replace(hzd=None, mid_step_clearance=None),
     }
     rows, ratio_rows = [], []
     with tempfile.TemporaryDirectory() as tmp:

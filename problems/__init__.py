@@ -20,11 +20,14 @@ from gaitopt.model.robot import RobotSpec
 from gaitopt.optim.spec import GaitSpec
 
 from . import scenarios
+from ._chain import MID_STEP_CLEARANCE_RATIO, mid_step_clearance
 
 __all__ = [
+    "MID_STEP_CLEARANCE_RATIO",
     "default_gait",
     "default_problem",
     "get",
+    "mid_step_clearance",
     "module",
     "names",
     "parameters",
@@ -94,8 +97,7 @@ def default_problem(name: str, **changes: Any) -> tuple[RobotSpec, GaitSpec]:
     """The robot and gait spec of preset ``name``'s default gait problem.
 
     Some presets solve their default gait on a variant of the robot (the
-    compass gait: hip-actuated, flat ground); ``changes`` override GaitSpec
-    fields.
+    compass gait: hip-actuated); ``changes`` override GaitSpec fields.
     """
     mod = module(name)
     robot = get(name, **getattr(mod, "DEFAULT_GAIT_ROBOT", {}))

@@ -37,3 +37,24 @@ def five_link_robot(
     )
     feet = (Contact("stance_foot", "stance_shin"), Contact("swing_foot", "swing_shin"))
     return RobotSpec(name=name, links=links, feet=feet, g=g, slope=slope, source=source)
+
+
+#: The default swing-foot clearance at mid-step of the presets with knees, as a
+#: fraction of the leg length (thigh + shin): 1/16, 4.98 cm on the five-link
+#: walker (0.797 m legs), 5.0 cm on RABBIT (0.8 m). Without it the five-link
+#: walker's torque-optimal gaits graze the ground (1.7 mm at mid-step for the
+#: free trajectory, 8 mm for the HZD one): a foot that skims the ground trips
+#: at the first perturbation, and the free gait falls after 6 steps under
+#: computed torque. A knee can lift the foot for little torque: 4.98 cm
+#: costs 6.7 % more torque squared per distance on the five-link HZD gait
+#: (2031 vs 1904) and nothing on RABBIT, whose optimum already clears 18 cm;
+#: on the five-link HZD gait more clearance also lowers max ``|lambda|``
+#: slightly (0.618 at 1/50 of the leg, 0.601 at 1/16, 0.573 at 1/10), and
+#: without any no limit cycle is found. ``benchmarks/bench_defaults.py``
+#: prints the trade-off at several ratios.
+MID_STEP_CLEARANCE_RATIO = 0.0625
+
+
+def mid_step_clearance(leg_length: float) -> float:
+    """The default mid-step clearance of a walker with knees, m: the ratio times the leg."""
+    return MID_STEP_CLEARANCE_RATIO * leg_length

@@ -25,9 +25,9 @@ from __future__ import annotations
 import math
 
 from gaitopt.model.robot import RobotSpec
-from gaitopt.optim.spec import GaitSpec
+from gaitopt.optim.spec import HZD, GaitSpec
 
-from ._chain import five_link_robot
+from ._chain import five_link_robot, mid_step_clearance
 from ._params import GRAVITY, INERTIA, LENGTH, MASS, SLOPE, Param, check_parameters
 
 PARAMETERS: dict[str, object] = {
@@ -58,6 +58,10 @@ RANGES: dict[str, Param] = {
     "g": GRAVITY,
     "slope": SLOPE,
 }
+
+
+#: The default robot's leg length (thigh + shin), m.
+LEG_LENGTH = float(PARAMETERS["thigh_length"]) + float(PARAMETERS["shin_length"])  # type: ignore[arg-type]
 
 
 def robot(
@@ -100,15 +104,27 @@ def robot(
 
 
 def default_gait(**changes: object) -> GaitSpec:
-    """The default gait problem of the five-link walker.
+    """The default gait problem of the five-link walker: the paper's HZD gait.
 
-    A free trajectory (no virtual constraints): step 0.5 m in 0.6 s,
-    ``|u| <= 150`` N m on every joint, every link within +-pi/2 of vertical
-    and +-10 rad/s, the torso within +-0.3 rad of vertical, knees never
-    hyperextended (knee angle ``theta_shin - theta_thigh`` in [0, 2.5] rad),
-    friction coefficient 0.8, the swing foot above the ground at every
-    collocation point, cost ``torque_squared_per_distance``, 20
-    Hermite-Simpson intervals. ``changes`` override any GaitSpec field.
+    Hybrid zero dynamics with Bezier virtual constraints of degree 5 on the
+    four actuated joints (phase: the hip's position along the ground), step
+    0.5 m in 0.6 s, ``|u| <= 150`` N m on every joint, every link within
+    +-pi/2 of vertical and +-10 rad/s, the torso within +-0.3 rad of
+    vertical, knees never hyperextended (knee angle ``theta_shin -
+    theta_thigh`` in [0, 2.5] rad), friction coefficient 0.8, the swing foot
+    above the ground at every collocation point and at least
+    :func:`gaitopt.problems.mid_step_clearance` of the default legs
+    (1/16 of 0.797 m, 4.98 cm) above it at mid-step, cost
+    ``torque_squared_per_distance``, 20 Hermite-Simpson intervals.
+    ``changes`` override any GaitSpec field; ``hzd=None,
+    mid_step_clearance=None`` is the free trajectory of the same step
+    (cheaper, but it grazes the ground and computed torque does not walk it).
+
+    Computed torque walks this gait (Poincare max ``|lambda|`` 0.601); the
+    free trajectory costs 22 % less (1580 against 2031) but falls after 6
+    steps (``|lambda|`` 5.19), and with the same clearance after 8
+    (``|lambda|`` 1.43). The paper's experiments use this gait with exactly
+    5 cm of clearance (:func:`gaitopt.apps.experiments.paper_gait`).
     """
     spec = GaitSpec(
         step_length=0.5,
@@ -120,8 +136,10 @@ def default_gait(**changes: object) -> GaitSpec:
         joint_limits={"stance_knee": (0.0, 2.5), "swing_knee": (0.0, 2.5)},
         mu=0.8,
         min_clearance=0.0,
+        mid_step_clearance=mid_step_clearance(LEG_LENGTH),
         cost="torque_squared_per_distance",
         transcription="hermite-simpson",
         intervals=20,
+        hzd=HZD(bezier_degree=5, phase="hip_position"),
     )
     return spec.replace(**changes) if changes else spec

@@ -28,7 +28,7 @@ import math
 from gaitopt.model.robot import RobotSpec
 from gaitopt.optim.spec import HZD, GaitSpec
 
-from ._chain import five_link_robot
+from ._chain import five_link_robot, mid_step_clearance
 from ._params import GRAVITY, INERTIA, LENGTH, MASS, SLOPE, Param, check_parameters
 
 PARAMETERS: dict[str, object] = {
@@ -47,6 +47,9 @@ PARAMETERS: dict[str, object] = {
     "g": 9.81,
     "slope": 0.0,
 }
+
+#: The default robot's leg length (femur + tibia), m.
+LEG_LENGTH = float(PARAMETERS["femur_length"]) + float(PARAMETERS["tibia_length"])  # type: ignore[arg-type]
 
 _COM = Param(lo=0.0, hi=100.0, unit="m from the proximal joint, at most the link's length")
 #: The allowed values of each parameter (checked by :func:`robot`).
@@ -123,8 +126,12 @@ def default_gait(**changes: object) -> GaitSpec:
     Hermite-Simpson intervals, average speed 0.8 m/s with the step duration
     free in [0.3, 1.0] s, ``|u| <= 150`` N m, links within +-pi/2 of vertical
     and +-10 rad/s, the torso within +-0.3 rad, knees never hyperextended,
-    friction coefficient 0.8, the swing foot above the ground, cost
-    ``torque_squared_per_distance``. ``changes`` override any GaitSpec field.
+    friction coefficient 0.8, the swing foot above the ground at every
+    collocation point and at least
+    :func:`gaitopt.problems.mid_step_clearance` of the default legs
+    (1/16 of 0.8 m, 5 cm) above it at mid-step (the optimum clears 18 cm, so
+    the bound is not active), cost ``torque_squared_per_distance``.
+    ``changes`` override any GaitSpec field.
     """
     spec = GaitSpec(
         speed=0.8,
@@ -135,6 +142,7 @@ def default_gait(**changes: object) -> GaitSpec:
         velocity_limit=10.0,
         joint_limits={"stance_knee": (0.0, 2.5), "swing_knee": (0.0, 2.5)},
         mu=0.8,
+        mid_step_clearance=mid_step_clearance(LEG_LENGTH),
         cost="torque_squared_per_distance",
         transcription="hermite-simpson",
         intervals=25,

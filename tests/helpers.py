@@ -14,8 +14,9 @@ from typing import Any
 import numpy as np
 
 import gaitopt
+from gaitopt import problems
 
-__all__ = ["arr", "random_states"]
+__all__ = ["arr", "flat_compass_gait", "free_five_link", "random_states"]
 
 
 def random_states(
@@ -48,3 +49,17 @@ def process_group(pgid: int) -> list[int]:
             if fields[0] not in ("Z", "X") and int(fields[2]) == pgid:
                 out.append(int(d))
     return out
+
+
+def free_five_link(**changes: Any) -> tuple[Any, gaitopt.GaitSpec]:
+    """The five_link robot and its free-trajectory problem: the default gait without
+    its virtual constraints and mid-step clearance (the default before they were
+    added), for the tests of free trajectories."""
+    return problems.default_problem("five_link", hzd=None, mid_step_clearance=None, **changes)
+
+
+def flat_compass_gait(**changes: Any) -> tuple[Any, gaitopt.GaitSpec]:
+    """The hip-actuated compass gait on flat ground with a 0.5 m step (its default
+    problem before the default moved to the passive gait's slope and step)."""
+    robot = problems.get("compass_gait", actuated=True, slope=0.0)
+    return robot, problems.default_gait("compass_gait", step_length=0.5, **changes)

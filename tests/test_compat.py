@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import flat_compass_gait
 
 import gaitopt
 from gaitopt import problems
@@ -30,7 +31,7 @@ def five_link() -> tuple[gaitopt.BipedModel, gaitopt.GaitSpec]:
 
 
 def test_compass_gait_file_loads_and_is_reproduced() -> None:
-    robot, spec = problems.default_problem("compass_gait")
+    robot, spec = flat_compass_gait()  # the default problem when the file was written
     model = gaitopt.build_model(robot)
     old = gaitopt.load_gait(DATA / "compass_gait.h5", model)  # checks the model hash too
     assert old.status == FACTS["compass_gait"]["status"] and old.success

@@ -8,6 +8,7 @@ import time
 import h5py
 import numpy as np
 import pytest
+from helpers import flat_compass_gait, free_five_link
 
 import gaitopt
 from gaitopt import GaitSpec, SolverOptions, load_gait, optimize_gait, problems
@@ -106,7 +107,7 @@ def test_rabbit_hzd_gait_satisfies_the_virtual_constraints(default_gaits) -> Non
 
 
 def test_resimulation_reproduces_the_final_state_better_as_the_mesh_is_refined() -> None:
-    robot, spec = problems.default_problem("compass_gait")
+    robot, spec = flat_compass_gait()
     model = gaitopt.build_model(robot)
     errors = []
     costs = []
@@ -126,7 +127,7 @@ def test_resimulation_reproduces_the_final_state_better_as_the_mesh_is_refined()
 
 @pytest.mark.parametrize("scheme", ["hermite-simpson", "trapezoidal", "radau"])
 def test_schemes_converge_to_the_same_gait(scheme: str) -> None:
-    robot, spec = problems.default_problem("five_link")
+    robot, spec = free_five_link()
     model = gaitopt.build_model(robot)
     gait = optimize_gait(model, spec.replace(transcription=scheme, intervals=40, solver=VM))
     assert gait.success, gait.message
@@ -139,7 +140,7 @@ def test_schemes_converge_to_the_same_gait(scheme: str) -> None:
 
 
 def test_five_link_cost_converges_with_the_mesh() -> None:
-    robot, spec = problems.default_problem("five_link")
+    robot, spec = free_five_link()
     model = gaitopt.build_model(robot)
     g20 = optimize_gait(model, spec.replace(intervals=20, solver=VM))
     g40 = optimize_gait(model, spec.replace(intervals=40, solver=VM), guess=g20)
@@ -152,7 +153,7 @@ def test_five_link_cost_converges_with_the_mesh() -> None:
 
 
 def test_infeasible_spec_fails_cleanly_within_its_cpu_time_limit() -> None:
-    robot, spec = problems.default_problem("five_link")
+    robot, spec = free_five_link()
     model = gaitopt.build_model(robot)
     bad = spec.replace(
         step_length=None,
@@ -171,7 +172,7 @@ def test_infeasible_spec_fails_cleanly_within_its_cpu_time_limit() -> None:
 
 
 def test_warm_starts_reuse_the_solution_and_change_mesh() -> None:
-    robot, spec = problems.default_problem("five_link")
+    robot, spec = free_five_link()
     model = gaitopt.build_model(robot)
     cold = optimize_gait(model, spec.replace(solver=VM))
     assert cold.success
@@ -196,7 +197,7 @@ def test_failed_warm_start_falls_back_and_still_solves() -> None:
     # Free step length and duration: the optimum jumps from 0.25 to 0.35 m/s
     # (step 0.10 -> 0.25 m, duration 0.39 -> 0.72 s), where Ipopt's primal-dual
     # warm start from the neighbour does not converge in its budget.
-    robot, spec = problems.default_problem("five_link")
+    robot, spec = free_five_link()
     model = gaitopt.build_model(robot)
     free = spec.replace(step_length=None, duration=None, speed=0.25, duration_bounds=(0.25, 1.2))
     slow = optimize_gait(model, free)
@@ -214,7 +215,8 @@ def test_failed_warm_start_falls_back_and_still_solves() -> None:
 
 
 def test_cost_options() -> None:
-    robot, spec = problems.default_problem("compass_gait")
+    # Flat ground: the actuators supply all the energy the impacts take.
+    robot, spec = flat_compass_gait()
     model = gaitopt.build_model(robot)
     fixed = spec.replace(duration=0.9, solver=VM)
     g_sq = optimize_gait(model, fixed.replace(cost="torque_squared"))

@@ -15,9 +15,9 @@ import time
 import h5py
 import numpy as np
 import pytest
+from helpers import free_five_link
 
 import gaitopt
-from gaitopt import problems
 from gaitopt.controllers import ComputedTorque
 from gaitopt.library import GaitLibrary, Grid, generate, parse_range
 from gaitopt.library.store import read_index
@@ -29,7 +29,7 @@ GRID = {"speed": [0.5, 0.6, 0.7, 0.8, 0.9, 1.0], "slope": [-0.05, 0.05]}
 
 @pytest.fixture(scope="module")
 def five_link_problem():
-    robot, spec = problems.default_problem("five_link")
+    robot, spec = free_five_link()
     return gaitopt.build_model(robot), spec
 
 
@@ -170,7 +170,7 @@ _KILLED_RUN = textwrap.dedent(
     import gaitopt
     from gaitopt import problems
     from gaitopt.library import generate
-    robot, spec = problems.default_problem("five_link")
+    robot, spec = problems.default_problem("five_link", hzd=None, mid_step_clearance=None)
     model = gaitopt.build_model(robot)
     grid = {"speed": [0.5, 0.6, 0.7, 0.8, 0.9, 1.0], "slope": [-0.05, 0.05]}
     generate(model, spec, grid, sys.argv[1], progress=False)

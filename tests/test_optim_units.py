@@ -5,6 +5,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
+from helpers import free_five_link
 
 import gaitopt
 from gaitopt import GaitSpec, problems
@@ -246,7 +247,7 @@ def test_sparse_nlp_derivatives_match_casadi_on_a_gait_nlp(scheme: str) -> None:
 
 # ----------------------------------------------------------------- bounds
 def _spec_variants() -> list[GaitSpec]:
-    _, spec = problems.default_problem("five_link")
+    _, spec = free_five_link()
     return [
         spec,
         spec.replace(transcription="radau", degree=3, intervals=4, hzd=gaitopt.HZD(4)),
@@ -297,7 +298,7 @@ def test_every_row_has_a_declared_bound(models, k: int) -> None:
 
 def test_terminal_rows_are_in_the_declared_order(models) -> None:
     model = models["five_link"]
-    _, spec = problems.default_problem("five_link")
+    _, spec = free_five_link()
     spec = spec.replace(speed=0.8, step_length=None, duration=None, mu=0.6)
     tr = Transcription(model, spec)
     assert TERMINAL_ROWS == tuple(r.name for r in tr.layout.con_rows("terminal"))
@@ -387,7 +388,7 @@ def _fake_gait(model, spec: GaitSpec, success: bool, iterations: int, structure:
 
 def test_warm_start_policy_is_the_documented_sequence(models) -> None:
     model = models["five_link"]
-    _, spec = problems.default_problem("five_link")
+    _, spec = free_five_link()
     near = spec.replace(step_length=0.52)
     guess = _fake_gait(model, spec, True, 10, structure_hash(model, spec))
     assert start_mode(model, spec, guess) == "resolve"

@@ -391,3 +391,41 @@ def test_command_line_synopses_parse() -> None:
         ["library", "generate", "--problem", "x", "--out", "y", "--slope", "-0.05:0:0.05"]
     )
     assert args.slope == "-0.05:0:0.05"
+
+
+def test_command_line_walkthrough_runs(tmp_path: Path, monkeypatch, capsys) -> None:
+    """The synopsis's walkthrough of ``gait.h5`` runs as written: the five-link
+    walker's default gait is optimised, walks 20 steps under computed torque and
+    the paper's disturbance, and its limit cycle is stable, as the README says."""
+    from gaitopt import load_sim
+    from gaitopt.apps.cli import main
+
+    lines = [line for line in synopsis_lines() if re.search(r"(^| )(--gait )?gait\.h5\b", line)]
+    assert [shlex.split(line)[1] for line in lines] == [
+        "optimize",
+        "show",
+        "simulate",
+        "simulate",
+        "stability",
+    ]
+    # The getting-started page shows the same walkthrough.
+    page = (ROOT / "docs" / "getting-started.md").read_text(encoding="utf-8")
+    block = re.sub(r"\\\n\s*", " ", page.split("## The command line")[1].split("```")[1])
+    shown = [" ".join(x.split("#")[0].split()) for x in block.splitlines()]
+    assert all(" ".join(line.split()) in shown for line in lines), (lines, shown)
+    monkeypatch.chdir(tmp_path)
+    printed = []
+    for line in lines:
+        rc = main(shlex.split(line)[1:])
+        out = capsys.readouterr().out
+        assert rc == 0, f"{line}:\n{out[-3000:]}"
+        printed.append(out)
+    walk = load_sim(tmp_path / "walk.h5")
+    assert walk.status == "max_steps" and walk.n_steps == 20, walk.message
+    disturbed = load_sim(tmp_path / "sim.h5")
+    assert disturbed.status == "completed", disturbed.message
+    stability = printed[-1]
+    assert re.search(r"^\| stable\s*\| yes\s*\|$", stability, re.M), stability
+    lam = float(re.search(r"^\| max \|eigenvalue\|\s*\|\s*([0-9.]+)", stability, re.M).group(1))
+    claim = re.search(r"stable: yes \(\|λ\| ([0-9.]+)\)", README.read_text(encoding="utf-8"))
+    assert claim and round(lam, 3) == float(claim.group(1)), (lam, claim)

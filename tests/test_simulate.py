@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from helpers import arr
+from helpers import arr, free_five_link
 from scipy.integrate import solve_ivp
 
 import gaitopt
@@ -120,7 +120,7 @@ def test_restricted_map_agrees_with_the_full_map(five_link_hzd) -> None:
 
 
 def test_time_based_reference_walks_with_clearance() -> None:
-    robot, spec = problems.default_problem("five_link")
+    robot, spec = free_five_link()
     model = gaitopt.build_model(robot)
     gait = gaitopt.optimize_gait(model, spec.replace(mid_step_clearance=0.08))
     res = simulate(

@@ -36,6 +36,12 @@ from ..problems import scenarios
 FAMILY_NAMES = ("pd", "computed-torque", "smc", "adaptive-smc", "adaptive-smc+rnn")
 
 
+#: ``gaitopt simulate --max-steps N`` without ``--t-final`` runs for this many
+#: times N nominal step durations at most (steps a little slower than the
+#: gait's still reach N).
+STEPS_TIME_FACTOR = 2.0
+
+
 class CLIError(Exception):
     """A user error: printed without a traceback, exit status 2."""
 
@@ -258,20 +264,26 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     out = _out_file(args.out, args.overwrite)
     gait = _load_gait(args.gait, "--gait")
     model = build_model(gait.robot)
+    t_final = args.t_final
+    if t_final is None:
+        t_final = 10.0
+        if isinstance(args.max_steps, int) and args.max_steps > 0:
+            t_final = STEPS_TIME_FACTOR * args.max_steps * gait.duration
     try:
         scenario = scenarios.get(args.scenario) if args.scenario else None
         controller = _controller(args.controller, args)
         ref = reference_from_gait(model, gait, args.reference)
         print(
             f"simulating {gait.robot.name}: {args.controller}, {ref.kind}-based reference, "
-            f"{args.t_final} s, scenario {args.scenario or 'nominal'} ...",
+            f"{t_final:g} s{f' or {args.max_steps} steps' if args.max_steps else ''}, "
+            f"scenario {args.scenario or 'nominal'} ...",
             flush=True,
         )
         result = simulate(
             model,
             controller,
             ref,
-            t_final=args.t_final,
+            t_final=t_final,
             h=args.h,
             integrator=args.integrator,
             scenario=scenario,
@@ -731,10 +743,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="computed-torque (default), pd, passive, ...",
     )
     p.add_argument("--reference", default="auto", choices=["auto", "time", "phase"])
-    p.add_argument("--t-final", type=float, default=10.0, help="duration, s")
+    p.add_argument(
+        "--t-final",
+        type=float,
+        help="duration, s (default 10; with --max-steps, long enough for them: "
+        f"{STEPS_TIME_FACTOR:g} x the steps x the gait's step duration)",
+    )
     p.add_argument("--h", type=float, default=1e-3, help="RK4 step, s")
     p.add_argument("--integrator", default="rk4", choices=["rk4", "adaptive"])
-    p.add_argument("--max-steps", type=int, help="stop after this many steps")
+    p.add_argument("--max-steps", type=int, help="stop after this many steps (a success)")
     p.add_argument("--scenario", help="a scenario of problems.scenarios (e.g. paper-disturbance)")
     p.add_argument("--out", help="save the result to this HDF5 file")
     p.add_argument(
