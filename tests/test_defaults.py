@@ -58,7 +58,13 @@ def test_the_default_gait_is_the_presets_default_problem(cli_gaits, name: str) -
     gait = gaitopt.load_gait(cli_gaits[name])
     robot, spec = problems.default_problem(name)
     assert gait.status == "optimal", gait.message
-    assert gait.spec == spec and gait.robot == robot
+    assert gait.robot == robot
+    # The spec, but for the stability check the command line asks for.
+    assert without(gait.spec.to_dict(), "stability") == without(spec.to_dict(), "stability")
+
+
+def without(d: dict, key: str) -> dict:
+    return {k: v for k, v in d.items() if k != key}
 
 
 @pytest.mark.parametrize("name", problems.names())
