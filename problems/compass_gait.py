@@ -110,36 +110,35 @@ PASSIVE_STEP_LENGTH = 0.536
 def default_gait(**changes: object) -> GaitSpec:
     """The default gait problem of the hip-actuated compass gait down its 3 degree slope.
 
-        Use it with ``problems.get("compass_gait", **DEFAULT_GAIT_ROBOT)`` (the
-        default robot with a hip motor): a step of :data:`PASSIVE_STEP_LENGTH`
-        (the passive gait's) with the duration free in [0.3, 1.5] s, ``|u| <= 50``
-        N m, legs within +-pi/2 and +-10 rad/s, friction coefficient 0.8, cost
-        ``torque_squared_per_distance``, 20 Hermite-Simpson intervals. The
-        optimum is the passive gait itself (peak torque below 0.01 N m, 0.735 s
-        per step), and it inherits its stability: computed torque and PD walk it
-        (Poincare max ``|lambda|`` 0.36 and 0.39).
+    Use it with ``problems.get("compass_gait", **DEFAULT_GAIT_ROBOT)`` (the
+    default robot with a hip motor): a step of :data:`PASSIVE_STEP_LENGTH`
+    (the passive gait's) with the duration free in [0.3, 1.5] s, ``|u| <= 50``
+    N m, legs within +-pi/2 and +-10 rad/s, friction coefficient 0.8, cost
+    ``torque_squared_per_distance``, 20 Hermite-Simpson intervals. The
+    optimum is the passive gait itself (peak torque below 0.01 N m, 0.735 s
+    per step), and it inherits its stability: computed torque and PD walk it
+    (Poincare max ``|lambda|`` 0.36 and 0.39).
 
-        Why not flat ground: there the hip must replace the energy each impact
-        takes, and the torque-optimal gait of a 0.5 m step (0.3 to 1.5 s) is
-        unstable under time-based tracking (max ``|lambda|`` 7.2, it falls after 5
-        steps), as is a 0.5 m step on the slope, whose optimum is a faster,
-        powered gait (0.54 s, ``|lambda|`` 4.6). The likely reason (not proved
-    here): a time-based reference drives
-        the actuated hip angle on a clock reset at each impact, and nothing feeds
-        back the unactuated stance leg, so the hip's work per step does not
-        depend on the walker's speed and nothing brings a slow or fast step back.
-        The passive gait corrects itself (the slope's energy balances the
-        impact's loss at one speed), and tracking a gait that needs no torque
-        leaves that mechanism intact. The
-        usual fix, virtual constraints in a phase variable (HZD), did not
-        converge for the compass gait (Bezier degree 3 and 5, both phases).
-        ``benchmarks/bench_defaults.py`` prints these numbers.
+    Why not flat ground: there the hip must replace the energy each impact
+    takes, and the torque-optimal gait of a 0.5 m step (0.3 to 1.5 s) is
+    unstable under time-based tracking (max ``|lambda|`` 7.2, it falls after
+    5 steps), as is a 0.5 m step on the slope, whose optimum is a faster,
+    powered gait (0.54 s, ``|lambda|`` 4.6). The likely reason (not proved
+    here): a time-based reference drives the actuated hip angle on a clock
+    reset at each impact, and nothing feeds back the unactuated stance leg,
+    so the hip's work per step does not depend on the walker's speed and
+    nothing brings a slow or fast step back. The passive gait corrects
+    itself (the slope's energy balances the impact's loss at one speed), and
+    tracking a gait that needs no torque leaves that mechanism intact. The
+    usual fix, virtual constraints in a phase variable (HZD), did not
+    converge for the compass gait (Bezier degree 3 and 5, both phases).
+    ``benchmarks/bench_defaults.py`` prints these numbers.
 
-        The swing foot's clearance is not constrained (``min_clearance=None``):
-        a walker without knees cannot lift its foot, and requiring it makes the
-        optimiser fling the swing leg up to horizontal; the usual idealisation
-        (as in passive-walking studies) lets the foot pass through the ground
-        as the legs cross.
+    The swing foot's clearance is not constrained (``min_clearance=None``):
+    a walker without knees cannot lift its foot, and requiring it makes the
+    optimiser fling the swing leg up to horizontal; the usual idealisation
+    (as in passive-walking studies) lets the foot pass through the ground
+    as the legs cross.
     """
     spec = GaitSpec(
         step_length=PASSIVE_STEP_LENGTH,
