@@ -26,8 +26,8 @@ CLOSED = StabilityCheck(closed_loop=True)
 def five_link(five_link_hzd):
     """five_link, its free gait problem, and the experiments' HZD gait."""
     model, gait = five_link_hzd
-    _, spec = problems.default_problem("five_link")
-    return model, spec.replace(hzd=None), gait
+    _, spec = problems.default_problem("five_link", hzd=None, mid_step_clearance=None)
+    return model, spec, gait
 
 
 @pytest.fixture(scope="module")
