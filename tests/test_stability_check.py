@@ -83,6 +83,18 @@ def test_the_fast_closed_loop_eigenvalues_match_newton_on_the_adaptive_map(five_
     assert fast.time < cycle.time  # the point of the fast method (not a timing assert on a budget)
 
 
+def test_the_fast_check_of_a_time_based_reference_matches_newton() -> None:
+    """The compass gait's default (free, tracked by a time-based reference): the fast
+    check (the adaptive integrator's map at the gait) agrees with the cycle's."""
+    robot, spec = problems.default_problem("compass_gait")
+    model = gaitopt.build_model(robot)
+    gait = gaitopt.optimize_gait(model, spec)
+    fast = evaluate(model, gait, StabilityCheck())
+    direct = gaitopt.find_limit_cycle(model, ComputedTorque(), gait)
+    assert direct.success and fast.status == "stable" and fast.method == "closed_loop"
+    assert fast.max_abs == pytest.approx(np.abs(direct.eigenvalues).max(), abs=3e-3)
+
+
 def test_a_bounded_gait_meets_its_bound_and_costs_no_less(five_link, bounded) -> None:
     model, _, gait = five_link
     assert gait.metrics["hzd_delta2"] > 0.55  # the bound is active

@@ -10,9 +10,12 @@ the top-level package registers) for a spec with ``stability=...``:
 - Free gaits (and HZD gaits with ``closed_loop=True``): the Poincare map of
   the closed loop under the check's controller, tracking the gait with its
   default reference. With ``method="gait"`` (default) as the simulator runs
-  it (RK4 at 1 ms, the touchdown located to 1e-10 s): its Jacobian by
-  central differences (relative step :data:`FD_STEP`) of one-step runs,
-  restricted to the section (:func:`poincare_jacobian`), at the gait's
+  it: its Jacobian by central differences of one-step runs, restricted to the
+  section (:func:`poincare_jacobian`), with RK4 at 1 ms for a phase-based
+  reference (HZD gaits) and the adaptive integrator (DOP853 at
+  :data:`ADAPTIVE_TOL`) for a time-based one, whose end at the gait's
+  duration -- where the nominal touchdown is -- makes the fixed-step map
+  jump by the RK4 error across it (about 1e-3 on the compass gait), at the gait's
   post-impact state, or -- when the closed loop's first step lands farther
   than :data:`NEWTON_TOL` from it -- at the simulator's own cycle, after at
   most :data:`NEWTON_STEPS` Newton steps from the gait (the message says
@@ -38,10 +41,20 @@ from ..optim.gait import Gait
 from ..optim.spec import StabilityCheck
 from ..optim.stability import StabilityReport, StabilityStatus
 
-__all__ = ["FD_STEP", "NEWTON_STEPS", "NEWTON_TOL", "evaluate", "poincare_jacobian"]
+__all__ = [
+    "ADAPTIVE_FD_STEP",
+    "ADAPTIVE_TOL",
+    "FD_STEP",
+    "NEWTON_STEPS",
+    "NEWTON_TOL",
+    "evaluate",
+    "poincare_jacobian",
+]
 
-#: Relative step of the central differences of the closed loop's return map.
+#: Relative step of the central differences of the closed loop's return map (RK4).
 FD_STEP = 1e-6
+#: The same with the adaptive integrator, and its tolerances (rtol = atol).
+ADAPTIVE_FD_STEP, ADAPTIVE_TOL = 1e-5, 1e-10
 #: The fast check moves to the closed loop's own cycle (Newton on the RK4 map, at most
 #: :data:`NEWTON_STEPS` steps) while its return residual exceeds this.
 NEWTON_TOL = 1e-3
@@ -58,17 +71,20 @@ def poincare_jacobian(
     model: BipedModel,
     controller: Any,
     gait: Gait,
-    eps: float = FD_STEP,
+    eps: float | None = None,
     newton: int = 0,
     tol: float = NEWTON_TOL,
+    integrator: str = "rk4",
 ) -> tuple[np.ndarray, np.ndarray, float, float, int]:
     """The closed loop's return map near the gait's post-impact state.
 
-    The map is the simulator's (RK4 at 1 ms, touchdowns located to 1e-10 s);
-    its Jacobian comes from central differences of one-step runs (relative
-    step ``eps``). With ``newton > 0``, up to that many Newton steps move
-    the point from the gait's post-impact state towards the closed loop's own
-    fixed point while its return residual exceeds ``tol``.
+    The map is the simulator's, with ``integrator`` ``"rk4"`` (1 ms steps,
+    touchdowns located to 1e-10 s) or ``"adaptive"`` (DOP853 with
+    :data:`ADAPTIVE_TOL`); its Jacobian comes from central differences of
+    one-step runs (relative step ``eps``, default :data:`FD_STEP` or
+    :data:`ADAPTIVE_FD_STEP`). With ``newton > 0``, up to that many Newton
+    steps move the point from the gait's post-impact state towards the closed
+    loop's own fixed point while its return residual exceeds ``tol``.
 
     Returns
     -------
@@ -98,6 +114,12 @@ def poincare_jacobian(
     x0 = np.asarray(gait.x_plus, float)
     x = np.concatenate([x0, controller.initial_state(model)]) if n > nx else x0
 
+    if integrator not in ("rk4", "adaptive"):
+        raise ValueError(f"integrator: must be 'rk4' or 'adaptive', got {integrator!r}")
+    if eps is None:
+        eps = FD_STEP if integrator == "rk4" else ADAPTIVE_FD_STEP
+    tolerances = {"rtol": ADAPTIVE_TOL, "atol": ADAPTIVE_TOL} if integrator == "adaptive" else {}
+
     def step(state: np.ndarray) -> tuple[np.ndarray, float]:
         run = simulate(
             model,
@@ -107,6 +129,8 @@ def poincare_jacobian(
             z0=state[nx:] if n > nx else None,
             t_final=10.0 * gait.duration,
             max_steps=1,
+            integrator=integrator,
+            **tolerances,
         )
         if run.status != "max_steps":
             raise RuntimeError(f"a one-step run did not reach a touchdown: {run.message}")
@@ -188,8 +212,18 @@ def evaluate(model: BipedModel, gait: Gait, check: StabilityCheck) -> StabilityR
                     raise RuntimeError(f"no closed-loop cycle near the gait: {lc.message}")
                 eig, period, where = lc.eigenvalues, lc.period, f"its cycle ({lc.message})"
             else:
+                # A time-based reference ends at the gait's duration, where the nominal
+                # touchdown is: the reference's acceleration jumps there, and a fixed
+                # RK4 step that straddles it makes the map jump by its error
+                # (1e-3 on the compass gait), which differences cannot take. The
+                # adaptive integrator's steps shrink at the kink.
+                time_based = gait_reference(model, gait).kind == "time"
                 eig, _, residual, period, steps = poincare_jacobian(
-                    model, controller, gait, newton=NEWTON_STEPS
+                    model,
+                    controller,
+                    gait,
+                    newton=NEWTON_STEPS,
+                    integrator="adaptive" if time_based else "rk4",
                 )
                 where = (
                     "the gait's post-impact state"
