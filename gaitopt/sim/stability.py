@@ -118,7 +118,8 @@ def poincare_jacobian(
         raise ValueError(f"integrator: must be 'rk4' or 'adaptive', got {integrator!r}")
     if eps is None:
         eps = FD_STEP if integrator == "rk4" else ADAPTIVE_FD_STEP
-    tolerances = {"rtol": ADAPTIVE_TOL, "atol": ADAPTIVE_TOL} if integrator == "adaptive" else {}
+    # The adaptive integrator's tolerances (simulate's defaults serve RK4, which ignores them).
+    tol_run = ADAPTIVE_TOL if integrator == "adaptive" else 1e-10
 
     def step(state: np.ndarray) -> tuple[np.ndarray, float]:
         run = simulate(
@@ -130,7 +131,8 @@ def poincare_jacobian(
             t_final=10.0 * gait.duration,
             max_steps=1,
             integrator=integrator,
-            **tolerances,
+            rtol=tol_run,
+            atol=tol_run,
         )
         if run.status != "max_steps":
             raise RuntimeError(f"a one-step run did not reach a touchdown: {run.message}")
