@@ -74,13 +74,15 @@ def poincare_jacobian(
     eps: float | None = None,
     newton: int = 0,
     tol: float = NEWTON_TOL,
-    integrator: str = "rk4",
+    integrator: str = "auto",
 ) -> tuple[np.ndarray, np.ndarray, float, float, int]:
     """The closed loop's return map near the gait's post-impact state.
 
     The map is the simulator's, with ``integrator`` ``"rk4"`` (1 ms steps,
-    touchdowns located to 1e-10 s) or ``"adaptive"`` (DOP853 with
-    :data:`ADAPTIVE_TOL`); its Jacobian comes from central differences of
+    touchdowns located to 1e-10 s), ``"adaptive"`` (DOP853 with
+    :data:`ADAPTIVE_TOL`) or ``"auto"`` (default: RK4 for a phase-based
+    reference, the adaptive integrator for a time-based one; see the module
+    docstring); its Jacobian comes from central differences of
     one-step runs (relative step ``eps``, default :data:`FD_STEP` or
     :data:`ADAPTIVE_FD_STEP`). With ``newton > 0``, up to that many Newton
     steps move the point from the gait's post-impact state towards the closed
@@ -107,15 +109,22 @@ def poincare_jacobian(
     from .poincare import _Map
     from .simulation import simulate
 
-    ref_map = _Map(model, controller, gait_reference(model, gait), 1e-10, 1e-10)
-    reference = ref_map.reference
+    reference = gait_reference(model, gait)
+    ref_map = _Map(model, controller, reference, 1e-10, 1e-10)
     nx = model.nx
     n = ref_map.n
     x0 = np.asarray(gait.x_plus, float)
     x = np.concatenate([x0, controller.initial_state(model)]) if n > nx else x0
 
-    if integrator not in ("rk4", "adaptive"):
-        raise ValueError(f"integrator: must be 'rk4' or 'adaptive', got {integrator!r}")
+    if integrator not in ("auto", "rk4", "adaptive"):
+        raise ValueError(f"integrator: must be 'auto', 'rk4' or 'adaptive', got {integrator!r}")
+    if integrator == "auto":
+        # A time-based reference ends at the gait's duration, where the nominal
+        # touchdown is: the reference's acceleration jumps there, and a fixed RK4
+        # step that straddles it makes the map jump by its error (1e-3 on the
+        # compass gait), which differences cannot take. The adaptive integrator's
+        # steps shrink at the kink.
+        integrator = "adaptive" if reference.kind == "time" else "rk4"
     if eps is None:
         eps = FD_STEP if integrator == "rk4" else ADAPTIVE_FD_STEP
     # The adaptive integrator's tolerances (simulate's defaults serve RK4, which ignores them).
@@ -214,18 +223,8 @@ def evaluate(model: BipedModel, gait: Gait, check: StabilityCheck) -> StabilityR
                     raise RuntimeError(f"no closed-loop cycle near the gait: {lc.message}")
                 eig, period, where = lc.eigenvalues, lc.period, f"its cycle ({lc.message})"
             else:
-                # A time-based reference ends at the gait's duration, where the nominal
-                # touchdown is: the reference's acceleration jumps there, and a fixed
-                # RK4 step that straddles it makes the map jump by its error
-                # (1e-3 on the compass gait), which differences cannot take. The
-                # adaptive integrator's steps shrink at the kink.
-                time_based = gait_reference(model, gait).kind == "time"
                 eig, _, residual, period, steps = poincare_jacobian(
-                    model,
-                    controller,
-                    gait,
-                    newton=NEWTON_STEPS,
-                    integrator="adaptive" if time_based else "rk4",
+                    model, controller, gait, newton=NEWTON_STEPS
                 )
                 where = (
                     "the gait's post-impact state"
