@@ -21,6 +21,8 @@ from ..library.executors import DASK_TIMEOUT
 from ..library.grid import MAX_POINTS
 from ..model import codegen
 from ..model.biped import _renamed, build_model
+from ..model.robot import load_robot
+from ..optim.defaults import default_spec
 from ..optim.gait import load_gait
 from ..optim.schemes import SCHEMES
 from ..optim.solve import optimize_gait
@@ -115,11 +117,38 @@ def _load_gait(path: str, flag: str = ""):
         raise CLIError(f"{flag}: {text}" if flag else text) from None
 
 
+#: File suffixes of robot descriptions (``--robot``).
+ROBOT_SUFFIXES = (".toml", ".json", ".urdf")
+
+
 def _problem(name: str):
+    _not_a_file(name)
     try:
         return problems.get(name)
     except ValueError as exc:
         raise CLIError(str(exc)) from None
+
+
+def _not_a_file(name: str) -> None:
+    """Refuse a robot file given as a preset name, saying to use ``--robot``."""
+    if name.lower().endswith(ROBOT_SUFFIXES) or "/" in name or Path(name).is_file():
+        raise CLIError(
+            f"--problem: {name!r} looks like a robot file, not a preset name; give robot "
+            f"files with --robot {name} (presets: {', '.join(problems.names())})"
+        )
+
+
+def _robot_file(path: str):
+    """The robot description in ``path`` (``--robot``), or one clear line."""
+    try:
+        return load_robot(path)
+    except (ValueError, OSError) as exc:
+        raise CLIError(f"--robot: {exc}") from None
+
+
+def _robot_of(args: argparse.Namespace):
+    """The robot of ``--problem NAME`` or ``--robot FILE``."""
+    return _robot_file(args.robot) if getattr(args, "robot", None) else _problem(args.problem)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -142,7 +171,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_codegen(args: argparse.Namespace) -> int:
     """Write C sources and a header of a preset's model functions."""
-    robot = _problem(args.problem)
+    robot = _robot_of(args)
     out = _out_folder(args.out, args.overwrite, [f"{robot.name}.c", f"{robot.name}.h"])
     assert out is not None
     model = build_model(robot)
@@ -160,16 +189,29 @@ def cmd_codegen(args: argparse.Namespace) -> int:
 def _spec_from_args(args: argparse.Namespace, check_stability: bool = False):
     """The preset's default gait problem with the options given on the command line
     (``check_stability``: with the stability check of the ``--stability-*`` options)."""
+    derived: dict[str, str] = {}
+    if getattr(args, "robot", None):
+        robot = _robot_file(args.robot)
+        if args.slope is not None:
+            try:
+                robot = robot.replace(slope=args.slope)
+            except ValueError as exc:
+                raise CLIError(f"--slope: {exc}") from None
+    else:
+        _not_a_file(args.problem)
+        try:
+            mod = problems.module(args.problem)
+        except ValueError as exc:
+            raise CLIError(str(exc)) from None
+        robot_overrides = dict(getattr(mod, "DEFAULT_GAIT_ROBOT", {}))
+        if args.slope is not None:
+            robot_overrides["slope"] = args.slope
     try:
-        mod = problems.module(args.problem)
-    except ValueError as exc:
-        raise CLIError(str(exc)) from None
-    robot_overrides = dict(getattr(mod, "DEFAULT_GAIT_ROBOT", {}))
-    if args.slope is not None:
-        robot_overrides["slope"] = args.slope
-    try:
-        robot = problems.get(args.problem, **robot_overrides)
-        spec = mod.default_gait()
+        if getattr(args, "robot", None):
+            spec, derived = default_spec(robot)
+        else:
+            robot = problems.get(args.problem, **robot_overrides)
+            spec = mod.default_gait()
         changes: dict = {}
         if args.step_length is not None or args.speed is not None or args.duration is not None:
             # Given step targets replace the preset's; unspecified ones become free.
@@ -223,7 +265,22 @@ def _spec_from_args(args: argparse.Namespace, check_stability: bool = False):
         spec = spec.replace(**changes)
     except ValueError as exc:
         raise CLIError(str(exc)) from None
+    for key in changes:
+        derived.pop(key, None)
+    if derived:
+        print(f"defaults derived from {robot.name}:", flush=True)
+        for key, how in derived.items():
+            print(f"  {key} = {_show_value(getattr(spec, key))}: {how}", flush=True)
     return robot, spec
+
+
+def _show_value(value) -> str:
+    """A spec value in one short line."""
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, tuple):
+        return "(" + ", ".join(_show_value(v) for v in value) + ")"
+    return str(value)
 
 
 def cmd_optimize(args: argparse.Namespace) -> int:
@@ -651,6 +708,17 @@ def cmd_problems(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_robot_choice(p: argparse.ArgumentParser) -> None:
+    """``--problem NAME`` or ``--robot FILE``, one of them."""
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--problem", help="preset name (see `gaitopt problems`)")
+    g.add_argument(
+        "--robot",
+        metavar="FILE",
+        help="a robot description (TOML or JSON); its gait problem is scaled from its size",
+    )
+
+
 def _add_gait_options(p: argparse.ArgumentParser, ranges: bool = False) -> None:
     """The gait-problem options of ``optimize`` (``ranges``: without the grid's axes)."""
     if not ranges:
@@ -746,8 +814,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser("codegen", help="write C sources and a header of a preset's model")
-    p.add_argument("--problem", required=True, help="preset name (see `gaitopt problems`)")
+    p = sub.add_parser("codegen", help="write C sources and a header of a robot's model")
+    _add_robot_choice(p)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument(
         "--overwrite",
@@ -765,7 +833,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="optimise a periodic gait of a preset (its default gait problem, with the "
         "options given here)",
     )
-    p.add_argument("--problem", required=True, help="preset name (see `gaitopt problems`)")
+    _add_robot_choice(p)
     _add_gait_options(p)
     p.add_argument(
         "--no-stability",
@@ -868,7 +936,7 @@ def build_parser() -> argparse.ArgumentParser:
     lsub = p.add_subparsers(dest="library_command", metavar="{generate,show}")
     p.set_defaults(func=lambda a, p=p: (p.print_help(), 0)[1])
     gen = lsub.add_parser("generate", help="solve a grid of gaits into one HDF5 file")
-    gen.add_argument("--problem", required=True, help="preset name (see `gaitopt problems`)")
+    _add_robot_choice(gen)
     gen.add_argument("--speed", help="speeds, m/s: start:stop:step or a,b,c")
     gen.add_argument("--step-length", help="step lengths, m: start:stop:step or a,b,c")
     gen.add_argument("--slope", help="slopes, rad: start:stop:step or a,b,c")

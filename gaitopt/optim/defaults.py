@@ -1,0 +1,126 @@
+"""A default gait problem for any robot, scaled from its size and mass.
+
+The presets carry their own default problems (``gaitopt.problems``); a robot
+of one's own gets :func:`default_spec`, whose numbers are scaled from the
+robot the way the presets' are, and a record of which fields were derived
+and how (so that a result says what it assumed):
+
+=========================  ==================================================
+``step_length``            :data:`STEP_PER_LEG` x the leg length (the
+                           five-link preset's 0.5 m on 0.797 m legs)
+``torque_limit``           :data:`TORQUE_PER_MGL` x ``m g`` x the leg length
+                           (the five-link preset's 150 N m)
+``min_normal_force``       :data:`NORMAL_FORCE_PER_WEIGHT` x ``m g``
+``mid_step_clearance``     :data:`MID_STEP_CLEARANCE_RATIO` x the leg length,
+                           for legs with knees (more than one link per leg);
+                           none for straight legs, whose swing foot must
+                           pass the ground as the legs cross
+``hzd``                    ``HZD(5)`` for robots with at least as many
+                           actuated joints as a leg has links plus one (the
+                           virtual constraints need an actuator per relative
+                           angle); none otherwise
+``duration_bounds``        ``(0.5, 2.5) sqrt(leg / g)``: the pendulum time of
+                           the leg bounds the step
+=========================  ==================================================
+
+Everything else keeps :class:`~gaitopt.optim.spec.GaitSpec`'s defaults; any
+field given in ``changes`` overrides the derived one (and is not reported as
+derived).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from ..model.robot import RobotSpec
+from .spec import HZD, GaitSpec
+
+__all__ = [
+    "MID_STEP_CLEARANCE_RATIO",
+    "NORMAL_FORCE_PER_WEIGHT",
+    "STEP_PER_LEG",
+    "TORQUE_PER_MGL",
+    "default_spec",
+    "mid_step_clearance",
+]
+
+#: Default mid-step clearance of a walker with knees, as a fraction of the leg length
+#: (1/16: 4.98 cm on the five-link preset, 5 cm on RABBIT).
+MID_STEP_CLEARANCE_RATIO = 0.0625
+#: Default step length as a fraction of the leg length (the five-link preset's 0.5 m).
+STEP_PER_LEG = 0.625
+#: Default torque limit as a fraction of ``m g`` times the leg length (150 N m on the
+#: five-link preset: 47.7 kg, 0.797 m).
+TORQUE_PER_MGL = 0.4
+#: Default lower bound on the stance foot's normal force, as a fraction of the weight.
+NORMAL_FORCE_PER_WEIGHT = 0.05
+
+
+def mid_step_clearance(leg_length: float) -> float:
+    """The default mid-step clearance of a walker with knees, m: the ratio times the leg."""
+    return MID_STEP_CLEARANCE_RATIO * leg_length
+
+
+def default_spec(robot: RobotSpec, **changes: Any) -> tuple[GaitSpec, dict[str, str]]:
+    """A gait problem for ``robot`` scaled from its size (see the module docstring).
+
+    Parameters
+    ----------
+    robot : RobotSpec
+        The robot (its description: no model needs to be built).
+    **changes
+        GaitSpec fields that replace the derived ones.
+
+    Returns
+    -------
+    spec : GaitSpec
+    derived : dict
+        Field name to how it was derived, for every field that was.
+
+    Raises
+    ------
+    ValueError
+        A change that is not a GaitSpec field, or an invalid value.
+    """
+    leg = float(robot.leg_length)
+    weight = float(robot.total_mass) * float(robot.g)
+    links_per_leg = max(1, (len(robot.links) - 1) // 2)
+    n_actuated = sum(1 for link in robot.links if link.parent is not None and link.actuated)
+    derived: dict[str, str] = {}
+    values: dict[str, Any] = {}
+
+    def derive(name: str, value: Any, how: str) -> None:
+        if name not in changes:
+            values[name] = value
+            derived[name] = how
+
+    derive("step_length", STEP_PER_LEG * leg, f"{STEP_PER_LEG:g} x the leg length ({leg:.4g} m)")
+    derive(
+        "torque_limit",
+        TORQUE_PER_MGL * weight * leg,
+        f"{TORQUE_PER_MGL:g} x m g x the leg length ({weight:.4g} N x {leg:.4g} m)",
+    )
+    derive(
+        "min_normal_force",
+        NORMAL_FORCE_PER_WEIGHT * weight,
+        f"{NORMAL_FORCE_PER_WEIGHT:g} x the weight ({weight:.4g} N)",
+    )
+    pendulum = math.sqrt(leg / float(robot.g))
+    derive(
+        "duration_bounds",
+        (0.5 * pendulum, 2.5 * pendulum),
+        f"(0.5, 2.5) x sqrt(leg / g) ({pendulum:.4g} s)",
+    )
+    if links_per_leg > 1:
+        derive(
+            "mid_step_clearance",
+            mid_step_clearance(leg),
+            f"{MID_STEP_CLEARANCE_RATIO:g} x the leg length (legs with knees)",
+        )
+    else:
+        derive("min_clearance", None, "not constrained: straight legs cross the ground")
+    if n_actuated >= links_per_leg + 1:
+        derive("hzd", HZD(5), "Bezier degree 5 (an actuator per relative angle)")
+    spec = GaitSpec(**{**values, **changes})
+    return spec, derived
