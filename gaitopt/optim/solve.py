@@ -41,7 +41,7 @@ from .ipopt import NEIGHBOUR_MAX_ITER, WARM_MAX_ITER, Mode, ipopt_options, map_s
 from .spec import HZD, GaitSpec, StabilityCheck, check_cost
 from .stability import evaluate_stability
 from .transcription import Transcription, structure_hash, structure_key
-from .warmstart import run, uses_multipliers, uses_solution
+from .warmstart import merge_stages, run, uses_multipliers, uses_solution
 
 __all__ = [
     "NEIGHBOUR_MAX_ITER",
@@ -321,13 +321,9 @@ def _stabilised(model: BipedModel, spec: GaitSpec, gait: Gait) -> Gait:
     )
     first = f"the gait first found was {gait.stability.summary()} (cost {gait.cost:.6g})"
     if again.success and again.stability is not None and again.stability.stable:
-        timing = {k: v + gait.timing.get(k, 0.0) for k, v in again.timing.items()}
-        return dataclasses.replace(
-            again,
-            message=f"{again.message}; stabilised by {how}: {first}",
-            iterations=again.iterations + gait.iterations,
-            timing=timing,
-        )
+        total = gait.timing.get("total", 0.0) + again.timing.get("total", 0.0)
+        both = merge_stages(gait, again, total, "the unstable gait")
+        return dataclasses.replace(both, message=f"{again.message}; stabilised by {how}: {first}")
     outcome = again.stability.summary() if again.stability is not None else again.message
     return dataclasses.replace(
         gait,
