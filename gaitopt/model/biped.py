@@ -83,10 +83,11 @@ def model_hash(robot: RobotSpec) -> str:
 def _parameter_table(robot: RobotSpec) -> tuple[list[str], np.ndarray]:
     names: list[str] = []
     values: list[float] = []
+    normals = _has_com_normals(robot)
     for link in robot.links:
-        for attr in ("length", "mass", "com", "inertia"):
+        for attr in _link_params(normals):
             names.append(f"{link.name}.{attr}")
-            values.append(getattr(link, attr))
+            values.append(getattr(link, attr) or 0.0)
     for pm in robot.point_masses:
         names.append(f"{pm.name}.mass")
         values.append(pm.mass)
@@ -95,6 +96,17 @@ def _parameter_table(robot: RobotSpec) -> tuple[list[str], np.ndarray]:
     names += ["g", "slope"]
     values += [robot.g, robot.slope]
     return names, np.asarray(values, dtype=float)
+
+
+def _has_com_normals(robot: RobotSpec) -> bool:
+    """Whether any link's centre of mass is off its line (then every link has the parameter)."""
+    return any(link.com_normal is not None for link in robot.links)
+
+
+def _link_params(normals: bool) -> tuple[str, ...]:
+    """The physical parameters of each link, in the order of the parameter vector."""
+    base = ("length", "mass", "com", "inertia")
+    return (*base, "com_normal") if normals else base
 
 
 def _topological(robot: RobotSpec) -> list[str]:
@@ -137,11 +149,14 @@ class _Derivation:
         # Unit vectors from each link's proximal joint towards its distal end.
         sin_q = [ca.sin(q[i]) for i in range(nq)]
         cos_q = [ca.cos(q[i]) for i in range(nq)]
+        # ... and their normals, forward (+x) at zero angle whichever the direction.
         d = {}
+        nrm = {}
         for link in links:
             i = idx[link.name]
             s = 1.0 if link.direction == "up" else -1.0
             d[link.name] = s * ca.vertcat(sin_q[i], cos_q[i])
+            nrm[link.name] = ca.vertcat(cos_q[i], -sin_q[i])
         prox: dict[str, ca.SX] = {}
         for name in _topological(robot):
             link = by_name[name]
@@ -151,13 +166,16 @@ class _Derivation:
                 off = P[f"{link.parent}.length"] if link.offset is None else link.offset
                 prox[name] = prox[link.parent] + off * d[link.parent]
 
-        def along(link_name: str, s: Any) -> ca.SX:
-            return prox[link_name] + s * d[link_name]
+        def along(link_name: str, s: Any, normal: Any = 0.0) -> ca.SX:
+            r = prox[link_name] + s * d[link_name]
+            if isinstance(normal, ca.SX) or normal != 0.0:
+                r = r + normal * nrm[link_name]
+            return r
 
         feet = []
         for foot in robot.feet:
             s = P[f"{foot.link}.length"] if foot.distance is None else foot.distance
-            feet.append(along(foot.link, s))
+            feet.append(along(foot.link, s, foot.normal or 0.0))
         origin = feet[0]
 
         def world(r: ca.SX) -> ca.SX:  # relative to the stance foot
@@ -170,7 +188,10 @@ class _Derivation:
         for foot, r in zip(robot.feet, feet, strict=False):
             pts.setdefault(foot.name, world(r))
         for link in links:
-            pts.setdefault(f"{link.name}_com", world(along(link.name, P[f"{link.name}.com"])))
+            normal = P.get(f"{link.name}.com_normal", 0.0)
+            pts.setdefault(
+                f"{link.name}_com", world(along(link.name, P[f"{link.name}.com"], normal))
+            )
             pts.setdefault(f"{link.name}_end", world(along(link.name, P[f"{link.name}.length"])))
         for link in links:
             if link.parent is not None:
@@ -859,7 +880,7 @@ def _param_mirror(robot: RobotSpec, pnames: list[str]) -> np.ndarray:
     mirror = robot.mirror
     perm = np.arange(len(pnames))
     for link in robot.links:
-        for attr in ("length", "mass", "com", "inertia"):
+        for attr in _link_params(_has_com_normals(robot)):
             perm[idx[f"{link.name}.{attr}"]] = idx[f"{mirror[link.name]}.{attr}"]
     keys = {pm.name: robot._point_key(pm.link, pm.distance) for pm in robot.point_masses}
     for pm in robot.point_masses:
@@ -879,6 +900,8 @@ def _is_symmetric(robot: RobotSpec) -> bool:
         la, lb = by_name[a], by_name[b]
         if any(getattr(la, f) != getattr(lb, f) for f in fields):
             return False
+        if (la.com_normal or 0.0) != (lb.com_normal or 0.0):
+            return False
     for a, b in zip(robot.legs[0][:-1], robot.legs[1][:-1], strict=False):
         if by_name[a].offset != by_name[b].offset:
             return False
@@ -886,6 +909,8 @@ def _is_symmetric(robot: RobotSpec) -> bool:
     if (f0.distance if f0.distance is not None else by_name[f0.link].length) != (
         f1.distance if f1.distance is not None else by_name[f1.link].length
     ):
+        return False
+    if (f0.normal or 0.0) != (f1.normal or 0.0):
         return False
     leg_links = set(robot.legs[0]) | set(robot.legs[1])
     for link in robot.links:

@@ -37,6 +37,11 @@ class PinocchioChain:
         # Lazy: Pinocchio is optional (the bench extra), used by benchmarks and tests only.
         import pinocchio as pin
 
+        if any(lk.com_normal for lk in robot.links) or any(f.normal for f in robot.feet):
+            raise ValueError(
+                "PinocchioChain: points off a link's line (com_normal, feet[].normal) are "
+                "not supported"
+            )
         self.robot = robot
         by_name = robot.link_map
         names = [lk.name for lk in robot.links]

@@ -85,6 +85,19 @@ def _check_number(field_name: str, value: Any, allowed: str = "") -> float:
     return number(field_name, value)
 
 
+#: Largest distance of a point from its link's line, m.
+MAX_NORMAL = 100.0
+
+
+def _normal(field_name: str, value: Any) -> float:
+    """A distance from a link's line, m, in [-MAX_NORMAL, MAX_NORMAL]."""
+    allowed = f"in [-{MAX_NORMAL:g}, {MAX_NORMAL:g}] m or None"
+    out = _check_number(field_name, value, allowed)
+    if abs(out) > MAX_NORMAL:
+        raise ValueError(f"{field_name}: must lie {allowed}, got {out}")
+    return out
+
+
 def _check_name(field_name: str, value: Any) -> str:
     if not isinstance(value, str) or not value.isidentifier():
         raise ValueError(
@@ -126,6 +139,12 @@ class Link:
     joint : str or None
         Name of the joint to the parent (default ``"<name>_joint"``), used for
         the model's input names and joint points.
+    com_normal : float or None
+        Distance of the centre of mass from the link's line, m, along the
+        link's normal that points forward (+x) when the link is at zero
+        angle; ``None`` (the default) means 0, the centre of mass on the line.
+        Within [-100, 100] m. An imported URDF link whose centre of mass is off
+        the line between its joints sets it.
     """
 
     name: str
@@ -138,6 +157,7 @@ class Link:
     direction: Direction = "down"
     actuated: bool = True
     joint: str | None = None
+    com_normal: float | None = None
 
     def __post_init__(self) -> None:
         name = _check_name("links[].name", self.name)
@@ -183,6 +203,8 @@ class Link:
             set_(self, "joint", f"{name}_joint")
         else:
             _check_name(f"{where}.joint", self.joint)
+        if self.com_normal is not None:
+            set_(self, "com_normal", _normal(f"{where}.com_normal", self.com_normal))
 
 
 @dataclass(frozen=True)
@@ -234,11 +256,17 @@ class Contact:
     distance : float or None
         Distance from the link's proximal joint, m, in [0, link length];
         ``None`` means the distal end.
+    normal : float or None
+        Distance from the link's line, m, along the link's normal that points
+        forward (+x) when the link is at zero angle (a toe ahead of the
+        ankle, for example); ``None`` (the default) means 0, on the line.
+        Within [-100, 100] m.
     """
 
     name: str
     link: str
     distance: float | None = None
+    normal: float | None = None
 
     def __post_init__(self) -> None:
         name = _check_name("feet[].name", self.name)
@@ -251,6 +279,8 @@ class Contact:
                     f"feet['{name}'].distance", self.distance, "in [0, link length] m or None"
                 ),
             )
+        if self.normal is not None:
+            object.__setattr__(self, "normal", _normal(f"feet['{name}'].normal", self.normal))
 
 
 def _as_tuple(items: Iterable[Any], kind: type, field_name: str) -> tuple[Any, ...]:
@@ -478,8 +508,11 @@ class RobotSpec:
         path1 = self._foot_path(self.feet[0])
         path2 = self._foot_path(self.feet[1])
         foot_keys = [
-            self._point_key(
-                f.link, self.link_map[f.link].length if f.distance is None else f.distance
+            (
+                self._point_key(
+                    f.link, self.link_map[f.link].length if f.distance is None else f.distance
+                ),
+                round(f.normal or 0.0, 12),
             )
             for f in self.feet
         ]
@@ -540,7 +573,7 @@ class RobotSpec:
 
     @property
     def leg_length(self) -> float:
-        """Hip-to-stance-foot distance with the stance leg straight, m."""
+        """Hip-to-stance-foot distance with the stance leg straight (every angle zero), m."""
         by_name = self.link_map
         foot = self.feet[0]
         leg = self._legs[0]
@@ -552,7 +585,7 @@ class RobotSpec:
             else:
                 child = by_name[leg[i - 1]]
                 total += link.length if child.offset is None else child.offset
-        return total
+        return math.hypot(total, foot.normal or 0.0)
 
     # --------------------------------------------------------- serialisation
     def to_dict(self) -> dict[str, Any]:

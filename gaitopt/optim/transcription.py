@@ -570,6 +570,8 @@ def structure_key(model: BipedModel, spec: GaitSpec) -> list[str]:
     for link in robot["links"]:
         for k in ("length", "mass", "com", "inertia"):
             link.pop(k, None)
+        if "com_normal" in link:  # a parameter, but its presence sizes the parameter vector
+            link["com_normal"] = "parameter"
     for pm in robot["point_masses"]:
         pm.pop("mass", None)
         pm.pop("distance", None)
