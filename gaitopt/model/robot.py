@@ -672,15 +672,21 @@ def _check_changes(where: str, changes: Mapping[str, Any], obj: Any) -> None:
         raise ValueError(f"{where}: unknown fields {unknown}; allowed: {known}")
 
 
-def load_robot(path: str | os.PathLike[str]) -> RobotSpec:
-    """Read a robot description from a ``.toml`` or ``.json`` file (plain data only).
+def load_robot(path: str | os.PathLike[str], **urdf_options: Any) -> RobotSpec:
+    """Read a robot description from a ``.toml``, ``.json`` or ``.urdf`` file.
+
+    TOML and JSON files hold the plain data of :meth:`RobotSpec.to_dict`. A
+    URDF is imported as a planar biped by :func:`gaitopt.model.urdf.import_urdf`
+    (the optional ``urdf`` extra), which takes ``urdf_options`` (``contacts``,
+    ``actuated``, ``lock``, ``torso``, ``asymmetric``, ``name``, ``g``).
+    Loading never executes code.
 
     Raises
     ------
     ValueError
         Naming the file: a wrong suffix, a file over :data:`MAX_FILE_BYTES`,
-        text that is not UTF-8, JSON or TOML, data nested too deeply, or an
-        invalid description (the message names the field).
+        text that is not UTF-8, JSON, TOML or XML, data nested too deeply, or
+        an invalid description (the message names the field or the element).
     OSError
         If the file cannot be read.
     """
@@ -688,8 +694,14 @@ def load_robot(path: str | os.PathLike[str]) -> RobotSpec:
         raise WrongType(f"path: must be a str or os.PathLike, got {type(path).__name__}")
     path = Path(path)
     suffix = path.suffix.lower()
+    if suffix == ".urdf":
+        from .urdf import import_urdf
+
+        return import_urdf(path, **urdf_options).robot
+    if urdf_options:
+        raise ValueError(f"{path}: options {sorted(urdf_options)} apply to URDF files only")
     if suffix not in (".json", ".toml"):
-        raise ValueError(f"{path}: suffix must be .toml or .json, got {path.suffix!r}")
+        raise ValueError(f"{path}: suffix must be .toml, .json or .urdf, got {path.suffix!r}")
     with open(path, "rb") as fh:
         raw = fh.read(MAX_FILE_BYTES + 1)
     if len(raw) > MAX_FILE_BYTES:
