@@ -509,6 +509,8 @@ def import_urdf(
         opts = _options(contacts, actuated, lock, asymmetric, torso, name)
         urdf = _parse_robot(xml)
         result = _Importer(urdf, *opts, g=g).run()
+    except WrongType as exc:
+        raise WrongType(f"{path}: {exc}") from None
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
     return URDFImport(
