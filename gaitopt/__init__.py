@@ -7,7 +7,8 @@ document; this namespace exports the pipeline:
 
 robot and model
     :class:`RobotSpec` (:class:`Link`, :class:`PointMass`, :class:`Contact`),
-    :func:`load_robot`, :func:`build_model` -> :class:`BipedModel`
+    :func:`load_robot` (TOML, JSON, URDF), :func:`import_urdf` -> :class:`URDFImport`,
+    :func:`build_model` -> :class:`BipedModel`
 gaits
     :class:`GaitSpec` (:class:`HZD`, :class:`SolverOptions`, :class:`StabilityCheck`),
     :func:`optimize_gait` -> :class:`Gait` (with a :class:`StabilityReport`),
@@ -55,6 +56,8 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
     "RobotSpec": ("gaitopt.model", "RobotSpec"),
     "build_model": ("gaitopt.model", "build_model"),
     "load_robot": ("gaitopt.model", "load_robot"),
+    "URDFImport": ("gaitopt.model.urdf", "URDFImport"),
+    "import_urdf": ("gaitopt.model.urdf", "import_urdf"),
     # gaits
     "HZD": ("gaitopt.optim", "HZD"),
     "Gait": ("gaitopt.optim", "Gait"),
@@ -118,6 +121,7 @@ if TYPE_CHECKING:  # what static tools see; tests/test_layout.py checks it match
         codegen,
         load_robot,
     )
+    from .model.urdf import URDFImport, import_urdf
     from .optim import (
         HZD,
         Gait,
@@ -185,6 +189,7 @@ __all__ = [
     "StabilityCheck",
     "StabilityReport",
     "TransitionReport",
+    "URDFImport",
     "__version__",
     "animation",
     "build_model",
@@ -194,6 +199,7 @@ __all__ = [
     "experiments",
     "find_limit_cycle",
     "generate_library",
+    "import_urdf",
     "load_gait",
     "load_robot",
     "load_sim",

@@ -44,6 +44,11 @@ SUBSTITUTIONS: dict[str, dict[str, tuple[str, str]]] = {
 #: page -> (file name, index of the page's ```toml block written to it).
 FILES: dict[str, tuple[str, int]] = {"howto/robot-file.md": ("three_link.toml", 0)}
 
+#: page -> repository files copied into its folder first (the examples it loads).
+COPIES: dict[str, tuple[str, ...]] = {
+    "howto/urdf.md": ("examples/robots/seven_link.urdf", "examples/robots/five_link.urdf"),
+}
+
 #: Pages whose code reads files other pages write: page -> (pages to run first, and
 #: the files they write that the page reads under another name: {written: read}).
 NEEDS: dict[str, tuple[tuple[str, ...], dict[str, str]]] = {
@@ -84,6 +89,8 @@ def code_of(page: str) -> tuple[str, list[str]]:
 
 def run_page(page: str, folder: Path) -> None:
     code, toml = code_of(page)
+    for name in COPIES.get(page, ()):
+        shutil.copyfile(ROOT / name, folder / Path(name).name)
     if page in FILES:
         name, k = FILES[page]
         (folder / name).write_text(toml[k], encoding="utf-8")

@@ -2,6 +2,7 @@
 
 =============================  ================================================
 :mod:`~gaitopt.model.robot`    frozen, validated robot descriptions (TOML/JSON)
+:mod:`~gaitopt.model.urdf`     planar bipeds imported from URDF files
 :mod:`~gaitopt.model.biped`    :func:`build_model`: M, C, G, B, kinematics,
                                energy, the impact map; the conventions
 :mod:`~gaitopt.model.bezier`   Bezier polynomials of the virtual constraints
