@@ -799,13 +799,13 @@ class _Importer:
         for i, (frame, local) in enumerate(points):
             if frame not in self.links:
                 raise _Fail(f"contacts[{i}]: unknown link {frame!r}; links: {sorted(self.links)}")
-            body = self.body_of[frame]
-            if body not in leg_of or legs[leg_of[body]][-1] != body:
+            owner = self.body_of[frame]
+            if owner not in leg_of or legs[leg_of[owner]][-1] != owner:
                 raise _Fail(
                     f"contacts[{i}]: {frame!r} is not on the last body of a leg "
                     f"({[leg[-1] for leg in legs]})"
                 )
-            found.append(leg_of[body])
+            found.append(leg_of[owner])
             p = self.world[frame] @ np.append(local, 1.0)
             out.append(p[[0, 2]])
         if found[0] == found[1]:
@@ -857,9 +857,9 @@ class _Importer:
                 )
             u = seg / length
             up = u[1] > 0.0 if abs(u[1]) > TOLERANCE else b == root
-            a = math.atan2(u[0], u[1]) if up else math.atan2(-u[0], -u[1])
-            alpha[b] = a
-            f = np.array([math.cos(a), -math.sin(a)])
+            angle = math.atan2(u[0], u[1]) if up else math.atan2(-u[0], -u[1])
+            alpha[b] = angle
+            f = np.array([math.cos(angle), -math.sin(angle)])
             c = body.com[[0, 2]] - P
             com, com_n = float(c @ u), float(c @ f)
             if not -TOLERANCE * length <= com <= length * (1 + TOLERANCE):
