@@ -180,7 +180,7 @@ def test_loading_is_plain_data(tmp_path) -> None:
     path.write_text(json.dumps(data))
     with pytest.raises(ValueError, match=r"links\[0\]: unknown keys \['colour'\]"):
         load_robot(path)
-    with pytest.raises(ValueError, match=r"suffix must be \.toml or \.json"):
+    with pytest.raises(ValueError, match=r"suffix must be \.toml, \.json or \.urdf"):
         load_robot(tmp_path / "robot.yaml")
 
 
