@@ -267,3 +267,36 @@ def test_ambiguous_contacts_ask_for_them(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="pass contacts=") as info:
         import_urdf(_file(tmp_path, text))
     assert "left_foot" in str(info.value) and "left_toe" in str(info.value)
+
+
+def test_mutated_urdfs_import_or_raise_one_clear_error(tmp_path: Path) -> None:
+    """Random byte edits of both example URDFs (flips, deletions, duplications): each file
+    imports, or raises ValueError naming the file; never another exception."""
+    import random
+
+    rng = random.Random(2026)
+    outcomes = {"imported": 0, "refused": 0}
+    for source in (FIVE_LINK, ROOT / "examples" / "robots" / "seven_link.urdf"):
+        data = source.read_bytes()
+        for k in range(150):
+            raw = bytearray(data)
+            at = rng.randrange(len(raw))
+            kind = k % 3
+            if kind == 0:
+                raw[at] = rng.randrange(256)
+            elif kind == 1:
+                del raw[at : at + rng.randrange(1, 40)]
+            else:
+                raw[at:at] = raw[at : at + rng.randrange(1, 40)]
+            path = tmp_path / f"m{k}.urdf"
+            path.write_bytes(bytes(raw))
+            try:
+                import_urdf(path)
+            except ValueError as exc:
+                assert str(exc).startswith(str(path)), exc
+                assert "\n" not in str(exc)
+                outcomes["refused"] += 1
+            else:
+                outcomes["imported"] += 1
+    # Both outcomes occur (edits inside comments or visuals are harmless).
+    assert outcomes["refused"] > 50 and outcomes["imported"] > 10, outcomes
