@@ -291,3 +291,23 @@ def test_load_robot_and_the_annotation_choose_the_contacts() -> None:
     assert foot.length == pytest.approx(math.hypot(0.216, 0.06825), rel=1e-12)
     passive = gaitopt.load_robot(FIVE_LINK, actuated=["left_hip", "right_hip"])
     assert build_model(passive).input_names == ("left_hip", "right_hip")
+
+
+def test_a_massless_base_link_takes_the_torsos_name(tmp_path: Path) -> None:
+    """ROS files often root the tree at a massless base_link fixed to the torso: the
+    merged body is named after its massive link, and the physics is unchanged."""
+    text = FIVE_LINK.read_text().replace(
+        '<robot name="five_link">',
+        """<robot name="five_link">
+  <link name="base_link"/>
+  <joint name="base_to_torso" type="fixed"><parent link="base_link"/><child link="torso"/>
+    <origin xyz="0 0 0"/></joint>""",
+    )
+    path = tmp_path / "base.urdf"
+    path.write_text(text)
+    imp = import_urdf(path)
+    assert imp.bodies["torso"] == ("base_link", "torso", "torso_top")
+    plain = build_model(import_urdf(FIVE_LINK).robot)
+    based = build_model(imp.robot)
+    q = np.array([0.1, -0.2, 0.3, 0.4, -0.5])
+    assert np.array(based.M(q)) == pytest.approx(np.array(plain.M(q)), abs=1e-14)

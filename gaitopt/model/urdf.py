@@ -829,7 +829,7 @@ class _Importer:
                 dist[a] = prox[b]
             dist[leg[-1]] = feet_xz[k]
         dist[root] = self.torso_end(bodies[root], prox[root])
-        names = {b: _identifier(b) for b in bodies}
+        names = {b: _identifier(self.body_name(bodies[b])) for b in bodies}
         if len(set(names.values())) != len(names):
             raise _Fail(f"link names collide once made identifiers: {sorted(names.values())}")
         moving = [bodies[b].joint for b in bodies if bodies[b].joint is not None]
@@ -926,6 +926,19 @@ class _Importer:
             {names[b]: tuple(bodies[b].links) for b in order},
             dict(self.locked),
         )
+
+    def body_name(self, body: _Body) -> str:
+        """A body's name: its anchor link's, or, when the anchor is a massless frame (a
+        ``base_link``), its most massive link's."""
+        inertial = self.links[body.anchor].inertial
+        if inertial is not None and inertial.mass:
+            return body.anchor
+        masses = [
+            (float(self.links[n].inertial.mass), n)
+            for n in body.links
+            if self.links[n].inertial is not None and self.links[n].inertial.mass
+        ]
+        return max(masses)[1] if masses else body.anchor
 
     def offset(
         self,
