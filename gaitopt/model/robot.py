@@ -25,7 +25,11 @@ Geometry of a description
   relabel them.
 
 Descriptions load from and save to TOML or JSON; loading parses plain data and
-never executes code.
+never executes code. :func:`robot_schema` returns the JSON Schema (draft
+2020-12) of a description's plain data, the file ``robot.schema.json`` shipped
+beside this module; the checks that span several fields (a centre of mass
+within its link, one root, known parents, legs of equal length) are the
+dataclasses' alone.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ import os
 import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
@@ -54,6 +59,7 @@ __all__ = [
     "PointMass",
     "RobotSpec",
     "load_robot",
+    "robot_schema",
 ]
 
 Direction = Literal["down", "up"]
@@ -711,6 +717,31 @@ def load_robot(path: str | os.PathLike[str]) -> RobotSpec:
         return RobotSpec.from_dict(data)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
+
+
+#: The JSON Schema of a description, package data beside this module.
+SCHEMA_FILE = "robot.schema.json"
+
+
+def robot_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of a robot description's plain data.
+
+    The schema of what :meth:`RobotSpec.to_dict` writes and
+    :meth:`RobotSpec.from_dict` reads: every field's type, range, default and
+    required-ness, with unknown keys refused. The checks that span several
+    fields (``com`` within ``[0, length]``, offsets and distances within their
+    link, one root, known parent links, no cycles, unique names, two legs with
+    the same number of links) are :class:`RobotSpec`'s alone.
+
+    Returns
+    -------
+    dict
+        A fresh copy of the schema, read from the package data file
+        ``robot.schema.json`` (parsed as JSON; nothing is executed).
+    """
+    text = resources.files("gaitopt.model").joinpath(SCHEMA_FILE).read_text(encoding="utf-8")
+    out: dict[str, Any] = json.loads(text)
+    return out
 
 
 def _toml_value(value: Any) -> str:
