@@ -700,6 +700,121 @@ def cmd_library_show(args: argparse.Namespace) -> int:
     return 0
 
 
+# ------------------------------------------------------------ gaitopt robot
+def cmd_robot_schema(args: argparse.Namespace) -> int:
+    """Print the JSON Schema of robot description files."""
+    import json
+
+    from ..model.robot import robot_schema
+
+    print(json.dumps(robot_schema(), indent=2))
+    return 0
+
+
+def _pose(text: str, names: Sequence[str], degrees: bool) -> list[float]:
+    """The link angles of ``--pose`` (comma-separated, in coordinate order), rad."""
+    unit = "deg" if degrees else "rad"
+    want = f"{len(names)} comma-separated link angles in {unit} ({', '.join(names)})"
+    parts = [t.strip() for t in text.split(",")]
+    values = []
+    for part in parts:
+        try:
+            v = float(part)
+        except ValueError:
+            raise CLIError(f"--pose: expected {want}, got {text!r}") from None
+        if not math.isfinite(v):
+            raise CLIError(f"--pose: expected {want}, got {part!r} in {text!r}")
+        values.append(math.radians(v) if degrees else v)
+    if len(values) != len(names):
+        raise CLIError(f"--pose: expected {want}, got {len(values)} values: {text!r}")
+    return values
+
+
+def _robot_facts(robot, model, path: str) -> str:
+    """The facts of a robot description, as ``gaitopt robot check`` prints them."""
+    lines = [f"{path}: a valid robot description", f"name: {robot.name}"]
+    lines.append(f"source: {robot.source or '-'}")
+    heads = ["link", "parent", "joint", "length [m]", "mass [kg]", "com [m]"]
+    normals = any(link.com_normal for link in robot.links)
+    heads += ["com_normal [m]"] if normals else []
+    heads += ["inertia [kg m^2]", "actuated", "direction"]
+    rows = []
+    for link in robot.links:
+        row = [link.name, link.parent, link.joint if link.parent else None]
+        row += [link.length, link.mass, link.com]
+        row += [link.com_normal or 0.0] if normals else []
+        row += [link.inertia, link.actuated if link.parent else None, link.direction]
+        rows.append(row)
+    fmts: list[str | None] = [None, None, None, "g", "g", "g"]
+    fmts += ["g"] if normals else []
+    fmts += ["g", None, None]
+    lines.append(format_table(heads, rows, fmts, title="links (in coordinate order):"))
+    for pm in robot.point_masses:
+        lines.append(f"point mass {pm.name}: {pm.mass:g} kg on {pm.link} at {pm.distance:g} m")
+    lines.append(f"total mass: {robot.total_mass:.10g} kg")
+    lines.append(f"leg length: {robot.leg_length:.10g} m")
+    inputs = ", ".join(model.input_names) or "none (a passive walker)"
+    lines.append(f"actuated joints (inputs u, in order): {inputs}")
+    by_name = robot.link_map
+    for role, foot in zip(("stance", "swing"), robot.feet):
+        s = by_name[foot.link].length if foot.distance is None else foot.distance
+        where = f"{s:g} m along {foot.link}"
+        if foot.normal:
+            where += f", {foot.normal:g} m off its line"
+        lines.append(f"{role} foot: {foot.name} ({where})")
+    lines.append(
+        f"legs (foot to hip): stance {', '.join(robot.legs[0])}; swing {', '.join(robot.legs[1])}"
+    )
+    lines.append(f"coordinates (q, in order): {', '.join(model.coordinate_names)}")
+    sym = (
+        "yes"
+        if model.symmetric
+        else (
+            "no (the legs are not mirror images: the impact map's relabelling hands the next "
+            "step to the mirrored robot)"
+        )
+    )
+    lines.append(f"symmetric: {sym}")
+    return "\n".join(lines)
+
+
+def cmd_robot_check(args: argparse.Namespace) -> int:
+    """Validate a robot file, print its facts and (``--out``) draw it."""
+    out = _out_file(args.out, args.overwrite)
+    if out is not None and out.suffix.lower() != ".png":
+        raise CLIError(f"--out: the drawing is a .png file, got {out.name!r}")
+    try:
+        robot = load_robot(args.file)
+    except (ValueError, OSError) as exc:
+        text = " ".join(str(exc).split())
+        raise CLIError(text if text.startswith(args.file) else f"{args.file}: {text}") from None
+    try:
+        model = build_model(robot)
+    except ValueError as exc:
+        raise CLIError(f"{args.file}: {exc}") from None
+    pose = None
+    if args.pose is not None:
+        pose = _pose(args.pose, model.coordinate_names, args.degrees)
+    elif args.degrees:
+        raise CLIError("--degrees: gives --pose in degrees; give --pose too")
+    print(_robot_facts(robot, model, args.file))
+    if out is not None:
+        from ..viz.animation import poses
+
+        qs = [[0.0] * model.nq]
+        titles = ["zero pose (standing upright)"]
+        if pose is not None:
+            qs.append(pose)
+            unit, shown = ("deg", map(math.degrees, pose)) if args.degrees else ("rad", pose)
+            titles.append(f"--pose ({', '.join(f'{v:g}' for v in shown)}) {unit}")
+        try:
+            poses(model, qs, out, titles=titles)
+        except OSError as exc:
+            raise CLIError(f"--out: {exc}") from None
+        print(f"saved {out}")
+    return 0
+
+
 def cmd_problems(args: argparse.Namespace) -> int:
     """List the presets and their parameters."""
     for name in problems.names():
@@ -967,6 +1082,26 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("path", help="the library file")
     sh.set_defaults(func=cmd_library_show)
 
+    p = sub.add_parser("robot", help="robot description files: check and draw one, the schema")
+    rsub = p.add_subparsers(dest="robot_command", metavar="{check,schema}")
+    p.set_defaults(func=lambda a, p=p: (p.print_help(), 0)[1])
+    chk = rsub.add_parser(
+        "check", help="validate a robot file, print its facts, draw it (--out robot.png)"
+    )
+    chk.add_argument("file", help="the robot description (TOML or JSON)")
+    chk.add_argument(
+        "--pose",
+        metavar="ANGLES",
+        help="absolute link angles, comma-separated in coordinate order (rad; drawn beside "
+        "the zero pose)",
+    )
+    chk.add_argument("--degrees", action="store_true", help="--pose in degrees")
+    chk.add_argument("--out", help="draw the robot to this PNG file")
+    chk.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    chk.set_defaults(func=cmd_robot_check)
+    sch = rsub.add_parser("schema", help="print the JSON Schema of robot files")
+    sch.set_defaults(func=cmd_robot_schema)
+
     p = sub.add_parser("show", help="print the summary of a saved gait")
     p.add_argument("path", help="gait file (HDF5)")
     p.set_defaults(func=cmd_show)
@@ -974,7 +1109,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: Options whose value may be a range or list starting with a minus sign.
-_RANGE_OPTIONS = ("--speed", "--step-length", "--slope")
+_RANGE_OPTIONS = ("--speed", "--step-length", "--slope", "--pose")
 
 #: A value that starts with a minus sign and then a number: ``-0.05:0.05:0.025``,
 #: ``-0.05,0.0``, ``-.1``, ``-1e-3``, ``-inf`` (left for the range's own check).

@@ -4,6 +4,7 @@
 >>> animate.animate(run, "walk.gif")          # doctest: +SKIP  (GIF with pillow)
 >>> animate.animate(run, "walk.mp4")          # doctest: +SKIP  (where ffmpeg is present)
 >>> animate.filmstrip(gait, "step.png")       # doctest: +SKIP
+>>> animate.poses(model, [q0, q1], "robot.png")   # doctest: +SKIP  (the robot, posed)
 
 The robot is drawn link by link (each from its proximal joint to its distal
 end) in the world frame of :mod:`gaitopt.viz.plots` (the stance feet accumulate
@@ -31,7 +32,7 @@ from .._util.validate import number
 from ..model.biped import build_model
 from .plots import walk_of, world_points
 
-__all__ = ["animate", "filmstrip", "frames"]
+__all__ = ["animate", "filmstrip", "frames", "poses"]
 
 _STYLE: dict[str, dict[str, Any]] = {
     "stance": {"color": "C0", "lw": 3.0},
@@ -226,5 +227,146 @@ def filmstrip(
         p = Path(path)
         if p.suffix.lower() != ".png":
             raise ValueError(f"path: the filmstrip is a .png file, got {p.name!r}")
+        write_with(p, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
+    return fig
+
+
+def _at(xy: np.ndarray) -> tuple[float, float]:
+    """A point's position, rounded: the key of points that coincide."""
+    return (round(float(xy[0]), 9), round(float(xy[1]), 9))
+
+
+def poses(
+    model: Any,
+    qs: Any,
+    path: str | os.PathLike[str] | None = None,
+    titles: Any = None,
+    dpi: int = 100,
+) -> Figure:
+    """The robot drawn in each of the poses ``qs``, side by side, labelled.
+
+    Each panel draws the links (the stance leg darker than the swing leg, the
+    rest of the body black), the joints (named), the two feet (``stance`` and
+    ``swing``, with their names), every link's centre of mass (a circled
+    cross), the point masses, the whole robot's centre of mass and the ground
+    through the stance foot at the robot's slope.
+
+    Parameters
+    ----------
+    model : BipedModel
+        The robot's model (:func:`gaitopt.build_model`).
+    qs : sequence of array_like
+        The poses: absolute link angles in the order of
+        ``model.coordinate_names``, rad.
+    path : str or path-like, optional
+        Save the figure there as PNG, atomically.
+    titles : sequence of str, optional
+        A title per panel (default ``"pose 1"``, ...).
+    dpi : int
+        Resolution of the saved PNG.
+
+    Returns
+    -------
+    Figure
+        One axes per pose.
+    """
+    poses_ = [np.asarray(q, dtype=float).ravel() for q in qs]
+    if not poses_:
+        raise ValueError("qs: need at least one pose")
+    for k, q in enumerate(poses_):
+        if q.size != model.nq or not np.all(np.isfinite(q)):
+            raise ValueError(
+                f"qs[{k}]: need {model.nq} finite link angles "
+                f"({', '.join(model.coordinate_names)}), got {q.size} values"
+            )
+    titles = [f"pose {k + 1}" for k in range(len(poses_))] if titles is None else list(titles)
+    if len(titles) != len(poses_):
+        raise ValueError(f"titles: need {len(poses_)} titles, got {len(titles)}")
+    robot = model.robot
+    stance_links, swing_links = set(robot.legs[0]), set(robot.legs[1])
+    pts_f = model.functions["points"]
+    names = pts_f.name_out()
+    fig = Figure(figsize=(4.2 * len(poses_), 4.6))
+    FigureCanvasAgg(fig)
+    for k, q in enumerate(poses_):
+        ax = fig.add_subplot(1, len(poses_), k + 1)
+        pts = {n: np.asarray(v, dtype=float).ravel() for n, v in zip(names, pts_f(q))}
+        segs = []
+        for i, link in enumerate(robot.links):
+            sign = 1.0 if link.direction == "up" else -1.0
+            end = pts[f"{link.name}_end"]
+            start = end - link.length * sign * np.array([np.sin(q[i]), np.cos(q[i])])
+            segs.append((link.name, start, end))
+        every = np.array(
+            [p for _, a, b in segs for p in (a, b)] + [pts[f.name] for f in robot.feet]
+        )
+        y0 = min(float(every[:, 1].min()), 0.0) - 0.3
+        y1 = float(every[:, 1].max()) + 0.15
+        # At least 0.7 of the height wide, for the labels.
+        xc = 0.5 * (float(every[:, 0].min()) + float(every[:, 0].max()))
+        half = max(0.5 * float(np.ptp(every[:, 0])) + 0.2, 0.35 * (y1 - y0))
+        x0, x1 = xc - half, xc + half
+        _draw_ground(ax, x0, x1, robot.slope)
+        for name, a, b in segs:
+            role = "stance" if name in stance_links else "swing" if name in swing_links else "body"
+            ax.plot([a[0], b[0]], [a[1], b[1]], "-", gid=f"link:{name}", **_STYLE[role])
+        # Labels of points that coincide (two hips, two feet at rest) are joined.
+        joint_labels: dict[tuple[float, float], list[str]] = {}
+        for link in robot.links:
+            if link.parent is not None:
+                j = pts[str(link.joint)]
+                ax.plot(*j, "o", color="white", mec="0.1", ms=6, gid=f"joint:{link.joint}")
+                joint_labels.setdefault(_at(j), []).append(str(link.joint))
+            c = pts[f"{link.name}_com"]
+            ax.plot(*c, "o", mfc="white", mec="C3", ms=8, gid=f"com:{link.name}")
+            ax.plot(*c, "x", color="C3", ms=5)
+        for xy, labels in joint_labels.items():
+            ax.annotate(
+                ", ".join(labels), xy, xytext=(6, 3), textcoords="offset points", fontsize=6
+            )
+        for pm in robot.point_masses:
+            ax.plot(*pts[pm.name], "o", color="C2", ms=7, gid=f"point_mass:{pm.name}")
+        ax.plot(*pts["com"], "*", color="C3", ms=11, gid="com")
+        ax.annotate(
+            "CoM",
+            pts["com"],
+            xytext=(-8, 0),
+            textcoords="offset points",
+            fontsize=7,
+            color="C3",
+            ha="right",
+            va="center",
+        )
+        foot_labels: dict[tuple[float, float], list[str]] = {}
+        for role, foot in zip(("stance", "swing"), robot.feet):
+            f = pts[foot.name]
+            ax.plot(*f, "^", color=_STYLE[role]["color"], ms=8, mec="k", gid=f"foot:{role}")
+            foot_labels.setdefault(_at(f), []).append(f"{role}: {foot.name}")
+        for xy, labels in foot_labels.items():
+            # Apart, the stance foot's label goes left, the swing foot's right.
+            ha = "center" if len(labels) > 1 else "right" if labels[0][:2] == "st" else "left"
+            ax.annotate(
+                "\n".join(labels),
+                xy,
+                xytext=(0, -8),
+                textcoords="offset points",
+                ha=ha,
+                va="top",
+                fontsize=7,
+            )
+        ax.set_aspect("equal")
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_title(str(titles[k]), fontsize=9)
+    fig.suptitle(
+        f"{robot.name}: joints (o), feet (^), centres of mass (⊗, * the robot's)", fontsize=9
+    )
+    fig.tight_layout()
+    if path is not None:
+        p = Path(path)
+        if p.suffix.lower() != ".png":
+            raise ValueError(f"path: the drawing is a .png file, got {p.name!r}")
         write_with(p, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
     return fig
