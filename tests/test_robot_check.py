@@ -68,7 +68,7 @@ def test_the_facts_of_the_example_are_the_file_s_numbers(capsys) -> None:
     }
     assert list(rows) == [link["name"] for link in data["links"]]
     for link in data["links"]:
-        name, parent, joint, length, m, com, inertia, actuated, direction = rows[link["name"]]
+        _, parent, joint, length, m, com, inertia, actuated, direction = rows[link["name"]]
         assert parent == link.get("parent", "-")
         assert joint == (link["joint"] if "parent" in link else "-")
         assert [float(length), float(m), float(com), float(inertia)] == [
@@ -163,11 +163,12 @@ def test_the_drawing_puts_every_point_where_the_model_does() -> None:
     assert "stance_hip, swing_hip" in texts  # the two hips coincide: one label
     ground = lines["ground"].get_xydata()
     np.testing.assert_allclose(ground[:, 1], 0.0)  # level ground through the stance foot
-    zero = fig.axes[0].get_lines()
+    # Standing upright, both feet are at the origin: one joined label.
+    zero = {line.get_gid(): line for line in fig.axes[0].get_lines() if line.get_gid()}
+    np.testing.assert_allclose(zero["foot:swing"].get_xydata()[0], [0.0, 0.0], atol=1e-12)
     assert [t.get_text() for t in fig.axes[0].texts].count(
         "stance: stance_foot\nswing: swing_foot"
     ) == 1
-    assert zero
 
 
 def test_a_pose_in_degrees_is_the_pose_in_radians(tmp_path, capsys) -> None:
