@@ -325,7 +325,16 @@ def poses(
                 ", ".join(labels), xy, xytext=(6, 3), textcoords="offset points", fontsize=6
             )
         for pm in robot.point_masses:
-            ax.plot(*pts[pm.name], "o", color="C2", ms=7, gid=f"point_mass:{pm.name}")
+            ax.plot(*pts[pm.name], "o", color="C2", ms=4, gid=f"point_mass:{pm.name}")
+            ax.annotate(
+                pm.name,
+                pts[pm.name],
+                xytext=(-6, 3),
+                textcoords="offset points",
+                ha="right",
+                fontsize=6,
+                color="C2",
+            )
         ax.plot(*pts["com"], "*", color="C3", ms=11, gid="com")
         ax.annotate(
             "CoM",
@@ -361,7 +370,9 @@ def poses(
         ax.set_ylabel("y [m]")
         ax.set_title(str(titles[k]), fontsize=9)
     fig.suptitle(
-        f"{robot.name}: joints (o), feet (^), centres of mass (⊗, * the robot's)", fontsize=9
+        f"{robot.name}\njoints (o), feet (^), point masses (green), centres of mass "
+        "(⊗; * the robot's)",
+        fontsize=8,
     )
     fig.tight_layout()
     if path is not None:
