@@ -171,24 +171,31 @@ def test_the_drawing_puts_every_point_where_the_model_does() -> None:
     ) == 1
 
 
-def test_a_pose_in_degrees_is_the_pose_in_radians(tmp_path, capsys) -> None:
-    deg, rad = tmp_path / "deg.png", tmp_path / "rad.png"
+def test_a_pose_in_degrees_is_the_pose_in_radians(tmp_path, capsys, monkeypatch) -> None:
+    from gaitopt.viz import animation
+
+    drawn: list[list[list[float]]] = []
+
+    def spy(model, qs, path=None, titles=None, dpi=100):
+        drawn.append([list(map(float, q)) for q in qs])
+        return animation_poses(model, qs, path, titles=titles, dpi=dpi)
+
+    animation_poses = animation.poses
+    monkeypatch.setattr(animation, "poses", spy)
     angles = [-20.0, 30.0, -25.0]
     text = ",".join(f"{a:g}" for a in angles)
-    assert (
-        main(["robot", "check", str(THREE_LINK), f"--pose={text}", "--degrees", "--out", str(deg)])
-        == 0
-    )
-    radians = ",".join(repr(math.radians(a)) for a in angles)
-    assert main(["robot", "check", str(THREE_LINK), f"--pose={radians}", "--out", str(rad)]) == 0
-    capsys.readouterr()
-    a, b = _image(deg), _image(rad)
-    assert a.shape == b.shape
-    # The same drawing but for the panel's title (degrees, radians): the figures
-    # differ only in the top rows.
-    differ = np.abs(a - b).max(axis=(1, 2)) > 0
-    assert differ.any() and np.flatnonzero(differ).min() < 0.15 * a.shape[0]
-    assert not differ[int(0.15 * a.shape[0]) :].any()
+    argv = ["robot", "check", str(THREE_LINK), f"--pose={text}", "--degrees"]
+    assert main([*argv, "--out", str(tmp_path / "deg.png")]) == 0
+    radians = [math.radians(a) for a in angles]
+    argv = ["robot", "check", str(THREE_LINK), "--pose=" + ",".join(map(repr, radians))]
+    assert main([*argv, "--out", str(tmp_path / "rad.png")]) == 0
+    out = capsys.readouterr().out
+    assert drawn[0][0] == drawn[1][0] == [0.0, 0.0, 0.0]  # the zero pose first
+    np.testing.assert_allclose(drawn[0][1], radians, rtol=1e-15)
+    assert drawn[1][1] == radians
+    a, b = _image(tmp_path / "deg.png"), _image(tmp_path / "rad.png")
+    assert a.shape == b.shape and np.abs(a - b).max() > 0  # the titles differ
+    assert out.count("saved ") == 2
 
 
 @pytest.mark.parametrize(
