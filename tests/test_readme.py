@@ -14,6 +14,10 @@
   venv's ``gaitopt``) and their printed numbers are compared with the README's.
 * :data:`SUBSTITUTIONS` maps exact README strings to what the test runs instead,
   each with its reason; every one must still occur in the README.
+* A section listed in :data:`FILES` has its ```toml block written to the named
+  file; the file is loaded (``gaitopt.load_robot``) and the section's commands
+  run beside it, and their output and files are checked against the file and
+  the section's text (:func:`test_own_robot_section_runs`).
 
 Untagged ``` blocks (the command-line synopsis, with ``[--option]`` placeholders)
 are not run.
@@ -34,6 +38,11 @@ from pathlib import Path
 
 import pytest
 
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10: the standard library's backport
+    import tomli as tomllib
+
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
 BIN = Path(sys.executable).parent
@@ -51,6 +60,10 @@ SUBSTITUTIONS: dict[str, tuple[str, str]] = {
         "the venv's gaitopt is first on the PATH",
     ),
 }
+
+#: Sections whose ```toml block is a robot file: section -> the file name it is
+#: written to (the name the section's commands use).
+FILES: dict[str, str] = {"Your own robot": "my_robot.toml"}
 
 #: Groups of sections run in one interpreter, in README order; every section with
 #: python code is in exactly one group.
@@ -278,7 +291,8 @@ def test_python_blocks_run(group: tuple[str, ...], tmp_path: Path) -> None:
 
 
 # ------------------------------------------------------------ shell blocks
-def shell_commands() -> list[str]:
+def section_commands() -> list[tuple[str, str]]:
+    """(section, command) of every command of the shell blocks, in README order."""
     out = []
     for b in blocks():
         if b.lang in ("bash", "sh", "console"):
@@ -289,8 +303,12 @@ def shell_commands() -> list[str]:
                         continue  # output lines
                     line = line[2:]
                 if line and not line.startswith("#"):
-                    out += [part.strip() for part in line.split("&&")]
+                    out += [(b.section, part.strip()) for part in line.split("&&")]
     return out
+
+
+def shell_commands() -> list[str]:
+    return [command for _, command in section_commands()]
 
 
 def kind(command: str) -> str:
@@ -335,7 +353,9 @@ def test_install_and_suite_commands_are_what_ci_runs() -> None:
 
 
 def test_shell_commands_run(tmp_path: Path) -> None:
-    commands = [substituted(c) for c in shell_commands() if kind(c) == "run"]
+    commands = [
+        substituted(c) for sec, c in section_commands() if kind(c) == "run" and sec not in FILES
+    ]
     assert commands == ["gaitopt demo --quick"]
     readme = README.read_text(encoding="utf-8")
     for command in commands:
@@ -367,6 +387,98 @@ def test_shell_commands_run(tmp_path: Path) -> None:
     assert same(claims["steps"].group(2), printed["speed"].group(1))
     for name in ("summary.md", "summary.csv", "gait.h5", "walk.gif", "filmstrip.png"):
         assert (tmp_path / "results" / name).stat().st_size > 0
+
+
+# ----------------------------------------------------------- robot files
+def _toml_block(section: str) -> str:
+    (code,) = [b.code + "\n" for b in blocks() if b.section == section and b.lang == "toml"]
+    return code
+
+
+def test_the_robot_file_of_the_readme_sets_and_comments_every_field(tmp_path: Path) -> None:
+    """The example is complete: every field of the schema appears, with a comment (its
+    unit and meaning) where it is first set, and it is valid."""
+    from gaitopt.model.robot import load_robot, robot_schema
+
+    schema = robot_schema()
+    for section in FILES:
+        text = _toml_block(section)
+        data = tomllib.loads(text)
+        assert set(data) == set(schema["properties"])
+        for key, kind_ in (("links", "link"), ("feet", "contact"), ("point_masses", "point_mass")):
+            used = {k for item in data[key] for k in item}
+            assert used == set(schema["$defs"][kind_]["properties"]), (section, key)
+        # Every key's first occurrence carries a comment.
+        seen: set[str] = set()
+        for line in text.splitlines():
+            m = re.match(r"^(\w+) = ", line)
+            if m and m.group(1) not in seen:
+                seen.add(m.group(1))
+                assert "#" in line, f"{section}: {m.group(1)} has no comment where it is first set"
+        path = tmp_path / FILES[section]
+        path.write_text(text, encoding="utf-8")
+        robot = load_robot(path)  # valid, and every value is the file's
+        for key in ("links", "feet", "point_masses"):
+            for item, obj in zip(data[key], getattr(robot, key), strict=True):
+                assert {k: getattr(obj, k) for k in item} == item, (section, item)
+
+
+@pytest.mark.parametrize("section", list(FILES))
+def test_own_robot_section_runs(section: str, tmp_path: Path) -> None:
+    """The section's robot file loads, `gaitopt robot check` prints its facts (the
+    numbers computed here from the file, and the ones the section states) and draws
+    it, and `gaitopt optimize --robot` solves a gait of it at the section's speed."""
+    import matplotlib.image as mpimg
+    import numpy as np
+
+    import gaitopt
+
+    text = _toml_block(section)
+    path = tmp_path / FILES[section]
+    path.write_text(text, encoding="utf-8")
+    robot = gaitopt.load_robot(path)
+    data = tomllib.loads(text)
+    commands = [substituted(c) for sec, c in section_commands() if sec == section]
+    assert [shlex.split(c)[:3] for c in commands] == [
+        ["gaitopt", "robot", "check"],
+        ["gaitopt", "optimize", "--robot"],
+    ]
+    assert all(FILES[section] in shlex.split(c) for c in commands)
+    outputs = []
+    for command in commands:
+        proc = run(shlex.split(command), tmp_path)
+        assert proc.returncode == 0, f"{command}:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+        outputs.append(proc.stdout)
+    check, optimize = outputs
+    # The facts: computed from the file, and as the section states them.
+    mass = sum(x["mass"] for x in data["links"]) + sum(x["mass"] for x in data["point_masses"])
+    printed = float(re.search(r"^total mass: ([0-9.]+) kg$", check, re.M).group(1))
+    assert printed == pytest.approx(mass, rel=1e-9)
+    leg = float(re.search(r"^leg length: ([0-9.]+) m$", check, re.M).group(1))
+    assert leg == pytest.approx(robot.leg_length, rel=1e-9)
+    coords = re.search(r"^coordinates \(q, in order\): (.*)$", check, re.M).group(1)
+    assert coords.split(", ") == [x["name"] for x in data["links"]]
+    inputs = re.search(r"^actuated joints \(inputs u, in order\): (.*)$", check, re.M).group(1)
+    claims = README.read_text(encoding="utf-8").split(f"## {section}")[1].split("\n## ")[0]
+    claimed = re.search(r"total mass\s+([0-9.]+) kg, leg length ([0-9.]+) m", claims)
+    assert claimed, "the section states the total mass and the leg length"
+    assert float(claimed.group(1)) == pytest.approx(mass) and float(claimed.group(2)) == leg
+    joints = re.search(r"the (\w+) actuated joints ([\w,\s]+?) in input order", claims)
+    assert joints and re.split(r",\s*", joints.group(2)) == inputs.split(", ")
+    assert joints.group(1) == {4: "four", 2: "two", 3: "three", 6: "six"}[len(inputs.split(", "))]
+    assert re.search(r"^symmetric: yes$", check, re.M)
+    png = tmp_path / "my_robot.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    img = mpimg.imread(png)
+    assert (img[..., :3].max(axis=-1) < 0.3).mean() > 1e-3  # drawn, not blank
+    # The gait: solved, of this robot, at the speed of the command.
+    speed = float(shlex.split(commands[1])[shlex.split(commands[1]).index("--speed") + 1])
+    gait = gaitopt.load_gait(tmp_path / "my_gait.h5")
+    assert gait.success, gait.message
+    assert gait.robot == robot
+    assert abs(gait.metrics["speed"] - speed) < 1e-6
+    assert "stability: stable" in optimize
+    assert np.all(np.isfinite(gait.u))
 
 
 # ----------------------------------------------------- command-line synopses
