@@ -371,6 +371,9 @@ def test_wheel_holds_only_the_gaitopt_package(wheel: Path) -> None:
     for required in ("gaitopt/controllers/__init__.py", "gaitopt/problems/__init__.py"):
         assert required in names
     assert "gaitopt/py.typed" in names
+    # The package data: the robot file schema (robot_schema() reads it) and the tuning.
+    assert "gaitopt/model/robot.schema.json" in names
+    assert "gaitopt/apps/data/five_link_tuning.json" in names
     # Every source module is in it, under its installed name.
     for module, path in source_modules().items():
         rel = module.replace(".", "/") + ("/__init__.py" if path.name == "__init__.py" else ".py")

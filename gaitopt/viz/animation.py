@@ -328,7 +328,7 @@ def poses(
             ax.plot(*pts[pm.name], "o", color="C2", ms=4, gid=f"point_mass:{pm.name}")
             ax.annotate(
                 pm.name,
-                pts[pm.name],
+                _at(pts[pm.name]),
                 xytext=(-6, 3),
                 textcoords="offset points",
                 ha="right",
@@ -338,7 +338,7 @@ def poses(
         ax.plot(*pts["com"], "*", color="C3", ms=11, gid="com")
         ax.annotate(
             "CoM",
-            pts["com"],
+            _at(pts["com"]),
             xytext=(-8, 0),
             textcoords="offset points",
             fontsize=7,
