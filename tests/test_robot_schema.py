@@ -97,6 +97,44 @@ def test_properties_and_required_are_the_dataclass_fields(kind: type) -> None:
         assert prop["default"] == want, (kind.__name__, f.name)
 
 
+def _types(prop: dict[str, Any]) -> set[str]:
+    """The JSON types a property allows (following ``$ref`` and ``anyOf``)."""
+    if "$ref" in prop:
+        ref = SCHEMA["$defs"][prop["$ref"].rsplit("/", 1)[1]]
+        return _types({**ref, **{k: v for k, v in prop.items() if k != "$ref"}})
+    if "anyOf" in prop:
+        return set().union(*(_types(p) for p in prop["anyOf"]))
+    if "enum" in prop:
+        return {"string"} if all(isinstance(v, str) for v in prop["enum"]) else {"?"}
+    kinds = prop["type"]
+    return {kinds} if isinstance(kinds, str) else set(kinds)
+
+
+#: A dataclass annotation -> the JSON types of its schema property.
+ANNOTATION_TYPES = {
+    "str": {"string"},
+    "str | None": {"string", "null"},
+    "float": {"number"},
+    "float | None": {"number", "null"},
+    "bool": {"boolean"},
+    "Direction": {"string"},
+    "tuple[Link, ...]": {"array"},
+    "tuple[Contact, ...]": {"array"},
+    "tuple[PointMass, ...]": {"array"},
+}
+
+
+@pytest.mark.parametrize("kind", list(OBJECTS), ids=lambda k: k.__name__)
+def test_the_types_are_the_dataclass_annotations(kind: type) -> None:
+    """A float field is a JSON number (never a string or a bool), an optional one may
+    be null, a name is an identifier string."""
+    obj = OBJECTS[kind]
+    for f in _init_fields(kind):
+        assert _types(obj["properties"][f.name]) == ANNOTATION_TYPES[str(f.type)], f.name
+        if str(f.type).startswith("str") and f.name != "source":  # a name: an identifier
+            assert "#/$defs/identifier" in json.dumps(obj["properties"][f.name]), f.name
+
+
 def test_the_limits_are_the_modules_constants() -> None:
     props = SCHEMA["properties"]
     assert props["links"]["maxItems"] == props["point_masses"]["maxItems"] == MAX_LINKS
