@@ -271,3 +271,34 @@ def test_gaitopt_robot_alone_prints_its_help(capsys) -> None:
     assert main(["robot"]) == 0
     out = capsys.readouterr().out
     assert "check" in out and "schema" in out
+
+
+def test_points_off_the_line_are_reported_and_drawn_where_they_are(tmp_path, capsys) -> None:
+    """A torso centre of mass 5 cm ahead of its line and a stance toe 2 cm ahead: the
+    table gets a com_normal column, the foot its offset, and the leg length is the
+    hip-to-toe distance."""
+    text = THREE_LINK.read_text().replace(
+        'joint = "torso_joint"', 'joint = "torso_joint"\ncom_normal = 0.05'
+    )
+    text = text.replace('link = "stance_leg"   #', 'link = "stance_leg"\nnormal = 0.02   #')
+    path = tmp_path / "toe.toml"
+    path.write_text(text)
+    robot = gaitopt.load_robot(path)
+    assert robot.link_map["torso"].com_normal == 0.05 and robot.feet[0].normal == 0.02
+    rc, out, err = _check(capsys, str(path), "--out", str(tmp_path / "toe.png"))
+    assert rc == 0, err
+    header = next(line for line in out.splitlines() if line.startswith("| link"))
+    cols = [c.strip() for c in header.strip("|").split("|")]
+    torso = next(line for line in out.splitlines() if line.startswith("| torso"))
+    cells = dict(zip(cols, (c.strip() for c in torso.strip("|").split("|"))))
+    assert float(cells["com_normal [m]"]) == 0.05
+    assert _fact(out, "stance foot") == "stance_foot (0.8 m along stance_leg, 0.02 m off its line)"
+    leg = float(_fact(out, "leg length").removesuffix(" m"))
+    assert leg == pytest.approx(math.hypot(0.8, 0.02), rel=1e-9)
+    # Drawn: the torso's centre of mass ahead (+x) of the upright torso, 0.2 m up it.
+    model = gaitopt.build_model(robot)
+    fig = poses(model, [np.zeros(3)])
+    (ax,) = fig.axes
+    com = next(line for line in ax.get_lines() if line.get_gid() == "com:torso").get_xydata()[0]
+    hip = next(line for line in ax.get_lines() if line.get_gid() == "joint:stance_hip")
+    np.testing.assert_allclose(com - hip.get_xydata()[0], [0.05, 0.2], atol=1e-12)
