@@ -311,3 +311,33 @@ def test_a_massless_base_link_takes_the_torsos_name(tmp_path: Path) -> None:
     based = build_model(imp.robot)
     q = np.array([0.1, -0.2, 0.3, 0.4, -0.5])
     assert np.array(based.M(q)) == pytest.approx(np.array(plain.M(q)), abs=1e-14)
+
+
+def test_robot_import_writes_a_robot_file_with_the_same_physics(tmp_path: Path, capsys) -> None:
+    """`gaitopt robot import` with options writes a TOML robot file whose model is the
+    import's; `robot check` of the URDF prints the coordinate map; bad options exit 2."""
+    from gaitopt.apps.cli import main
+
+    out = tmp_path / "seven_toe.toml"
+    args = ["robot", "import", str(SEVEN_LINK), "--contacts", "left_toe", "right_toe"]
+    args += ["--actuated", "left_hip", "left_knee", "right_hip", "right_knee", "--out", str(out)]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "joint left_ankle = (q[left_foot] - q[left_shank] + 1.26475) (passive)" in printed
+    direct = import_urdf(
+        SEVEN_LINK,
+        contacts=("left_toe", "right_toe"),
+        actuated=["left_hip", "left_knee", "right_hip", "right_knee"],
+    ).robot
+    assert gaitopt.load_robot(out) == direct
+    # The ankle's offset is the toe's direction: atan(0.216 / 0.06825) ahead of the vertical.
+    assert import_urdf(SEVEN_LINK, contacts=("left_toe", "right_toe")).angles_at_zero[
+        "left_foot"
+    ] == pytest.approx(-math.atan2(0.216, 0.06825), abs=1e-12)
+    assert main(args) == 2  # exists, no --overwrite
+    assert "exists" in capsys.readouterr().err
+    bad = ["robot", "import", str(SEVEN_LINK), "--lock", "left_knee=abc", "--out", str(out)]
+    assert main([*bad, "--overwrite"]) == 2
+    assert "--lock left_knee=abc: VALUE must be a number" in capsys.readouterr().err
+    assert main(["robot", "check", str(FIVE_LINK)]) == 0
+    assert "joint left_knee = (q[left_shin] - q[left_thigh])" in capsys.readouterr().out

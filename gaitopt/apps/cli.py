@@ -798,6 +798,12 @@ def cmd_robot_check(args: argparse.Namespace) -> int:
     elif args.degrees:
         raise CLIError("--degrees: gives --pose in degrees; give --pose too")
     print(_robot_facts(robot, model, args.file))
+    if Path(args.file).suffix.lower() == ".urdf":
+        from ..model.urdf import import_urdf
+
+        print()
+        print("coordinate map to the URDF's joints:")
+        print(import_urdf(args.file).summary())
     if out is not None:
         from ..viz.animation import poses
 
@@ -812,6 +818,52 @@ def cmd_robot_check(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise CLIError(f"--out: {exc}") from None
         print(f"saved {out}")
+    return 0
+
+
+def _lock_values(items: list[str] | None) -> dict[str, float]:
+    """``--lock NAME[=VALUE] ...`` as a mapping (VALUE in rad, or m; default 0)."""
+    out: dict[str, float] = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        if not name:
+            raise CLIError(f"--lock: expected NAME or NAME=VALUE, got {item!r}")
+        try:
+            out[name] = float(value) if sep else 0.0
+        except ValueError:
+            raise CLIError(
+                f"--lock {item}: VALUE must be a number (rad or m), got {value!r}"
+            ) from None
+        if not math.isfinite(out[name]):
+            raise CLIError(f"--lock {item}: VALUE must be finite, got {value!r}")
+    return out
+
+
+def cmd_robot_import(args: argparse.Namespace) -> int:
+    """Import a URDF as a planar biped and write it as a TOML or JSON robot file."""
+    from ..model.urdf import import_urdf
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".toml", ".json"):
+        raise CLIError(f"--out: must end in .toml or .json, got {args.out!r}")
+    if out.exists() and not args.overwrite:
+        raise CLIError(f"--out: {out} exists; give --overwrite to replace it")
+    options: dict[str, object] = {"lock": _lock_values(args.lock), "asymmetric": args.asymmetric}
+    if args.contacts:
+        options["contacts"] = tuple(args.contacts)
+    if args.actuated is not None:
+        options["actuated"] = args.actuated
+    if args.torso:
+        options["torso"] = args.torso
+    if args.name:
+        options["name"] = args.name
+    try:
+        imported = import_urdf(args.urdf, **options)
+        print(imported.summary())
+        path = imported.robot.save(out)
+    except (ValueError, OSError) as exc:
+        raise CLIError(str(exc)) from None
+    print(f"saved {path}")
     return 0
 
 
@@ -830,7 +882,7 @@ def _add_robot_choice(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--robot",
         metavar="FILE",
-        help="a robot description (TOML or JSON); its gait problem is scaled from its size",
+        help="a robot description (TOML, JSON or URDF); its gait problem is scaled from its size",
     )
 
 
@@ -1083,12 +1135,12 @@ def build_parser() -> argparse.ArgumentParser:
     sh.set_defaults(func=cmd_library_show)
 
     p = sub.add_parser("robot", help="robot description files: check and draw one, the schema")
-    rsub = p.add_subparsers(dest="robot_command", metavar="{check,schema}")
+    rsub = p.add_subparsers(dest="robot_command", metavar="{check,schema,import}")
     p.set_defaults(func=lambda a, p=p: (p.print_help(), 0)[1])
     chk = rsub.add_parser(
         "check", help="validate a robot file, print its facts, draw it (--out robot.png)"
     )
-    chk.add_argument("file", help="the robot description (TOML or JSON)")
+    chk.add_argument("file", help="the robot description (TOML, JSON or URDF)")
     chk.add_argument(
         "--pose",
         metavar="ANGLES",
@@ -1101,6 +1153,37 @@ def build_parser() -> argparse.ArgumentParser:
     chk.set_defaults(func=cmd_robot_check)
     sch = rsub.add_parser("schema", help="print the JSON Schema of robot files")
     sch.set_defaults(func=cmd_robot_schema)
+    imp = rsub.add_parser(
+        "import",
+        help="import a URDF as a planar biped, with options, into a TOML or JSON robot file",
+    )
+    imp.add_argument("urdf", help="the URDF file")
+    imp.add_argument(
+        "--contacts",
+        nargs=2,
+        metavar=("STANCE", "SWING"),
+        help="the contact frames (URDF link names; default: each leg's one end frame)",
+    )
+    imp.add_argument(
+        "--actuated",
+        nargs="*",
+        metavar="JOINT",
+        help="the actuated joints (default: every moving joint without effort 0)",
+    )
+    imp.add_argument(
+        "--lock",
+        nargs="+",
+        metavar="JOINT[=VALUE]",
+        help="joints to treat as fixed, at 0 or at VALUE (rad or m)",
+    )
+    imp.add_argument("--torso", help="the torso link (checked: the URDF's root)")
+    imp.add_argument(
+        "--asymmetric", action="store_true", help="accept legs that are not mirror images"
+    )
+    imp.add_argument("--name", help="the robot's name (default: the URDF's)")
+    imp.add_argument("--out", required=True, help="the robot file to write (.toml or .json)")
+    imp.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    imp.set_defaults(func=cmd_robot_import)
 
     p = sub.add_parser("show", help="print the summary of a saved gait")
     p.add_argument("path", help="gait file (HDF5)")
