@@ -68,6 +68,17 @@ def test_a_robot_file_optimises_and_walks_from_the_cli(tmp_path, capsys) -> None
     assert "stability: stable" in text
     gait = gaitopt.load_gait(out)
     assert gait.success and gait.spec.min_normal_force > 1.0  # scaled, not 1 N
+    # The gait file records what was derived (the three-link walker has straight legs).
+    assert set(gait.spec.derived) == {
+        "step_length",
+        "torque_limit",
+        "min_normal_force",
+        "duration_bounds",
+        "min_clearance",
+        "hzd",
+    }
+    row = next(r for r in gait.summary().splitlines() if "derived from the robot" in r)
+    assert "step_length, torque_limit, min_normal_force" in row
     assert main(["simulate", "--gait", str(out), "--max-steps", "5"]) == 0
     assert "max_steps" in capsys.readouterr().out
 
@@ -85,3 +96,21 @@ def test_robot_files_are_refused_where_a_preset_is_expected(tmp_path, capsys) ->
         main(["optimize", "--problem", "five_link", "--robot", str(THREE_LINK)])
     assert info.value.code == 2
     assert "not allowed with argument" in capsys.readouterr().err
+
+
+def test_the_spec_records_what_was_derived_and_forgets_what_is_given(tmp_path: Path) -> None:
+    """spec.derived lists the derived fields (information only: equality and the file's
+    spec dict of other specs are unchanged); a field given later is no longer listed; the
+    record survives a gait file and shows in the summary."""
+    robot = problems.get("five_link")
+    spec, derived = default_spec(robot)
+    assert dict(spec.derived) == derived
+    assert spec == spec.replace(derived={})  # not part of the problem
+    faster = spec.replace(torque_limit=200.0)
+    assert "torque_limit" not in faster.derived and "step_length" in faster.derived
+    assert "derived" not in problems.default_problem("five_link")[1].to_dict()
+    assert gaitopt.GaitSpec.from_dict(spec.to_dict()).derived == spec.derived
+    with pytest.raises(ValueError, match="derived: 'speedy' is not a GaitSpec field"):
+        spec.replace(derived={"speedy": "x"})
+    with pytest.raises(ValueError, match=r"derived\['speed'\]: must be a string"):
+        spec.replace(derived={"speed": 1.0})

@@ -88,6 +88,7 @@ def default_spec(robot: RobotSpec, **changes: Any) -> tuple[GaitSpec, dict[str, 
     Returns
     -------
     spec : GaitSpec
+        With ``spec.derived`` the same record as ``derived``.
     derived : dict
         Field name to how it was derived, for every field that was.
 
@@ -135,5 +136,5 @@ def default_spec(robot: RobotSpec, **changes: Any) -> tuple[GaitSpec, dict[str, 
         derive("min_clearance", None, "not constrained: straight legs cross the ground")
     if n_actuated >= links_per_leg + 1:
         derive("hzd", HZD(5), "Bezier degree 5 (an actuator per relative angle)")
-    spec = GaitSpec(**{**values, **changes})
+    spec = GaitSpec(**{**values, **changes, "derived": derived})
     return spec, derived

@@ -242,6 +242,8 @@ class Gait:
             rows.append([key.replace("_", " "), f"{value:.5g} {unit}".strip()])
         if self.stability is not None:
             rows.append(["stability", self.stability.summary()])
+        if self.spec.derived:
+            rows.append(["derived from the robot", ", ".join(self.spec.derived)])
         for key in ("setup", "solve", "evaluation", "total"):
             if key in self.timing:
                 rows.append([f"time: {key}", f"{self.timing[key] * 1e3:.1f} ms"])

@@ -372,6 +372,10 @@ class GaitSpec:
     stability : StabilityCheck, optional
         Evaluate the stability of the gait found (and optionally enforce it);
         ``None`` (default) skips it. Not part of the NLP's structure.
+    derived : mapping of str to str
+        Information only: the fields derived from the robot's size, each with
+        how (:func:`gaitopt.optim.defaults.default_spec` fills it). It does not
+        change the problem, and two specs that differ only in it are equal.
     """
 
     step_length: float | None = None
@@ -396,6 +400,7 @@ class GaitSpec:
     solver: SolverOptions = field(default_factory=SolverOptions)
     cot_regularization: float = 1e-3
     stability: StabilityCheck | None = None
+    derived: Mapping[str, str] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -508,6 +513,21 @@ class GaitSpec:
                 "stability",
                 _nested("stability", StabilityCheck, self.stability, optional=True),
             )
+        s(self, "derived", self._derived(self.derived))
+
+    @staticmethod
+    def _derived(value: Any) -> Mapping[str, str]:
+        if not isinstance(value, Mapping):
+            raise WrongType(f"derived: must be a mapping of field name to text, got {show(value)}")
+        fields = [f.name for f in dataclasses.fields(GaitSpec) if f.name != "derived"]
+        out = {}
+        for key, how in value.items():
+            if not isinstance(key, str) or key not in fields:
+                raise ValueError(f"derived: {show(key)} is not a GaitSpec field")
+            if not isinstance(how, str):
+                raise WrongType(f"derived[{key!r}]: must be a string, got {show(how)}")
+            out[key] = how
+        return _FrozenDict(out)
 
     @staticmethod
     def _limits(name: str, value: Any) -> Mapping[str, tuple[float, float]]:
@@ -547,6 +567,9 @@ class GaitSpec:
         unknown = sorted(set(changes) - set(known))
         if unknown:
             raise ValueError(f"{unknown[0]}: unknown GaitSpec field; fields: {', '.join(known)}")
+        if "derived" not in changes and self.derived:
+            # A field given now is no longer derived from the robot.
+            changes["derived"] = {k: v for k, v in self.derived.items() if k not in changes}
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
@@ -554,6 +577,10 @@ class GaitSpec:
         d: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if f.name == "derived":
+                if v:  # omitted when empty: the dicts of specs without it are unchanged
+                    d[f.name] = dict(v)
+                continue
             if f.name == "cost" and callable(v):
                 v = "<callable>"
             elif isinstance(v, (HZD, SolverOptions, StabilityCheck)):
