@@ -244,7 +244,7 @@ def test_a_negative_first_angle_is_a_value_not_an_option(capsys) -> None:
         ("bad.toml", "name = 'x'\n[[links]\n", r"bad\.toml: not valid TOML"),
         ("bad.json", '{"name": "x", "links": [', r"bad\.json: not valid JSON"),
         ("com.toml", None, r"com\.toml: links\['torso'\]\.com: must lie in \[0, length\]"),
-        ("robot.yaml", "name: x\n", r"robot\.yaml: suffix must be \.toml or \.json"),
+        ("robot.yaml", "name: x\n", r"robot\.yaml: suffix must be \.toml, \.json or \.urdf"),
         ("missing.toml", "", r"missing\.toml: .*No such file or directory"),
     ],
 )
