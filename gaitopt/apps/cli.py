@@ -283,10 +283,9 @@ def _show_value(value) -> str:
     return str(value)
 
 
-def cmd_optimize(args: argparse.Namespace) -> int:
-    """Optimise a gait of a preset; print its summary and save it."""
-    robot, spec = _spec_from_args(args, check_stability=not args.no_stability)
-    out = _out_file(args.out, args.overwrite)
+def _solve_gait(robot, spec):
+    """Optimise ``spec`` on ``robot``; print the summary and the stability check (the
+    gait is returned whether it solved or not)."""
     print(
         f"optimising a {robot.name} gait ({spec.transcription}, N = {spec.intervals}"
         f"{', HZD' if spec.hzd else ''}) ...",
@@ -303,6 +302,41 @@ def cmd_optimize(args: argparse.Namespace) -> int:
         if gait.stability.status == "unstable":
             hint = "" if spec.stability and spec.stability.enforce else "; try --enforce-stability"
             print(f"warning: this gait is not stable under its controller{hint}")
+    return gait
+
+
+def _failed_solve(gait) -> int:
+    """Report a gait solve that failed (a command that needed its gait): exit status 1."""
+    print(
+        f"gaitopt: the gait optimisation failed: {gait.status}: {gait.message}",
+        file=sys.stderr,
+    )
+    return 1
+
+
+def _gait_to_track(args: argparse.Namespace, check_stability: bool = False):
+    """The gait of ``--gait FILE``, or the default gait of ``--problem``/``--robot``
+    optimised with the gait options (``None``: the solve failed, and said so)."""
+    if args.gait:
+        given = _gait_options_given(args)
+        if given:
+            raise CLIError(
+                f"{given[0]}: sets the gait problem of --problem or --robot; a gait file "
+                "(--gait) is already solved"
+            )
+        return _load_gait(args.gait, "--gait")
+    gait = _solve_gait(*_spec_from_args(args, check_stability=check_stability))
+    if not gait.success:
+        _failed_solve(gait)
+        return None
+    return gait
+
+
+def cmd_optimize(args: argparse.Namespace) -> int:
+    """Optimise a gait of a preset; print its summary and save it."""
+    robot, spec = _spec_from_args(args, check_stability=not args.no_stability)
+    out = _out_file(args.out, args.overwrite)
+    gait = _solve_gait(robot, spec)
     if out is not None:
         path = _save_result(out, gait.save, gait.success, args.overwrite)
         print(f"saved {path}")
@@ -335,7 +369,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from ..sim.simulation import simulate
 
     out = _out_file(args.out, args.overwrite)
-    gait = _load_gait(args.gait, "--gait")
+    gait = _gait_to_track(args, check_stability=not args.no_stability)
+    if gait is None:
+        return 1
     model = build_model(gait.robot)
     t_final = args.t_final
     if t_final is None:
@@ -374,8 +410,22 @@ def cmd_stability(args: argparse.Namespace) -> int:
     """Find a limit cycle and print its fixed point and eigenvalues."""
     from ..sim.poincare import find_limit_cycle
 
-    if args.gait:
-        gait = _load_gait(args.gait, "--gait")
+    guess = None
+    if args.problem and not _gait_options_given(args):
+        robot = _problem(args.problem)
+        guess = problems.module(args.problem).__dict__.get("PASSIVE_GAIT_GUESS")
+    if guess is not None:
+        # A preset with a passive gait: the passive limit cycle, no controller.
+        lc = find_limit_cycle(build_model(robot), guess=guess, jacobian=args.jacobian)
+    else:
+        given = (
+            args.stability_controller,
+            args.closed_loop_stability or None,
+            args.enforce_stability or None,
+        )
+        gait = _gait_to_track(args, check_stability=any(v is not None for v in given))
+        if gait is None:
+            return 1
         model = build_model(gait.robot)
         controller = _controller(args.controller, args)
         try:
@@ -384,13 +434,6 @@ def cmd_stability(args: argparse.Namespace) -> int:
             )
         except ValueError as exc:
             raise CLIError(str(exc)) from None
-    else:
-        robot = _problem(args.problem)
-        model = build_model(robot)
-        guess = problems.module(args.problem).__dict__.get("PASSIVE_GAIT_GUESS")
-        if guess is None:
-            raise CLIError(f"problem {args.problem!r} has no passive gait; give --gait")
-        lc = find_limit_cycle(model, guess=guess, jacobian=args.jacobian)
     print(lc.summary())
     return 0 if lc.success else 1
 
@@ -708,10 +751,18 @@ def cmd_problems(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_robot_choice(p: argparse.ArgumentParser) -> None:
-    """``--problem NAME`` or ``--robot FILE``, one of them."""
-    g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--problem", help="preset name (see `gaitopt problems`)")
+def _add_robot_choice(
+    p: argparse.ArgumentParser,
+    gait: str | None = None,
+    problem: str = "preset name (see `gaitopt problems`)",
+    required: bool = True,
+) -> None:
+    """``--problem NAME`` or ``--robot FILE``, one of them (``gait``: the help of a
+    third choice, ``--gait FILE``)."""
+    g = p.add_mutually_exclusive_group(required=required)
+    if gait is not None:
+        g.add_argument("--gait", help=gait)
+    g.add_argument("--problem", help=problem)
     g.add_argument(
         "--robot",
         metavar="FILE",
@@ -719,7 +770,7 @@ def _add_robot_choice(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _add_gait_options(p: argparse.ArgumentParser, ranges: bool = False) -> None:
+def _add_gait_options(p: argparse._ActionsContainer, ranges: bool = False) -> None:
     """The gait-problem options of ``optimize`` (``ranges``: without the grid's axes)."""
     if not ranges:
         p.add_argument("--step-length", type=float, help="step length, m")
@@ -782,6 +833,29 @@ def _add_gait_options(p: argparse.ArgumentParser, ranges: bool = False) -> None:
     )
 
 
+def _add_optimize_options(p: argparse._ActionsContainer, stability_check: bool = True) -> None:
+    """The options of ``optimize`` that set the gait problem (``stability_check``: with
+    ``--no-stability``, the stability check of the gait found being on by default)."""
+    _add_gait_options(p)
+    if stability_check:
+        p.add_argument(
+            "--no-stability",
+            action="store_true",
+            help="skip the stability check of the gait found (on by default)",
+        )
+
+
+def _gait_options_given(args: argparse.Namespace) -> list[str]:
+    """The gait-problem options given on the command line (as ``--flag``)."""
+    probe = argparse.ArgumentParser(add_help=False)
+    _add_optimize_options(probe)
+    return [
+        a.option_strings[0]
+        for a in probe._actions
+        if getattr(args, a.dest, None) not in (None, False)
+    ]
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, with a usage error as one line (``gaitopt optimize: error: argument
     --intervals: invalid int value: '1.5' (see gaitopt optimize --help)``), exit 2."""
@@ -834,12 +908,7 @@ def build_parser() -> argparse.ArgumentParser:
         "options given here)",
     )
     _add_robot_choice(p)
-    _add_gait_options(p)
-    p.add_argument(
-        "--no-stability",
-        action="store_true",
-        help="skip the stability check of the gait found (on by default)",
-    )
+    _add_optimize_options(p)
     p.add_argument("--out", help="save the gait to this HDF5 file")
     p.add_argument(
         "--overwrite",
@@ -849,8 +918,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_optimize)
 
-    p = sub.add_parser("simulate", help="simulate a saved gait in closed loop")
-    p.add_argument("--gait", required=True, help="gait file (HDF5)")
+    p = sub.add_parser(
+        "simulate",
+        help="simulate a saved gait in closed loop (or a robot's default gait, optimised first)",
+    )
+    _add_robot_choice(
+        p,
+        gait="gait file (HDF5)",
+        problem="a preset: its default gait is optimised first (the options of optimize)",
+    )
     p.add_argument(
         "--controller",
         default="computed-torque",
@@ -874,14 +950,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="replace existing output files (a failed result is written beside, as "
         "<name>.failed<suffix>)",
     )
+    _add_optimize_options(p.add_argument_group("the gait problem (with --problem or --robot)"))
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("stability", help="limit cycle and Poincare eigenvalues")
-    g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--problem", help="a preset with a passive gait (compass_gait)")
-    g.add_argument("--gait", help="a gait file, tracked by --controller")
+    _add_robot_choice(
+        p,
+        gait="a gait file, tracked by --controller",
+        problem="a preset: its passive gait (compass_gait), or its default gait optimised "
+        "first and tracked by --controller",
+    )
     p.add_argument("--controller", default="computed-torque")
     p.add_argument("--jacobian", default="fd", choices=["fd", "sensitivity"])
+    _add_optimize_options(
+        p.add_argument_group("the gait problem (with --problem or --robot)"),
+        stability_check=False,
+    )
     p.set_defaults(func=cmd_stability)
 
     p = sub.add_parser(
