@@ -438,24 +438,48 @@ def cmd_stability(args: argparse.Namespace) -> int:
     return 0 if lc.success else 1
 
 
-def _experiment_inputs(args: argparse.Namespace) -> tuple:
-    """The five_link model and gait of an experiment (``--gait`` or the default)."""
+def _experiment_inputs(
+    args: argparse.Namespace, held_out: bool = False, scenarios: bool = True
+) -> tuple | None:
+    """The model and gait of an experiment: ``--gait FILE``, or the default gait of
+    ``--robot FILE`` or ``--problem NAME`` (default five_link: the paper's HZD gait),
+    optimised first (``None``: the solve failed, and said so). ``scenarios``: the
+    paper's scenarios and the tuning's cases are run, ``held_out``: the held-out
+    cases too (the robot must have the parts they name)."""
     from . import experiments
 
-    if getattr(args, "problem", None) not in (None, "five_link"):
-        raise CLIError(
-            f"--problem: the experiments are set up for five_link only, got {args.problem!r}"
-        )
     if args.gait:
         gait = _load_gait(args.gait, "--gait")
-        if gait.robot.name != "five_link":
-            raise CLIError(
-                f"--gait: the paper's experiments need a five_link gait, got {gait.robot.name!r}"
-            )
-        return build_model(gait.robot), gait
-    model = build_model(problems.get("five_link"))
-    print("optimising the five_link HZD gait ...", flush=True)
-    return model, experiments.paper_gait(model)
+        robot, flag = gait.robot, "--gait"
+    elif args.robot:
+        robot, flag = _robot_file(args.robot), "--robot"
+    else:
+        robot, flag = _problem(args.problem or "five_link"), "--problem"
+    model = build_model(robot)
+    missing = experiments.missing_for(model, held_out=held_out)
+    if scenarios and (missing["parameters"] or missing["points"]):
+        what = [*missing["parameters"], *(f"point {p}" for p in missing["points"])]
+        raise CLIError(
+            f"{flag}: the experiments' scenarios fault and push named parts of the five-link "
+            f"walker, and {robot.name} lacks {', '.join(what)} (links named stance_shin, "
+            "stance_thigh, torso are needed)"
+        )
+    if args.gait:
+        return model, gait
+    if not args.robot and (args.problem or "five_link") == "five_link":
+        print("optimising the five_link HZD gait ...", flush=True)
+        return model, experiments.paper_gait(model)
+    # Another robot: its default gait problem, as `gaitopt optimize` solves it.
+    defaults = argparse.ArgumentParser(add_help=False)
+    _add_optimize_options(defaults, stability_check=False)
+    spec_args = defaults.parse_args([])
+    spec_args.problem, spec_args.robot = args.problem, args.robot
+    _, spec = _spec_from_args(spec_args)
+    gait = _solve_gait(robot, spec)
+    if not gait.success:
+        _failed_solve(gait)
+        return None
+    return model, gait
 
 
 def _tuning(args: argparse.Namespace, model, gait):
@@ -470,6 +494,14 @@ def _tuning(args: argparse.Namespace, model, gait):
             if problem:
                 raise CLIError(f"--tuning {args.tuning}: {problem}")
             return tuning
+        if model.robot.name != "five_link":
+            print(
+                f"re-tuning every controller for {model.robot.name} by the evaluation's "
+                f"protocol ({evaluation.Protocol().budget} runs of the training cases per "
+                "controller: about half a minute on two cores for five_link, longer for a "
+                "slower gait; give --tuning FILE from `gaitopt experiment tune` to reuse one) ...",
+                flush=True,
+            )
         return evaluation.default_tuning(model, gait, progress=say)
     except ValueError as exc:
         raise CLIError(str(exc)) from None
@@ -487,7 +519,10 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if not args.no_held_out:
         names += ["comparison.md", "comparison.csv", "ablation.md"]
     _out_folder(args.out, args.overwrite, names)
-    model, gait = _experiment_inputs(args)
+    inputs = _experiment_inputs(args, held_out=not args.no_held_out)
+    if inputs is None:
+        return 1
+    model, gait = inputs
     letters = [s.strip().upper() for s in args.scenarios.split(",") if s.strip()]
     try:
         scales = [float(v) for v in args.mass_scales.split(",") if v.strip()]
@@ -561,7 +596,10 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         if out.suffix != ".json":
             out = out / "tuning.json"
         _out_file(str(out), args.overwrite)
-    model, gait = _experiment_inputs(args)
+    inputs = _experiment_inputs(args)
+    if inputs is None:
+        return 1
+    model, gait = inputs
     families = [f.strip() for f in args.controllers.split(",") if f.strip()] or None
     try:
         protocol = evaluation.Protocol(budget=args.budget, seed=args.seed)
@@ -587,7 +625,12 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
 
     names = ["robustness.csv", "robustness.md", *(f"robustness_{k}.png" for k in rob.SWEEPS)]
     _out_folder(args.out, args.overwrite, names)
-    model, gait = _experiment_inputs(args)
+    # As published, the maps need no tuning: no scenario names a part of the robot.
+    tuned = args.configuration != "as-published" and not args.tuning
+    inputs = _experiment_inputs(args, scenarios=tuned)
+    if inputs is None:
+        return 1
+    model, gait = inputs
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
     known = list(evaluation.FAMILIES)
     for n in names:
@@ -978,9 +1021,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="paper: both configurations on the paper's and held-out scenarios; tune: "
         "re-tune every controller by the same protocol; robustness: survival maps",
     )
-    p.add_argument("--gait", help="a five_link gait file (default: the optimised HZD gait)")
-    p.add_argument("--problem", default="five_link", help="the robot (five_link only)")
-    p.add_argument("--tuning", help="a tuning file (default: the shipped five_link tuning)")
+    _add_robot_choice(
+        p,
+        gait="a gait file (default: five_link's optimised HZD gait)",
+        problem="a preset whose default gait is optimised first (default five_link: the "
+        "paper's HZD gait); the scenarios need the five-link walker's link names",
+        required=False,
+    )
+    p.add_argument(
+        "--tuning",
+        help="a tuning file (default: the shipped five_link tuning; another robot or gait is "
+        "re-tuned by the same protocol)",
+    )
     p.add_argument(
         "--controllers",
         default=",".join(FAMILY_NAMES),

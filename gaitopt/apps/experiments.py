@@ -65,6 +65,7 @@ __all__ = [
     "ExperimentResult",
     "ablation",
     "comparison",
+    "missing_for",
     "paper",
     "paper_gait",
 ]
@@ -83,6 +84,39 @@ def paper_gait(model: Any = None) -> Any:
     if not gait.success:
         raise RuntimeError(f"paper_gait: the gait optimisation failed: {gait.message}")
     return gait
+
+
+def missing_for(model: Any, held_out: bool = True) -> dict[str, list[str]]:
+    """What the experiments' scenarios name that ``model`` lacks.
+
+    The scenarios fault named parameters (scenario B: ``stance_thigh.mass``)
+    and push named points (scenario C: ``hip``); the tuning's training cases
+    and (``held_out``) the held-out cases name more (the torso, the stance
+    shin). A robot runs the experiments when every one exists.
+
+    Returns
+    -------
+    dict
+        ``{"parameters": [...], "points": [...]}`` of the names missing, each
+        list in the order first used (both empty: nothing is missing).
+    """
+    from .evaluation import held_out_cases, training_cases
+
+    scenarios = [sc for letter in SCENARIOS for _, sc in _variants(letter, (1.3,), 2.5)]
+    scenarios += [case.scenario for case in training_cases()]
+    if held_out:
+        scenarios += [case.scenario for case in held_out_cases()]
+    params: list[str] = []
+    points: list[str] = []
+    for sc in scenarios:
+        for fault in sc.faults:
+            if fault.param not in model.param_names and fault.param not in params:
+                params.append(fault.param)
+        for d in sc.disturbances:
+            point = getattr(d, "point", None)
+            if point is not None and point not in model.point_names and point not in points:
+                points.append(point)
+    return {"parameters": params, "points": points}
 
 
 @dataclass
