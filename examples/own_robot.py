@@ -1,6 +1,6 @@
 """A robot of your own, from a TOML file: its facts and two physics checks.
 
-Run: ``python own_robot.py [three_link.toml]``. The description is plain data
+Run: ``python own_robot.py [robots/three_link.toml]``. The description is plain data
 (loading it never executes code); every model function works on it at once.
 """
 
@@ -15,7 +15,11 @@ import gaitopt
 
 
 def main() -> None:
-    path = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).with_name("three_link.toml")
+    path = (
+        Path(sys.argv[1])
+        if len(sys.argv) > 1
+        else Path(__file__).parent / "robots" / "three_link.toml"
+    )
     robot = gaitopt.load_robot(path)
     model = gaitopt.build_model(robot)
     print(model)

@@ -18,7 +18,7 @@ from gaitopt.optim.defaults import (
 )
 
 ROOT = Path(__file__).resolve().parent.parent
-THREE_LINK = ROOT / "examples" / "three_link.toml"
+THREE_LINK = ROOT / "examples" / "robots" / "three_link.toml"
 
 
 def test_the_scaled_problem_of_the_five_link_walker_is_its_preset_s() -> None:
