@@ -348,8 +348,9 @@ def test_experiment_tune_and_robustness_commands(five_link_hzd, tmp_path, capsys
     assert "Robustness" in text and (tmp_path / "rob" / "robustness.csv").is_file()
     assert main(["experiment", "robustness", "--controllers", "lqr"]) == 2
     assert "unknown controller 'lqr'" in capsys.readouterr().err
-    assert main(["experiment", "tune", "--problem", "rabbit"]) == 2
-    assert "five_link only" in capsys.readouterr().err
+    # A preset without the parts the scenarios name is refused, naming them.
+    assert main(["experiment", "tune", "--problem", "compass_gait"]) == 2
+    assert "compass_gait lacks stance_thigh.mass" in capsys.readouterr().err
 
 
 def test_no_pd_gains_in_the_box_walk_the_thigh_fault(five_link_hzd, shipped) -> None:
