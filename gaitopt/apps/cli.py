@@ -21,12 +21,12 @@ from ..library.executors import DASK_TIMEOUT
 from ..library.grid import MAX_POINTS
 from ..model import codegen
 from ..model.biped import _renamed, build_model
-from ..model.robot import load_robot
+from ..model.robot import RobotSpec, load_robot
 from ..optim.defaults import default_spec
-from ..optim.gait import load_gait
+from ..optim.gait import Gait, load_gait
 from ..optim.schemes import SCHEMES
 from ..optim.solve import optimize_gait
-from ..optim.spec import HZD, STABILITY_CONTROLLERS, SolverOptions, StabilityCheck
+from ..optim.spec import HZD, STABILITY_CONTROLLERS, GaitSpec, SolverOptions, StabilityCheck
 from ..problems import scenarios
 
 # The simulator, the limit-cycle search (scipy.integrate) and the experiments are
@@ -283,7 +283,7 @@ def _show_value(value) -> str:
     return str(value)
 
 
-def _solve_gait(robot, spec):
+def _solve_gait(robot: RobotSpec, spec: GaitSpec) -> Gait:
     """Optimise ``spec`` on ``robot``; print the summary and the stability check (the
     gait is returned whether it solved or not)."""
     print(
@@ -305,7 +305,7 @@ def _solve_gait(robot, spec):
     return gait
 
 
-def _failed_solve(gait) -> int:
+def _failed_solve(gait: Gait) -> int:
     """Report a gait solve that failed (a command that needed its gait): exit status 1."""
     print(
         f"gaitopt: the gait optimisation failed: {gait.status}: {gait.message}",
@@ -314,7 +314,7 @@ def _failed_solve(gait) -> int:
     return 1
 
 
-def _gait_to_track(args: argparse.Namespace, check_stability: bool = False):
+def _gait_to_track(args: argparse.Namespace, check_stability: bool = False) -> Gait | None:
     """The gait of ``--gait FILE``, or the default gait of ``--problem``/``--robot``
     optimised with the gait options (``None``: the solve failed, and said so)."""
     if args.gait:
