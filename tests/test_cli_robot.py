@@ -180,3 +180,27 @@ def test_robustness_as_published_runs_on_a_robot_of_one_s_own(tmp_path, capsys) 
             assert walked == sorted(walked, reverse=True), (sweep, onset, cells)
     links = {r["second"] for r in rows if r["sweep"] == "fault"}
     assert links == {"torso.mass", "stance_leg.mass"}  # the robot's own links
+
+
+def test_the_experiments_tables_name_the_robot(tmp_path, capsys) -> None:
+    """Scenario A (a torque on every joint) names no link: it runs on the three-link
+    walker, computed torque walks through it, and the table says which robot it was."""
+    from gaitopt.apps import experiments
+    from gaitopt.controllers import ComputedTorque
+
+    gait_file = tmp_path / "g.h5"
+    assert main(["optimize", "--robot", THREE_LINK, *GAIT, "--out", str(gait_file)]) == 0
+    gait = gaitopt.load_gait(gait_file)
+    model = gaitopt.build_model(gait.robot)
+    result = experiments.paper(
+        model,
+        gait,
+        controllers={"computed-torque": ComputedTorque()},
+        scenarios=("A",),
+        steps=4,
+        event_time=0.3,
+        sample_time=None,
+    )
+    assert result.title().startswith("The paper's scenarios on three_link (")
+    (row,) = result.rows
+    assert row["status"] == "max_steps" and row["walked"], row

@@ -218,7 +218,8 @@ class ExperimentResult:
         conf = s.get("configuration", "")
         conf = f"{conf} gains, " if conf else ""
         return (
-            f"The paper's scenarios on five_link ({conf}{mode}, events at t = {s['event_time']} s)"
+            f"The paper's scenarios on {s.get('robot', 'five_link')} ({conf}{mode}, "
+            f"events at t = {s['event_time']} s)"
         )
 
     def markdown(self) -> str:
@@ -349,6 +350,7 @@ def paper(
     # A generous time limit: the run normally ends after ``steps`` steps.
     t_max = event_time + 3.0 * steps * max(float(gait.duration), 0.1)
     settings = {
+        "robot": model.robot.name,
         "steps": steps,
         "event_time": event_time,
         "sample_time": sample_time,
@@ -511,7 +513,8 @@ class ComparisonResult:
     def title(self) -> str:
         s = self.settings
         return (
-            f"Held-out cases on five_link ({s.get('cases', '?')} cases, {s.get('steps')} steps, "
+            f"Held-out cases on {s.get('robot', 'five_link')} ({s.get('cases', '?')} cases, "
+            f"{s.get('steps')} steps, "
             f"1/{s.get('sample_time')} Hz controllers, torque limit {s.get('torque_limit')} N m)"
         )
 
@@ -653,6 +656,7 @@ def comparison(
         if keep_runs:
             runs[(conf, case.name, name)] = run
     settings = {
+        "robot": model.robot.name,
         "steps": steps,
         "cases": len(cases),
         "sample_time": protocol.sample_time,
