@@ -498,8 +498,8 @@ def _tuning(args: argparse.Namespace, model, gait):
             print(
                 f"re-tuning every controller for {model.robot.name} by the evaluation's "
                 f"protocol ({evaluation.Protocol().budget} runs of the training cases per "
-                "controller: about half a minute on two cores for five_link, longer for a "
-                "slower gait; give --tuning FILE from `gaitopt experiment tune` to reuse one) ...",
+                "controller: from half a minute to a few minutes on two cores, 2 min for "
+                "rabbit; `gaitopt experiment tune --out FILE` saves one for --tuning) ...",
                 flush=True,
             )
         return evaluation.default_tuning(model, gait, progress=say)
