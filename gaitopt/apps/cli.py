@@ -21,12 +21,12 @@ from ..library.executors import DASK_TIMEOUT
 from ..library.grid import MAX_POINTS
 from ..model import codegen
 from ..model.biped import _renamed, build_model
-from ..model.robot import load_robot
+from ..model.robot import RobotSpec, load_robot
 from ..optim.defaults import default_spec
-from ..optim.gait import load_gait
+from ..optim.gait import Gait, load_gait
 from ..optim.schemes import SCHEMES
 from ..optim.solve import optimize_gait
-from ..optim.spec import HZD, STABILITY_CONTROLLERS, SolverOptions, StabilityCheck
+from ..optim.spec import HZD, STABILITY_CONTROLLERS, GaitSpec, SolverOptions, StabilityCheck
 from ..problems import scenarios
 
 # The simulator, the limit-cycle search (scipy.integrate) and the experiments are
@@ -283,10 +283,9 @@ def _show_value(value) -> str:
     return str(value)
 
 
-def cmd_optimize(args: argparse.Namespace) -> int:
-    """Optimise a gait of a preset; print its summary and save it."""
-    robot, spec = _spec_from_args(args, check_stability=not args.no_stability)
-    out = _out_file(args.out, args.overwrite)
+def _solve_gait(robot: RobotSpec, spec: GaitSpec) -> Gait:
+    """Optimise ``spec`` on ``robot``; print the summary and the stability check (the
+    gait is returned whether it solved or not)."""
     print(
         f"optimising a {robot.name} gait ({spec.transcription}, N = {spec.intervals}"
         f"{', HZD' if spec.hzd else ''}) ...",
@@ -303,6 +302,41 @@ def cmd_optimize(args: argparse.Namespace) -> int:
         if gait.stability.status == "unstable":
             hint = "" if spec.stability and spec.stability.enforce else "; try --enforce-stability"
             print(f"warning: this gait is not stable under its controller{hint}")
+    return gait
+
+
+def _failed_solve(gait: Gait) -> int:
+    """Report a gait solve that failed (a command that needed its gait): exit status 1."""
+    print(
+        f"gaitopt: the gait optimisation failed: {gait.status}: {gait.message}",
+        file=sys.stderr,
+    )
+    return 1
+
+
+def _gait_to_track(args: argparse.Namespace, check_stability: bool = False) -> Gait | None:
+    """The gait of ``--gait FILE``, or the default gait of ``--problem``/``--robot``
+    optimised with the gait options (``None``: the solve failed, and said so)."""
+    if args.gait:
+        given = _gait_options_given(args)
+        if given:
+            raise CLIError(
+                f"{given[0]}: sets the gait problem of --problem or --robot; a gait file "
+                "(--gait) is already solved"
+            )
+        return _load_gait(args.gait, "--gait")
+    gait = _solve_gait(*_spec_from_args(args, check_stability=check_stability))
+    if not gait.success:
+        _failed_solve(gait)
+        return None
+    return gait
+
+
+def cmd_optimize(args: argparse.Namespace) -> int:
+    """Optimise a gait of a preset; print its summary and save it."""
+    robot, spec = _spec_from_args(args, check_stability=not args.no_stability)
+    out = _out_file(args.out, args.overwrite)
+    gait = _solve_gait(robot, spec)
     if out is not None:
         path = _save_result(out, gait.save, gait.success, args.overwrite)
         print(f"saved {path}")
@@ -335,7 +369,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from ..sim.simulation import simulate
 
     out = _out_file(args.out, args.overwrite)
-    gait = _load_gait(args.gait, "--gait")
+    gait = _gait_to_track(args, check_stability=not args.no_stability)
+    if gait is None:
+        return 1
     model = build_model(gait.robot)
     t_final = args.t_final
     if t_final is None:
@@ -374,8 +410,22 @@ def cmd_stability(args: argparse.Namespace) -> int:
     """Find a limit cycle and print its fixed point and eigenvalues."""
     from ..sim.poincare import find_limit_cycle
 
-    if args.gait:
-        gait = _load_gait(args.gait, "--gait")
+    guess = None
+    if args.problem and not _gait_options_given(args):
+        robot = _problem(args.problem)
+        guess = problems.module(args.problem).__dict__.get("PASSIVE_GAIT_GUESS")
+    if guess is not None:
+        # A preset with a passive gait: the passive limit cycle, no controller.
+        lc = find_limit_cycle(build_model(robot), guess=guess, jacobian=args.jacobian)
+    else:
+        given = (
+            args.stability_controller,
+            args.closed_loop_stability or None,
+            args.enforce_stability or None,
+        )
+        gait = _gait_to_track(args, check_stability=any(v is not None for v in given))
+        if gait is None:
+            return 1
         model = build_model(gait.robot)
         controller = _controller(args.controller, args)
         try:
@@ -384,35 +434,52 @@ def cmd_stability(args: argparse.Namespace) -> int:
             )
         except ValueError as exc:
             raise CLIError(str(exc)) from None
-    else:
-        robot = _problem(args.problem)
-        model = build_model(robot)
-        guess = problems.module(args.problem).__dict__.get("PASSIVE_GAIT_GUESS")
-        if guess is None:
-            raise CLIError(f"problem {args.problem!r} has no passive gait; give --gait")
-        lc = find_limit_cycle(model, guess=guess, jacobian=args.jacobian)
     print(lc.summary())
     return 0 if lc.success else 1
 
 
-def _experiment_inputs(args: argparse.Namespace) -> tuple:
-    """The five_link model and gait of an experiment (``--gait`` or the default)."""
+def _experiment_inputs(
+    args: argparse.Namespace, held_out: bool = False, scenarios: bool = True
+) -> tuple | None:
+    """The model and gait of an experiment: ``--gait FILE``, or the default gait of
+    ``--robot FILE`` or ``--problem NAME`` (default five_link: the paper's HZD gait),
+    optimised first (``None``: the solve failed, and said so). ``scenarios``: the
+    paper's scenarios and the tuning's cases are run, ``held_out``: the held-out
+    cases too (the robot must have the parts they name)."""
     from . import experiments
 
-    if getattr(args, "problem", None) not in (None, "five_link"):
-        raise CLIError(
-            f"--problem: the experiments are set up for five_link only, got {args.problem!r}"
-        )
     if args.gait:
         gait = _load_gait(args.gait, "--gait")
-        if gait.robot.name != "five_link":
-            raise CLIError(
-                f"--gait: the paper's experiments need a five_link gait, got {gait.robot.name!r}"
-            )
-        return build_model(gait.robot), gait
-    model = build_model(problems.get("five_link"))
-    print("optimising the five_link HZD gait ...", flush=True)
-    return model, experiments.paper_gait(model)
+        robot, flag = gait.robot, "--gait"
+    elif args.robot:
+        robot, flag = _robot_file(args.robot), "--robot"
+    else:
+        robot, flag = _problem(args.problem or "five_link"), "--problem"
+    model = build_model(robot)
+    missing = experiments.missing_for(model, held_out=held_out)
+    if scenarios and (missing["parameters"] or missing["points"]):
+        what = [*missing["parameters"], *(f"point {p}" for p in missing["points"])]
+        raise CLIError(
+            f"{flag}: the experiments' scenarios fault and push named parts of the five-link "
+            f"walker, and {robot.name} lacks {', '.join(what)} (links named stance_shin, "
+            "stance_thigh, torso are needed)"
+        )
+    if args.gait:
+        return model, gait
+    if not args.robot and (args.problem or "five_link") == "five_link":
+        print("optimising the five_link HZD gait ...", flush=True)
+        return model, experiments.paper_gait(model)
+    # Another robot: its default gait problem, as `gaitopt optimize` solves it.
+    defaults = argparse.ArgumentParser(add_help=False)
+    _add_optimize_options(defaults, stability_check=False)
+    spec_args = defaults.parse_args([])
+    spec_args.problem, spec_args.robot = args.problem, args.robot
+    _, spec = _spec_from_args(spec_args)
+    gait = _solve_gait(robot, spec)
+    if not gait.success:
+        _failed_solve(gait)
+        return None
+    return model, gait
 
 
 def _tuning(args: argparse.Namespace, model, gait):
@@ -427,6 +494,14 @@ def _tuning(args: argparse.Namespace, model, gait):
             if problem:
                 raise CLIError(f"--tuning {args.tuning}: {problem}")
             return tuning
+        if model.robot.name != "five_link":
+            print(
+                f"re-tuning every controller for {model.robot.name} by the evaluation's "
+                f"protocol ({evaluation.Protocol().budget} runs of the training cases per "
+                "controller: from half a minute to a few minutes on two cores, 2 min for "
+                "rabbit; `gaitopt experiment tune --out FILE` saves one for --tuning) ...",
+                flush=True,
+            )
         return evaluation.default_tuning(model, gait, progress=say)
     except ValueError as exc:
         raise CLIError(str(exc)) from None
@@ -444,7 +519,10 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if not args.no_held_out:
         names += ["comparison.md", "comparison.csv", "ablation.md"]
     _out_folder(args.out, args.overwrite, names)
-    model, gait = _experiment_inputs(args)
+    inputs = _experiment_inputs(args, held_out=not args.no_held_out)
+    if inputs is None:
+        return 1
+    model, gait = inputs
     letters = [s.strip().upper() for s in args.scenarios.split(",") if s.strip()]
     try:
         scales = [float(v) for v in args.mass_scales.split(",") if v.strip()]
@@ -518,7 +596,10 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         if out.suffix != ".json":
             out = out / "tuning.json"
         _out_file(str(out), args.overwrite)
-    model, gait = _experiment_inputs(args)
+    inputs = _experiment_inputs(args)
+    if inputs is None:
+        return 1
+    model, gait = inputs
     families = [f.strip() for f in args.controllers.split(",") if f.strip()] or None
     try:
         protocol = evaluation.Protocol(budget=args.budget, seed=args.seed)
@@ -544,7 +625,12 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
 
     names = ["robustness.csv", "robustness.md", *(f"robustness_{k}.png" for k in rob.SWEEPS)]
     _out_folder(args.out, args.overwrite, names)
-    model, gait = _experiment_inputs(args)
+    # As published, the maps need no tuning: no scenario names a part of the robot.
+    tuned = args.configuration != "as-published" and not args.tuning
+    inputs = _experiment_inputs(args, scenarios=tuned)
+    if inputs is None:
+        return 1
+    model, gait = inputs
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
     known = list(evaluation.FAMILIES)
     for n in names:
@@ -875,10 +961,18 @@ def cmd_problems(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_robot_choice(p: argparse.ArgumentParser) -> None:
-    """``--problem NAME`` or ``--robot FILE``, one of them."""
-    g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--problem", help="preset name (see `gaitopt problems`)")
+def _add_robot_choice(
+    p: argparse.ArgumentParser,
+    gait: str | None = None,
+    problem: str = "preset name (see `gaitopt problems`)",
+    required: bool = True,
+) -> None:
+    """``--problem NAME`` or ``--robot FILE``, one of them (``gait``: the help of a
+    third choice, ``--gait FILE``)."""
+    g = p.add_mutually_exclusive_group(required=required)
+    if gait is not None:
+        g.add_argument("--gait", help=gait)
+    g.add_argument("--problem", help=problem)
     g.add_argument(
         "--robot",
         metavar="FILE",
@@ -886,7 +980,7 @@ def _add_robot_choice(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _add_gait_options(p: argparse.ArgumentParser, ranges: bool = False) -> None:
+def _add_gait_options(p: argparse._ActionsContainer, ranges: bool = False) -> None:
     """The gait-problem options of ``optimize`` (``ranges``: without the grid's axes)."""
     if not ranges:
         p.add_argument("--step-length", type=float, help="step length, m")
@@ -949,6 +1043,29 @@ def _add_gait_options(p: argparse.ArgumentParser, ranges: bool = False) -> None:
     )
 
 
+def _add_optimize_options(p: argparse._ActionsContainer, stability_check: bool = True) -> None:
+    """The options of ``optimize`` that set the gait problem (``stability_check``: with
+    ``--no-stability``, the stability check of the gait found being on by default)."""
+    _add_gait_options(p)
+    if stability_check:
+        p.add_argument(
+            "--no-stability",
+            action="store_true",
+            help="skip the stability check of the gait found (on by default)",
+        )
+
+
+def _gait_options_given(args: argparse.Namespace) -> list[str]:
+    """The gait-problem options given on the command line (as ``--flag``)."""
+    probe = argparse.ArgumentParser(add_help=False)
+    _add_optimize_options(probe)
+    return [
+        a.option_strings[0]
+        for a in probe._actions
+        if getattr(args, a.dest, None) not in (None, False)
+    ]
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, with a usage error as one line (``gaitopt optimize: error: argument
     --intervals: invalid int value: '1.5' (see gaitopt optimize --help)``), exit 2."""
@@ -1001,12 +1118,7 @@ def build_parser() -> argparse.ArgumentParser:
         "options given here)",
     )
     _add_robot_choice(p)
-    _add_gait_options(p)
-    p.add_argument(
-        "--no-stability",
-        action="store_true",
-        help="skip the stability check of the gait found (on by default)",
-    )
+    _add_optimize_options(p)
     p.add_argument("--out", help="save the gait to this HDF5 file")
     p.add_argument(
         "--overwrite",
@@ -1016,8 +1128,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_optimize)
 
-    p = sub.add_parser("simulate", help="simulate a saved gait in closed loop")
-    p.add_argument("--gait", required=True, help="gait file (HDF5)")
+    p = sub.add_parser(
+        "simulate",
+        help="simulate a saved gait in closed loop (or a robot's default gait, optimised first)",
+    )
+    _add_robot_choice(
+        p,
+        gait="gait file (HDF5)",
+        problem="a preset: its default gait is optimised first (the options of optimize)",
+    )
     p.add_argument(
         "--controller",
         default="computed-torque",
@@ -1041,14 +1160,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="replace existing output files (a failed result is written beside, as "
         "<name>.failed<suffix>)",
     )
+    _add_optimize_options(p.add_argument_group("the gait problem (with --problem or --robot)"))
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("stability", help="limit cycle and Poincare eigenvalues")
-    g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--problem", help="a preset with a passive gait (compass_gait)")
-    g.add_argument("--gait", help="a gait file, tracked by --controller")
+    _add_robot_choice(
+        p,
+        gait="a gait file, tracked by --controller",
+        problem="a preset: its passive gait (compass_gait), or its default gait optimised "
+        "first and tracked by --controller",
+    )
     p.add_argument("--controller", default="computed-torque")
     p.add_argument("--jacobian", default="fd", choices=["fd", "sensitivity"])
+    _add_optimize_options(
+        p.add_argument_group("the gait problem (with --problem or --robot)"),
+        stability_check=False,
+    )
     p.set_defaults(func=cmd_stability)
 
     p = sub.add_parser(
@@ -1061,9 +1188,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="paper: both configurations on the paper's and held-out scenarios; tune: "
         "re-tune every controller by the same protocol; robustness: survival maps",
     )
-    p.add_argument("--gait", help="a five_link gait file (default: the optimised HZD gait)")
-    p.add_argument("--problem", default="five_link", help="the robot (five_link only)")
-    p.add_argument("--tuning", help="a tuning file (default: the shipped five_link tuning)")
+    _add_robot_choice(
+        p,
+        gait="a gait file (default: five_link's optimised HZD gait)",
+        problem="a preset whose default gait is optimised first (default five_link: the "
+        "paper's HZD gait); the scenarios need the five-link walker's link names",
+        required=False,
+    )
+    p.add_argument(
+        "--tuning",
+        help="a tuning file (default: the shipped five_link tuning; another robot or gait is "
+        "re-tuned by the same protocol)",
+    )
     p.add_argument(
         "--controllers",
         default=",".join(FAMILY_NAMES),

@@ -65,6 +65,7 @@ __all__ = [
     "ExperimentResult",
     "ablation",
     "comparison",
+    "missing_for",
     "paper",
     "paper_gait",
 ]
@@ -83,6 +84,39 @@ def paper_gait(model: Any = None) -> Any:
     if not gait.success:
         raise RuntimeError(f"paper_gait: the gait optimisation failed: {gait.message}")
     return gait
+
+
+def missing_for(model: Any, held_out: bool = True) -> dict[str, list[str]]:
+    """What the experiments' scenarios name that ``model`` lacks.
+
+    The scenarios fault named parameters (scenario B: ``stance_thigh.mass``)
+    and push named points (scenario C: ``hip``); the tuning's training cases
+    and (``held_out``) the held-out cases name more (the torso, the stance
+    shin). A robot runs the experiments when every one exists.
+
+    Returns
+    -------
+    dict
+        ``{"parameters": [...], "points": [...]}`` of the names missing, each
+        list in the order first used (both empty: nothing is missing).
+    """
+    from .evaluation import held_out_cases, training_cases
+
+    scenarios = [sc for letter in SCENARIOS for _, sc in _variants(letter, (1.3,), 2.5)]
+    scenarios += [case.scenario for case in training_cases()]
+    if held_out:
+        scenarios += [case.scenario for case in held_out_cases()]
+    params: list[str] = []
+    points: list[str] = []
+    for sc in scenarios:
+        for fault in sc.faults:
+            if fault.param not in model.param_names and fault.param not in params:
+                params.append(fault.param)
+        for d in sc.disturbances:
+            point = getattr(d, "point", None)
+            if point is not None and point not in model.point_names and point not in points:
+                points.append(point)
+    return {"parameters": params, "points": points}
 
 
 @dataclass
@@ -184,7 +218,8 @@ class ExperimentResult:
         conf = s.get("configuration", "")
         conf = f"{conf} gains, " if conf else ""
         return (
-            f"The paper's scenarios on five_link ({conf}{mode}, events at t = {s['event_time']} s)"
+            f"The paper's scenarios on {s.get('robot', 'five_link')} ({conf}{mode}, "
+            f"events at t = {s['event_time']} s)"
         )
 
     def markdown(self) -> str:
@@ -315,6 +350,7 @@ def paper(
     # A generous time limit: the run normally ends after ``steps`` steps.
     t_max = event_time + 3.0 * steps * max(float(gait.duration), 0.1)
     settings = {
+        "robot": model.robot.name,
         "steps": steps,
         "event_time": event_time,
         "sample_time": sample_time,
@@ -477,7 +513,8 @@ class ComparisonResult:
     def title(self) -> str:
         s = self.settings
         return (
-            f"Held-out cases on five_link ({s.get('cases', '?')} cases, {s.get('steps')} steps, "
+            f"Held-out cases on {s.get('robot', 'five_link')} ({s.get('cases', '?')} cases, "
+            f"{s.get('steps')} steps, "
             f"1/{s.get('sample_time')} Hz controllers, torque limit {s.get('torque_limit')} N m)"
         )
 
@@ -619,6 +656,7 @@ def comparison(
         if keep_runs:
             runs[(conf, case.name, name)] = run
     settings = {
+        "robot": model.robot.name,
         "steps": steps,
         "cases": len(cases),
         "sample_time": protocol.sample_time,
