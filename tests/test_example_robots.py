@@ -21,8 +21,14 @@ from gaitopt.apps.cli import main
 
 ROBOTS_DIR = Path(__file__).resolve().parent.parent / "examples" / "robots"
 
-#: The robot files tested, with the mesh each solves on (coarse, to keep the test short).
-ROBOTS: list[tuple[str, int]] = [("three_link.toml", 12)]
+#: The robot files tested, with the mesh each solves on (coarse, to keep the test short)
+#: and whether its NLP is compiled (the URDFs' NLPs run in CasADi's virtual machine: the
+#: seven-link's C takes a minute to compile, against a ten-second solve without it).
+ROBOTS: list[tuple[str, int, str]] = [
+    ("three_link.toml", 12, "auto"),
+    ("five_link.urdf", 12, "no"),
+    ("seven_link.urdf", 12, "no"),
+]
 
 #: The requested speed as a Froude number's square root: ``v = FROUDE * sqrt(g * leg)``
 #: (0.84 m/s on the three-link walker's 0.8 m legs), a walk for any size of robot.
@@ -31,20 +37,21 @@ FROUDE = 0.3
 
 def test_every_robot_file_is_listed_and_tested() -> None:
     listed = (ROBOTS_DIR / "README.md").read_text(encoding="utf-8")
-    tested = {name for name, _ in ROBOTS}
+    tested = {name for name, _, _ in ROBOTS}
     for path in sorted(ROBOTS_DIR.iterdir()):
         if path.suffix in (".toml", ".json", ".urdf"):
             assert f"`{path.name}`" in listed, f"{path.name} is not in examples/robots/README.md"
             assert path.name in tested, f"{path.name} is not in ROBOTS"
 
 
-@pytest.mark.parametrize(("name", "intervals"), ROBOTS)
-def test_the_robot_optimises_and_walks_a_step(name, intervals, tmp_path, capsys) -> None:
+@pytest.mark.parametrize(("name", "intervals", "compiled"), ROBOTS)
+def test_the_robot_optimises_and_walks_a_step(name, intervals, compiled, tmp_path, capsys) -> None:
     path = ROBOTS_DIR / name
     robot = gaitopt.load_robot(path)
     speed = round(FROUDE * math.sqrt(float(robot.g) * float(robot.leg_length)), 2)
     out = tmp_path / "g.h5"
     argv = ["optimize", "--robot", str(path), "--speed", str(speed), "--intervals", str(intervals)]
+    argv += ["--compile", compiled]
     rc = main([*argv, "--out", str(out)])
     text = capsys.readouterr().out
     assert rc == 0, text[-3000:]

@@ -34,13 +34,19 @@ def test_the_scaled_problem_of_the_five_link_walker_is_its_preset_s() -> None:
     assert spec.min_normal_force == pytest.approx(NORMAL_FORCE_PER_WEIGHT * weight)
     assert spec.mid_step_clearance == pytest.approx(MID_STEP_CLEARANCE_RATIO * robot.leg_length)
     assert spec.hzd == gaitopt.HZD(5)
-    assert spec.mid_step_clearance == problems.default_problem("five_link")[1].mid_step_clearance
+    preset = problems.default_problem("five_link")[1]
+    assert spec.mid_step_clearance == preset.mid_step_clearance
+    # The torso's and the knees' limits are the preset's.
+    assert dict(spec.angle_limits) == dict(preset.angle_limits) == {"torso": (-0.3, 0.3)}
+    assert dict(spec.joint_limits) == dict(preset.joint_limits)
     assert set(derived) == {
         "step_length",
         "torque_limit",
         "min_normal_force",
         "duration_bounds",
         "mid_step_clearance",
+        "angle_limits",
+        "joint_limits",
         "hzd",
     }
 
@@ -58,6 +64,9 @@ def test_straight_legs_get_no_clearance_and_an_underactuated_robot_no_hzd() -> N
     assert spec.min_clearance is None and spec.mid_step_clearance is None
     assert spec.hzd is None and "hzd" not in derived  # one actuator for two links per leg
     assert "min_clearance" in derived
+    # No torso, no knees: no such limits.
+    assert not spec.angle_limits and not spec.joint_limits
+    assert "angle_limits" not in derived and "joint_limits" not in derived
 
 
 def test_a_robot_file_optimises_and_walks_from_the_cli(tmp_path, capsys) -> None:
@@ -75,6 +84,7 @@ def test_a_robot_file_optimises_and_walks_from_the_cli(tmp_path, capsys) -> None
         "min_normal_force",
         "duration_bounds",
         "min_clearance",
+        "angle_limits",
         "hzd",
     }
     row = next(r for r in gait.summary().splitlines() if "derived from the robot" in r)

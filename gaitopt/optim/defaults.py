@@ -21,6 +21,13 @@ and how (so that a result says what it assumed):
                            angle); none otherwise
 ``duration_bounds``        ``(0.5, 2.5) sqrt(leg / g)``: the pendulum time of
                            the leg bounds the step
+``angle_limits``           every link outside the legs (a torso) within
+                           :data:`TORSO_ANGLE_LIMIT` of the vertical (the
+                           presets' +-0.3 rad; the simulation counts a torso
+                           beyond 1 rad as a fall)
+``joint_limits``           each knee (the joint below a leg's hip link, for
+                           legs with knees) in :data:`KNEE_RANGE`: never
+                           hyperextended (the presets' [0, 2.5] rad)
 =========================  ==================================================
 
 Everything else keeps :class:`~gaitopt.optim.spec.GaitSpec`'s defaults; any
@@ -37,13 +44,24 @@ from ..model.robot import RobotSpec
 from .spec import HZD, GaitSpec
 
 __all__ = [
+    "KNEE_RANGE",
     "MID_STEP_CLEARANCE_RATIO",
     "NORMAL_FORCE_PER_WEIGHT",
     "STEP_PER_LEG",
     "TORQUE_PER_MGL",
+    "TORSO_ANGLE_LIMIT",
     "default_spec",
     "mid_step_clearance",
 ]
+
+#: The largest angle from the vertical of a link outside the legs (a torso), rad: the
+#: presets' (five_link, RABBIT). Without it a scaled problem may lean the torso past the
+#: simulation's fall limit (1 rad): the five-link walker's URDF at 0.84 m/s on 12
+#: intervals did.
+TORSO_ANGLE_LIMIT = 0.3
+#: The range of a knee's angle ``theta_shin - theta_thigh``, rad: never hyperextended, and
+#: short of folding (the presets'). It assumes knees that bend the human way.
+KNEE_RANGE = (0.0, 2.5)
 
 #: The default swing-foot clearance at mid-step of a walker with knees (the presets' too), as a
 #: fraction of the leg length (thigh + shin): 1/16, 4.98 cm on the five-link
@@ -134,6 +152,22 @@ def default_spec(robot: RobotSpec, **changes: Any) -> tuple[GaitSpec, dict[str, 
         )
     else:
         derive("min_clearance", None, "not constrained: straight legs cross the ground")
+    leg_links = set(robot.legs[0]) | set(robot.legs[1])
+    upper = [link.name for link in robot.links if link.name not in leg_links]
+    if upper:
+        derive(
+            "angle_limits",
+            {name: (-TORSO_ANGLE_LIMIT, TORSO_ANGLE_LIMIT) for name in upper},
+            f"{', '.join(upper)} within +-{TORSO_ANGLE_LIMIT:g} rad of the vertical",
+        )
+    if links_per_leg > 1:
+        by_name = robot.link_map
+        knees = [str(by_name[leg[-2]].joint) for leg in robot.legs]
+        derive(
+            "joint_limits",
+            {name: KNEE_RANGE for name in knees},
+            f"{', '.join(knees)} in [{KNEE_RANGE[0]:g}, {KNEE_RANGE[1]:g}] rad (not hyperextended)",
+        )
     if n_actuated >= links_per_leg + 1:
         derive("hzd", HZD(5), "Bezier degree 5 (an actuator per relative angle)")
     spec = GaitSpec(**{**values, **changes, "derived": derived})
