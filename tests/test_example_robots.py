@@ -57,6 +57,8 @@ def test_the_robot_optimises_and_walks_a_step(name, intervals, compiled, tmp_pat
     assert rc == 0, text[-3000:]
     gait = gaitopt.load_gait(out)
     assert gait.success and gait.status in ("optimal", "acceptable"), gait.message
+    # The scaled problem's gait is stable (the check optimize runs by default).
+    assert gait.stability is not None and gait.stability.status == "stable", gait.stability
     model = gaitopt.build_model(gait.robot)
     q, dq = gait.q, gait.dq
 
