@@ -11,7 +11,7 @@ import sys
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from .. import __version__, controllers, problems
 from .._util.atomic import beside, check_writable, write_text
@@ -934,7 +934,7 @@ def cmd_robot_import(args: argparse.Namespace) -> int:
         raise CLIError(f"--out: must end in .toml or .json, got {args.out!r}")
     if out.exists() and not args.overwrite:
         raise CLIError(f"--out: {out} exists; give --overwrite to replace it")
-    options: dict[str, object] = {"lock": _lock_values(args.lock), "asymmetric": args.asymmetric}
+    options: dict[str, Any] = {"lock": _lock_values(args.lock), "asymmetric": args.asymmetric}
     if args.contacts:
         options["contacts"] = tuple(args.contacts)
     if args.actuated is not None:
