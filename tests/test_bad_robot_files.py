@@ -17,7 +17,7 @@ from gaitopt.apps.cli import main
 from gaitopt.model.robot import load_robot
 
 ROOT = Path(__file__).resolve().parent.parent
-THREE_LINK = ROOT / "examples" / "three_link.toml"
+THREE_LINK = ROOT / "examples" / "robots" / "three_link.toml"
 TOML_TEXT = THREE_LINK.read_text(encoding="utf-8")
 #: The end of the example's last key (what follows is comments): a cut before it
 #: leaves an incomplete description.

@@ -23,7 +23,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 ROOT = Path(__file__).resolve().parent.parent
-THREE_LINK = ROOT / "examples" / "three_link.toml"
+THREE_LINK = ROOT / "examples" / "robots" / "three_link.toml"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 

@@ -36,7 +36,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 ROOT = Path(__file__).resolve().parent.parent
-THREE_LINK = ROOT / "examples" / "three_link.toml"
+THREE_LINK = ROOT / "examples" / "robots" / "three_link.toml"
 SCHEMA = robot_schema()
 VALIDATOR = jsonschema.Draft202012Validator(SCHEMA)
 

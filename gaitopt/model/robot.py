@@ -678,6 +678,17 @@ def _check_changes(where: str, changes: Mapping[str, Any], obj: Any) -> None:
         raise ValueError(f"{where}: unknown fields {unknown}; allowed: {known}")
 
 
+def read_description(path: Path) -> bytes:
+    """The bytes of a robot description file, refused beyond :data:`MAX_FILE_BYTES`."""
+    with open(path, "rb") as fh:
+        raw = fh.read(MAX_FILE_BYTES + 1)
+    if len(raw) > MAX_FILE_BYTES:
+        raise ValueError(
+            f"{path}: too large for a robot description (more than {MAX_FILE_BYTES} bytes)"
+        )
+    return raw
+
+
 def load_robot(path: str | os.PathLike[str], **urdf_options: Any) -> RobotSpec:
     """Read a robot description from a ``.toml``, ``.json`` or ``.urdf`` file.
 
@@ -708,12 +719,7 @@ def load_robot(path: str | os.PathLike[str], **urdf_options: Any) -> RobotSpec:
         raise ValueError(f"{path}: options {sorted(urdf_options)} apply to URDF files only")
     if suffix not in (".json", ".toml"):
         raise ValueError(f"{path}: suffix must be .toml, .json or .urdf, got {path.suffix!r}")
-    with open(path, "rb") as fh:
-        raw = fh.read(MAX_FILE_BYTES + 1)
-    if len(raw) > MAX_FILE_BYTES:
-        raise ValueError(
-            f"{path}: too large for a robot description (more than {MAX_FILE_BYTES} bytes)"
-        )
+    raw = read_description(path)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:

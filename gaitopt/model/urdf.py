@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 
 from .._util.validate import WrongType, boolean, show
-from .robot import MAX_FILE_BYTES, MAX_LINKS, Contact, Link, RobotSpec
+from .robot import MAX_LINKS, Contact, Link, RobotSpec, read_description
 
 __all__ = ["URDFImport", "URDFJoint", "import_urdf"]
 
@@ -489,12 +489,7 @@ def import_urdf(
     if not isinstance(path, (str, os.PathLike)):
         raise WrongType(f"path: must be a str or os.PathLike, got {type(path).__name__}")
     path = Path(path)
-    with open(path, "rb") as fh:
-        raw = fh.read(MAX_FILE_BYTES + 1)
-    if len(raw) > MAX_FILE_BYTES:
-        raise ValueError(
-            f"{path}: too large for a robot description (more than {MAX_FILE_BYTES} bytes)"
-        )
+    raw = read_description(path)
     try:
         xml = _parse_xml(path, raw)
         _check_elements(xml)

@@ -223,12 +223,7 @@ def filmstrip(
     ax.set_xlabel("x [m]")
     ax.set_title(f"{n} figures, {times[0]:.2f} ... {times[-1]:.2f} s", fontsize=8)
     fig.tight_layout()
-    if path is not None:
-        p = Path(path)
-        if p.suffix.lower() != ".png":
-            raise ValueError(f"path: the filmstrip is a .png file, got {p.name!r}")
-        write_with(p, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
-    return fig
+    return _saved(fig, path, "filmstrip", dpi)
 
 
 def _at(xy: np.ndarray) -> tuple[float, float]:
@@ -375,9 +370,14 @@ def poses(
         fontsize=8,
     )
     fig.tight_layout()
+    return _saved(fig, path, "drawing", dpi)
+
+
+def _saved(fig: Any, path: Any, what: str, dpi: int) -> Any:
+    """``fig``, written to the ``.png`` file ``path`` (atomically) unless ``path`` is None."""
     if path is not None:
         p = Path(path)
         if p.suffix.lower() != ".png":
-            raise ValueError(f"path: the drawing is a .png file, got {p.name!r}")
+            raise ValueError(f"path: the {what} is a .png file, got {p.name!r}")
         write_with(p, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
     return fig
