@@ -137,9 +137,36 @@ CASES = [
         "a mass as text",
         '<mass value="5.9"/>',
         '<mass value="heavy"/>',
-        ["torso", "mass", "numbers"],
+        ["torso", "mass", "1 finite number"],
     ),
     ("a mass NaN", '<mass value="5.9"/>', '<mass value="nan"/>', ["torso", "finite"]),
+    ("a digit separator", '<mass value="5.9"/>', '<mass value="5_9"/>', ["torso", "finite"]),
+    ("a limit as text", 'effort="150"', 'effort="abc"', ["left_hip", "<limit effort>"]),
+    ("a NaN limit", 'lower="-2.6"', 'lower="nan"', ["left_hip", "<limit lower>", "finite"]),
+    (
+        "a box of text",
+        '<cylinder radius="0.03" length="0.204"/>',
+        '<box size="a b c"/>',
+        ["torso", "<box size>", "3 finite numbers"],
+    ),
+    (
+        "a NaN visual origin",
+        '<visual>\n      <origin xyz="0 0 0.102"/>',
+        '<visual>\n      <origin xyz="0 nan 0.102"/>',
+        ["torso", "<visual> <origin xyz>"],
+    ),
+    (
+        "legs that differ in actuation",
+        """<child link="right_shin"/>
+    <origin xyz="0 0 -0.412" rpy="0 0 0"/>
+    <axis xyz="0 1 0"/>
+    <limit lower="-2.6" upper="2.6" effort="150" velocity="10"/>""",
+        """<child link="right_shin"/>
+    <origin xyz="0 0 -0.412" rpy="0 0 0"/>
+    <axis xyz="0 1 0"/>
+    <limit lower="-2.6" upper="2.6" effort="0" velocity="10"/>""",
+        ["the legs differ", "actuated"],
+    ),
     ("a negative mass", '<mass value="5.9"/>', '<mass value="-5.9"/>', ["torso", ">= 0"]),
     (
         "an inertia without izz",
@@ -157,7 +184,7 @@ CASES = [
         "an origin of two numbers",
         '<origin xyz="0 0 -0.412" rpy="0 0 0"/>',
         '<origin xyz="0 -0.412" rpy="0 0 0"/>',
-        ["left_knee", "origin xyz", "3 numbers"],
+        ["left_knee", "origin xyz", "3 finite numbers"],
     ),
     (
         "a mimic joint",
@@ -300,3 +327,60 @@ def test_mutated_urdfs_import_or_raise_one_clear_error(tmp_path: Path) -> None:
                 outcomes["imported"] += 1
     # Both outcomes occur (edits inside comments or visuals are harmless).
     assert outcomes["refused"] > 50 and outcomes["imported"] > 10, outcomes
+
+
+def test_a_pipe_or_a_folder_is_not_read(tmp_path: Path) -> None:
+    """A FIFO would block for ever, a device never end: only regular files are read."""
+    import os
+
+    for suffix in (".urdf", ".toml", ".json"):
+        fifo = tmp_path / f"pipe{suffix}"
+        os.mkfifo(fifo)
+        with pytest.raises(ValueError, match="not a regular file"):
+            gaitopt.load_robot(fifo)
+    folder = tmp_path / "folder.urdf"
+    folder.mkdir()
+    with pytest.raises(ValueError, match="not a regular file"):
+        gaitopt.load_robot(folder)
+
+
+def test_without_the_extra_the_error_says_how_to_install_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
+) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "lxml", None)
+    monkeypatch.setitem(sys.modules, "yourdfpy", None)
+    with pytest.raises(ValueError, match=r'pip install "gaitopt\[urdf\]"'):
+        import_urdf(FIVE_LINK)
+    assert main(["robot", "check", str(FIVE_LINK)]) == 2
+    assert 'pip install "gaitopt[urdf]"' in capsys.readouterr().err
+
+
+def test_names_become_c_symbols(tmp_path: Path) -> None:
+    """URDF names with spaces or accents become ASCII words joined by single underscores,
+    and the model's C compiles; a robot file with such a name is refused."""
+    path = _mutated(tmp_path, '<robot name="five_link">', '<robot name="thrée  link-robot">')
+    robot = import_urdf(path).robot
+    assert robot.name == "three_link_robot"
+    assert main(["codegen", "--robot", str(path), "--out", str(tmp_path / "c")]) == 0
+    data = robot.to_dict()
+    for bad in ("thrée", "_walker", "two__words", "walker_"):
+        with pytest.raises(ValueError, match="name: must be a non-empty identifier"):
+            gaitopt.RobotSpec.from_dict({**data, "name": bad})
+
+
+def test_a_frame_on_the_torso_does_not_tilt_it(tmp_path: Path) -> None:
+    """The torso's segment runs through its centre of mass, so a camera frame ahead of it
+    leaves the torso upright at zero (and the default torso limit meaningful)."""
+    path = _mutated(
+        tmp_path,
+        "</robot>",
+        """  <link name="camera"/>
+  <joint name="camera_mount" type="fixed"><parent link="torso"/><child link="camera"/>
+    <origin xyz="0.25 0 0.1"/></joint>
+</robot>""",
+    )
+    imp = import_urdf(path)
+    assert imp.angles_at_zero["torso"] == 0.0
+    assert imp.robot.link_map["torso"] == import_urdf(FIVE_LINK).robot.link_map["torso"]

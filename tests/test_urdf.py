@@ -254,10 +254,15 @@ def test_twisted_coordinate_map(tmp_path: Path) -> None:
     q = rng.uniform(-1, 1, len(imp.robot.links))
     pitch, joints = imp.to_urdf(q)
     assert imp.from_urdf(pitch, joints) == pytest.approx(q, abs=1e-14)
-    # The sensor's mass joins the pelvis; its centre of mass is off the torso's line.
+    # The sensor's mass joins the pelvis, and the torso's segment runs from the hip through
+    # the merged centre of mass: its angle at zero is that centre's lean, by hand.
     torso = imp.robot.link_map["pelvis"]
     assert torso.mass == pytest.approx(6.5)
-    assert torso.com_normal is not None and torso.com_normal != 0.0
+    assert torso.com_normal is None
+    x = (6.0 * 0.01 + 0.5 * (0.03 + 0.02 * math.cos(0.4))) / 6.5
+    z = (6.0 * 0.12 + 0.5 * (0.25 - 0.02 * math.sin(0.4))) / 6.5
+    assert imp.angles_at_zero["pelvis"] == pytest.approx(math.atan2(x, z), abs=1e-12)
+    assert torso.com == pytest.approx(math.hypot(x, z), abs=1e-12)
     assert imp.bodies["pelvis"] == ("pelvis", "imu", "head")
     assert imp.robot.link_map["l_shin"].actuated  # no effort="0": actuated by default
 

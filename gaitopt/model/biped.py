@@ -902,6 +902,9 @@ def _is_symmetric(robot: RobotSpec) -> bool:
             return False
         if (la.com_normal or 0.0) != (lb.com_normal or 0.0):
             return False
+        # A motor in one leg only (not at the root, which has no joint) is asymmetric too.
+        if la.parent is not None and lb.parent is not None and la.actuated != lb.actuated:
+            return False
     for a, b in zip(robot.legs[0][:-1], robot.legs[1][:-1], strict=False):
         if by_name[a].offset != by_name[b].offset:
             return False

@@ -38,6 +38,8 @@ import dataclasses
 import json
 import math
 import os
+import re
+import stat
 import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -104,11 +106,16 @@ def _normal(field_name: str, value: Any) -> float:
     return out
 
 
+#: A name: an ASCII letter, then ASCII letters and digits in words joined by single
+#: underscores (names become C symbols of the generated code, which allow no more).
+NAME_PATTERN = re.compile(r"[A-Za-z][A-Za-z0-9]*(?:_[A-Za-z0-9]+)*")
+
+
 def _check_name(field_name: str, value: Any) -> str:
-    if not isinstance(value, str) or not value.isidentifier():
+    if not isinstance(value, str) or not NAME_PATTERN.fullmatch(value):
         raise ValueError(
-            f"{field_name}: must be a non-empty identifier (letters, digits, underscore), "
-            f"got {show(value)}"
+            f"{field_name}: must be a non-empty identifier (an ASCII letter, then letters, "
+            f"digits and single underscores, not ending in one), got {show(value)}"
         )
     return value
 
@@ -679,7 +686,10 @@ def _check_changes(where: str, changes: Mapping[str, Any], obj: Any) -> None:
 
 
 def read_description(path: Path) -> bytes:
-    """The bytes of a robot description file, refused beyond :data:`MAX_FILE_BYTES`."""
+    """The bytes of a robot description file: a regular file (not a pipe, a device or a
+    folder, which could block or never end) of at most :data:`MAX_FILE_BYTES`."""
+    if not stat.S_ISREG(os.stat(path).st_mode):
+        raise ValueError(f"{path}: not a regular file")
     with open(path, "rb") as fh:
         raw = fh.read(MAX_FILE_BYTES + 1)
     if len(raw) > MAX_FILE_BYTES:

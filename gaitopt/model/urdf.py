@@ -40,6 +40,7 @@ import itertools
 import math
 import os
 import re
+import unicodedata
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,6 +61,23 @@ DIGITS = 12
 #: Most ``<link>`` plus ``<joint>`` elements of a URDF.
 MAX_ELEMENTS = 4 * MAX_LINKS
 
+_EXTRA = 'URDF import needs the optional extra: pip install "gaitopt[urdf]" (yourdfpy)'
+#: A number as URDF files write them (ASCII, no digit separators).
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+#: The numeric attributes of a joint's sub-elements (checked; yourdfpy would parse them).
+_JOINT_NUMBERS = {
+    "limit": ("lower", "upper", "effort", "velocity"),
+    "dynamics": ("damping", "friction"),
+    "safety_controller": ("soft_lower_limit", "soft_upper_limit", "k_position", "k_velocity"),
+    "calibration": ("rising", "falling"),
+}
+#: The numeric attributes of geometry shapes, with their counts.
+_SHAPE_NUMBERS = {
+    "box": {"size": 3},
+    "cylinder": {"radius": 1, "length": 1},
+    "sphere": {"radius": 1},
+    "mesh": {"scale": 3},
+}
 _SUPPORTED = ("revolute", "continuous")
 _TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 
@@ -198,7 +216,10 @@ class _Fail(ValueError):
 
 def _parse_xml(path: Path, raw: bytes) -> Any:
     """The XML root element of ``raw``, parsed without DTDs, entities or network."""
-    from lxml import etree
+    try:
+        from lxml import etree
+    except ImportError:
+        raise _Fail(_EXTRA) from None
 
     parser = etree.XMLParser(
         resolve_entities=False,
@@ -223,17 +244,15 @@ def _parse_xml(path: Path, raw: bytes) -> Any:
 
 def _floats(where: str, text: Any, n: int) -> np.ndarray:
     """``n`` finite numbers from an attribute's text."""
+    what = f"{n} finite number{'s' if n > 1 else ''}"
     if not isinstance(text, str):
-        raise _Fail(f"{where}: expected {n} numbers, got nothing")
+        raise _Fail(f"{where}: expected {what}, got nothing")
     parts = text.split()
-    if len(parts) != n:
-        raise _Fail(f"{where}: expected {n} numbers, got {show(text)}")
-    try:
-        values = np.array([float(p) for p in parts])
-    except ValueError:
-        raise _Fail(f"{where}: expected {n} numbers, got {show(text)}") from None
+    if len(parts) != n or not all(_NUMBER.fullmatch(p) for p in parts):
+        raise _Fail(f"{where}: expected {what}, got {show(text)}")
+    values = np.array([float(p) for p in parts])
     if not np.all(np.isfinite(values)):
-        raise _Fail(f"{where}: numbers must be finite, got {show(text)}")
+        raise _Fail(f"{where}: expected {what}, got {show(text)}")
     return values
 
 
@@ -292,6 +311,21 @@ def _check_elements(root: Any) -> None:
                 raise _Fail(f"{where} <axis xyz>: must not be zero")
         if el.find("mimic") is not None:
             raise _Fail(f"{where}: <mimic> joints are not supported; lock or remove it")
+        for tag, attrs in _JOINT_NUMBERS.items():
+            for sub in el.findall(tag):
+                for attr in attrs:
+                    if sub.get(attr) is not None:
+                        _floats(f"{where} <{tag} {attr}>", sub.get(attr), 1)
+    for el in links:
+        where = f"<link name={el.get('name')!r}>"
+        for kind in ("visual", "collision"):
+            for part in el.findall(kind):
+                _check_origin(f"{where} <{kind}>", part.find("origin"))
+                geometry = part.find("geometry")
+                for shape in [] if geometry is None else list(geometry):
+                    for attr, n in _SHAPE_NUMBERS.get(shape.tag, {}).items():
+                        if shape.get(attr) is not None:
+                            _floats(f"{where} <{kind}> <{shape.tag} {attr}>", shape.get(attr), n)
 
 
 def _check_origin(where: str, origin: Any) -> None:
@@ -306,10 +340,8 @@ def _parse_robot(root: Any) -> Any:
     """yourdfpy's ``Robot`` of a checked XML tree (no meshes, no scene graph)."""
     try:
         from yourdfpy import URDF
-    except ImportError:  # pragma: no cover - the extra is installed with [dev]
-        raise _Fail(
-            'URDF import needs the optional extra: pip install "gaitopt[urdf]" (yourdfpy)'
-        ) from None
+    except ImportError:
+        raise _Fail(_EXTRA) from None
     try:
         robot = URDF._parse_robot(xml_element=root)
     except (KeyError, AttributeError, ValueError, TypeError) as exc:
@@ -326,9 +358,13 @@ def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
 
 
 def _identifier(name: str) -> str:
-    out = re.sub(r"\W", "_", name)
-    if not out or not (out[0].isalpha() or out[0] == "_"):
-        out = "_" + out
+    """``name`` as a robot-file name: ASCII letters and digits in words joined by single
+    underscores, starting with a letter (accents dropped, other characters as underscores)."""
+    ascii_text = unicodedata.normalize("NFKD", name).encode("ascii", "ignore").decode()
+    words = [w for w in re.split(r"[^A-Za-z0-9]+", ascii_text) if w]
+    out = "_".join(words)
+    if not out or not out[0].isalpha():
+        out = "x_" + out if out else "x"
     return out
 
 
@@ -561,7 +597,12 @@ class _Importer:
         if len(roots) != 1:
             raise _Fail(
                 "the joints do not form one tree: "
-                + (f"roots {roots}" if roots else "every link is a child (a loop)")
+                + (
+                    f"roots {roots}"
+                    if roots
+                    else f"every link is the child of a joint (a loop of joints "
+                    f"{sorted(child_of.values())})"
+                )
             )
         self.parent_joint = {c: self.joints[j] for c, j in child_of.items()}
         self.children: dict[str, list[Any]] = {n: [] for n in self.links}
@@ -846,9 +887,15 @@ class _Importer:
             seg = D - P
             length = float(np.hypot(*seg))
             if length <= TOLERANCE * scale:
+                hint = (
+                    "; the contact (the origin of the frame named in contacts, or the point "
+                    "given) must lie away from the link's joint, e.g. a foot frame at its end"
+                    if b in {leg[-1] for leg in legs}
+                    else ""
+                )
                 raise _Fail(
                     f"<link name={b!r}>: its joint and its far end (the next joint or the contact) "
-                    f"coincide; a link needs a length"
+                    f"coincide; a link needs a length{hint}"
                 )
             u = seg / length
             up = u[1] > 0.0 if abs(u[1]) > TOLERANCE else b == root
@@ -867,7 +914,7 @@ class _Importer:
             links[b] = Link(
                 names[b],
                 length=_round(length, scale),
-                mass=_round(body.mass),
+                mass=_round(body.mass, 0.0),
                 com=min(max(_round(com, scale), 0.0), _round(length, scale)),
                 inertia=max(_round(body.inertia_yy, body.mass * scale**2), 0.0),
                 parent=None if body.parent is None else names[body.parent],
@@ -965,17 +1012,21 @@ class _Importer:
         return min(max(_round(s, scale), 0.0), _round(length, scale))
 
     def torso_end(self, body: _Body, hip: np.ndarray) -> np.ndarray:
-        """The torso's far end: its farthest fixed frame from the hip, or twice its CoM."""
-        best = None
-        for name in body.links:
-            p = self.world[name][:3, 3][[0, 2]]
-            if best is None or np.hypot(*(p - hip)) > np.hypot(*(best - hip)):
-                best = p
-        c = body.com[[0, 2]]
-        if best is not None and np.hypot(*(best - hip)) > 1e-9:
-            return best
-        if np.hypot(*(c - hip)) > 1e-9:
-            return hip + 2.0 * (c - hip)
+        """The torso's far end. The segment runs from the hip through the torso's centre of
+        mass (so that its angle, which the default problem bounds, is the lean of the mass
+        over the hip, whatever frames the torso carries), as far as its farthest fixed
+        frame reaches along that line, or to twice the centre of mass without one. A
+        torso whose centre of mass is at the hip points to its farthest frame."""
+        c = body.com[[0, 2]] - hip
+        reach = float(np.hypot(*c))
+        frames = [self.world[name][:3, 3][[0, 2]] - hip for name in body.links]
+        if reach > 1e-9:
+            u = c / reach
+            along = max(float(p @ u) for p in frames)
+            return hip + (along if along >= reach else 2.0 * reach) * u
+        best = max(frames, key=lambda p: float(np.hypot(*p)))
+        if float(np.hypot(*best)) > 1e-9:
+            return hip + best
         raise _Fail(
             f"<link name={body.anchor!r}>: cannot tell the torso's length (its centre of mass "
             f"and frames are at the hip); add a frame at its top (a fixed joint to a massless "
@@ -986,7 +1037,16 @@ class _Importer:
         if self.asymmetric:
             return
         by = robot.link_map
-        fields = ("length", "mass", "com", "inertia", "direction", "com_normal", "offset")
+        fields = (
+            "length",
+            "mass",
+            "com",
+            "inertia",
+            "direction",
+            "com_normal",
+            "offset",
+            "actuated",
+        )
         for a, b in zip(*robot.legs, strict=False):
             for f in fields:
                 va, vb = getattr(by[a], f), getattr(by[b], f)

@@ -56,8 +56,7 @@ __all__ = [
 
 #: The largest angle from the vertical of a link outside the legs (a torso), rad: the
 #: presets' (five_link, RABBIT). Without it a scaled problem may lean the torso past the
-#: simulation's fall limit (1 rad): the five-link walker's URDF at 0.84 m/s on 12
-#: intervals did.
+#: simulation's fall limit (1 rad).
 TORSO_ANGLE_LIMIT = 0.3
 #: The range of a knee's angle ``theta_shin - theta_thigh``, rad: never hyperextended, and
 #: short of folding (the presets'). It assumes knees that bend the human way.
