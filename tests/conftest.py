@@ -3,6 +3,7 @@ are in helpers.py)."""
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import pytest
@@ -12,14 +13,25 @@ from gaitopt import problems
 from gaitopt.model import codegen
 
 PRESETS = problems.names()
+#: Robot files whose models the physics tests check too (a URDF import: a foot link, a
+#: centre of mass off its link's line), when the urdf extra is installed.
+ROBOT_FILES = {
+    "seven_link.urdf": Path(__file__).resolve().parent.parent / "examples/robots/seven_link.urdf"
+}
+_HAVE_URDF = importlib.util.find_spec("yourdfpy") is not None
+MODELS = [*PRESETS, *(ROBOT_FILES if _HAVE_URDF else ())]
 
 
 @pytest.fixture(scope="session")
 def models() -> dict[str, gaitopt.BipedModel]:
-    return {name: gaitopt.build_model(problems.get(name)) for name in PRESETS}
+    out = {name: gaitopt.build_model(problems.get(name)) for name in PRESETS}
+    if _HAVE_URDF:
+        for name, path in ROBOT_FILES.items():
+            out[name] = gaitopt.build_model(gaitopt.load_robot(path))
+    return out
 
 
-@pytest.fixture(params=PRESETS)
+@pytest.fixture(params=MODELS)
 def model(request: pytest.FixtureRequest, models: dict[str, gaitopt.BipedModel]):
     return models[request.param]
 

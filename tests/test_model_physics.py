@@ -154,8 +154,13 @@ def test_ground_reaction_balances_gravity_at_rest(model) -> None:
     dq = np.zeros(model.nq)
     G = arr(model.G(q))
     B = model.B
-    # Upright, every link vertical: gravity torques vanish.
-    np.testing.assert_allclose(G, 0.0, atol=1e-12)
+    # Upright, every link vertical: gravity torques vanish, but for a centre of mass off
+    # its link's line (com_normal n ahead of it): its weight turns that link by -m g n.
+    offsets = [(link.mass, link.com_normal or 0.0) for link in model.robot.links]
+    expected = [-m * model.robot.g * n for m, n in offsets]
+    np.testing.assert_allclose(G, expected, atol=1e-12)
+    if any(n for _, n in offsets):
+        return  # not an equilibrium without torques: test_ground_reaction_is_newton covers it
     force, normal, tangential = (arr(v) for v in model.grf(q, dq, np.zeros(model.nu)))
     np.testing.assert_allclose(force, [0.0, model.total_mass * model.robot.g], atol=1e-10)
     weight = model.total_mass * model.robot.g
