@@ -14,6 +14,7 @@ from gaitopt.optim.defaults import (
     NORMAL_FORCE_PER_WEIGHT,
     STEP_PER_LEG,
     TORQUE_PER_MGL,
+    TORSO_ANGLE_LIMIT,
     default_spec,
 )
 
@@ -36,9 +37,11 @@ def test_the_scaled_problem_of_the_five_link_walker_is_its_preset_s() -> None:
     assert spec.hzd == gaitopt.HZD(5)
     preset = problems.default_problem("five_link")[1]
     assert spec.mid_step_clearance == preset.mid_step_clearance
-    # The torso's and the knees' limits are the preset's.
-    assert dict(spec.angle_limits) == dict(preset.angle_limits) == {"torso": (-0.3, 0.3)}
+    # The knees' limits are the preset's; the torso's is half the fall limit, looser than
+    # the preset's 0.3 rad.
     assert dict(spec.joint_limits) == dict(preset.joint_limits)
+    assert dict(spec.angle_limits) == {"torso": (-TORSO_ANGLE_LIMIT, TORSO_ANGLE_LIMIT)}
+    assert TORSO_ANGLE_LIMIT == 0.5 * gaitopt.sim.FallLimits().torso_angle
     assert set(derived) == {
         "step_length",
         "torque_limit",
@@ -124,3 +127,19 @@ def test_the_spec_records_what_was_derived_and_forgets_what_is_given(tmp_path: P
         spec.replace(derived={"speedy": "x"})
     with pytest.raises(ValueError, match=r"derived\['speed'\]: must be a string"):
         spec.replace(derived={"speed": 1.0})
+
+
+def test_the_torso_limit_leaves_a_leaning_walker_its_optimum() -> None:
+    """The three-link walker's torque-optimal gait leans its torso forward by more than
+    the presets' 0.3 rad and less than the scaled limit; holding it to 0.3 rad costs
+    several times the torque (the reason the scaled limit is looser)."""
+    robot = gaitopt.load_robot(THREE_LINK)
+    model = gaitopt.build_model(robot)
+    spec, _ = default_spec(robot, stability=None)
+    free = gaitopt.optimize_gait(model, spec)
+    tight = gaitopt.optimize_gait(model, spec.replace(angle_limits={"torso": (-0.3, 0.3)}))
+    assert free.success and tight.success, (free.message, tight.message)
+    torso = free.q[model.coordinate_names.index("torso")]
+    assert 0.3 < torso.max() < TORSO_ANGLE_LIMIT - 1e-3, torso.max()
+    assert torso.min() > 0.3  # forward, all step long (0.32 rad measured)
+    assert tight.cost > 4.0 * free.cost, (tight.cost, free.cost)  # 581 against 121

@@ -22,9 +22,9 @@ and how (so that a result says what it assumed):
 ``duration_bounds``        ``(0.5, 2.5) sqrt(leg / g)``: the pendulum time of
                            the leg bounds the step
 ``angle_limits``           every link outside the legs (a torso) within
-                           :data:`TORSO_ANGLE_LIMIT` of the vertical (the
-                           presets' +-0.3 rad; the simulation counts a torso
-                           beyond 1 rad as a fall)
+                           :data:`TORSO_ANGLE_LIMIT` of the vertical (0.5
+                           rad, half the simulation's fall limit of 1 rad;
+                           the presets use 0.3)
 ``joint_limits``           each knee (the joint below a leg's hip link, for
                            legs with knees) in :data:`KNEE_RANGE`: never
                            hyperextended (the presets' [0, 2.5] rad)
@@ -54,10 +54,12 @@ __all__ = [
     "mid_step_clearance",
 ]
 
-#: The largest angle from the vertical of a link outside the legs (a torso), rad: the
-#: presets' (five_link, RABBIT). Without it a scaled problem may lean the torso past the
-#: simulation's fall limit (1 rad).
-TORSO_ANGLE_LIMIT = 0.3
+#: The largest angle from the vertical of a link outside the legs (a torso), rad: half the
+#: simulation's fall limit (1 rad), which a scaled problem without it may pass. It is looser
+#: than the presets' 0.3 rad on purpose: the three-link walker's torque-optimal gait leans
+#: its torso 0.32-0.47 rad forward, and 0.3 rad would cost it 4.8 times the torque squared
+#: per distance (121 against 581; tests/test_robot_defaults.py).
+TORSO_ANGLE_LIMIT = 0.5
 #: The range of a knee's angle ``theta_shin - theta_thigh``, rad: never hyperextended, and
 #: short of folding (the presets'). It assumes knees that bend the human way.
 KNEE_RANGE = (0.0, 2.5)
