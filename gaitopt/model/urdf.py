@@ -619,6 +619,13 @@ class _Importer:
             raise _Fail(f"links {sorted(set(self.links) - seen)} are in a loop of joints")
         return roots[0]
 
+    def world_axis(self, j: Any) -> np.ndarray:
+        """A moving joint's unit axis in the root frame at zero (URDF's default axis: x)."""
+        axis = np.array([1.0, 0.0, 0.0] if j.axis is None else j.axis, dtype=float)
+        origin = np.eye(3) if j.origin is None else np.array(j.origin)[:3, :3]
+        axis = self.world[j.parent][:3, :3] @ (origin @ axis)
+        return axis / np.linalg.norm(axis)
+
     def moving(self, j: Any) -> bool:
         return j.type != "fixed" and j.name not in self.locked
 
@@ -683,11 +690,7 @@ class _Importer:
             if self.moving(j):
                 if j.type not in _SUPPORTED:  # pragma: no cover - refused in run()
                     raise _Fail(f"<joint name={j.name!r}>: unsupported type {j.type}")
-                axis = np.array([1.0, 0.0, 0.0] if j.axis is None else j.axis, dtype=float)
-                axis = self.world[j.parent][:3, :3] @ (
-                    (np.eye(3) if j.origin is None else np.array(j.origin)[:3, :3]) @ axis
-                )
-                axis /= np.linalg.norm(axis)
+                axis = self.world_axis(j)
                 if abs(abs(axis[1]) - 1.0) > TOLERANCE:
                     raise _Fail(
                         f"<joint name={j.name!r}>: turns about {np.round(axis, 6).tolist()} in the "
@@ -947,10 +950,7 @@ class _Importer:
             if body.joint is None:
                 continue
             j = body.joint
-            axis = np.array([1.0, 0.0, 0.0] if j.axis is None else j.axis, dtype=float)
-            axis = self.world[j.parent][:3, :3] @ (
-                (np.eye(3) if j.origin is None else np.array(j.origin)[:3, :3]) @ axis
-            )
+            axis = self.world_axis(j)
             joints.append(
                 URDFJoint(
                     name=_identifier(j.name),
