@@ -189,7 +189,6 @@ def cmd_codegen(args: argparse.Namespace) -> int:
 def _spec_from_args(args: argparse.Namespace, check_stability: bool = False):
     """The preset's default gait problem with the options given on the command line
     (``check_stability``: with the stability check of the ``--stability-*`` options)."""
-    derived: dict[str, str] = {}
     if getattr(args, "robot", None):
         robot = _robot_file(args.robot)
         if args.slope is not None:
@@ -208,7 +207,7 @@ def _spec_from_args(args: argparse.Namespace, check_stability: bool = False):
             robot_overrides["slope"] = args.slope
     try:
         if getattr(args, "robot", None):
-            spec, derived = default_spec(robot)
+            spec, _ = default_spec(robot)
         else:
             robot = problems.get(args.problem, **robot_overrides)
             spec = mod.default_gait()
@@ -265,11 +264,10 @@ def _spec_from_args(args: argparse.Namespace, check_stability: bool = False):
         spec = spec.replace(**changes)
     except ValueError as exc:
         raise CLIError(str(exc)) from None
-    for key in changes:
-        derived.pop(key, None)
-    if derived:
+    # spec.derived: what default_spec derived, less the fields given here (replace drops them).
+    if spec.derived:
         print(f"defaults derived from {robot.name}:", flush=True)
-        for key, how in derived.items():
+        for key, how in spec.derived.items():
             print(f"  {key} = {_show_value(getattr(spec, key))}: {how}", flush=True)
     return robot, spec
 
@@ -869,8 +867,15 @@ def cmd_robot_check(args: argparse.Namespace) -> int:
     out = _out_file(args.out, args.overwrite)
     if out is not None and out.suffix.lower() != ".png":
         raise CLIError(f"--out: the drawing is a .png file, got {out.name!r}")
+    imported = None
     try:
-        robot = load_robot(args.file)
+        if Path(args.file).suffix.lower() == ".urdf":
+            from ..model.urdf import import_urdf
+
+            imported = import_urdf(args.file)  # once: the robot and its coordinate map
+            robot = imported.robot
+        else:
+            robot = load_robot(args.file)
     except (ValueError, OSError) as exc:
         text = " ".join(str(exc).split())
         raise CLIError(text if text.startswith(args.file) else f"{args.file}: {text}") from None
@@ -884,12 +889,10 @@ def cmd_robot_check(args: argparse.Namespace) -> int:
     elif args.degrees:
         raise CLIError("--degrees: gives --pose in degrees; give --pose too")
     print(_robot_facts(robot, model, args.file))
-    if Path(args.file).suffix.lower() == ".urdf":
-        from ..model.urdf import import_urdf
-
+    if imported is not None:
         print()
         print("coordinate map to the URDF's joints:")
-        print(import_urdf(args.file).summary())
+        print(imported.summary())
     if out is not None:
         from ..viz.animation import poses
 
