@@ -12,7 +12,6 @@ import sys
 import textwrap
 import time
 
-import h5py
 import numpy as np
 import pytest
 from helpers import free_five_link
@@ -115,8 +114,7 @@ def test_process_pool_gives_the_in_process_results(five_link_problem, in_process
     # Every worker process took part.
     workers = {row["entry_status"] for row in read_index(tmp_path / "pool.h5").values()}
     assert workers == {"solved"}
-    with h5py.File(tmp_path / "pool.h5", "r") as fh:
-        pids = {fh["gaits"][k].attrs["worker"].decode() for k in fh["gaits"]}
+    pids = {row["worker"] for row in GaitLibrary(tmp_path / "pool.h5").entries.values()}
     assert len(pids) == 2 and str(os.getpid()) not in {p.split(":")[1] for p in pids}
 
 

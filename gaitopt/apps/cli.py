@@ -784,6 +784,20 @@ def cmd_library_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_library_migrate(args: argparse.Namespace) -> int:
+    """Convert a version-1 library file into a version-2 library folder."""
+    from ..library.store import migrate
+
+    try:
+        out = migrate(args.path, args.out, overwrite=args.overwrite)
+        lib = GaitLibrary(out)
+    except (OSError, ValueError) as exc:
+        msg = str(exc).replace("overwrite=True (--overwrite)", "--overwrite")
+        raise CLIError(msg if msg.startswith(args.path) else f"{args.path}: {msg}") from None
+    print(f"migrated {args.path} (version 1) to {out} (version {lib.version}): {lib!r}")
+    return 0
+
+
 # ------------------------------------------------------------ gaitopt robot
 def cmd_robot_schema(args: argparse.Namespace) -> int:
     """Print the JSON Schema of robot description files."""
@@ -1239,15 +1253,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_experiment)
 
     p = sub.add_parser("library", help="gait libraries: generate a grid of gaits, show one")
-    lsub = p.add_subparsers(dest="library_command", metavar="{generate,show}")
+    lsub = p.add_subparsers(dest="library_command", metavar="{generate,show,migrate}")
     p.set_defaults(func=lambda a, p=p: (p.print_help(), 0)[1])
-    gen = lsub.add_parser("generate", help="solve a grid of gaits into one HDF5 file")
+    gen = lsub.add_parser("generate", help="solve a grid of gaits into a library folder")
     _add_robot_choice(gen)
     gen.add_argument("--speed", help="speeds, m/s: start:stop:step or a,b,c")
     gen.add_argument("--step-length", help="step lengths, m: start:stop:step or a,b,c")
     gen.add_argument("--slope", help="slopes, rad: start:stop:step or a,b,c")
     _add_gait_options(gen, ranges=True)
-    gen.add_argument("--out", required=True, help="the library file (HDF5)")
+    gen.add_argument(
+        "--out", required=True, help="the library folder (an SQLite index and HDF5 shards)"
+    )
     gen.add_argument("--workers", metavar="N", help="local worker processes (N >= 1)")
     gen.add_argument("--dask-scheduler", help="address of a Dask scheduler (tcp://host:8786)")
     gen.add_argument(
@@ -1262,7 +1278,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"the most grid points to accept (default {MAX_POINTS}; per axis and in total)",
     )
     gen.add_argument("--resume", action="store_true", help="finish an interrupted library")
-    gen.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    gen.add_argument("--overwrite", action="store_true", help="replace an existing library")
     gen.add_argument("--retry-failed", action="store_true", help="with --resume: retry failures")
     gen.add_argument(
         "--stability", action="store_true", help="store Poincare eigenvalues under computed torque"
@@ -1270,8 +1286,15 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--no-progress", action="store_true", help="no progress bar")
     gen.set_defaults(func=cmd_library_generate)
     sh = lsub.add_parser("show", help="print a library's summary")
-    sh.add_argument("path", help="the library file")
+    sh.add_argument("path", help="the library (a folder, or a version-1 file)")
     sh.set_defaults(func=cmd_library_show)
+    mig = lsub.add_parser(
+        "migrate", help="convert a version-1 library file (one HDF5 file) into a library folder"
+    )
+    mig.add_argument("path", help="the version-1 library file")
+    mig.add_argument("--out", required=True, help="the new library folder")
+    mig.add_argument("--overwrite", action="store_true", help="replace an existing library")
+    mig.set_defaults(func=cmd_library_migrate)
 
     p = sub.add_parser("robot", help="robot description files: check and draw one, the schema")
     rsub = p.add_subparsers(dest="robot_command", metavar="{check,schema,import}")

@@ -36,7 +36,6 @@ from typing import Any
 
 import numpy as np
 
-from .._util.h5io import read_h5
 from .._util.progress import Progress, line_sink
 from .._util.tables import format_table
 from .._util.validate import integer
@@ -46,9 +45,11 @@ from ..optim.gait import Gait, read_gait
 from ..optim.solve import _structure, optimize_gait, prepare
 from ..optim.spec import GaitSpec, StabilityCheck
 from ..optim.transcription import structure_hash
+from .entry import DECODE_ERRORS as _DECODE_ERRORS
+from .entry import Entry
 from .executors import DASK_TIMEOUT, make_backend
 from .grid import MAX_POINTS, Grid, GridPoint, robot_for, spec_for
-from .store import _DECODE_ERRORS, Entry, LibraryWriter, read_header, read_index
+from .store import LibraryWriter, Store, open_store
 
 __all__ = ["LibraryReport", "generate"]
 
@@ -152,7 +153,8 @@ class LibraryReport:
     workers: int
     commits: int
     commit_time: float
-    entries: list[Entry] = field(default_factory=list, repr=False)
+    #: When each point's result reached the writer, s after the start (in order).
+    times: list[float] = field(default_factory=list, repr=False)
 
     @property
     def done(self) -> int:
@@ -161,7 +163,7 @@ class LibraryReport:
     @property
     def steady_throughput(self) -> float:
         """Gaits per second between the first and the last result (start-up excluded)."""
-        ts = sorted(e.extra.get("t_done", math.nan) for e in self.entries)
+        ts = sorted(self.times)
         if len(ts) < 2 or not ts[-1] > ts[0]:
             return math.nan
         return (len(ts) - 1) / (ts[-1] - ts[0])
@@ -200,8 +202,12 @@ def _check_out(out: Any) -> Path:
     if not isinstance(out, (str, os.PathLike)) or not str(out):
         raise ValueError(f"out: expected a file path, got {out!r}")
     path = Path(out)
-    if path.is_dir():
-        raise ValueError(f"{path}: is a directory; give a file name for the library")
+    if path.is_dir() and not (path / "index.sqlite").exists():
+        if any(path.iterdir()):
+            raise ValueError(
+                f"{path}: is a folder that is not a gaitopt library; give a new name for the "
+                "library (a folder)"
+            )
     parent = path.parent
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent
@@ -212,8 +218,14 @@ def _check_out(out: Any) -> Path:
     return path
 
 
-def _check_resume(path: Path, header: dict[str, Any]) -> None:
-    old = read_header(path)
+def _check_resume(path: Path, header: dict[str, Any]) -> Store:
+    store = open_store(path)
+    if not isinstance(store, Store):
+        raise ValueError(
+            f"{path}: a version-1 library file, which is not appended to; convert it with "
+            f"`gaitopt library migrate {path} --out NEW` and resume NEW"
+        )
+    old = store.header
     if old["model_hash"] != header["model_hash"]:
         raise ValueError(
             f"{path}: the library was built for model {old['model_hash']}, not this model "
@@ -223,6 +235,7 @@ def _check_resume(path: Path, header: dict[str, Any]) -> None:
         raise ValueError(f"{path}: the library's base GaitSpec differs from this one")
     if old["grid"] != header["grid"]:
         raise ValueError(f"{path}: the library's grid {old['grid']} differs from {header['grid']}")
+    return store
 
 
 def generate(
@@ -327,10 +340,12 @@ def generate(
     path = _check_out(out)
     header = _header(model, base_spec, grid)
     writer = LibraryWriter(path)
+    store: Store | None = None
     if path.exists() and resume:
         try:
-            _check_resume(path, header)
-            index = read_index(path)
+            store = _check_resume(path, header)
+            keys, _, _, statuses = store.columns()
+            index = dict(zip(keys, statuses))
         except ValueError as exc:
             if "damaged" not in str(exc):
                 raise
@@ -344,9 +359,7 @@ def generate(
     else:
         writer.start(header)  # the file is written with the first gait
         index = {}
-    done_keys = {
-        k for k, row in index.items() if row["entry_status"] == "solved" or not retry_failed
-    }
+    done_keys = {k for k, status in index.items() if status == "solved" or not retry_failed}
     # Connect (or start the pool) before any file is touched: a failure leaves none.
     backend = make_backend(executor, workers, dask_scheduler, dask_timeout)
     if index:
@@ -376,8 +389,9 @@ def generate(
     def stored_gait(key: str) -> tuple[Any, str]:
         """The stored gait of ``key``, or None and why it cannot be used."""
         try:
-            with read_h5(path) as fh:
-                return read_gait(fh["gaits"][key], f"{path}:/gaits/{key}"), ""
+            assert store is not None  # only stored points are read
+            with store.group(key) as (g, where):
+                return read_gait(g, where), ""
         except (OSError, *_DECODE_ERRORS) as exc:
             return None, f"cold start: the stored gait {key} cannot be read ({exc})"
 
@@ -392,7 +406,7 @@ def generate(
             # The last stored solved gait before the first missing point.
             first = chain.index(remaining[0])
             for p in reversed(chain[:first]):
-                if p.key in index and index[p.key]["entry_status"] == "solved":
+                if index.get(p.key) == "solved":
                     guess, note = stored_gait(p.key)
                     guess_key = p.key
                     break
@@ -405,7 +419,7 @@ def generate(
         bar = tqdm(total=todo_total, unit="gait", desc=path.name, dynamic_ncols=True)
     n_done = 0
     running: dict[Any, tuple[int, GridPoint]] = {}
-    entries: list[Entry] = []
+    times: list[float] = []
     solved = iterations = 0
     failed: dict[str, int] = {}
 
@@ -454,7 +468,9 @@ def generate(
                     )
                 launch(c)
             writer.commit(batch)
-            entries += batch
+            for e in batch:  # nothing of the gaits is kept once stored
+                times.append(e.extra["t_done"])
+                e.gait = None
             if bar is not None:
                 bar.update(len(done))
                 bar.set_postfix(solved=solved, failed=sum(failed.values()))
@@ -462,6 +478,7 @@ def generate(
         if bar is not None:
             bar.close()
         backend.close()
+        writer.close()
     return LibraryReport(
         path=path,
         total=len(grid),
@@ -474,5 +491,5 @@ def generate(
         workers=backend.workers,
         commits=writer.commits,
         commit_time=writer.commit_time,
-        entries=entries,
+        times=times,
     )

@@ -77,13 +77,12 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .._util.h5io import read_h5
 from .._util.validate import WrongType, choice, integer, number, show
 from ..model.biped import BipedModel, build_model, model_hash
 from ..model.robot import RobotSpec
@@ -91,8 +90,9 @@ from ..optim.gait import INTERPOLATION_STATUSES, Gait, InterpolationStatus, read
 from ..optim.solve import optimize_gait
 from ..optim.spec import GaitSpec
 from ..optim.warmstart import usable_state
+from .entry import DECODE_ERRORS as _DECODE_ERRORS
 from .grid import Grid, GridPoint, robot_for, spec_for
-from .store import _DECODE_ERRORS, read_header, read_index
+from .store import open_store
 
 __all__ = ["INTERPOLATION_STATUSES", "REFINE_MAX_ITER", "GaitLibrary", "InterpolationStatus"]
 
@@ -141,7 +141,8 @@ class GaitLibrary:
         if model is not None and not isinstance(model, BipedModel):
             raise ValueError(f"model: expected a BipedModel or None, got {type(model).__name__}")
         self.path = Path(path)
-        header = read_header(self.path)
+        self._store = open_store(self.path)
+        header = self._store.header
         if model is not None and model.hash != header["model_hash"]:
             raise ValueError(
                 f"{self.path}: built for model {header['model_hash']}, not for this model "
@@ -156,13 +157,20 @@ class GaitLibrary:
             raise ValueError(f"{self.path}: damaged library header: {exc}") from None
         self.stability_controller: str = header.get("stability", "")
         self.created: str = str(header.get("created", ""))
-        self._index = read_index(self.path)
-        for key, row in self._index.items():
-            if set(row["point"]) != set(self.grid.names):
-                raise ValueError(
-                    f"{self.path}: damaged library file: /gaits/{key} has the axes "
-                    f"{sorted(row['point'])}, not the grid's {list(self.grid.names)}"
-                )
+        self.version: int = int(self._store.version)
+        # The compact index of one snapshot (what lookups need; rows are read on demand).
+        keys, points, idx, status = self._store.columns()
+        if tuple(self._store.header["grid"]) != self.grid.names:
+            raise ValueError(f"{self.path}: damaged library header: the grid's axes differ")
+        self._keys = keys
+        self._pos = {k: i for i, k in enumerate(keys)}
+        self._points = points
+        self._idx = idx
+        self._status = np.asarray(status, dtype="U6")
+        order = np.lexsort(idx.T[::-1]) if len(keys) else np.zeros(0, np.int64)
+        self._rank = np.empty(len(keys), np.int64)
+        self._rank[order] = np.arange(len(keys))
+        self._trees: dict[tuple[str, ...], tuple[Any, np.ndarray]] = {}
         self._models: dict[str, Any] = {}
         if model is not None:
             self._models[model.hash] = model
@@ -178,51 +186,52 @@ class GaitLibrary:
         return self.base_spec.hzd is not None
 
     @property
-    def entries(self) -> dict[str, dict[str, Any]]:
+    def entries(self) -> Mapping[str, dict[str, Any]]:
         """Every stored point by key: ``point``, ``index``, ``entry_status``,
-        ``status``, ``message`` and a few metrics."""
-        return self._index
+        ``status``, ``message`` and a few metrics (a mapping that reads each row
+        from the index when asked; iterating it streams the index)."""
+        return _Entries(self)
+
+    def _row(self, key: str) -> dict[str, Any] | None:
+        return self._store.row(key) if key in self._pos else None
 
     def _solved_keys(self) -> list[str]:
-        rows = [(r["index"], k) for k, r in self._index.items() if r["entry_status"] == "solved"]
-        return [k for _, k in sorted(rows)]
+        solved = np.flatnonzero(self._status == "solved")
+        return [self._keys[i] for i in solved[np.argsort(self._rank[solved])]]
 
     def __len__(self) -> int:
-        return len(self._solved_keys())
+        return int(np.count_nonzero(self._status == "solved"))
 
     def __iter__(self) -> Iterator[Gait]:
         for key in self._solved_keys():
             yield self.gait(key)
 
     def __contains__(self, key: object) -> bool:
-        return key in self._index
+        return key in self._pos
 
     def gait(self, key: str) -> Gait:
         """The stored gait of one point (by key; failed solves too)."""
-        if key not in self._index:
+        row = self._row(key)
+        if row is None:
             raise KeyError(f"{self.path}: no point {key!r}")
-        with read_h5(self.path) as fh:
-            g = fh["gaits"][key]
+        with self._store.group(key, row) as (g, where):
             if "format" not in g.attrs:
-                raise ValueError(
-                    f"{self.path}: point {key} has no gait ({self._index[key]['entry_message']})"
-                )
+                raise ValueError(f"{self.path}: point {key} has no gait ({row['entry_message']})")
             try:
-                return read_gait(g, f"{self.path}:/gaits/{key}")
+                return read_gait(g, where)
             except _DECODE_ERRORS as exc:
-                where = f"{self.path}:/gaits/{key}"
                 if str(exc).startswith(str(self.path)):
                     raise ValueError(str(exc)) from None
                 raise ValueError(f"{where}: damaged gait: {exc}") from None
 
     def stability(self, key: str) -> dict[str, Any] | None:
         """The stored stability analysis of one point, with its eigenvalues."""
-        if self._index.get(key, {}).get("stability") is None:
+        row = self._row(key)
+        if row is None or row.get("stability") is None:
             return None
-        with read_h5(self.path) as fh:
-            st = fh["gaits"][key]["stability"]
-            out = dict(self._index[key]["stability"])
-            out["eigenvalues"] = np.asarray(st["eigenvalues"])
+        with self._store.group(key, row) as (g, _):
+            out = dict(row["stability"])
+            out["eigenvalues"] = np.asarray(g["stability"]["eigenvalues"])
         return out
 
     # ------------------------------------------------------------ lookup
@@ -248,19 +257,72 @@ class GaitLibrary:
         vals = np.asarray(self.grid.axes[axis])
         return float(np.min(np.diff(np.sort(vals)))) if vals.size > 1 else 1.0
 
+    def _tree(self, axes: tuple[str, ...]) -> tuple[Any, np.ndarray]:
+        """A k-d tree over the solved points on ``axes`` (in grid steps), and the
+        solved points' positions in the index."""
+        if axes not in self._trees:
+            from scipy.spatial import cKDTree
+
+            solved = np.flatnonzero(self._status == "solved")
+            cols = np.array([self.grid.names.index(a) for a in axes], np.int64)
+            scale = np.array([1.0 / self._spacing(a) for a in axes])
+            x = self._points[np.ix_(solved, cols)] * scale
+            self._trees[axes] = (cKDTree(x), solved)
+        return self._trees[axes]
+
+    def nearest(self, k: int = 1, **values: float) -> list[tuple[str, float]]:
+        """The ``k`` solved points nearest to ``values``, nearest first.
+
+        Distances are in grid steps: each axis is divided by its grid spacing
+        (a step along any axis counts the same); axes not given are free. Equal
+        distances are ordered by the grid's order. A k-d tree over the solved
+        points (built once per set of axes given) answers in about
+        ``O(log n)``.
+
+        Parameters
+        ----------
+        k : int
+            How many points, >= 1 (fewer if the library has fewer solved).
+        **values : float
+            The request, on any of the grid's axes.
+
+        Returns
+        -------
+        list of (str, float)
+            Each point's key and its distance.
+
+        Raises
+        ------
+        LookupError
+            The library has no solved gait.
+        """
+        k = integer("k", k, lo=1)
+        req = self._request(values, need_all=False)
+        axes = tuple(a for a in self.grid.names if a in req)
+        solved = np.flatnonzero(self._status == "solved")
+        if solved.size == 0:
+            raise LookupError(f"{self.path}: the library has no solved gait")
+        if not axes:  # every solved point is at distance 0
+            pos = solved[np.argsort(self._rank[solved])][:k]
+            return [(self._keys[i], 0.0) for i in pos]
+        tree, solved = self._tree(axes)
+        x = np.array([req[a] / self._spacing(a) for a in axes])
+        kk = min(k, solved.size)
+        d, _ = tree.query(x, k=kk)
+        d_k = float(np.atleast_1d(d)[-1])
+        # Every point as near as the k-th (ties, in grid order).
+        near = np.asarray(tree.query_ball_point(x, r=d_k * (1 + 1e-9) + 1e-12), np.int64)
+        dist = np.linalg.norm(tree.data[near] - x, axis=1)
+        pos = solved[near]
+        order = np.lexsort((self._rank[pos], np.round(dist, 12)))[:kk]
+        return [(self._keys[pos[j]], float(dist[j])) for j in order]
+
     def query(self, **values: float) -> Gait:
         """The solved gait nearest to ``values`` (see the module docstring)."""
-        req = self._request(values, need_all=False)
-        keys = self._solved_keys()
-        if not keys:
+        if not np.any(self._status == "solved"):
+            self._request(values, need_all=False)
             raise LookupError(f"{self.path}: the library has no solved gait")
-        best, best_d = keys[0], math.inf
-        for k in keys:
-            p = self._index[k]["point"]
-            d = sum(((p[a] - v) / self._spacing(a)) ** 2 for a, v in req.items())
-            if d < best_d:
-                best, best_d = k, d
-        return self.gait(best)
+        return self.gait(self.nearest(1, **values)[0][0])
 
     # ----------------------------------------------------- interpolation
     def _model_for(self, robot: RobotSpec) -> Any:
@@ -365,7 +427,7 @@ class GaitLibrary:
             p = GridPoint(
                 idx, tuple((a, self.grid.axes[a][i]) for a, i in zip(self.grid.names, idx))
             )
-            row = self._index.get(p.key)
+            row = self._row(p.key)
             if row is None or row["entry_status"] != "solved":
                 why = "missing" if row is None else row["status"]
                 raise ValueError(f"interpolate: the grid point {p.key} is {why}, not solved")
@@ -527,9 +589,12 @@ class GaitLibrary:
             + [("stable", "?"), ("max_abs_eigenvalue", "f8")]
         )
         rows = []
-        for key in sorted(self._index, key=lambda k: self._index[k]["index"]):
-            r = self._index[key]
+        ranks = []
+        for key, r in self._store.rows():  # streamed from the index
+            if key not in self._pos:  # stored after this library was opened
+                continue
             st = r["stability"] or {}
+            ranks.append(self._rank[self._pos[key]])
             rows.append(
                 (
                     key,
@@ -545,6 +610,7 @@ class GaitLibrary:
                     float(st.get("max_abs", np.nan)),
                 )
             )
+        rows = [rows[i] for i in np.argsort(np.asarray(ranks, np.int64))]
         arr = np.array(rows, dtype=dtype)
         if as_pandas is False:
             return arr
@@ -558,6 +624,34 @@ class GaitLibrary:
 
     def __repr__(self) -> str:
         return (
-            f"GaitLibrary({str(self.path)!r}, {len(self)} solved of {len(self._index)} stored, "
+            f"GaitLibrary({str(self.path)!r}, {len(self)} solved of {len(self._keys)} stored, "
             f"grid {self.grid})"
         )
+
+
+class _Entries(Mapping[str, dict[str, Any]]):
+    """A library's stored points by key, each row read from the index when asked."""
+
+    def __init__(self, lib: GaitLibrary) -> None:
+        self._lib = lib
+
+    def __getitem__(self, key: str) -> dict[str, Any]:
+        row = self._lib._row(key)
+        if row is None:
+            raise KeyError(key)
+        return row
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._lib._keys)
+
+    def __len__(self) -> int:
+        return len(self._lib._keys)
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._lib._pos
+
+    def items(self) -> Any:  # streamed: one read of the index, not one per key
+        return [(k, r) for k, r in self._lib._store.rows() if k in self._lib._pos]
+
+    def values(self) -> Any:
+        return [r for _, r in self.items()]
