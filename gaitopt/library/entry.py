@@ -39,7 +39,16 @@ import numpy as np
 if TYPE_CHECKING:
     import h5py
 
-__all__ = ["DECODE_ERRORS", "ENTRY_STATUSES", "Entry", "EntryStatus", "read_row", "write_entry"]
+__all__ = [
+    "DECODE_ERRORS",
+    "ENTRY_STATUSES",
+    "Entry",
+    "EntryStatus",
+    "encode",
+    "read_row",
+    "store_entry",
+    "write_entry",
+]
 
 #: What a grid point's solve produced (``/gaits/<key>`` attribute ``entry_status``):
 #: ``solved`` (a successful gait), ``failed`` (a gait whose status is not a success;
@@ -65,6 +74,10 @@ class Entry:
     worker: str = ""
     elapsed: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
+    #: The entry's group already written (:func:`encode`, in the worker): an HDF5
+    #: file image holding ``/gaits/<key>``, and its index row.
+    image: bytes | None = None
+    row: dict[str, Any] | None = None
 
 
 def write_entry(gaits: h5py.Group, e: Entry) -> h5py.Group:
@@ -162,3 +175,38 @@ def read_row(g: h5py.Group) -> dict[str, Any]:
         "metrics": metrics,
         "stability": stability,
     }
+
+
+def encode(e: Entry) -> Entry:
+    """Write ``e``'s group into an in-memory HDF5 file image (``e.image``) and read its
+    index row (``e.row``): done in the worker that solved it, so that the writer
+    only copies the group (HDF5's own object copy, in C) into a shard."""
+    import io
+
+    import h5py
+
+    from .._util.h5io import LIBVER
+
+    buf = io.BytesIO()
+    with h5py.File(buf, "w", libver=LIBVER) as fh:
+        g = write_entry(fh.create_group("gaits"), e)
+        e.row = read_row(g)
+    e.image = buf.getvalue()
+    return e
+
+
+def store_entry(gaits: h5py.Group, e: Entry) -> tuple[h5py.Group, dict[str, Any]]:
+    """Write ``e`` as ``gaits[e.key]`` (copied from its image where it has one) and
+    return the group and its index row."""
+    import io
+
+    import h5py
+
+    if e.image is None or e.row is None:
+        g = write_entry(gaits, e)
+        return g, read_row(g)
+    if e.key in gaits:
+        del gaits[e.key]
+    with h5py.File(io.BytesIO(e.image), "r") as src:
+        gaits.copy(src["gaits"][e.key], gaits, name=e.key)
+    return gaits[e.key], dict(e.row)

@@ -46,7 +46,7 @@ from ..optim.solve import _structure, optimize_gait, prepare
 from ..optim.spec import GaitSpec, StabilityCheck
 from ..optim.transcription import structure_hash
 from .entry import DECODE_ERRORS as _DECODE_ERRORS
-from .entry import Entry
+from .entry import Entry, encode
 from .executors import DASK_TIMEOUT, make_backend
 from .grid import MAX_POINTS, Grid, GridPoint, robot_for, spec_for
 from .store import LibraryWriter, Store, open_store
@@ -135,6 +135,11 @@ def solve_point(task: dict[str, Any]) -> Entry:
         entry.status = "error"
         entry.message = "; ".join([f"{type(exc).__name__}: {exc}", *notes])
     entry.elapsed = time.perf_counter() - t0
+    try:  # the HDF5 group written here, in parallel: the writer only copies it
+        encode(entry)
+    except Exception as exc:  # the writer writes it instead, and says why if it cannot
+        entry.image = entry.row = None
+        entry.extra["encode_error"] = f"{type(exc).__name__}: {exc}"
     return entry
 
 

@@ -1,8 +1,9 @@
 """Reading a gait library: lookup, interpolation between grid points, summaries.
 
->>> lib = GaitLibrary("lib.h5")                       # doctest: +SKIP
+>>> lib = GaitLibrary("lib")                          # doctest: +SKIP
 >>> len(lib), lib.grid                                 # doctest: +SKIP
 >>> gait = lib.query(speed=0.72, slope=0.01)           # the nearest solved gait
+>>> lib.nearest(3, speed=0.72)                         # [(key, distance), ...]
 >>> between = lib.interpolate(speed=0.72, slope=0.01)  # a gait between grid points
 >>> refined = lib.interpolate(speed=0.72, slope=0.01, refine="auto")  # periodic
 >>> table = lib.summary()                              # structured array (or DataFrame)
@@ -11,9 +12,22 @@
 :class:`~gaitopt.optim.gait.Gait`, in grid order); :attr:`GaitLibrary.entries`
 lists every stored point, failed ones included, with its status and message.
 
-**Nearest** (:meth:`GaitLibrary.query`): the solved point closest to the
+**Nearest** (:meth:`GaitLibrary.query`, and :meth:`GaitLibrary.nearest` for
+the ``k`` nearest keys and their distances): the solved point closest to the
 request in the grid's units, each axis divided by its grid spacing (a step
-along any axis counts the same); axes not given are free.
+along any axis counts the same); axes not given are free; equal distances go
+to the first point in grid order. A k-d tree over the solved points
+(:class:`scipy.spatial.cKDTree`, one per set of axes asked for) answers in
+about ``O(log n)``: microseconds to a millisecond on 100,000 points
+(``benchmarks/bench_scale.py``).
+
+**Opening and reading.** Opening a library reads its compact index (keys,
+grid values, entry statuses) in one consistent snapshot; a row's messages and
+metrics are read when asked for (:attr:`GaitLibrary.entries`), and a gait
+when asked for (:meth:`GaitLibrary.gait`; its shard file is opened for it).
+:meth:`GaitLibrary.summary` streams the index, reading no gait. A library
+opened while it is being generated shows the points committed when it was
+opened.
 
 **Interpolation** (:meth:`GaitLibrary.interpolate`): multilinear between the
 ``2^d`` grid points around the request (all must be solved; an axis with one
@@ -77,6 +91,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+from collections import OrderedDict
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -103,6 +118,10 @@ __all__ = ["INTERPOLATION_STATUSES", "REFINE_MAX_ITER", "GaitLibrary", "Interpol
 #: (:meth:`GaitLibrary.interpolate`): on the five_link HZD libraries of
 #: ``benchmarks/bench_library.py`` a refinement converges in 9 to 26 iterations.
 REFINE_MAX_ITER = 50
+
+#: How many corner gaits :meth:`GaitLibrary.interpolate` keeps read (requests that
+#: move along the grid reuse their corners).
+CORNER_CACHE = 64
 
 
 def _blend_state(gaits: list[Gait], w: np.ndarray) -> dict[str, Any]:
@@ -171,6 +190,7 @@ class GaitLibrary:
         self._rank = np.empty(len(keys), np.int64)
         self._rank[order] = np.arange(len(keys))
         self._trees: dict[tuple[str, ...], tuple[Any, np.ndarray]] = {}
+        self._corners: OrderedDict[str, Gait] = OrderedDict()
         self._models: dict[str, Any] = {}
         if model is not None:
             self._models[model.hash] = model
@@ -223,6 +243,18 @@ class GaitLibrary:
                 if str(exc).startswith(str(self.path)):
                     raise ValueError(str(exc)) from None
                 raise ValueError(f"{where}: damaged gait: {exc}") from None
+
+    def _corner(self, key: str) -> Gait:
+        """A stored gait for a blend, from a small cache of the last ones read (the
+        blend copies what it uses, so the cached gaits are never handed out)."""
+        cache = self._corners
+        if key in cache:
+            cache.move_to_end(key)
+            return cache[key]
+        gait = cache[key] = self.gait(key)
+        while len(cache) > CORNER_CACHE:
+            cache.popitem(last=False)
+        return gait
 
     def stability(self, key: str) -> dict[str, Any] | None:
         """The stored stability analysis of one point, with its eigenvalues."""
@@ -431,7 +463,7 @@ class GaitLibrary:
             if row is None or row["entry_status"] != "solved":
                 why = "missing" if row is None else row["status"]
                 raise ValueError(f"interpolate: the grid point {p.key} is {why}, not solved")
-            gaits.append(self.gait(p.key))
+            gaits.append(self._corner(p.key))
             weights.append(wt)
         blend = self._blend(gaits, np.asarray(weights) / np.sum(weights), req, tol)
         if mode == "always" or (mode == "auto" and not blend.success):

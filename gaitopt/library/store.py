@@ -86,7 +86,7 @@ from .entry import (
     EntryStatus,
     _mapping,
     read_row,
-    write_entry,
+    store_entry,
 )
 from .grid import AXES
 
@@ -124,6 +124,11 @@ _SHARD_NAME = re.compile(r"[0-9]{6}\.h5")
 QUERY_TIMEOUT = 60.0
 #: How long a reader or the writer waits for the other's lock on the index, s.
 BUSY_TIMEOUT = 30.0
+
+#: Writes one point's group into a shard's ``/gaits``: returns the group and its
+#: index row (None: read it from the group).
+_Write = Callable[[Any], tuple[Any, "dict[str, Any] | None"]]
+_Items = Sequence[tuple[str, _Write]]
 
 _HEADER_TEXT = ("format", "gaitopt_version", "model_hash", "stability", "created")
 _COLUMNS = (
@@ -287,7 +292,7 @@ class LibraryWriter:
         self.commits += 1
         self.commit_time += time.perf_counter() - t0
 
-    def _append(self, items: Sequence[tuple[str, Callable[[h5py.Group], h5py.Group]]]) -> None:
+    def _append(self, items: _Items) -> None:
         db = self._open()
         name = self._shard
         shard_path = self.path / SHARD_DIR / name if name else None
@@ -306,7 +311,7 @@ class LibraryWriter:
         self._shard = name
         self._shard_rows += len(items)
 
-    def _create(self, items: Sequence[tuple[str, Callable[[h5py.Group], h5py.Group]]]) -> None:
+    def _create(self, items: _Items) -> None:
         """Build the library in a temporary folder, then rename it into place."""
         header = self._header
         assert header is not None
@@ -339,8 +344,11 @@ class LibraryWriter:
         )
 
 
-def _entry_writer(e: Entry) -> Callable[[h5py.Group], h5py.Group]:
-    return lambda gaits: write_entry(gaits, e)
+def _entry_writer(e: Entry) -> _Write:
+    def write(gaits: h5py.Group) -> tuple[h5py.Group, dict[str, Any] | None]:
+        return store_entry(gaits, e)
+
+    return write
 
 
 def _fsync_file(path: Path) -> None:
@@ -409,9 +417,7 @@ def _create_tables(db: sqlite3.Connection, header: dict[str, Any], axes: Sequenc
         db.executemany("INSERT INTO header VALUES (?, ?)", sorted(values.items()))
 
 
-def _write_shard(
-    path: Path, items: Sequence[tuple[str, Callable[[h5py.Group], h5py.Group]]], append: bool
-) -> list[dict[str, Any]]:
+def _write_shard(path: Path, items: _Items, append: bool) -> list[dict[str, Any]]:
     """Add the groups to the shard at ``path`` atomically (copy, append, fsync, rename);
     return their index rows."""
     from .._util.h5io import open_h5, write_attrs
@@ -432,8 +438,8 @@ def _write_shard(
                 )
             gaits = fh.require_group("gaits")
             for key, write in items:
-                g = write(gaits)
-                row = read_row(g)
+                g, row = write(gaits)
+                row = read_row(g) if row is None else row
                 row["key"] = key
                 rows.append(row)
             fh.flush()
@@ -911,12 +917,12 @@ def migrate(
     with read_h5(src) as fh:
         gaits = fh["gaits"]
 
-        def copier(key: str) -> Callable[[h5py.Group], h5py.Group]:
-            def copy(dest: h5py.Group) -> h5py.Group:
+        def copier(key: str) -> _Write:
+            def copy(dest: h5py.Group) -> tuple[h5py.Group, None]:
                 if key in dest:
                     del dest[key]
                 dest.copy(gaits[key], dest, name=key)
-                return dest[key]
+                return dest[key], None
 
             return copy
 
