@@ -1,9 +1,9 @@
-"""Generate a gait library: every grid point solved, by continuation, into one HDF5 file.
+"""Generate a gait library: every grid point solved, by continuation, into a library folder.
 
 :func:`generate` splits the grid into continuation chains
 (:meth:`~gaitopt.library.grid.Grid.chains`), runs the chains in parallel on
 an executor (:mod:`gaitopt.library.executors`), and streams every result back
-to one writer that commits it to the library file
+to one writer that commits it to the library
 (:mod:`gaitopt.library.store`). Within a chain each point is warm-started from
 the last solved point before it (``optimize_gait(..., guess=...)``: Ipopt's
 primal-dual warm start); where the warm start fails ``optimize_gait`` falls
@@ -205,7 +205,7 @@ def _header(model: Any, base_spec: Any, grid: Grid) -> dict[str, Any]:
 def _check_out(out: Any) -> Path:
     """The library path, checked to be creatable before any work starts."""
     if not isinstance(out, (str, os.PathLike)) or not str(out):
-        raise ValueError(f"out: expected a file path, got {out!r}")
+        raise ValueError(f"out: expected a path for the library folder, got {out!r}")
     path = Path(out)
     if path.is_dir() and not (path / "index.sqlite").exists():
         if any(path.iterdir()):
@@ -261,7 +261,7 @@ def generate(
     continuation: bool = True,
     progress: Progress = True,
 ) -> LibraryReport:
-    """Solve every point of ``grid`` and store the gaits in the HDF5 file ``out``.
+    """Solve every point of ``grid`` and store the gaits in the library ``out`` (a folder).
 
     Parameters
     ----------
@@ -273,7 +273,8 @@ def generate(
     grid : Grid or mapping
         The axes (``speed``, ``step_length``, ``slope``).
     out : path
-        The library file.
+        The library: a folder (:mod:`gaitopt.library.store`), created with the
+        first committed gait.
     executor : None, "process", "dask", distributed.Client or backend
         Where to solve (see :func:`gaitopt.library.executors.make_backend`);
         ``None`` runs in process, or a process pool when ``workers > 1``.
@@ -291,9 +292,9 @@ def generate(
         Add the missing points to an existing library (refused for another
         model, base spec or grid, and for a damaged file).
     overwrite : bool
-        Replace an existing file (otherwise an existing file is an error
-        unless ``resume``). The old file stays until the first new gait is
-        committed: a new library file appears with its first gait, never
+        Replace an existing library (otherwise an existing one is an error
+        unless ``resume``). The old one stays until the first new gait is
+        committed: a new library appears with its first gait, never
         empty.
     retry_failed : bool
         With ``resume``, solve the stored failed points again.
