@@ -25,27 +25,51 @@ Pool workers exit when their parent process dies, even by SIGKILL
 Dask is optional (``pip install "gaitopt[dask]"``); asking for it without the
 package is a clear error, and so is a scheduler that does not answer within
 ``timeout`` seconds (:data:`DASK_TIMEOUT` by default).
+
+A Dask run never waits without bound: the scheduler reruns the task of a
+worker that dies, but a scheduler that is lost (its connection closed, which
+cancels every future) ends the wait at once with a :class:`ConnectionError`,
+and a cluster without a worker for :data:`DASK_WORKER_WAIT` seconds (or
+``timeout``, if longer) with a :class:`TimeoutError`; both name the
+scheduler's address and what to do.
 """
 
 from __future__ import annotations
 
+import asyncio
 import concurrent.futures as cf
 import contextlib
 import importlib.util
+import logging
 import multiprocessing
 import os
 import re
 import socket
-from collections.abc import Callable, Iterable
+import time
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 from .._util.processes import exit_with_parent
 from .._util.validate import integer, number
 
-__all__ = ["DASK_TIMEOUT", "DaskBackend", "InProcess", "ProcessPool", "make_backend"]
+__all__ = [
+    "DASK_TIMEOUT",
+    "DASK_WORKER_WAIT",
+    "DaskBackend",
+    "InProcess",
+    "ProcessPool",
+    "make_backend",
+]
 
 #: Seconds to wait for a Dask scheduler to answer before giving up.
 DASK_TIMEOUT = 3.0
+
+#: Seconds a Dask run waits for a worker while its cluster has none (every worker
+#: lost, or none started yet), when the backend's ``timeout`` is shorter.
+DASK_WORKER_WAIT = 60.0
+
+#: Seconds between a Dask run's checks of its cluster while no result arrives.
+_DASK_POLL = 1.0
 
 #: Thread-count variables set to 1 in pool workers (unless already set).
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -172,6 +196,29 @@ def _discard(client: Any, timeout: float) -> None:
         client.status = "closed"
 
 
+@contextlib.contextmanager
+def _quiet_logs(*names: str) -> Iterator[None]:
+    """Loggers ``names`` silenced (up to CRITICAL) within the block."""
+    loggers = [logging.getLogger(n) for n in names]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
+
+
+def _why_cancelled(future: Any) -> str:
+    """Why Dask cancelled ``future`` ("scheduler-connection-lost"), or "" if it did not."""
+    state = getattr(future, "_state", None)
+    exc = getattr(state, "exception", None)
+    if future.cancelled() or isinstance(exc, (cf.CancelledError, asyncio.CancelledError)):
+        return str(getattr(exc, "reason", "") or "cancelled")
+    return ""
+
+
 class DaskBackend:
     """A dask.distributed client (see the module docstring).
 
@@ -231,20 +278,101 @@ class DaskBackend:
                 client = distributed.Client(cluster)
             self._own.insert(0, client)
         self.client = client
+        self.timeout = timeout
+        self.address = str(getattr(client.scheduler, "address", None) or address or "")
         info = client.scheduler_info()
         self.workers = max(1, len(info.get("workers", {})))
-        self._wait = distributed.wait
+        self._distributed = distributed
+        self._gone = False
 
     def submit(self, fn: Callable[[Any], Any], arg: Any) -> Any:
+        if self.client.status != "running":
+            raise self._lost(self._client_state())
         return self.client.submit(fn, arg, pure=False)
 
+    def _lost(self, why: str) -> ConnectionError:
+        self._gone = True
+        return ConnectionError(
+            f"dask_scheduler: lost the Dask scheduler at {self.address} ({why}); the "
+            f"results not yet returned are not stored: start the scheduler and its workers "
+            f"again and resume the library with resume=True"
+        )
+
+    def _client_state(self) -> str:
+        status = self.client.status
+        return "its connection closed" if status == "connecting" else f"the client is {status}"
+
+    def _n_workers(self) -> int | None:
+        """The workers the scheduler has now (None: it did not answer)."""
+        try:
+            return len(self.client.nthreads(callback_timeout=max(self.timeout, _DASK_POLL)))
+        except Exception:  # OSError, TimeoutError, a closed client: no answer
+            return None
+
     def wait_any(self, futures: Iterable[Any]) -> set[Any]:
-        done, _ = self._wait(list(futures), return_when="FIRST_COMPLETED")
-        return set(done)
+        """The futures done, waited for in bounded steps (see the module docstring).
+
+        Raises
+        ------
+        ConnectionError
+            The scheduler is lost (a future cancelled with the connection, or the
+            client closed), naming its address.
+        TimeoutError
+            No worker (or no answer from the scheduler) for ``max(timeout,
+            DASK_WORKER_WAIT)`` seconds.
+        """
+        futures = list(futures)
+        d = self._distributed
+        grace = max(self.timeout, DASK_WORKER_WAIT)
+        since: float | None = None
+        while True:
+            done: set[Any] = set()
+            try:
+                # wait() finds its client as the current one: an address's client is
+                # not the default (set_as_default=False).
+                with self.client.as_current():
+                    done = set(
+                        d.wait(futures, timeout=_DASK_POLL, return_when="FIRST_COMPLETED")[0]
+                    )
+            except d.TimeoutError:
+                pass
+            except getattr(d.client, "FuturesCancelledError", ()):  # distributed >= 2024.8
+                done = {f for f in futures if f.done()}
+            # A cancelled future, or a client that is not running (reconnecting or
+            # closed: every future was cancelled), is a lost scheduler, not a failed
+            # point: raised, so that resume solves the point again.
+            for f in done:
+                why = _why_cancelled(f)
+                if why:
+                    raise self._lost(why)
+            if self.client.status != "running":
+                raise self._lost(self._client_state())
+            if done:
+                return done
+            n = self._n_workers()
+            if n:
+                since = None
+                continue
+            now = time.monotonic()
+            since = now if since is None else since
+            if now - since > grace:
+                what = "no answer from the scheduler" if n is None else "no worker"
+                raise TimeoutError(
+                    f"dask_scheduler: {what} at {self.address} for {grace:g} s (every worker "
+                    f"lost?); {len(futures)} points are waiting, the results returned are "
+                    f"stored: start workers (dask worker {self.address}) and resume the "
+                    f"library with resume=True"
+                )
 
     def close(self) -> None:
-        for obj in self._own:
-            obj.close()
+        # After a lost scheduler the client's reconnection attempt is cut short here;
+        # its log (an error and a traceback of the cancelled attempt) would bury the
+        # one-line error raised.
+        quiet = _quiet_logs("distributed.client", "distributed.utils") if self._gone else None
+        with quiet or contextlib.nullcontext():
+            for obj in self._own:
+                with contextlib.suppress(Exception):  # a lost scheduler: nothing to shut
+                    obj.close()
 
 
 def make_backend(

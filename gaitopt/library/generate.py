@@ -452,7 +452,13 @@ def generate(
                         f"[{n_done}/{todo_total}] {entry.key}: {entry.status}{its}, "
                         f"{entry.elapsed:.2f} s"
                     )
-                launch(c)
+                try:
+                    launch(c)
+                except BaseException:
+                    # A launch that fails (a lost Dask scheduler): the results
+                    # received are committed before the error goes on.
+                    writer.commit(batch)
+                    raise
             writer.commit(batch)
             entries += batch
             if bar is not None:
