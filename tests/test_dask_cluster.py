@@ -14,6 +14,7 @@ import re
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -176,6 +177,72 @@ def test_cli_generates_on_a_dask_cluster(reference, tmp_path) -> None:
     assert re.search(r"\| executor +\| dask \(2 workers\)", run.stdout), run.stdout
     assert re.search(r"\| solved now +\| 16 ", run.stdout), run.stdout
     _complete_and_equal(out, reference)
+
+
+@pytest.mark.slow  # two command-line runs and two clusters: 10-25 s
+def test_cli_scheduler_killed_is_one_line_and_resume_finishes(tmp_path) -> None:
+    out = tmp_path / "cli.h5"
+    # 62 points: still running when the scheduler is killed after the first commit.
+    grid = ["--speed", "0.4:0.85:0.015", "--slope", "0.03,0.06"]
+    keys = {
+        p.key for p in Grid({"speed": np.arange(80, 171, 3) / 200, "slope": [0.03, 0.06]}).points()
+    }
+
+    def command(address: str, *extra: str) -> list[str]:
+        head = [sys.executable, "-m", "gaitopt", "library", "generate", "--problem", "compass_gait"]
+        return [
+            *head,
+            *grid,
+            "--dask-scheduler",
+            address,
+            "--out",
+            str(out),
+            "--no-progress",
+            *extra,
+        ]
+
+    env = {**os.environ, **dask_processes.environment()}
+    with dask_cluster(2) as cluster:
+        run = subprocess.Popen(
+            command(cluster.address),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        try:
+            while not out.exists() and run.poll() is None:
+                time.sleep(0.01)
+            cluster.kill_scheduler()
+            _, err = run.communicate(timeout=HANG)
+        finally:
+            run.kill()
+        address = cluster.address
+    assert run.returncode == 2, err
+    # One line (no log, no traceback), naming the scheduler and the flag to resume with.
+    assert err.count("\n") == 1, err
+    assert err.startswith(
+        f"gaitopt: error: --dask-scheduler: lost the Dask scheduler at {address} ("
+    )
+    assert err.endswith(
+        "the results not yet returned are not stored: start the scheduler and its workers "
+        "again and resume the library with --resume\n"
+    )
+    stored = set(GaitLibrary(out).entries)
+    assert stored and stored < keys
+    with dask_cluster(2) as cluster:
+        done = subprocess.run(
+            command(cluster.address, "--resume"),
+            capture_output=True,
+            text=True,
+            timeout=HANG,
+            env=env,
+        )
+    assert done.returncode == 0, done.stderr
+    assert re.search(rf"\| already in the library \(resume\) +\| {len(stored)} ", done.stdout)
+    lib = GaitLibrary(out)
+    assert set(lib.entries) == keys and len(lib.entries) == 62
+    assert {row["entry_status"] for row in lib.entries.values()} == {"solved"}
 
 
 def test_a_killed_scheduler_is_a_clear_error_and_resume_finishes(

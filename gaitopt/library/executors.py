@@ -197,12 +197,13 @@ def _discard(client: Any, timeout: float) -> None:
 
 
 @contextlib.contextmanager
-def _quiet_logs(*names: str) -> Iterator[None]:
-    """Loggers ``names`` silenced (up to CRITICAL) within the block."""
+def _quiet_logs(*names: str, level: int = logging.CRITICAL + 1) -> Iterator[None]:
+    """Loggers ``names`` show only records of ``level`` or above within the block
+    (by default none)."""
     loggers = [logging.getLogger(n) for n in names]
     levels = [lg.level for lg in loggers]
     for lg in loggers:
-        lg.setLevel(logging.CRITICAL + 1)
+        lg.setLevel(max(level, lg.getEffectiveLevel()))
     try:
         yield
     finally:
@@ -217,6 +218,24 @@ def _why_cancelled(future: Any) -> str:
     if future.cancelled() or isinstance(exc, (cf.CancelledError, asyncio.CancelledError)):
         return str(getattr(exc, "reason", "") or "cancelled")
     return ""
+
+
+class _Fetched:
+    """A Dask future and, once :meth:`DaskBackend.wait_any` fetched it, its result."""
+
+    __slots__ = ("fetched", "future", "value")
+
+    def __init__(self, future: Any) -> None:
+        self.future = future
+        self.fetched = False
+        self.value: Any = None
+
+    def done(self) -> bool:
+        return bool(self.future.done())
+
+    def result(self) -> Any:
+        """The result (a task's error, such as ``KilledWorker``, raised)."""
+        return self.value if self.fetched else self.future.result()
 
 
 class DaskBackend:
@@ -284,14 +303,20 @@ class DaskBackend:
         self.workers = max(1, len(info.get("workers", {})))
         self._distributed = distributed
         self._gone = False
+        # A lost connection is reported by wait_any in one line; the comm's own note
+        # of it (INFO, with a traceback) is kept out of the run's output.
+        self._logs = contextlib.ExitStack()
+        self._logs.enter_context(_quiet_logs("distributed.batched", level=logging.WARNING))
 
     def submit(self, fn: Callable[[Any], Any], arg: Any) -> Any:
         if self.client.status != "running":
             raise self._lost(self._client_state())
-        return self.client.submit(fn, arg, pure=False)
+        return _Fetched(self.client.submit(fn, arg, pure=False))
 
     def _lost(self, why: str) -> ConnectionError:
         self._gone = True
+        if why == "scheduler-connection-lost":  # Dask's reason for the cancelled futures
+            why = "its connection closed"
         return ConnectionError(
             f"dask_scheduler: lost the Dask scheduler at {self.address} ({why}); the "
             f"results not yet returned are not stored: start the scheduler and its workers "
@@ -321,7 +346,8 @@ class DaskBackend:
             No worker (or no answer from the scheduler) for ``max(timeout,
             DASK_WORKER_WAIT)`` seconds.
         """
-        futures = list(futures)
+        tasks = {id(t.future): t for t in futures}
+        futures = [t.future for t in tasks.values()]
         d = self._distributed
         grace = max(self.timeout, DASK_WORKER_WAIT)
         since: float | None = None
@@ -348,7 +374,19 @@ class DaskBackend:
             if self.client.status != "running":
                 raise self._lost(self._client_state())
             if done:
-                return done
+                # The results are fetched here, in one gather: a connection lost while
+                # fetching them is this error too, not an error of their points.
+                finished = [tasks[id(f)] for f in done if f.status == "finished"]
+                try:
+                    values = self.client.gather([t.future for t in finished])
+                except Exception as exc:
+                    why = str(exc).splitlines()[0] if str(exc) else ""
+                    raise self._lost(
+                        f"fetching the results failed: {type(exc).__name__}: {why}"
+                    ) from None
+                for t, value in zip(finished, values):
+                    t.value, t.fetched = value, True
+                return {tasks[id(f)] for f in done}
             n = self._n_workers()
             if n:
                 since = None
@@ -373,6 +411,7 @@ class DaskBackend:
             for obj in self._own:
                 with contextlib.suppress(Exception):  # a lost scheduler: nothing to shut
                     obj.close()
+        self._logs.close()
 
 
 def make_backend(
