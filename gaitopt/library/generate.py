@@ -262,7 +262,11 @@ def generate(
     workers : int, optional
         Processes of the pool or of the Dask LocalCluster.
     dask_scheduler : str, optional
-        Address of a running Dask scheduler (``tcp://host:8786``).
+        Address of a running Dask scheduler (``tcp://host:8786``). A scheduler
+        lost mid-run ends the run with a ``ConnectionError``, a cluster without
+        a worker for :data:`~gaitopt.library.executors.DASK_WORKER_WAIT` seconds
+        with a ``TimeoutError``, both naming the address; the gaits received
+        are stored, and ``resume=True`` finishes the library.
     dask_timeout : float
         Seconds to wait for that scheduler before giving up (an error, and no
         file written).
