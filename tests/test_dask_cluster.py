@@ -323,6 +323,29 @@ def test_every_worker_killed_is_a_clear_error_and_no_process_is_left(
     assert len(groups) == 3 and all(process_group(g) == [] for g in groups)
 
 
+def test_a_new_worker_finishes_the_run_of_killed_ones(compass, reference, tmp_path) -> None:
+    model, spec = compass
+    path = tmp_path / "lib.h5"
+    lines: list[str] = []
+    with dask_cluster(2) as cluster:
+
+        def progress(line: str) -> None:
+            lines.append(line)
+            if len(_reported(lines)) == 3:
+                for i in range(2):
+                    cluster.kill_worker(i)
+                cluster.start_worker()  # registers within DASK_WORKER_WAIT (60 s)
+
+        report = _bounded(
+            lambda: generate(
+                model, spec, GRID, path, dask_scheduler=cluster.address, progress=progress
+            )
+        )
+        assert cluster.alive() == [False, False, True]
+    assert sorted(e.key for e in report.entries) == sorted(KEYS)
+    _complete_and_equal(path, reference)
+
+
 def test_no_dask_command_is_a_clear_error(monkeypatch, tmp_path) -> None:
     monkeypatch.setattr(sys, "executable", str(tmp_path / "python"))
     with pytest.raises(

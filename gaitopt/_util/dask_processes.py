@@ -4,7 +4,7 @@
 processes the way a cluster runs them (each its own program and process
 group, found only through the scheduler's address), waits until every worker
 has registered, yields a :class:`DaskProcesses` (``address``, ``workers``,
-``kill_worker(i)``, ``kill_scheduler()``) and, on exit (also after an
+``kill_worker(i)``, ``kill_scheduler()``, ``start_worker()``) and, on exit (also after an
 error), ends every process group it started: SIGTERM, then SIGKILL after a
 timeout.
 
@@ -108,6 +108,34 @@ class DaskProcesses:
     scheduler: subprocess.Popen[bytes]
     workers: list[subprocess.Popen[bytes]] = field(default_factory=list)
     folder: Path = Path()
+    env: dict[str, str] = field(default_factory=dict, repr=False)
+    death_timeout: float = 60.0
+
+    def start_worker(self) -> subprocess.Popen[bytes]:
+        """Start one more ``dask worker`` (named ``worker-<index>``; not waited for)."""
+        i = len(self.workers)
+        cmd = [
+            str(dask_command()),
+            "worker",
+            self.address,
+            "--nthreads",
+            "1",
+            "--nworkers",
+            "1",
+            "--no-nanny",
+            "--no-dashboard",
+            "--host",
+            "127.0.0.1",
+            "--name",
+            f"worker-{i}",
+            "--death-timeout",
+            f"{self.death_timeout}s",
+            "--local-directory",
+            str(self.folder / f"worker-{i}"),
+        ]
+        proc = _start(cmd, self.folder / f"worker-{i}.log", self.env)
+        self.workers.append(proc)
+        return proc
 
     def kill_worker(self, i: int) -> None:
         """SIGKILL worker ``i`` (its process group) and reap it; it stays dead."""
@@ -209,7 +237,8 @@ def dask_cluster(
     Yields
     ------
     DaskProcesses
-        The address, the processes, ``kill_worker(i)``.
+        The address, the processes, ``kill_worker(i)``, ``kill_scheduler()``,
+        ``start_worker()``.
 
     Raises
     ------
@@ -241,7 +270,9 @@ def dask_cluster(
         folder / "scheduler.log",
         env,
     )
-    cluster = DaskProcesses(address="", scheduler=scheduler, folder=folder)
+    cluster = DaskProcesses(
+        address="", scheduler=scheduler, folder=folder, env=env, death_timeout=death_timeout
+    )
     try:
         while True:
             if sched_file.exists():
@@ -259,32 +290,8 @@ def dask_cluster(
                     f"{cluster.log('scheduler')}"
                 )
             time.sleep(0.05)
-        for i in range(n_workers):
-            cluster.workers.append(
-                _start(
-                    [
-                        dask,
-                        "worker",
-                        cluster.address,
-                        "--nthreads",
-                        "1",
-                        "--nworkers",
-                        "1",
-                        "--no-nanny",
-                        "--no-dashboard",
-                        "--host",
-                        "127.0.0.1",
-                        "--name",
-                        f"worker-{i}",
-                        "--death-timeout",
-                        f"{death_timeout}s",
-                        "--local-directory",
-                        str(folder / f"worker-{i}"),
-                    ],
-                    folder / f"worker-{i}.log",
-                    env,
-                )
-            )
+        for _ in range(n_workers):
+            cluster.start_worker()
         _wait_for_workers(cluster.address, n_workers, deadline, cluster)
         yield cluster
     finally:
