@@ -352,18 +352,19 @@ class DaskBackend:
         grace = max(self.timeout, DASK_WORKER_WAIT)
         since: float | None = None
         while True:
-            done: set[Any] = set()
             try:
                 # wait() finds its client as the current one: an address's client is
                 # not the default (set_as_default=False).
                 with self.client.as_current():
-                    done = set(
-                        d.wait(futures, timeout=_DASK_POLL, return_when="FIRST_COMPLETED")[0]
-                    )
+                    d.wait(futures, timeout=_DASK_POLL, return_when="FIRST_COMPLETED")
             except d.TimeoutError:
                 pass
             except getattr(d.client, "FuturesCancelledError", ()):  # distributed >= 2024.8
-                done = {f for f in futures if f.done()}
+                pass
+            # wait() counts every future that is not pending as done, also one whose
+            # result was lost with its worker and is being computed again: done() is
+            # the truth.
+            done = {f for f in futures if f.done()}
             # A cancelled future, or a client that is not running (reconnecting or
             # closed: every future was cancelled), is a lost scheduler, not a failed
             # point: raised, so that resume solves the point again.
