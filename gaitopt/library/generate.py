@@ -281,7 +281,11 @@ def generate(
     workers : int, optional
         Processes of the pool or of the Dask LocalCluster.
     dask_scheduler : str, optional
-        Address of a running Dask scheduler (``tcp://host:8786``).
+        Address of a running Dask scheduler (``tcp://host:8786``). A scheduler
+        lost mid-run ends the run with a ``ConnectionError``, a cluster without
+        a worker for :data:`~gaitopt.library.executors.DASK_WORKER_WAIT` seconds
+        with a ``TimeoutError``, both naming the address; the gaits received
+        are stored, and ``resume=True`` finishes the library.
     dask_timeout : float
         Seconds to wait for that scheduler before giving up (an error, and no
         file written).
@@ -472,7 +476,13 @@ def generate(
                         f"[{n_done}/{todo_total}] {entry.key}: {entry.status}{its}, "
                         f"{entry.elapsed:.2f} s"
                     )
-                launch(c)
+                try:
+                    launch(c)
+                except BaseException:
+                    # A launch that fails (a lost Dask scheduler): the results
+                    # received are committed before the error goes on.
+                    writer.commit(batch)
+                    raise
             writer.commit(batch)
             for e in batch:  # nothing of the gaits is kept once stored
                 times.append(e.extra["t_done"])
