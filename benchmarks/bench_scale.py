@@ -187,17 +187,22 @@ def query_table(path: Path, n: int = 200) -> None:
 def dask_table(points: int) -> None:
     sys.path.insert(0, str(HERE))
     try:
-        from _scale_dask import throughput_rows  # noqa: PLC0415
+        from _scale_dask import FORMATS, HEADERS, TARGET, throughput_rows
     except ImportError as exc:
         print(f"\n(c) Dask: skipped ({exc})")
         return
     print()
     rows = throughput_rows(points)
+    ratio = min(float(r[-1]) for r in rows if r[0] != "process pool")
     print(
         format_table(
-            ["backend", "points", "wall [s]", "gaits/s", "steady gaits/s", "ratio to pool"],
+            HEADERS,
             rows,
-            title="(c) Dask: 2 `dask worker` processes against the process pool of 2",
+            FORMATS,
+            title=(
+                f"(c) Dask: 2 `dask worker` processes against the process pool of 2 "
+                f"(target >= {TARGET}x: {'met' if ratio >= TARGET else 'NOT met'})"
+            ),
         )
     )
 
