@@ -4,11 +4,12 @@
 (:meth:`~gaitopt.library.grid.Grid.chains`), runs the chains in parallel on
 an executor (:mod:`gaitopt.library.executors`), and streams every result back
 to one writer that commits it to the library file
-(:mod:`gaitopt.library.store`). Within a chain each point is warm-started from
-the last solved point before it (``optimize_gait(..., guess=...)``: Ipopt's
-primal-dual warm start); where the warm start fails ``optimize_gait`` falls
-back to a cold start by itself, and a failed point is stored with its status
-and message and the chain continues from the last solved gait.
+(:mod:`gaitopt.library.store`). Within a chain each point starts from a
+prediction along the chain (:class:`gaitopt.optim.continuation.Continuation`:
+the secant through the chain's last two solved gaits, the last solved gait
+alone, or cold); where the warm start fails within its budget the point is
+solved cold, and a failed point is stored with its status and message and the
+chain continues from the last solved gaits.
 
 A killed run leaves a library with every committed gait; ``resume=True``
 finishes the rest (points already stored are skipped, failed ones too unless
@@ -42,6 +43,7 @@ from .._util.tables import format_table
 from .._util.validate import integer
 from ..model.biped import BipedModel, build_model
 from ..model.robot import RobotSpec
+from ..optim.continuation import Continuation
 from ..optim.gait import Gait, read_gait
 from ..optim.solve import _structure, optimize_gait, prepare
 from ..optim.spec import GaitSpec, StabilityCheck
@@ -381,22 +383,33 @@ def generate(
         except (OSError, *_DECODE_ERRORS) as exc:
             return None, f"cold start: the stored gait {key} cannot be read ({exc})"
 
-    # Per chain: the points still to solve, and the warm start for the next one.
+    def parameter(point: GridPoint) -> list[float]:
+        return [v for _, v in point.values]
+
+    # Per chain: the points still to solve, and its continuation (the next warm start).
     state: list[dict[str, Any]] = []
     todo_total = 0
     for chain in chains:
         remaining = [p for p in chain if p.key not in done_keys]
         todo_total += len(remaining)
-        guess, guess_key, note = None, "", ""
+        cont, guess_key, note = Continuation(), "", ""
         if continuation and remaining:
-            # The last stored solved gait before the first missing point.
+            # The last two stored solved gaits before the first missing point, in order.
             first = chain.index(remaining[0])
+            seeds: list[tuple[GridPoint, Any]] = []
             for p in reversed(chain[:first]):
-                if p.key in index and index[p.key]["entry_status"] == "solved":
-                    guess, note = stored_gait(p.key)
-                    guess_key = p.key
+                if len(seeds) == 2:
                     break
-        state.append({"remaining": remaining, "guess": guess, "key": guess_key, "note": note})
+                if p.key in index and index[p.key]["entry_status"] == "solved":
+                    gait, why = stored_gait(p.key)
+                    if gait is None:
+                        note = "" if seeds else why
+                        break
+                    seeds.insert(0, (p, gait))
+                    guess_key = guess_key or p.key
+            for p, gait in seeds:
+                cont.seed(gait, parameter(p))
+        state.append({"remaining": remaining, "chain": cont, "key": guess_key, "note": note})
     bar = None
     if progress is True:
         # Lazy: tqdm.auto imports IPython where it is installed (slow); only for a bar.
@@ -413,7 +426,11 @@ def generate(
         st = state[c]
         if st["remaining"]:
             point = st["remaining"].pop(0)
-            t = task(point, st["guess"], st["key"], st.pop("note", ""))
+            guess, note = None, st.pop("note", "")
+            if continuation:
+                start = st["chain"].start(parameter(point))
+                guess, note = start.guess, note or start.note
+            t = task(point, guess, st["key"], note)
             running[backend.submit(solve_point, t)] = (c, point)
 
     try:
@@ -436,9 +453,10 @@ def generate(
                     )
                 entry.extra["t_done"] = time.perf_counter() - t0
                 batch.append(entry)
+                if entry.gait is not None:
+                    state[c]["chain"].record(entry.gait, parameter(point))
                 if entry.status == "solved":
                     solved += 1
-                    state[c]["guess"] = entry.gait
                     state[c]["key"] = entry.key
                 else:
                     status = entry.gait.status if entry.gait is not None else "error"

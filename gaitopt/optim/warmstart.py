@@ -14,6 +14,16 @@ A solve is a sequence of *attempts*, each an Ipopt run in one start mode
 3. if that fails too: the cold sequence below (message: "after a failed warm
    start").
 
+A guess built by a continuation predictor
+(:mod:`gaitopt.optim.continuation`) carries a *start plan* in its solver state
+(key :data:`PLAN`: what it is, an iteration budget per attempt, and the
+guess to try next); it is solved by :func:`run_planned` instead: its start
+(Ipopt's primal-dual warm start from the predicted solution and multipliers,
+or from the predicted solution alone) within the plan's budget, optionally a
+primal restart within its own budget, then the next guess's plan, and where
+all these fail the cold sequence (message: "after a failed warm start from
+...").
+
 Without a guess (the *cold sequence*): ``"cold"`` from the generic guess; for
 a problem with virtual constraints (HZD) first the free-trajectory problem
 ``"cold"``, then the HZD problem ``"primal"`` from its solution (message:
@@ -37,9 +47,11 @@ from .spec import GaitSpec
 from .transcription import structure_hash
 
 __all__ = [
+    "PLAN",
     "Attempt",
     "merge_stages",
     "run",
+    "run_planned",
     "start_mode",
     "uses_multipliers",
     "uses_solution",
@@ -47,6 +59,15 @@ __all__ = [
 
 #: One Ipopt run: ``attempt(model, spec, mode, guess) -> Gait``.
 Attempt = Callable[[BipedModel, GaitSpec, Mode, "Gait | None"], Gait]
+
+#: The solver-state key of a predicted guess's start plan: a dict with ``"how"`` (what
+#: the guess is, for the message), ``"budget"`` (iterations of its first attempt) and
+#: ``"restart"`` (iterations of a primal restart from it where a primal-dual first
+#: attempt fails; 0: none).
+PLAN = "start_plan"
+
+#: The words of a planned start's message naming a failed warm start.
+FAILED_PLAN = "a failed warm start from"
 
 
 def uses_solution(mode: Mode) -> bool:
@@ -162,6 +183,9 @@ def run(
         return cold_sequence(model, spec, attempt)
     t0 = time.perf_counter()
     mode = start_mode(model, spec, guess, sizes)
+    plan = guess.solver_state.get(PLAN) if isinstance(guess.solver_state, dict) else None
+    if isinstance(plan, dict) and mode in ("neighbour", "restart"):
+        return run_planned(model, spec, guess, attempt, mode, plan)
     gait = attempt(model, spec, mode, guess)
     state = guess.solver_state
     if (
@@ -185,3 +209,67 @@ def run(
             return gait
     retry = cold_sequence(model, spec, attempt)
     return merge_stages(gait, retry, time.perf_counter() - t0, "a failed warm start")
+
+
+def _capped(spec: GaitSpec, budget: int) -> GaitSpec:
+    """``spec`` with at most ``budget`` Ipopt iterations."""
+    solver = dataclasses.replace(spec.solver, max_iter=max(1, min(spec.solver.max_iter, budget)))
+    return spec.replace(solver=solver)
+
+
+def run_planned(
+    model: BipedModel,
+    spec: GaitSpec,
+    guess: Gait,
+    attempt: Attempt,
+    mode: Mode,
+    plan: dict[str, object],
+) -> Gait:
+    """Solve from a predicted guess by its start plan (:data:`PLAN`).
+
+    ``mode`` (``"neighbour"``: the predicted solution and multipliers,
+    ``"restart"``: the predicted solution alone) within ``plan["budget"]``
+    iterations; where a ``"neighbour"`` attempt fails and ``plan["restart"]``
+    is positive, a ``"restart"`` from the predicted solution within that many;
+    where these fail, the same for ``plan["then"]`` (another predicted guess,
+    if any), and then the cold sequence. A success's message ends with
+    ``(start: <how>)`` and its ``solver_state["start"]`` is ``how``; after a
+    fallback to the cold sequence it is ``"cold"``, and the message names the
+    failed warm starts. The result carries ``spec`` (the budgets aside) and the
+    iterations of every attempt.
+    """
+    t0 = time.perf_counter()
+    failed: Gait | None = None
+    failed_what = ""
+    current: Gait | None = guess
+    while current is not None and isinstance(plan, dict) and mode in ("neighbour", "restart"):
+        how = str(plan.get("how", "a predicted guess"))
+        budget = int(plan.get("budget", 0) or spec.solver.max_iter)  # type: ignore[call-overload]
+        restart = int(plan.get("restart", 0) or 0)  # type: ignore[call-overload]
+        gait = dataclasses.replace(attempt(model, _capped(spec, budget), mode, current), spec=spec)
+        if not gait.success and mode == "neighbour" and restart > 0:
+            again = attempt(model, _capped(spec, restart), "restart", current)
+            gait = merge_stages(
+                gait,
+                dataclasses.replace(again, spec=spec),
+                time.perf_counter() - t0,
+                f"a primal-dual warm start from {how} (at most {budget} iterations)",
+            )
+        if failed is not None:
+            gait = merge_stages(failed, gait, time.perf_counter() - t0, failed_what)
+        if gait.success:
+            return dataclasses.replace(
+                gait,
+                message=f"{gait.message} (start: {how})",
+                solver_state={**gait.solver_state, "start": how},
+            )
+        failed, failed_what = gait, f"{FAILED_PLAN} {how}"
+        nxt = plan.get("then")
+        current = nxt if isinstance(nxt, Gait) else None
+        if current is not None:
+            plan = current.solver_state.get(PLAN)  # type: ignore[assignment]
+            mode = start_mode(model, spec, current)
+    retry = cold_sequence(model, spec, attempt)
+    assert failed is not None
+    gait = merge_stages(failed, retry, time.perf_counter() - t0, failed_what)
+    return dataclasses.replace(gait, solver_state={**gait.solver_state, "start": "cold"})
