@@ -201,16 +201,18 @@ class Continuation:
         state[PLAN] = {
             "how": how,
             "budget": min(NEIGHBOUR_MAX_ITER, budget(self._cold)),
-            "then": self._neighbour().guess,
+            "then": self._neighbour(restart=False).guess,
         }
         return Start(dataclasses.replace(g2, solver_state=state), "", "secant")
 
-    def _neighbour(self) -> Start:
+    def _neighbour(self, restart: bool = True) -> Start:
         p2, g2 = self._history[-1]
         how = f"the neighbour at {_label(p2)}"
         state = dict(g2.solver_state)
         if all(k in state for k in _VECTORS):
-            state[PLAN] = {"how": how, "budget": RACE_BUDGET, "restart": budget(self._cold)}
+            # The primal-dual race, then its solution alone within the budget.
+            rest = budget(self._cold) if restart else 0
+            state[PLAN] = {"how": how, "budget": RACE_BUDGET, "restart": rest}
         else:  # its solution alone: a primal restart from it
             state[PLAN] = {"how": how, "budget": budget(self._cold)}
         return Start(dataclasses.replace(g2, solver_state=state), "", "neighbour")
@@ -231,11 +233,7 @@ class Continuation:
             self._failures = 0
         elif not warm:
             self._failures = 0
-        if not gait.success:
-            return
-        if failed_warm:
-            self._history = [(p, gait)]  # the optimum jumped: start the secant afresh
-        else:
+        if gait.success:
             self._push(p, gait)
 
     def solve(
