@@ -13,9 +13,13 @@ Run: ``python benchmarks/bench_gait.py [--repeats 3]``
 (b) rabbit HZD, Bezier degree 5, 25 Hermite-Simpson intervals (both stages
     of the HZD solve). Target: <= 0.3 s (TROPIC reports 1.5 s per RABBIT
     gait).
-(c) a 10-gait speed sweep from 0.15 to 1.05 m/s, each warm-started from its
-    neighbour (five_link with step length and duration free; rabbit HZD).
-    Target: <= 2 s total.
+(c) a 10-gait speed sweep from 0.15 to 1.05 m/s (five_link with step length
+    and duration free; rabbit HZD), three ways: by continuation
+    (``gaitopt.optim.continuation.sweep``: the secant predictor along the
+    chain, budgeted warm starts), each point from its neighbour's gait
+    (``optimize_gait(..., guess=previous)``), and every point cold. Targets:
+    continuation <= cold in iterations, and <= 2 s total (best of the repeats,
+    after one untimed run). ``--only sweep`` runs this part alone.
 (d) peak resident memory of (a) and (b), each in its own process. Target:
     <= 300 MB.
 (e) stability: the HZD gait with the stability constraint ``HZD(max_delta2=...)``
@@ -165,10 +169,13 @@ def naive_opti(model: gaitopt.BipedModel, spec: gaitopt.GaitSpec) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--only", choices=["stability"], help="run one part only")
+    parser.add_argument("--only", choices=["stability", "sweep"], help="run one part only")
     args = parser.parse_args()
     if args.only == "stability":
         stability_tables(args.repeats)
+        return
+    if args.only == "sweep":
+        sweep_table(args.repeats)
         return
     print(
         f"machine: {platform.machine()} ({os.cpu_count()} cores), python "
@@ -316,46 +323,80 @@ def main() -> None:
     )
 
     # (c) speed sweeps.
-    sweep_rows = []
-    speeds = np.linspace(0.15, 1.05, 10)
+    sweep_table(args.repeats)
+    stability_tables(args.repeats)
+    usage = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"\nthis benchmark process peaked at {usage:.0f} MB")
+
+
+def sweep_table(repeats: int) -> None:
+    """Part (c) of the module docstring."""
+    from gaitopt.optim.continuation import sweep
+
+    speeds = [round(float(v), 6) for v in np.linspace(0.15, 1.05, 10)]
+    robot, spec = problems.default_problem("five_link", **FREE)
     five = spec.replace(step_length=None, duration=None, speed=0.5, duration_bounds=(0.25, 1.2))
-    for label, mdl, sp in (("five_link (free)", model, five), ("rabbit (HZD)", model_r, spec_r)):
-        for warm in (True, False):
-            prev = None
-            iters = 0
-            solved = 0
-            t0 = time.perf_counter()
-            for v in speeds:
-                g = gaitopt.optimize_gait(
-                    mdl, sp.replace(speed=float(v)), guess=prev if warm else None
-                )
-                iters += g.iterations
-                solved += g.success
-                if g.success:
-                    prev = g
-            wall = time.perf_counter() - t0
-            sweep_rows.append(
+    robot_r, spec_r = problems.default_problem("rabbit")
+    cases = [
+        ("five_link (free)", gaitopt.build_model(robot), five),
+        ("rabbit (HZD)", gaitopt.build_model(robot_r), spec_r),
+    ]
+
+    def neighbour(model: gaitopt.BipedModel, specs: list) -> list:
+        out, prev = [], None
+        for sp in specs:
+            g = gaitopt.optimize_gait(model, sp, guess=prev)
+            out.append(g)
+            prev = g if g.success else prev
+        return out
+
+    def cold(model: gaitopt.BipedModel, specs: list) -> list:
+        return [gaitopt.optimize_gait(model, sp) for sp in specs]
+
+    starts = [
+        ("continuation (secant)", sweep),
+        ("neighbour copy (old)", neighbour),
+        ("cold (generic)", cold),
+    ]
+    rows = []
+    for label, model, sp in cases:
+        specs = [sp.replace(speed=v) for v in speeds]
+        results = {}
+        for name, fn in starts:
+            fn(model, specs)  # untimed: every solver of the sweep built and loaded
+            results[name] = _best(repeats, fn, model, specs)
+        cold_its = sum(g.iterations for g in results["cold (generic)"][1])
+        for name, _ in starts:
+            wall, gaits = results[name]
+            its = sum(g.iterations for g in gaits)
+            rows.append(
                 [
                     label,
-                    "warm (neighbour)" if warm else "cold (generic)",
-                    solved,
-                    iters,
+                    name,
+                    sum(g.success for g in gaits),
+                    its,
                     wall,
-                    wall <= 2.0,
+                    "-" if name.startswith("cold") else ("met" if its <= cold_its else "NOT met"),
+                    "met" if wall <= 2.0 else "NOT met",
                 ]
             )
     print()
     print(
         format_table(
-            ["robot", "start", "solved / 10", "iterations", "wall [s]", "<= 2 s"],
-            sweep_rows,
-            [None, None, "d", "d", ".2f", None],
-            title="(c) Speed sweep 0.15 ... 1.05 m/s, 10 gaits",
+            [
+                "robot",
+                "start",
+                "solved / 10",
+                "iterations",
+                "wall [s]",
+                "<= cold iterations",
+                "<= 2 s",
+            ],
+            rows,
+            [None, None, "d", "d", ".2f", None, None],
+            title=f"(c) Speed sweep 0.15 ... 1.05 m/s, 10 gaits (best of {repeats})",
         )
     )
-    stability_tables(args.repeats)
-    usage = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"\nthis benchmark process peaked at {usage:.0f} MB")
 
 
 _CHECK_CHILD = """

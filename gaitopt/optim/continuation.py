@@ -81,8 +81,8 @@ MAX_RATIO = 2.0
 #: The fewest iterations a warm start gets.
 MIN_BUDGET = 20
 #: Iterations of the primal-dual warm start from a single neighbour before its
-#: solution alone is tried.
-RACE_BUDGET = 15
+#: solution alone is tried (``optimize_gait``'s budget for a neighbour).
+RACE_BUDGET = NEIGHBOUR_MAX_ITER
 #: Consecutive failed warm starts after which a chain's next point starts cold.
 MAX_FAILURES = 2
 
