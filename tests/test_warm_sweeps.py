@@ -26,9 +26,7 @@ def test_secant_of_linear_data_is_exact() -> None:
         np.testing.assert_allclose(extrapolate(0.25, y(0.25), 0.4, y(0.4), p), y(p), rtol=1e-12)
     # A vector parameter on the line through the two points: exact too.
     p1, p2 = np.array([0.2, 0.5]), np.array([0.3, 0.5])
-    np.testing.assert_allclose(
-        extrapolate(p1, y(0.2), p2, y(0.3), [0.4, 0.5]), y(0.4), rtol=1e-12
-    )
+    np.testing.assert_allclose(extrapolate(p1, y(0.2), p2, y(0.3), [0.4, 0.5]), y(0.4), rtol=1e-12)
     # Off the line, beyond MAX_RATIO spacings, or through one point: no prediction.
     assert extrapolate(p1, y(0.2), p2, y(0.3), [0.4, 0.6]) is None
     assert extrapolate(0.2, y(0.2), 0.3, y(0.3), 0.3 + 0.1 * (cont.MAX_RATIO + 0.01)) is None

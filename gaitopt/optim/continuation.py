@@ -70,6 +70,7 @@ __all__ = [
     "MIN_BUDGET",
     "RACE_BUDGET",
     "Continuation",
+    "Parameter",
     "Start",
     "budget",
     "extrapolate",
@@ -88,13 +89,16 @@ MAX_FAILURES = 2
 
 _VECTORS = ("w", "lam_x", "lam_g")
 
+#: A point's position along a chain: a number or a vector of numbers.
+Parameter = float | Sequence[float] | np.ndarray
+
 
 def extrapolate(
-    p1: Sequence[float] | float,
+    p1: Parameter,
     y1: np.ndarray,
-    p2: Sequence[float] | float,
+    p2: Parameter,
     y2: np.ndarray,
-    p: Sequence[float] | float,
+    p: Parameter,
 ) -> np.ndarray | None:
     """The secant through ``(p1, y1)`` and ``(p2, y2)`` at ``p``: ``y2 + a (y2 - y1)``
     with ``p = p2 + a (p2 - p1)``.
@@ -158,7 +162,7 @@ class Continuation:
         """The solved gaits the next prediction may use (at most 2)."""
         return len(self._history)
 
-    def seed(self, gait: Gait, parameter: Sequence[float] | float) -> None:
+    def seed(self, gait: Gait, parameter: Parameter) -> None:
         """Add a solved gait found elsewhere (a stored one) at ``parameter``."""
         if gait.success and isinstance(gait.solver_state, dict) and "w" in gait.solver_state:
             self._push(np.atleast_1d(np.asarray(parameter, dtype=float)), gait)
@@ -166,7 +170,7 @@ class Continuation:
     def _push(self, p: np.ndarray, gait: Gait) -> None:
         self._history = [*self._history[-1:], (p, gait)]
 
-    def start(self, parameter: Sequence[float] | float) -> Start:
+    def start(self, parameter: Parameter) -> Start:
         """The start of the point at ``parameter`` (the rule of the module docstring)."""
         p = np.atleast_1d(np.asarray(parameter, dtype=float))
         if not self._history:
@@ -217,7 +221,7 @@ class Continuation:
             state[PLAN] = {"how": how, "budget": budget(self._cold)}
         return Start(dataclasses.replace(g2, solver_state=state), "", "neighbour")
 
-    def record(self, gait: Gait, parameter: Sequence[float] | float) -> None:
+    def record(self, gait: Gait, parameter: Parameter) -> None:
         """Take the result of the point :meth:`start` was last asked about."""
         p = np.atleast_1d(np.asarray(parameter, dtype=float))
         st, self._last = self._last, None
@@ -236,9 +240,7 @@ class Continuation:
         if gait.success:
             self._push(p, gait)
 
-    def solve(
-        self, model: BipedModel, spec: GaitSpec, parameter: Sequence[float] | float
-    ) -> Gait:
+    def solve(self, model: BipedModel, spec: GaitSpec, parameter: Parameter) -> Gait:
         """Solve the chain's next point ``spec`` at ``parameter`` and record it."""
         st = self.start(parameter)
         gait = optimize_gait(model, spec, guess=st.guess)
@@ -254,9 +256,7 @@ def _parameters(specs: Sequence[GaitSpec]) -> list[np.ndarray]:
     keys = [
         k
         for k, v in dicts[0].items()
-        if all(
-            isinstance(d.get(k), (int, float)) and not isinstance(d.get(k), bool) for d in dicts
-        )
+        if all(isinstance(d.get(k), (int, float)) and not isinstance(d.get(k), bool) for d in dicts)
     ]
     varying = [k for k in keys if len({d[k] for d in dicts}) > 1]
     return [np.array([float(d[k]) for k in varying]) for d in dicts]
@@ -265,7 +265,7 @@ def _parameters(specs: Sequence[GaitSpec]) -> list[np.ndarray]:
 def sweep(
     model: BipedModel,
     specs: Sequence[GaitSpec],
-    parameters: Sequence[Sequence[float] | float] | None = None,
+    parameters: Sequence[Parameter] | None = None,
 ) -> list[Gait]:
     """Solve ``specs`` in order as one continuation chain (:class:`Continuation`).
 
