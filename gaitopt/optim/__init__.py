@@ -11,6 +11,8 @@
 :mod:`~gaitopt.optim.guess`           initial guesses
 :mod:`~gaitopt.optim.ipopt`           Ipopt options by start mode, status mapping
 :mod:`~gaitopt.optim.warmstart`       the sequence of attempts of a solve
+:mod:`~gaitopt.optim.continuation`    sweeps: each point's start predicted
+                                      along the chain
 :mod:`~gaitopt.optim.solve`           :func:`optimize_gait`, solver caches
 :mod:`~gaitopt.optim.assemble`        a :class:`Gait` from an NLP solution
 :mod:`~gaitopt.optim.gait`            :class:`Gait`, the result, and its file

@@ -16,8 +16,10 @@ The rule (:meth:`Continuation.start`):
    beyond the last: the **secant predictor**, the NLP variables ``w`` and both
    multiplier vectors extrapolated linearly from those two points
    (:func:`extrapolate`; ``w`` clipped to the new bounds), started as Ipopt's
-   primal-dual warm start within :func:`budget` iterations (message
-   "start: secant predictor from 2 points");
+   primal-dual warm start within :func:`budget` iterations (at most
+   :data:`~gaitopt.optim.ipopt.NEIGHBOUR_MAX_ITER`; message "start: secant
+   predictor from 2 points"); where it fails, the neighbour's primal-dual warm
+   start of 3. (without the restart), then cold;
 3. one solved point (or two that do not fit 2.): the **neighbour**, its
    solution and multipliers as a primal-dual warm start within
    :data:`RACE_BUDGET` iterations, then its solution alone (a primal restart)
@@ -26,27 +28,31 @@ The rule (:meth:`Continuation.start`):
    (message "cold: predicted: ..."), since the solutions are jumping between
    optima along the chain.
 
-Where a warm start fails within its budget the point is solved cold at once
-(:func:`gaitopt.optim.warmstart.run_planned`), and the chain's history
-restarts at that point: a secant through a jump of the optimum predicts
-nothing.
+Where the warm starts fail within their budgets the point is solved cold
+(:func:`gaitopt.optim.warmstart.run_planned`); the chain goes on from its
+last two solved points, whichever start found them.
 
 Why the neighbour copy loses and the secant does not: on the 10-gait speed
 sweeps of ``benchmarks/bench_gait.py`` (0.1 m/s apart) the neighbour's
 solution is far from the new optimum (the cost triples between neighbours),
 and a primal-dual warm start from it with a small barrier parameter stalls:
-of 9 warm starts 7 (five_link, free step) and 5 (RABBIT HZD) hit their
+of 9 warm starts 8 (five_link, free step) and 5 (RABBIT HZD) hit their
 iteration limit and were restarted. The secant's error is second order in the
-spacing: every one of its starts converged, in 8 to 28 iterations against
+spacing: every one of its starts converged, in 9 to 24 iterations against
 22 to 314 cold.
 
 Why it cannot lose by much: a warm start is abandoned after its budget,
 which is the chain's last cold iteration count (at least :data:`MIN_BUDGET`),
-so a point costs at most its cold solve plus that budget (plus
-:data:`RACE_BUDGET` with one neighbour), and after :data:`MAX_FAILURES` such
-losses in a row the chain starts cold. It can lose where the optimum jumps
-between branches at every point, or where the warm start finds another
-(sometimes cheaper) local optimum than the cold solve would.
+so a point costs at most its cold solve plus that budget plus
+:data:`RACE_BUDGET` (the neighbour's primal-dual warm start), and after
+:data:`MAX_FAILURES` such losses in a row the chain starts cold. It can lose
+where the optimum jumps between branches (the secant extrapolates the jump;
+the neighbour fallback then usually converges), where the warm start finds
+another (sometimes cheaper) local optimum than the cold solve would, and on
+finely spaced sweeps, where the neighbour copy converges well too and the
+extrapolated multipliers cost a few iterations (20 speeds 0.5 ... 1.0 m/s,
+five_link: 338 iterations against the copy's 264 free, 303 against 284 HZD;
+cold 507 and 1720).
 """
 
 from __future__ import annotations

@@ -75,8 +75,10 @@ def ipopt_options(spec: GaitSpec, mode: Mode) -> dict[str, Any]:
         speed sweeps of ``benchmarks/bench_library.py``: 1.9x fewer
         iterations than cold starts for free trajectories, 6x for HZD; in an
         earlier comparison the primal alone with the probing oracle gave
-        1.1x, and a secant predictor from two neighbours, or the rates
-        rescaled to the new duration, did worse),
+        1.1x, and the rates rescaled to the new duration did worse; on
+        coarser sweeps a copied neighbour stalls, and the secant predictor of
+        :mod:`gaitopt.optim.continuation` starts this mode from a better
+        point),
         with at most :data:`NEIGHBOUR_MAX_ITER` iterations;
     ``"restart"``
         the neighbour's primal solution alone, a monotone barrier from
