@@ -210,6 +210,7 @@ class Continuation:
         how = f"secant predictor from 2 points ({_label(p1)} and {_label(p2)})"
         state[PLAN] = {
             "how": how,
+            "mode": "predicted",
             "budget": min(NEIGHBOUR_MAX_ITER, budget(self._cold)),
             "then": self._neighbour(restart=False).guess,
         }

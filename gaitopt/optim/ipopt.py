@@ -24,7 +24,7 @@ __all__ = [
 ]
 
 #: How a solve starts (see :func:`ipopt_options`).
-Mode = Literal["cold", "primal", "neighbour", "restart", "resolve"]
+Mode = Literal["cold", "primal", "neighbour", "restart", "resolve", "predicted"]
 MODES: tuple[Mode, ...] = get_args(Mode)
 
 #: Iteration budget of a warm start from a gait of another structure (and of the
@@ -87,7 +87,16 @@ def ipopt_options(spec: GaitSpec, mode: Mode) -> dict[str, Any]:
         0.15 ... 1.05 m/s with free step length and duration);
     ``"resolve"``
         the same problem again (only solver options may differ): Ipopt's
-        warm start with the previous multipliers and tiny pushes.
+        warm start with the previous multipliers and tiny pushes;
+    ``"predicted"``
+        a predicted solution and multipliers (the secant predictor of
+        :mod:`gaitopt.optim.continuation`): Ipopt's primal-dual warm start
+        with pushes and initial barrier 1e-3, adaptive barrier, at most
+        :data:`NEIGHBOUR_MAX_ITER` iterations (on the 10-gait speed sweeps
+        of ``benchmarks/bench_gait.py``, 114 and 74 iterations for the 8
+        secant points of five_link and RABBIT against 135 and 97 with
+        1e-6: a prediction is not a solution, and the smallest barrier
+        parameter holds its iterates too close to the wrong bounds).
 
     Warm starts get at most :data:`WARM_MAX_ITER` iterations.
     """
@@ -121,11 +130,11 @@ def ipopt_options(spec: GaitSpec, mode: Mode) -> dict[str, Any]:
         opts.update({"ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-2})
     elif mode == "restart":
         opts.update({"ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-1})
-    elif mode in ("neighbour", "resolve"):
+    elif mode in ("neighbour", "resolve", "predicted"):
         # Ipopt's primal-dual warm start: tiny pushes off the bounds, and a
         # barrier parameter near the neighbour's final one (the adaptive
         # strategy for a neighbour, whose active set may change).
-        push = 1e-6 if mode == "neighbour" else 1e-9
+        push = {"neighbour": 1e-6, "resolve": 1e-9, "predicted": 1e-3}[mode]
         opts.update(
             {
                 "ipopt.warm_start_init_point": "yes",
@@ -137,11 +146,11 @@ def ipopt_options(spec: GaitSpec, mode: Mode) -> dict[str, Any]:
                 "ipopt.mu_init": push,
             }
         )
-        if mode == "neighbour":
+        if mode != "resolve":
             opts["ipopt.mu_strategy"] = "adaptive"
     if mode != "cold":
         # A warm start that has not converged by then is abandoned for the
         # generic guess (see gaitopt.optim.warmstart).
-        budget = NEIGHBOUR_MAX_ITER if mode == "neighbour" else WARM_MAX_ITER
+        budget = NEIGHBOUR_MAX_ITER if mode in ("neighbour", "predicted") else WARM_MAX_ITER
         opts["ipopt.max_iter"] = min(s.max_iter, budget)
     return opts

@@ -63,7 +63,9 @@ Attempt = Callable[[BipedModel, GaitSpec, Mode, "Gait | None"], Gait]
 #: The solver-state key of a predicted guess's start plan: a dict with ``"how"`` (what
 #: the guess is, for the message), ``"budget"`` (iterations of its first attempt) and
 #: ``"restart"`` (iterations of a primal restart from it where a primal-dual first
-#: attempt fails; 0: none).
+#: attempt fails; 0: none), optionally ``"mode": "predicted"`` (its primal-dual start
+#: in Ipopt mode ``"predicted"``, for a prediction, instead of ``"neighbour"``) and
+#: ``"then"`` (the predicted guess to try next).
 PLAN = "start_plan"
 
 #: The words of a planned start's message naming a failed warm start.
@@ -72,12 +74,12 @@ FAILED_PLAN = "a failed warm start from"
 
 def uses_solution(mode: Mode) -> bool:
     """Whether a start mode starts from the guess's NLP solution ``w`` (same structure)."""
-    return mode in ("resolve", "neighbour", "restart")
+    return mode in ("resolve", "neighbour", "restart", "predicted")
 
 
 def uses_multipliers(mode: Mode) -> bool:
     """Whether a start mode also reuses the guess's multipliers (Ipopt's warm start)."""
-    return mode in ("resolve", "neighbour")
+    return mode in ("resolve", "neighbour", "predicted")
 
 
 def same_problem(a: GaitSpec, b: GaitSpec) -> bool:
@@ -185,7 +187,7 @@ def run(
     mode = start_mode(model, spec, guess, sizes)
     plan = guess.solver_state.get(PLAN) if isinstance(guess.solver_state, dict) else None
     if isinstance(plan, dict) and mode in ("neighbour", "restart"):
-        return run_planned(model, spec, guess, attempt, mode, plan)
+        return run_planned(model, spec, guess, attempt, _planned_mode(mode, plan), plan)
     gait = attempt(model, spec, mode, guess)
     state = guess.solver_state
     if (
@@ -209,6 +211,15 @@ def run(
             return gait
     retry = cold_sequence(model, spec, attempt)
     return merge_stages(gait, retry, time.perf_counter() - t0, "a failed warm start")
+
+
+#: The start modes a plan runs in.
+WARM_PLANNED: tuple[Mode, ...] = ("neighbour", "restart", "predicted")
+
+
+def _planned_mode(mode: Mode, plan: dict[str, object]) -> Mode:
+    """A plan's ``"mode"`` (``"predicted"``) where the guess can start primal-dual."""
+    return "predicted" if mode == "neighbour" and plan.get("mode") == "predicted" else mode
 
 
 def _capped(spec: GaitSpec, budget: int) -> GaitSpec:
@@ -242,12 +253,12 @@ def run_planned(
     failed: Gait | None = None
     failed_what = ""
     current: Gait | None = guess
-    while current is not None and isinstance(plan, dict) and mode in ("neighbour", "restart"):
+    while current is not None and isinstance(plan, dict) and mode in WARM_PLANNED:
         how = str(plan.get("how", "a predicted guess"))
         budget = int(plan.get("budget", 0) or spec.solver.max_iter)  # type: ignore[call-overload]
         restart = int(plan.get("restart", 0) or 0)  # type: ignore[call-overload]
         gait = dataclasses.replace(attempt(model, _capped(spec, budget), mode, current), spec=spec)
-        if not gait.success and mode == "neighbour" and restart > 0:
+        if not gait.success and uses_multipliers(mode) and restart > 0:
             again = attempt(model, _capped(spec, restart), "restart", current)
             gait = merge_stages(
                 gait,
@@ -269,6 +280,7 @@ def run_planned(
         if current is not None:
             plan = current.solver_state.get(PLAN)  # type: ignore[assignment]
             mode = start_mode(model, spec, current)
+            mode = _planned_mode(mode, plan) if isinstance(plan, dict) else mode
     retry = cold_sequence(model, spec, attempt)
     assert failed is not None
     gait = merge_stages(failed, retry, time.perf_counter() - t0, failed_what)
