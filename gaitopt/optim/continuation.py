@@ -16,7 +16,8 @@ The rule (:meth:`Continuation.start`):
    beyond the last: the **secant predictor**, the NLP variables ``w`` and both
    multiplier vectors extrapolated linearly from those two points
    (:func:`extrapolate`; ``w`` clipped to the new bounds), started as Ipopt's
-   primal-dual warm start within :func:`budget` iterations (at most
+   primal-dual warm start (mode ``"predicted"`` of :mod:`gaitopt.optim.ipopt`)
+   within :func:`budget` iterations (at most
    :data:`~gaitopt.optim.ipopt.NEIGHBOUR_MAX_ITER`; message "start: secant
    predictor from 2 points"); where it fails, the neighbour's primal-dual warm
    start of 3. (without the restart), then cold;
@@ -38,7 +39,7 @@ solution is far from the new optimum (the cost triples between neighbours),
 and a primal-dual warm start from it with a small barrier parameter stalls:
 of 9 warm starts 8 (five_link, free step) and 5 (RABBIT HZD) hit their
 iteration limit and were restarted. The secant's error is second order in the
-spacing: every one of its starts converged, in 9 to 24 iterations against
+spacing: every one of its starts converged, in 8 to 24 iterations against
 22 to 314 cold.
 
 Why it cannot lose by much: a warm start is abandoned after its budget,
@@ -51,7 +52,7 @@ the neighbour fallback then usually converges), where the warm start finds
 another (sometimes cheaper) local optimum than the cold solve would, and on
 finely spaced sweeps, where the neighbour copy converges well too and the
 extrapolated multipliers cost a few iterations (20 speeds 0.5 ... 1.0 m/s,
-five_link: 338 iterations against the copy's 264 free, 303 against 284 HZD;
+five_link: 275 iterations against the copy's 264 free, 305 against 284 HZD;
 cold 507 and 1720).
 """
 
