@@ -19,7 +19,8 @@ Run: ``python benchmarks/bench_gait.py [--repeats 3]``
     chain, budgeted warm starts), each point from its neighbour's gait
     (``optimize_gait(..., guess=previous)``), and every point cold. Targets:
     continuation <= cold in iterations, and <= 2 s total (best of the repeats,
-    after one untimed run). ``--only sweep`` runs this part alone.
+    after one untimed run; the process's CPU time beside it, for a loaded
+    machine). ``--only sweep`` runs this part alone.
 (d) peak resident memory of (a) and (b), each in its own process. Target:
     <= 300 MB.
 (e) stability: the HZD gait with the stability constraint ``HZD(max_delta2=...)``
@@ -364,10 +365,15 @@ def sweep_table(repeats: int) -> None:
         results = {}
         for name, fn in starts:
             fn(model, specs)  # untimed: every solver of the sweep built and loaded
-            results[name] = _best(repeats, fn, model, specs)
-        cold_its = sum(g.iterations for g in results["cold (generic)"][1])
+            runs = []
+            for _ in range(repeats):
+                c0, t0 = time.process_time(), time.perf_counter()
+                gaits = fn(model, specs)
+                runs.append((time.perf_counter() - t0, time.process_time() - c0, gaits))
+            results[name] = min(runs, key=lambda r: r[0])
+        cold_its = sum(g.iterations for g in results["cold (generic)"][2])
         for name, _ in starts:
-            wall, gaits = results[name]
+            wall, cpu, gaits = results[name]
             its = sum(g.iterations for g in gaits)
             rows.append(
                 [
@@ -376,6 +382,7 @@ def sweep_table(repeats: int) -> None:
                     sum(g.success for g in gaits),
                     its,
                     wall,
+                    cpu,
                     "-" if name.startswith("cold") else ("met" if its <= cold_its else "NOT met"),
                     "met" if wall <= 2.0 else "NOT met",
                 ]
@@ -389,12 +396,13 @@ def sweep_table(repeats: int) -> None:
                 "solved / 10",
                 "iterations",
                 "wall [s]",
+                "CPU [s]",
                 "<= cold iterations",
                 "<= 2 s",
             ],
             rows,
-            [None, None, "d", "d", ".2f", None, None],
-            title=f"(c) Speed sweep 0.15 ... 1.05 m/s, 10 gaits (best of {repeats})",
+            [None, None, "d", "d", ".2f", ".2f", None, None],
+            title=f"(c) Speed sweep 0.15 ... 1.05 m/s, 10 gaits (best of {repeats} by wall time)",
         )
     )
 
