@@ -21,6 +21,7 @@ import gaitopt
 from gaitopt.controllers import ComputedTorque
 from gaitopt.library import GaitLibrary, Grid, generate, parse_range
 from gaitopt.library.store import read_index
+from gaitopt.optim.continuation import sweep
 from gaitopt.sim.poincare import find_limit_cycle
 from gaitopt.sim.simulation import simulate
 
@@ -96,14 +97,14 @@ def test_in_process_library_holds_every_point_with_its_physics(
         assert gait.metrics["periodicity_residual"] < 1e-9
         assert gait.duration == pytest.approx(spec.step_length / v)
         assert gait.robot.slope in GRID["slope"]
-    # Each point is the gait optimize_gait finds from its chain neighbour.
+    # Each point is the gait its chain's continuation finds (the chain swept directly).
     lib_g = {g.spec.speed: g for g in lib if g.robot.slope == 0.05}
-    direct = gaitopt.optimize_gait(
+    direct = sweep(
         gaitopt.build_model(model.robot.replace(slope=0.05)),
-        spec.replace(speed=0.7, duration=None),
-        guess=lib_g[0.6],
+        [spec.replace(speed=v, duration=None) for v in GRID["speed"]],
     )
-    np.testing.assert_allclose(direct.q, lib_g[0.7].q, atol=1e-10)
+    for v, g in zip(GRID["speed"], direct, strict=True):
+        np.testing.assert_allclose(g.q, lib_g[v].q, atol=1e-10)
 
 
 def test_process_pool_gives_the_in_process_results(five_link_problem, in_process, tmp_path):

@@ -91,6 +91,13 @@ def test_continuation_rule_on_solver_states(five_link_free) -> None:
     np.testing.assert_array_equal(then.solver_state["w"], at(0.3).solver_state["w"])
     far = chain.start(0.3 + 0.1 * (cont.MAX_RATIO + 1))
     assert far.kind == "neighbour"
+    # A damaged (not finite) state among the two predicts nothing: the neighbour.
+    bad = Continuation()
+    broken = at(0.2)
+    broken.solver_state["w"][3] = np.nan
+    bad.seed(broken, 0.2)
+    bad.seed(at(0.3), 0.3)
+    assert bad.start(0.4).kind == "neighbour"
     # Warm starts that fail (the cold sequence ran) twice in a row: the next starts cold.
     for p in (0.4, 0.5):
         chain.start(p)

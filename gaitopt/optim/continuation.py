@@ -69,7 +69,7 @@ from .gait import Gait
 from .ipopt import NEIGHBOUR_MAX_ITER, WARM_MAX_ITER
 from .solve import optimize_gait
 from .spec import GaitSpec
-from .warmstart import PLAN
+from .warmstart import PLAN, usable_state
 
 __all__ = [
     "MAX_FAILURES",
@@ -171,7 +171,7 @@ class Continuation:
 
     def seed(self, gait: Gait, parameter: Parameter) -> None:
         """Add a solved gait found elsewhere (a stored one) at ``parameter``."""
-        if gait.success and isinstance(gait.solver_state, dict) and "w" in gait.solver_state:
+        if gait.success:
             self._push(np.atleast_1d(np.asarray(parameter, dtype=float)), gait)
 
     def _push(self, p: np.ndarray, gait: Gait) -> None:
@@ -198,6 +198,8 @@ class Continuation:
             return None
         (p1, g1), (p2, g2) = self._history
         s1, s2 = g1.solver_state, g2.solver_state
+        if not (usable_state(s1) and usable_state(s2)):
+            return None  # a damaged state predicts nothing (the neighbour's is checked)
         if s1.get("structure") != s2.get("structure") or not all(
             k in s1 and k in s2 and np.shape(s1[k]) == np.shape(s2[k]) for k in _VECTORS
         ):
