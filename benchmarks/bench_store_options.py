@@ -42,8 +42,11 @@ after each commit returns; the parent SIGKILLs it at a random moment,
 every gait the child reported is present and reads (lost, corrupt).
 
 ``--readers``: a writer child writes while the parent opens the index again
-and again and reads every indexed gait (a snapshot is consistent when every
-indexed entry's gait exists and reads).
+and again; a snapshot is consistent when every indexed entry's gait exists
+and its ``trajectory/q`` reads (shards: each shard opened once) and the five
+newest gaits read completely.
+
+The machine's load shows in every timing: compare designs within one run.
 
     python benchmarks/bench_store_options.py [--n 10000] [--batch 2] [--only NAME]
         [--crash] [--readers]
@@ -96,10 +99,24 @@ def point(i: int) -> tuple[str, dict[str, float], tuple[int, int]]:
     return f"speed={speed},slope={slope}", {"speed": speed, "slope": slope}, (a, b)
 
 
+def point_number(key: str) -> int:
+    """The i of :func:`point`'s key."""
+    values = dict(kv.split("=") for kv in key.split(","))
+    a = round((float(values["speed"]) - 0.3) / 0.001)
+    b = round((float(values["slope"]) + 0.05) / 0.001)
+    return a * SLOPES + b
+
+
 def entry(i: int, gait: Any) -> store.Entry:
     key, pt, idx = point(i)
     return store.Entry(
-        key=key, point=pt, index=idx, gait=gait, status="solved", worker="w0", elapsed=1.0
+        key=key,
+        point=pt,
+        index=idx,
+        gait=gait,
+        status="solved",
+        worker="w0",
+        elapsed=1.0,
     )
 
 
@@ -178,6 +195,17 @@ class Design:
     def read_gait(self, key: str, index: dict[str, dict[str, Any]]) -> int:
         """Read one gait completely; raise if it is missing or unreadable."""
         raise NotImplementedError
+
+    def check(self, index: dict[str, dict[str, Any]]) -> int:
+        """How many entries of ``index`` are missing or unreadable (a full read of each;
+        designs override it with a cheaper walk)."""
+        bad = 0
+        for key in index:
+            try:
+                self.read_gait(key, index)
+            except Exception:
+                bad += 1
+        return bad
 
 
 class V1(Design):
@@ -264,6 +292,25 @@ class Shards:
         with h5py.File(self.path(shard), "r") as fh:
             return read_group(fh["gaits"][key])
 
+    def check(self, index: dict[str, dict[str, Any]]) -> int:
+        """Entries of ``index`` whose group is missing or whose ``trajectory/q`` does
+        not read (each shard opened once)."""
+        by_shard: dict[int, list[str]] = {}
+        for key, r in index.items():
+            by_shard.setdefault(r["shard"], []).append(key)
+        bad = 0
+        for shard, keys in by_shard.items():
+            try:
+                with h5py.File(self.path(shard), "r") as fh:
+                    for key in keys:
+                        try:
+                            fh["gaits"][key]["trajectory/q"][()]
+                        except Exception:
+                            bad += 1
+            except Exception:
+                bad += len(keys)
+        return bad
+
 
 class ShardsJson(Design):
     """HDF5 shards plus a JSON index rewritten atomically on every commit."""
@@ -275,6 +322,8 @@ class ShardsJson(Design):
 
     def open_writer(self, header: dict[str, Any]) -> int:
         self.root.mkdir(parents=True, exist_ok=True)
+        for tmp in self.root.glob(".index.json.*.tmp*"):  # a killed commit's
+            tmp.unlink()
         if self.index_path.exists():
             data = json.loads(self.index_path.read_text())
         else:
@@ -297,6 +346,9 @@ class ShardsJson(Design):
 
     def read_gait(self, key: str, index: dict[str, dict[str, Any]]) -> int:
         return self.shards.read(index[key]["shard"], key)
+
+    def check(self, index: dict[str, dict[str, Any]]) -> int:
+        return self.shards.check(index)
 
 
 COLUMNS = (
@@ -404,6 +456,9 @@ class SqliteShards(Design):
     def read_gait(self, key: str, index: dict[str, dict[str, Any]]) -> int:
         return self.shards.read(index[key]["shard"], key)
 
+    def check(self, index: dict[str, dict[str, Any]]) -> int:
+        return self.shards.check(index)
+
 
 def h5_image(e: store.Entry) -> bytes:
     """The entry as an HDF5 file image (h5py's in-memory file): one group ``/<key>``."""
@@ -459,6 +514,9 @@ class SqliteBlob(SqliteShards):
             con.close()
         with h5py.File(io.BytesIO(blob), "r") as fh:
             return read_group(fh[key])
+
+    def check(self, index: dict[str, dict[str, Any]]) -> int:
+        return Design.check(self, index)
 
 
 def jsonable(v: Any) -> Any:
@@ -675,7 +733,16 @@ def child_write_forever(args: argparse.Namespace) -> None:
 
 
 def run_child(mode: str, name: str, root: Path, args: argparse.Namespace) -> dict[str, Any]:
-    cmd = [sys.executable, __file__, mode, name, "--root", str(root), "--gait", args.gait]
+    cmd = [
+        sys.executable,
+        __file__,
+        mode,
+        name,
+        "--root",
+        str(root),
+        "--gait",
+        args.gait,
+    ]
     cmd += ["--n", str(args.n), "--batch", str(args.batch)]
     cmd += ["--max-seconds", str(args.max_seconds), "--v1-cap", str(args.v1_cap)]
     cmd += ["--v1-seconds", str(args.v1_seconds)]
@@ -839,6 +906,7 @@ def crash(names: list[str], args: argparse.Namespace) -> None:
         stale = sum(1 for p in root.rglob("*") if ".tmp" in p.name)
         indexed, lo, co, err = check(d, [point(i)[0] for i in range(reported)])
         rows.append([name, kills, reported, indexed, lost, corrupt, failures, stale])
+        print(f"  crash row: {rows[-1]}", flush=True)
         for e in errors[:3]:
             print(f"  {name}: {e}")
         if not args.keep:
@@ -885,8 +953,8 @@ def readers(names: list[str], args: argparse.Namespace) -> None:
             if not index:  # nothing committed yet
                 time.sleep(0.01)
                 continue
-            bad = 0
-            for key in index:
+            bad = d.check(index)
+            for key in sorted(index, key=lambda k: point_number(k))[-5:]:  # the newest
                 try:
                     d.read_gait(key, index)
                 except Exception as exc:
@@ -895,7 +963,6 @@ def readers(names: list[str], args: argparse.Namespace) -> None:
             snapshots += 1
             inconsistent += bad > 0
             seen = len(index)
-            time.sleep(0.02)  # leave the writer some CPU
         written = c.kill()
         rows.append([name, snapshots, seen, written, inconsistent, errors])
         for e in errs[:3]:
@@ -904,10 +971,17 @@ def readers(names: list[str], args: argparse.Namespace) -> None:
             shutil.rmtree(root, ignore_errors=True)
     print(
         format_table(
-            ["design", "snapshots", "entries in last", "written", "inconsistent", "open errors"],
+            [
+                "design",
+                "snapshots",
+                "entries in last",
+                "written",
+                "inconsistent",
+                "open errors",
+            ],
             rows,
-            title="Concurrent reader: open the index and read every indexed gait, "
-            "again and again (non-empty snapshots), while the writer writes",
+            title="Concurrent reader, while the writer writes: open the index, check every "
+            "indexed gait is there and its trajectory/q reads, read the 5 newest fully",
         )
     )
 
