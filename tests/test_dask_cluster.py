@@ -138,7 +138,7 @@ def test_a_killed_worker_loses_and_duplicates_nothing(compass, reference, tmp_pa
         assert alive[killed[0]] is False and alive.count(True) == 1  # it stayed dead
     assert report.executor == "dask" and report.workers == 2
     # Each point came back once (nothing duplicated), and every point came back.
-    assert sorted(e.key for e in report.entries) == sorted(KEYS)
+    assert sorted(report.keys) == sorted(KEYS)
     assert report.solved == 16 and report.failed == {}
     assert _reported(lines) == dict.fromkeys(KEYS, "solved")
     _complete_and_equal(path, reference)
@@ -342,7 +342,7 @@ def test_a_new_worker_finishes_the_run_of_killed_ones(compass, reference, tmp_pa
             )
         )
         assert cluster.alive() == [False, False, True]
-    assert sorted(e.key for e in report.entries) == sorted(KEYS)
+    assert sorted(report.keys) == sorted(KEYS)
     _complete_and_equal(path, reference)
 
 

@@ -162,6 +162,8 @@ class LibraryReport:
     commit_time: float
     #: When each point's result reached the writer, s after the start (in order).
     times: list[float] = field(default_factory=list, repr=False)
+    #: The keys of the points stored by this run, in the order they were stored.
+    keys: list[str] = field(default_factory=list, repr=False)
 
     @property
     def done(self) -> int:
@@ -443,6 +445,7 @@ def generate(
     n_done = 0
     running: dict[Any, tuple[int, GridPoint]] = {}
     times: list[float] = []
+    stored_keys: list[str] = []
     solved = iterations = 0
     failed: dict[str, int] = {}
 
@@ -504,6 +507,7 @@ def generate(
             writer.commit(batch)
             for e in batch:  # nothing of the gaits is kept once stored
                 times.append(e.extra["t_done"])
+                stored_keys.append(e.key)
                 e.gait = None
             if bar is not None:
                 bar.update(len(done))
@@ -526,4 +530,5 @@ def generate(
         commits=writer.commits,
         commit_time=writer.commit_time,
         times=times,
+        keys=stored_keys,
     )
