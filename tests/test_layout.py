@@ -15,6 +15,7 @@ import functools
 import importlib.metadata
 import inspect
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -430,3 +431,25 @@ def test_progress_true_prints_the_lines(capsys) -> None:
 
     line_sink(True)("a line")
     assert capsys.readouterr().out == "a line\n"
+
+
+def test_solving_and_simulating_load_no_h5py_nor_matplotlib(tmp_path) -> None:
+    """h5py and matplotlib load when a file is written or a plot drawn, not to solve a
+    gait or simulate it; saving the gait then loads h5py (the check can fail)."""
+    code = (
+        "import sys, gaitopt\n"
+        "from gaitopt import problems\n"
+        "robot, spec = problems.default_problem('compass_gait')\n"
+        "model = gaitopt.build_model(robot)\n"
+        "gait = gaitopt.optimize_gait(model, spec)\n"
+        "sim = gaitopt.simulate(model, reference=gait, t_final=0.5)\n"
+        "print(gait.success, sim.status != '', "
+        "[m for m in ('h5py', 'matplotlib') if m in sys.modules])\n"
+        f"gait.save({str(tmp_path / 'g.h5')!r})\n"
+        "print([m for m in ('h5py', 'matplotlib') if m in sys.modules])\n"
+    )
+    env = {**os.environ, "GAITOPT_NLP_COMPILE": "no"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
+    )
+    assert out.stdout.splitlines() == ["True True []", "['h5py']"], out.stdout + out.stderr

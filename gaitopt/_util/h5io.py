@@ -11,12 +11,14 @@ import sys
 import threading
 import time
 from collections.abc import Iterator, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import h5py
 import numpy as np
 
 from .atomic import atomic_path
+
+if TYPE_CHECKING:
+    import h5py
 
 __all__ = [
     "LIBVER",
@@ -45,6 +47,8 @@ _H5_ERRORS = (OSError, RuntimeError, TypeError, KeyError, IndexError, AttributeE
 
 def open_h5(path: str | os.PathLike[str], mode: str) -> h5py.File:
     """Open an HDF5 file for writing (``"w"``, ``"a"``) in the format of :data:`LIBVER`."""
+    import h5py  # here, not at the top: solving and simulating never load h5py
+
     return h5py.File(path, mode, libver=LIBVER)
 
 
@@ -68,8 +72,6 @@ def atomic_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
 _CONTAINED: set[tuple[int, ...]] = set()
 _SETTLED = 2.0
 
-_LINK_KINDS = {h5py.h5l.TYPE_SOFT: "a soft link", h5py.h5l.TYPE_EXTERNAL: "an external link"}
-
 
 def check_contained(fh: h5py.File, path: Any) -> None:
     """Refuse a file whose objects reach outside it.
@@ -81,6 +83,9 @@ def check_contained(fh: h5py.File, path: Any) -> None:
     writes none of them, and following them would make a loaded file read
     other files.
     """
+    import h5py  # here, not at the top: solving and simulating never load h5py
+
+    link_kinds = {h5py.h5l.TYPE_SOFT: "a soft link", h5py.h5l.TYPE_EXTERNAL: "an external link"}
     problems: list[str] = []
     damaged: list[BaseException] = []
 
@@ -88,7 +93,7 @@ def check_contained(fh: h5py.File, path: Any) -> None:
     # SystemError): each is kept, and the walk stopped.
     def link(name: bytes, info: Any) -> int | None:
         if info.type != h5py.h5l.TYPE_HARD:
-            kind = _LINK_KINDS.get(info.type, "a user-defined link")
+            kind = link_kinds.get(info.type, "a user-defined link")
             problems.append(f"/{name.decode(errors='replace')} is {kind}")
             return 1
         return None
@@ -141,6 +146,8 @@ def read_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
     dataset) becomes one ``ValueError`` with the path; ``ValueError`` from the
     block passes unchanged, and a missing file is a ``FileNotFoundError``.
     """
+    import h5py  # here, not at the top: solving and simulating never load h5py
+
     try:
         st = os.stat(path)
     except FileNotFoundError:
@@ -217,6 +224,7 @@ def _has_variable_length(fh: h5py.File) -> bool:
     files have them. Only object headers are read here (checksummed in the
     files gaitopt writes).
     """
+    import h5py  # here, not at the top: solving and simulating never load h5py
 
     def variable(node: Any) -> bool | None:
         for key in node.attrs:

@@ -68,6 +68,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -75,16 +76,22 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .._util import atomic
+from .._util import cbuild
+from .._util.cbuild import CompileError, manifest_path
 
-try:  # POSIX; elsewhere builds are not locked (the atomic rename still holds)
-    import fcntl
-except ImportError:  # pragma: no cover
-    fcntl = None  # type: ignore[assignment]
+#: The compile primitives live in :mod:`gaitopt._util.cbuild` (the background compile
+#: process imports only that); these names are kept for the code below.
+_sha256_fd = cbuild.sha256_fd
+_build = cbuild.build
+_write_manifest = cbuild.write_manifest
+
 
 __all__ = [
+    "PROGRESS_AFTER",
+    "BackgroundCompile",
     "CompileError",
     "FastFunction",
+    "background_library",
     "batched",
     "cache_dir",
     "cached_library",
@@ -95,7 +102,9 @@ __all__ = [
     "generate_sources",
     "is_compiled",
     "manifest_path",
+    "set_progress",
     "verified_library",
+    "wait_for_background",
     "warn_fallback",
 ]
 
@@ -103,8 +112,6 @@ logger = logging.getLogger(__name__)
 
 _DEFAULT_CFLAGS = "-O3 -march=native -ffp-contract=off"
 _PORTABLE_CFLAGS = "-O3 -ffp-contract=off"
-#: Suffix of a library's manifest (its size and SHA-256, as JSON).
-_MANIFEST_SUFFIX = ".sha256"
 #: A manifest is a few hundred bytes; anything longer is damaged.
 _MANIFEST_MAX = 4096
 _lock = threading.RLock()
@@ -119,15 +126,6 @@ _broken_toolchains: set[tuple[str, str]] = set()
 #: Counters for tests and diagnostics: how many libraries were compiled and
 #: how many were found in the cache since the process started.
 stats = {"compiled": 0, "cache_hits": 0, "fallbacks": 0}
-
-
-class CompileError(RuntimeError):
-    """The C compiler failed on generated code."""
-
-    def __init__(self, message: str, summary: str = "") -> None:
-        super().__init__(message)
-        #: One line of the compiler's output (its first error), for warnings.
-        self.summary = summary or (message.splitlines() or ["no message"])[0]
 
 
 class _CacheProblem(Exception):
@@ -275,22 +273,6 @@ def _cache_root() -> tuple[Path, bool]:
     return root, os.access(root, os.W_OK | os.X_OK)
 
 
-def manifest_path(library: Path) -> Path:
-    """The manifest (size and SHA-256) of a cached library."""
-    library = Path(library)
-    return library.with_name(library.name + _MANIFEST_SUFFIX)
-
-
-def _sha256_fd(fd: int) -> str:
-    h = hashlib.sha256()
-    os.lseek(fd, 0, os.SEEK_SET)
-    while True:
-        chunk = os.read(fd, 1 << 20)
-        if not chunk:
-            return h.hexdigest()
-        h.update(chunk)
-
-
 def _open_entry(path: Path) -> tuple[int, os.stat_result] | str:
     """A read-only descriptor and the stat of ``path``, or why it is unsafe."""
     flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
@@ -367,29 +349,13 @@ def _entry_problem(path: Path) -> tuple[str, str] | None:
         os.close(fd)
 
 
-def _write_manifest(library: Path, size: int, digest: str) -> None:
-    text = json.dumps({"file": library.name, "size": size, "sha256": digest})
-    with atomic.atomic_path(manifest_path(library), mode=0o644) as tmp:
-        tmp.write_text(text, encoding="utf-8")
-
-
 @contextlib.contextmanager
 def _file_lock(target: Path) -> Iterator[None]:
-    """Hold an exclusive lock on ``<target>.lock`` (released when the process dies)."""
-    if fcntl is None:  # pragma: no cover
+    """Hold the exclusive lock ``<target>.lock`` (released when the process dies)."""
+    if not cbuild.lock_is_free(target):
+        logger.info("gaitopt.codegen: waiting for another process compiling %s", target.name)
+    with cbuild.file_lock(target):
         yield
-        return
-    flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
-    fd = os.open(str(target) + ".lock", flags, 0o600)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            logger.info("gaitopt.codegen: waiting for another process compiling %s", target.name)
-            fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
-    finally:
-        os.close(fd)
 
 
 def compiler() -> str | None:
@@ -517,46 +483,6 @@ def _load(path: Path, names: Sequence[str]) -> list[ca.Function]:
     return [ca.external(n, str(real)) for n in names]
 
 
-def _first_error(stderr: str, returncode: int) -> str:
-    """The compiler's first error line (or its last line), for a one-line warning."""
-    lines = [ln.strip() for ln in stderr.splitlines() if ln.strip()]
-    for ln in lines:
-        if "error" in ln.lower():
-            return ln[:300]
-    return lines[-1][:300] if lines else f"it exited with status {returncode} and no message"
-
-
-def _build(source: str, target: Path, cc: str, flags: list[str]) -> tuple[int, str]:
-    """Compile ``source`` into ``target``; returns the library's size and SHA-256."""
-    # The compiler writes the library straight into atomic_path's temporary file
-    # (same folder): the rename makes it appear whole or not at all. Mode 0o755
-    # before the umask: never writable by the group or others (see _open_entry).
-    with (
-        tempfile.TemporaryDirectory(dir=target.parent, prefix=".build-") as tmp,
-        atomic.atomic_path(target, mode=0o755) as out,
-    ):
-        src = Path(tmp, "src.c")
-        src.write_text(source)
-        cmd = [*cc.split(), *flags, "-fPIC", "-shared", str(src), "-o", str(out), "-lm"]
-        try:
-            proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        except OSError as exc:
-            raise CompileError(f"{' '.join(cmd)} failed: {exc}", f"{cc}: {exc}") from None
-        if proc.returncode != 0 or out.stat().st_size == 0:
-            summary = (
-                _first_error(proc.stderr, proc.returncode)
-                if proc.returncode
-                else "it wrote an empty library"
-            )
-            raise CompileError(f"{' '.join(cmd)} failed:\n{proc.stderr[-4000:]}", summary)
-        fd = os.open(out, os.O_RDONLY)
-        try:
-            size, digest = os.fstat(fd).st_size, _sha256_fd(fd)
-        finally:
-            os.close(fd)
-    return size, digest
-
-
 def _toolchain_works(cc: str, flags: list[str]) -> bool:
     """Whether ``cc`` with ``flags`` compiles a trivial library (after a failure)."""
     with tempfile.TemporaryDirectory(prefix="gaitopt-probe-") as tmp:
@@ -570,7 +496,12 @@ def _toolchain_works(cc: str, flags: list[str]) -> bool:
 
 
 def _obtain(
-    target: Path, writable: bool, source: Callable[[], str], cc: str, flags: list[str]
+    target: Path,
+    writable: bool,
+    source: Callable[[], str],
+    cc: str,
+    flags: list[str],
+    what: str = "",
 ) -> Path | None:
     """The library at ``target``, verified, built under the file lock if needed.
 
@@ -603,7 +534,13 @@ def _obtain(
                     f"entry:{problem[0]}",
                     f"the cached library {target} {problem[1]}; it is not loaded but rebuilt",
                 )
-            size, digest = _build_with_fallback(source(), target, cc, flags)
+            announce = _Announcer(what or target.name.split("-")[0])
+            try:
+                size, digest = _build_with_fallback(source(), target, cc, flags)
+            except BaseException:
+                announce.finish(ok=False)
+                raise
+            announce.finish()
             _write_manifest(target, size, digest)
             stats["compiled"] += 1
     except CompileError as exc:
@@ -691,7 +628,7 @@ def compile_functions(
         if all((str(target), n) in _loaded for n in names):
             stats["cache_hits"] += 1
             return [_loaded[(str(target), n)] for n in names]
-        lib = _obtain(target, writable, lambda: source, cc, flags)
+        lib = _obtain(target, writable, lambda: source, cc, flags, f"{label} (C functions)")
         if lib is None:
             return functions
         try:
@@ -704,33 +641,12 @@ def compile_functions(
         return loaded
 
 
-def cached_library(key_parts: Sequence[str], label: str, source: Callable[[], str]) -> Path | None:
-    """A compiled shared library cached under a caller-chosen key.
-
-    For code whose generation is itself expensive (an NLP with its
-    derivatives), the caller keys the cache on what determines the code
-    (for instance a problem's structure) instead of on the generated source:
-    ``source`` is only called, and the C compiled, on a cache miss.
-
-    Parameters
-    ----------
-    key_parts : sequence of str
-        Everything the generated code depends on; the CasADi version, the
-        compiler and its flags are added.
-    label : str
-        A readable prefix of the file name.
-    source : callable
-        Returns the C source.
-
-    Returns
-    -------
-    pathlib.Path or None
-        The library, resolved and matching its manifest (load it right
-        away, or check it again with :func:`verified_library`); or ``None``
-        when no compiler is found, the compiler fails or the cache cannot be
-        used (one warning per process and cause). Never raises for the
-        cache's or the compiler's sake.
-    """
+def _cached_target(
+    key_parts: Sequence[str], label: str
+) -> tuple[Path, bool, str, list[str]] | None:
+    """Where :func:`cached_library` keeps ``key_parts``' library, whether the cache is
+    writable, the compiler and its flags; ``None`` (one warning) without a compiler or
+    a usable cache."""
     cc = compiler()
     if cc is None:
         _note_fallback()
@@ -744,9 +660,335 @@ def cached_library(key_parts: Sequence[str], label: str, source: Callable[[], st
     if found is None:
         return None
     root, writable = found
-    target = root / f"{label}-{h.hexdigest()[:32]}.so"
+    return root / f"{label}-{h.hexdigest()[:32]}.so", writable, cc, flags
+
+
+def cached_library(
+    key_parts: Sequence[str], label: str, source: Callable[[], str], *, what: str = ""
+) -> Path | None:
+    """A compiled shared library cached under a caller-chosen key.
+
+    For code whose generation is itself expensive (an NLP with its
+    derivatives), the caller keys the cache on what determines the code
+    (for instance a problem's structure) instead of on the generated source:
+    ``source`` is only called, and the C compiled, on a cache miss. A
+    compile that takes longer than :data:`PROGRESS_AFTER` seconds says so
+    (see :func:`set_progress`).
+
+    Parameters
+    ----------
+    key_parts : sequence of str
+        Everything the generated code depends on; the CasADi version, the
+        compiler and its flags are added.
+    label : str
+        A readable prefix of the file name.
+    source : callable
+        Returns the C source.
+    what : str, optional
+        What is compiled, for the progress line (default ``label``).
+
+    Returns
+    -------
+    pathlib.Path or None
+        The library, resolved and matching its manifest (load it right
+        away, or check it again with :func:`verified_library`); or ``None``
+        when no compiler is found, the compiler fails or the cache cannot be
+        used (one warning per process and cause). Never raises for the
+        cache's or the compiler's sake.
+    """
+    found = _cached_target(key_parts, label)
+    if found is None:
+        return None
+    target, writable, cc, flags = found
     with _lock:
-        return _obtain(target, writable, source, cc, flags)
+        return _obtain(target, writable, source, cc, flags, what or label)
+
+
+# ------------------------------------------------------ progress lines
+#: A compile that takes longer than this (seconds) prints a progress line.
+PROGRESS_AFTER = 1.0
+
+
+def _to_stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+_progress_sink: Callable[[str], None] | None = _to_stderr
+
+
+def set_progress(progress: bool | Callable[[str], None] | None) -> None:
+    """Where the compile progress lines go (the convention of :mod:`gaitopt._util.progress`).
+
+    A compile that takes longer than :data:`PROGRESS_AFTER` seconds prints
+    ``gaitopt: compiling <what> ...`` (``... in the background ...`` while the
+    solve runs in the virtual machine) and, when it is done, ``gaitopt:
+    <what> compiled in 3.2 s``.
+
+    Parameters
+    ----------
+    progress : bool or callable
+        ``True`` (the default): the lines go to stderr; ``False`` or ``None``:
+        nowhere; a callable receives each line (a ``str``, no newline).
+    """
+    global _progress_sink
+    if progress is True:
+        _progress_sink = _to_stderr
+    elif progress is False or progress is None:
+        _progress_sink = None
+    elif callable(progress):
+        _progress_sink = progress
+    else:
+        raise ValueError(
+            f"progress: must be True, False or a callable taking a line of text, got {progress!r}"
+        )
+
+
+class _Announcer:
+    """Says that a compile is running once it has taken :data:`PROGRESS_AFTER` s, and
+    then how long it took."""
+
+    def __init__(self, what: str, background: bool = False) -> None:
+        self.what = what
+        self.background = background
+        self.t0 = time.monotonic()
+        self.said = False
+        self.done = False
+        self._guard = threading.Lock()
+        self._timer = threading.Timer(PROGRESS_AFTER, self._start)
+        self._timer.daemon = True
+        self._timer.start()
+
+    def _start(self) -> None:
+        with self._guard:
+            if self.done:
+                return
+            self.said = True
+        where = " in the background (solving in the virtual machine meanwhile)"
+        _say(f"gaitopt: compiling {self.what}{where if self.background else ''} ...")
+
+    def finish(self, ok: bool = True) -> None:
+        self._timer.cancel()
+        with self._guard:
+            self.done = True
+            said = self.said
+        if said:
+            dt = time.monotonic() - self.t0
+            _say(
+                f"gaitopt: ... {self.what} compiled in {dt:.1f} s"
+                if ok
+                else f"gaitopt: ... compiling {self.what} failed after {dt:.1f} s"
+            )
+
+
+def _say(line: str) -> None:
+    sink = _progress_sink
+    if sink is not None:
+        with contextlib.suppress(Exception):  # a progress line never breaks a compile
+            sink(line)
+
+
+# ------------------------------------------------- background compiles
+#: Background compiles of this process, by library path.
+_background: dict[str, BackgroundCompile] = {}
+
+
+class BackgroundCompile:
+    """A library being compiled by a detached process (see :func:`background_library`).
+
+    Attributes
+    ----------
+    target : pathlib.Path
+        The library, once built.
+    what : str
+        What is compiled (for the progress lines).
+    status : str
+        ``"running"``, then what the compile process reported: ``"built"``,
+        ``"present"`` (another process had built it), ``"busy"`` (another
+        process is building it), ``"failed"``; ``"elsewhere"`` when another
+        process was building it from the start.
+    """
+
+    def __init__(self, target: Path, what: str, *, elsewhere: bool = False) -> None:
+        self.target = target
+        self.what = what
+        self.status = "elsewhere" if elsewhere else "running"
+        self.message = ""
+        self._pid = os.getpid()
+        self._done = threading.Event()
+        self._elsewhere = elsewhere
+
+    def finished(self) -> bool:
+        """Whether the compile has ended (the library may or may not be there)."""
+        if self._elsewhere or os.getpid() != self._pid:  # another process builds it
+            return cbuild.lock_is_free(self.target)
+        return self._done.is_set()
+
+    def wait(self, timeout: float | None = None) -> Path | None:
+        """Wait (at most ``timeout`` s) for the compile; the library if it is ready."""
+        if self._elsewhere or os.getpid() != self._pid:
+            deadline = None if timeout is None else time.monotonic() + timeout
+            while not cbuild.lock_is_free(self.target):
+                if deadline is not None and time.monotonic() > deadline:
+                    return None
+                time.sleep(0.02)
+        elif not self._done.wait(timeout):
+            return None
+        return self.result()
+
+    def result(self) -> Path | None:
+        """The library, verified, if the compile has ended and left it; else ``None``."""
+        if not self.finished():
+            return None
+        return verified_library(self.target)
+
+    def _end(self, status: str, message: str = "") -> None:
+        self.status, self.message = status, message
+        self._done.set()
+
+
+def _portable_flags(flags: list[str]) -> str:
+    """The flags the compile process falls back to (none where the user chose them)."""
+    if "GAITOPT_CFLAGS" in os.environ or flags != _DEFAULT_CFLAGS.split():
+        return ""
+    return _PORTABLE_CFLAGS
+
+
+def _hand_off(job: BackgroundCompile, source: Callable[[], str], cc: str, flags: list[str]) -> None:
+    """Generate the source, start the compile process and give it the source (a
+    non-daemon thread: the interpreter waits for this part at exit), then watch it
+    from a daemon thread."""
+    announce = _Announcer(job.what, background=True)
+    try:
+        body = source().encode("utf-8")
+        env = dict(os.environ)
+        # The compile process imports the same gaitopt as this one.
+        root = str(Path(cbuild.__file__).resolve().parents[2])
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "gaitopt._util.cbuild",
+                str(job.target),
+                cc,
+                " ".join(flags),
+                _portable_flags(flags),
+            ],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            start_new_session=True,  # not ended by the caller's Ctrl-C; outlives it
+            env=env,
+        )
+    except Exception as exc:  # the generator or the process start failed: the VM stays
+        announce.finish(ok=False)
+        job._end("failed", str(exc))
+        logger.warning("gaitopt.codegen: cannot compile %s in the background: %s", job.what, exc)
+        return
+    assert proc.stdin is not None and proc.stderr is not None
+    try:
+        proc.stdin.write(hashlib.sha256(body).hexdigest().encode("ascii") + b"\n" + body)
+        proc.stdin.close()
+    except OSError:
+        pass  # it died at once: its report says why
+    threading.Thread(
+        target=_watch, args=(job, proc, announce), name="gaitopt-compile-watch", daemon=True
+    ).start()
+
+
+def _watch(job: BackgroundCompile, proc: subprocess.Popen[bytes], announce: _Announcer) -> None:
+    """Wait for the compile process and record what it reported."""
+    assert proc.stderr is not None
+    out = proc.stderr.read().decode("utf-8", "replace")
+    code = proc.wait()
+    report: dict[str, Any] = {}
+    for line in reversed(out.splitlines()):
+        with contextlib.suppress(ValueError):
+            got = json.loads(line)
+            if isinstance(got, dict):
+                report = got
+                break
+    status = str(report.get("status", "failed" if code else "built"))
+    message = str(report.get("message", out.strip()[-300:] or f"exit status {code}"))
+    if status == "built":
+        with _lock:
+            stats["compiled"] += 1
+        used = str(report.get("flags", ""))
+        if used == _PORTABLE_CFLAGS and used != " ".join(_cflags()):
+            _warn_once(f"native:{job.target.name}", f"compiled {job.what} with {used}")
+    announce.finish(ok=status in ("built", "present", "busy"))
+    if status not in ("built", "present", "busy"):
+        warn_fallback(
+            f"background:{job.target.name}",
+            f"the background compile of {job.what} failed ({message})",
+        )
+    job._end(status, message)
+
+
+def background_library(
+    key_parts: Sequence[str], label: str, source: Callable[[], str], *, what: str = ""
+) -> Path | BackgroundCompile | None:
+    """:func:`cached_library`, without waiting for the compiler.
+
+    A library in the cache is returned at once. Otherwise a detached process
+    (:mod:`gaitopt._util.cbuild`) compiles it and installs it in the cache
+    (atomically, with its manifest, under the library's file lock: a library
+    that another process is compiling is not compiled twice) while the caller
+    goes on, typically in the CasADi virtual machine; the returned
+    :class:`BackgroundCompile` says when the library is ready. ``source`` runs
+    in a thread of this process; the interpreter waits for it (and for the
+    source to reach the compile process) at exit, not for the compiler: the
+    compile process outlives a short program, so that the next one finds the
+    library in the cache.
+
+    Returns
+    -------
+    pathlib.Path, BackgroundCompile or None
+        The library; the compile under way; or ``None`` (after one warning)
+        where it can be neither found nor compiled (no compiler, no usable
+        cache, a compiler that failed before in this process).
+    """
+    found = _cached_target(key_parts, label)
+    if found is None:
+        return None
+    target, writable, cc, flags = found
+    if _entry_problem(target) is None:
+        with _lock:
+            stats["cache_hits"] += 1
+        return target
+    if not writable:
+        warn_fallback(
+            f"cache-readonly:{target.parent}",
+            f"cannot write the compile cache {target.parent} (permission denied or a "
+            "read-only file system); set GAITOPT_CACHE_DIR to a writable folder",
+        )
+        return None
+    toolchain = (cc, " ".join(flags))
+    if toolchain in _broken_toolchains:
+        warn_fallback(f"compile:{toolchain}", f"{cc} cannot compile with flags {toolchain[1]!r}")
+        return None
+    with _lock:
+        job = _background.get(str(target))
+        if job is not None and job._pid == os.getpid() and job.status != "failed":
+            return job
+        if not cbuild.lock_is_free(target):
+            job = BackgroundCompile(target, what or label, elsewhere=True)
+        else:
+            job = BackgroundCompile(target, what or label)
+            threading.Thread(
+                target=_hand_off, args=(job, source, cc, flags), name="gaitopt-compile"
+            ).start()
+        _background[str(target)] = job
+        return job
+
+
+def wait_for_background(timeout: float | None = None) -> bool:
+    """Wait for this process's background compiles; whether all have ended."""
+    deadline = None if timeout is None else time.monotonic() + timeout
+    for job in list(_background.values()):
+        left = None if deadline is None else max(0.0, deadline - time.monotonic())
+        job.wait(left)
+    return all(job.finished() for job in list(_background.values()))
 
 
 def verified_library(path: Path) -> Path | None:

@@ -41,9 +41,8 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import TYPE_CHECKING, Any, Literal, get_args
 
-import h5py
 import numpy as np
 
 from .._util.h5io import (
@@ -61,6 +60,9 @@ from ..model.robot import RobotSpec
 from .schemes import make_scheme
 from .spec import GaitSpec
 from .stability import StabilityReport, read_report
+
+if TYPE_CHECKING:
+    import h5py
 
 __all__ = [
     "GAIT_FORMAT_VERSION",
@@ -349,6 +351,8 @@ def _numbers(node: h5py.Group, where: str, path: Any) -> dict[str, float]:
 
 def _array(node: h5py.Group, key: str, where: str, path: Any, shape: tuple) -> np.ndarray:
     """A dataset of real numbers with ``shape`` (``-1``: any size), every entry finite."""
+    import h5py  # here, not at the top: solving and simulating never load h5py
+
     if key not in node or not isinstance(node[key], h5py.Dataset):
         raise ValueError(f"{path}: {where}/{key}: missing dataset")
     a = np.asarray(node[key][()])
@@ -399,6 +403,8 @@ def read_gait(fh: h5py.Group, path: Any = "<group>", model: Any = None) -> Gait:
     it is finite; the times ``t`` strictly increasing from 0 to the duration.
     Each failure is one ``ValueError`` naming ``path`` and the field.
     """
+    import h5py  # here, not at the top: solving and simulating never load h5py
+
     # Deferred: the model package imports the optimiser's modules.
     from ..model.biped import model_hash
 

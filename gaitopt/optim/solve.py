@@ -61,8 +61,22 @@ class _Structure:
     def __init__(self, tr: Transcription) -> None:
         self.transcription = tr
         self.library: Path | None = None
+        #: The background compile of the library, while it runs.
+        self.pending: codegen.BackgroundCompile | None = None
+        #: The library could not be had in the background (no compiler, a failed
+        #: compile): this process solves this structure in the virtual machine.
+        self.failed = False
         self._nlp: tuple[dict[str, Any], dict[str, Any]] | None = None
         self._lock = threading.Lock()
+        self._lib_lock = threading.RLock()
+
+    def may_upgrade(self) -> bool:
+        """Whether a solver in the virtual machine could now load compiled code."""
+        if self.library is not None:
+            return True
+        if self.pending is not None:
+            return self.pending.finished()
+        return not self.failed
 
     def nlp(self) -> tuple[dict[str, Any], dict[str, Any]]:
         """The NLP dict and derivative functions (built once)."""
@@ -129,13 +143,15 @@ def _structure(model: BipedModel, spec: GaitSpec, key: str) -> _Structure:
     return entry
 
 
-def _want_compiled(spec: GaitSpec) -> bool:
+def _want_compiled(spec: GaitSpec) -> str:
+    """How the NLP runs: ``"auto"`` (the virtual machine until the C compiled in the
+    background is ready), ``"yes"`` (compile first, then solve) or ``"no"`` (the
+    virtual machine); ``GAITOPT_NLP_COMPILE`` overrides ``spec.solver.compile``."""
     if not isinstance(spec.cost, str):
-        return False  # a callable's identity cannot key a disk cache
+        return "no"  # a callable's identity cannot key a disk cache
     env = os.environ.get("GAITOPT_NLP_COMPILE")
-    mode = env if env in ("auto", "yes", "no") else spec.solver.compile
-    # Without a compiler codegen.cached_library says so (one warning) and the VM is used.
-    return mode != "no"
+    # Without a compiler codegen says so (one warning) and the VM is used.
+    return env if env in ("auto", "yes", "no") else spec.solver.compile
 
 
 _NLP_FUNCTIONS = ("nlp", "nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l", "nlp_grad")
@@ -172,36 +188,76 @@ def _nlp_functions(entry: _Structure) -> dict[str, ca.Function]:
     }
 
 
-def _library(entry: _Structure, model: BipedModel, spec: GaitSpec) -> Path | None:
-    lib = entry.library
-    if lib is not None:
-        # Checked before every load: the file may have changed since (once per version).
-        checked = codegen.verified_library(lib)
-        if checked is not None:
-            return checked
+def _library(
+    entry: _Structure, model: BipedModel, spec: GaitSpec, key: str, wait: bool
+) -> Path | None:
+    """The structure's compiled library, or ``None`` (the virtual machine, for now).
 
-    def source() -> str:
-        funcs = _nlp_functions(entry)
-        return codegen.generate_sources([funcs[n] for n in _NLP_FUNCTIONS], "gait_nlp")[
-            "gait_nlp.c"
-        ]
+    With ``wait``, a missing library is compiled before returning (and a
+    background compile under way is waited for); without, it is compiled in
+    the background and ``None`` returned until it is ready.
+    """
+    with entry._lib_lock:
+        lib = entry.library
+        if lib is not None:
+            # Checked before every load: the file may have changed since (once per version).
+            checked = codegen.verified_library(lib)
+            if checked is not None:
+                return checked
+            entry.library = None
+        job = entry.pending
+        if job is not None:
+            if not wait and not job.finished():
+                return None
+            got = job.wait() if wait else job.result()
+            entry.pending = None
+            if got is not None:
+                entry.library = got
+                return got
+            entry.failed = True  # in this process the VM stays, unless one waits
+        if entry.failed and not wait:
+            return None
 
-    lib = codegen.cached_library(structure_key(model, spec), "gait_nlp", source)
-    if lib is not None:
-        entry.library = lib
-    return lib
+        def source() -> str:
+            funcs = _nlp_functions(entry)
+            return codegen.generate_sources([funcs[n] for n in _NLP_FUNCTIONS], "gait_nlp")[
+                "gait_nlp.c"
+            ]
+
+        what = f"the NLP of {model.robot.name} ({key[:12]})"
+        parts = structure_key(model, spec)
+        if wait:
+            lib = codegen.cached_library(parts, "gait_nlp", source, what=what)
+        else:
+            got_bg = codegen.background_library(parts, "gait_nlp", source, what=what)
+            if isinstance(got_bg, codegen.BackgroundCompile):
+                entry.pending = got_bg
+                return None
+            lib = got_bg
+            if lib is None:
+                entry.failed = True
+        if lib is not None:
+            entry.library = lib
+        return lib
 
 
 def _solver(
-    model: BipedModel, spec: GaitSpec, mode: Mode, key: str
+    model: BipedModel, spec: GaitSpec, mode: Mode, key: str, *, wait: bool = False
 ) -> tuple[Transcription, ca.Function, bool]:
-    """The transcription, the Ipopt solver of ``mode`` and whether it runs compiled C."""
+    """The transcription, the Ipopt solver of ``mode`` and whether it runs compiled C.
+
+    A structure first met runs in the virtual machine while its C compiles in
+    the background (``solver.compile="auto"``); a later call loads the
+    compiled code once it is ready. ``wait`` (or ``solver.compile="yes"``)
+    compiles first.
+    """
     entry = _structure(model, spec, key)
     opts = ipopt_options(spec, mode)
-    want = _want_compiled(spec)
+    how = _want_compiled(spec)
+    want = how != "no"
+    wait = wait or how == "yes"
 
-    def build() -> tuple[ca.Function, bool]:
-        lib = _library(entry, model, spec) if want else None
+    def make(lib: Path | None) -> tuple[ca.Function, bool]:
         if lib is not None:
             # CasADi loads nlp, nlp_grad_f, nlp_jac_g, nlp_hess_l, ... from the library
             # (resolved, inside the cache and matching its manifest).
@@ -209,11 +265,18 @@ def _solver(
                 return ca.nlpsol("gait", "ipopt", str(lib), opts), True
             except RuntimeError as exc:
                 codegen.warn_fallback("load:nlpsol", f"cannot load {lib}: {exc}")
+                entry.library, entry.failed = None, True
         nlp, fns = entry.nlp()
         return ca.nlpsol("gait", "ipopt", nlp, {**opts, **fns}), False
 
     skey = (key, want, tuple(sorted(opts.items())), id(spec.cost))
-    solver, compiled = _solvers.get_or_build(skey, build)
+    solver, compiled = _solvers.get_or_build(
+        skey, lambda: make(_library(entry, model, spec, key, wait) if want else None)
+    )
+    if not compiled and want and (wait or entry.may_upgrade()):
+        lib = _library(entry, model, spec, key, wait)
+        if lib is not None:
+            solver, compiled = _solvers.put(skey, make(lib))
     return entry.transcription, solver, compiled
 
 
@@ -334,13 +397,14 @@ def _stabilised(model: BipedModel, spec: GaitSpec, gait: Gait) -> Gait:
 
 def prepare(model: BipedModel, spec: GaitSpec) -> None:
     """Build (and compile into the cache) the solvers ``optimize_gait`` will need for
-    ``spec``: parallel workers then load them instead of compiling them each."""
+    ``spec``: parallel workers then load them instead of compiling them each. The
+    compile runs first, here (it does not wait for a solve in the virtual machine)."""
     _check_against_model(model, spec)
     specs = [spec] if spec.hzd is None else [spec.replace(hzd=None), spec]
     for sp in specs:
         key = structure_hash(model, sp)
         for mode in ("cold", "neighbour", "restart"):
-            _solver(model, sp, mode, key)
+            _solver(model, sp, mode, key, wait=True)
 
 
 def _attempt(model: BipedModel, spec: GaitSpec, mode: Mode, guess: Gait | None) -> Gait:

@@ -205,9 +205,15 @@ class SolverOptions:
         Ipopt's linear solver (default ``"mumps"``; the HSL solvers need
         Ipopt's HSL library).
     compile : {"auto", "yes", "no"}
-        Run the NLP functions as compiled C (cached by problem structure) or
-        in the CasADi virtual machine. ``"auto"`` compiles when a C compiler
-        is found.
+        Run the NLP functions as compiled C (cached on disk by problem
+        structure) or in the CasADi virtual machine. ``"auto"`` (the default)
+        compiles when a C compiler is found, in the background: the first
+        solve of a structure whose C is not in the cache runs in the virtual
+        machine at once, and later solves load the compiled code once it is
+        ready. ``"yes"`` compiles first and then solves (the first solve
+        waits for the compiler). ``"no"`` never compiles. The environment
+        variable ``GAITOPT_NLP_COMPILE`` (``auto``, ``yes`` or ``no``)
+        overrides this field for every solve.
     print_level : int
         Ipopt's print level, 0 to 12 (default 0: silent).
     mu_strategy : {"adaptive", "monotone"}

@@ -32,13 +32,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal, get_args
+from typing import TYPE_CHECKING, Any, Literal, get_args
 
-import h5py
 import numpy as np
 
 from .._util import hooks
 from .._util.h5io import read_attrs, write_array, write_attrs
+
+if TYPE_CHECKING:
+    import h5py
 
 __all__ = [
     "STABILITY_STATUSES",
@@ -172,6 +174,8 @@ def read_report(node: h5py.Group, path: Any) -> StabilityReport:
     ValueError
         A field that is missing or of the wrong type, naming ``path`` and the field.
     """
+    import h5py  # here, not at the top: solving and simulating never load h5py
+
     where = f"{path}: /stability"
     if not isinstance(node, h5py.Group):
         raise ValueError(f"{where}: must be a group")

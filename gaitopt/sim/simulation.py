@@ -32,7 +32,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
 from .._util.h5io import (
@@ -230,6 +229,8 @@ def load_sim(path: str | os.PathLike[str]) -> SimResult:
     and the shapes of ``/x``, ``/u``, ``/z`` and ``/energy`` against ``/t``; the
     file must hold only its own objects (:func:`gaitopt._util.h5io.read_h5`).
     """
+    import h5py  # here, not at the top: solving and simulating never load h5py
+
     path = Path(path)
 
     def array(node: Any, key: str, where: str) -> np.ndarray:
