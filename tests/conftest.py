@@ -4,6 +4,7 @@ are in helpers.py)."""
 from __future__ import annotations
 
 import importlib.util
+import os
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,12 @@ import pytest
 import gaitopt
 from gaitopt import problems
 from gaitopt.model import codegen
+
+# The suite compiles each NLP before its first solve (the old behaviour): tests that
+# compare two solves of one structure must not see a background compile land between
+# them (the virtual machine and the C agree to rounding, not bit for bit). The
+# background compile has its own tests (test_first_touch.py), which unset this.
+os.environ.setdefault("GAITOPT_NLP_COMPILE", "yes")
 
 PRESETS = problems.names()
 #: Robot files whose models the physics tests check too (a URDF import: a foot link, a
@@ -59,4 +66,5 @@ def fresh(monkeypatch, tmp_path) -> Path:
     monkeypatch.setattr(codegen, "_warned", set())
     monkeypatch.setattr(codegen, "_broken_toolchains", set())
     monkeypatch.setattr(codegen, "stats", dict.fromkeys(codegen.stats, 0))
+    monkeypatch.setattr(codegen, "_background", {})
     return cache
