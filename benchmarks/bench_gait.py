@@ -25,6 +25,22 @@ Run: ``python benchmarks/bench_gait.py [--repeats 3]``
     default gait's stability check (``StabilityCheck()``) against its solve, in
     one process and in a fresh one. Target: the check <= 25 % of the solve.
     ``--only stability`` runs this part alone.
+(f) first touch: the first solve in a fresh process with an empty compile
+    cache (``GAITOPT_CACHE_DIR`` a new folder), where the NLP runs in the
+    CasADi virtual machine while its C compiles in the background, for the
+    compass gait, five_link and RABBIT with Bezier degree 6 (the presets'
+    default gaits; five_link and RABBIT are HZD problems, two structures
+    each); side by side with the same process once the cache is warm (best of
+    ``--repeats``) and with the old behaviour, compile first
+    (``GAITOPT_NLP_COMPILE=yes``), cold. Wall time of the whole process (start,
+    imports, solve, exit) and of ``optimize_gait``; each compile left running
+    by a process ends before the next measurement. Targets (on the solve in a
+    fresh process, as in (a)): compass <= 0.6 s cold, five_link and RABBIT
+    <= 2 s cold, every preset <= 0.15 s warm. ``--only first`` runs this part
+    alone.
+
+The other parts compile first (``GAITOPT_NLP_COMPILE=yes`` unless set), so that a
+warm-up leaves the cache warm for the fresh processes that follow.
 """
 
 from __future__ import annotations
@@ -38,6 +54,7 @@ import resource
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -165,8 +182,12 @@ def naive_opti(model: gaitopt.BipedModel, spec: gaitopt.GaitSpec) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--only", choices=["stability"], help="run one part only")
+    parser.add_argument("--only", choices=["stability", "first"], help="run one part only")
     args = parser.parse_args()
+    if args.only == "first":
+        first_touch_tables(args.repeats)
+        return
+    os.environ.setdefault("GAITOPT_NLP_COMPILE", "yes")  # see the module docstring
     if args.only == "stability":
         stability_tables(args.repeats)
         return
@@ -354,6 +375,7 @@ def main() -> None:
         )
     )
     stability_tables(args.repeats)
+    first_touch_tables(args.repeats)
     usage = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"\nthis benchmark process peaked at {usage:.0f} MB")
 
@@ -500,6 +522,142 @@ def _best_wall(rows: list, name: str, wall: float) -> float:
         if row[0] == name:
             return row[4]
     return wall
+
+
+_FIRST_CHILD = """
+import dataclasses, json, sys, time
+t0 = time.perf_counter()
+import gaitopt
+from gaitopt import problems
+name, degree = sys.argv[1], int(sys.argv[2])
+robot, spec = problems.default_problem(name)
+if degree:
+    spec = spec.replace(hzd=dataclasses.replace(spec.hzd, bezier_degree=degree))
+model = gaitopt.build_model(robot)
+t1 = time.perf_counter()
+gait = gaitopt.optimize_gait(model, spec)
+t2 = time.perf_counter()
+print(json.dumps({"before": t1 - t0, "solve": t2 - t1, "status": gait.status,
+                  "cost": gait.cost, "compiled": gait.timing["compiled"],
+                  "iterations": gait.iterations}))
+"""
+
+#: Part (f)'s problems: label, preset, Bezier degree (0: the preset's), cold target (s).
+FIRST_CASES = (
+    ("compass_gait", "compass_gait", 0, 0.6),
+    ("five_link (HZD)", "five_link", 0, 2.0),
+    ("RABBIT Bezier 6 (HZD)", "rabbit", 6, 2.0),
+)
+#: Part (f)'s target for the warm-cache solve in a fresh process (s).
+WARM_TARGET = 0.15
+
+
+def _first_child(name: str, degree: int, cache: str, mode: str) -> dict:
+    """One fresh process solving ``name``'s default gait: its result and wall time."""
+    from gaitopt._util import cbuild
+
+    env = {**os.environ, "GAITOPT_CACHE_DIR": cache, "GAITOPT_NLP_COMPILE": mode}
+    t0 = time.perf_counter()
+    out = subprocess.run(
+        [sys.executable, "-c", _FIRST_CHILD, name, str(degree)],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=env,
+    )
+    wall = time.perf_counter() - t0
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    got["process"] = wall
+    got["progress"] = [ln for ln in out.stderr.splitlines() if ln.startswith("gaitopt: ")]
+    # The compiles it left running end before anything else is measured.
+    deadline = time.monotonic() + 600
+    while time.monotonic() < deadline:
+        locks = [p for p in os.listdir(cache) if p.endswith(".so.lock")]
+        if all(cbuild.lock_is_free(Path(cache, p[: -len(".lock")])) for p in locks):
+            break
+        time.sleep(0.05)
+    return got
+
+
+def first_touch_tables(repeats: int) -> None:
+    """Part (f) of the module docstring."""
+    import tempfile
+
+    rows, targets = [], []
+    with tempfile.TemporaryDirectory(prefix="gaitopt-bench-first-") as tmp:
+        for label, name, degree, target in FIRST_CASES:
+            cold_dir, old_dir = os.path.join(tmp, f"{name}-cold"), os.path.join(tmp, f"{name}-old")
+            cold = _first_child(name, degree, cold_dir, "auto")
+            warm = min(
+                (_first_child(name, degree, cold_dir, "auto") for _ in range(repeats)),
+                key=lambda r: r["solve"],
+            )
+            old = _first_child(name, degree, old_dir, "yes")
+            agree = max(abs(cold["cost"] - warm["cost"]), abs(old["cost"] - warm["cost"]))
+            for case, r in (
+                ("cold, VM first (new)", cold),
+                (f"warm (best of {repeats})", warm),
+                ("cold, compile first (old)", old),
+            ):
+                rows.append(
+                    [
+                        label,
+                        case,
+                        r["process"],
+                        r["solve"],
+                        r["before"],
+                        r["status"],
+                        r["iterations"],
+                        bool(r["compiled"]),
+                        len(r["progress"]),
+                    ]
+                )
+            rows.append(
+                [label, "max |cost difference|", None, None, None, f"{agree:.1e}"] + [None] * 3
+            )
+            targets.append(
+                [
+                    f"{label}: cold solve <= {target:g} s",
+                    f"{cold['solve']:.3f} s (process {cold['process']:.3f} s)",
+                    f"{old['solve'] / cold['solve']:.1f}x",
+                    cold["solve"] <= target,
+                ]
+            )
+            targets.append(
+                [
+                    f"{label}: warm solve <= {WARM_TARGET:g} s",
+                    f"{warm['solve']:.3f} s (process {warm['process']:.3f} s)",
+                    "",
+                    warm["solve"] <= WARM_TARGET,
+                ]
+            )
+    print()
+    print(
+        format_table(
+            [
+                "problem",
+                "cache",
+                "process [s]",
+                "solve [s]",
+                "imports+model [s]",
+                "status",
+                "iterations",
+                "compiled",
+                "progress lines",
+            ],
+            rows,
+            [None, None, ".3f", ".3f", ".3f", None, "d", None, "d"],
+            title="(f) First touch: the first solve in a fresh process",
+        )
+    )
+    print()
+    print(
+        format_table(
+            ["target", "measured", "old cold / new cold", "met"],
+            targets,
+            title="(f) Targets",
+        )
+    )
 
 
 if __name__ == "__main__":

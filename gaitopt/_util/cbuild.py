@@ -13,9 +13,11 @@ parent is refused), takes the library's lock without waiting (another
 process holding it is compiling the same library: this one exits), checks
 again that the library is missing, compiles it, installs it atomically,
 writes its manifest and prints one line of JSON on stderr saying what
-happened. It imports only the standard library, so it starts in a few
-milliseconds; it runs in a session of its own, so it outlives a short
-command-line call that started it and is not interrupted by its Ctrl-C.
+happened. It runs at a lower priority (:data:`BACKGROUND_NICENESS`), so
+that it takes the time the solve does not need. It imports only the
+standard library, so it starts in a few milliseconds; it runs in a session
+of its own, so it outlives a short command-line call that started it and
+is not interrupted by its Ctrl-C.
 A SIGTERM ends it cleanly (its temporary files removed); killed outright,
 it leaves at worst a temporary file, never a library under its final name
 without a complete file, and never a manifest that a damaged library
@@ -60,6 +62,9 @@ MANIFEST_SUFFIX = ".sha256"
 BUSY = 3
 #: Exit status of the background process when the compiler failed.
 FAILED = 1
+#: How much the background process lowers its priority (and its compiler's): the
+#: solve running meanwhile in the virtual machine is what the user waits for.
+BACKGROUND_NICENESS = 10
 
 
 class CompileError(RuntimeError):
@@ -222,6 +227,8 @@ def main(argv: list[str] | None = None) -> int:
         _report(status="usage", message="usage: TARGET CC FLAGS PORTABLE_FLAGS")
         return 2
     signal.signal(signal.SIGTERM, _terminate)
+    with contextlib.suppress(OSError, AttributeError):  # the solve that waits comes first
+        os.nice(BACKGROUND_NICENESS)
     target, cc, flags, portable = Path(args[0]), args[1], args[2].split(), args[3].split()
     data = sys.stdin.buffer.read()
     head, _, body = data.partition(b"\n")
