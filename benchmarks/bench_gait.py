@@ -556,7 +556,12 @@ def _first_child(name: str, degree: int, cache: str, mode: str) -> dict:
     """One fresh process solving ``name``'s default gait: its result and wall time."""
     from gaitopt._util import cbuild
 
-    env = {**os.environ, "GAITOPT_CACHE_DIR": cache, "GAITOPT_NLP_COMPILE": mode}
+    env = {
+        **os.environ,
+        "GAITOPT_CACHE_DIR": cache,
+        "GAITOPT_NLP_COMPILE": mode,
+        "GAITOPT_PROGRESS": "1",  # the progress lines, on a captured stderr
+    }
     t0 = time.perf_counter()
     out = subprocess.run(
         [sys.executable, "-c", _FIRST_CHILD, name, str(degree)],

@@ -181,15 +181,25 @@ def test_a_slow_compile_prints_its_progress_and_a_fast_one_does_not(fresh, lines
 
 
 def test_progress_lines_go_where_set_progress_says(fresh, monkeypatch, capsys) -> None:
+    """Default: stderr where it is a terminal or with GAITOPT_PROGRESS=1 (never stdout);
+    captured stderr without it, GAITOPT_PROGRESS=0 and set_progress(False): nothing."""
     monkeypatch.setattr(codegen, "_progress_sink", codegen._progress_sink)
     monkeypatch.setattr(codegen, "PROGRESS_AFTER", 0.0)
     codegen.set_progress(True)
+    monkeypatch.delenv("GAITOPT_PROGRESS", raising=False)
     assert codegen.cached_library(["a"], "probe", lambda: _probe_source("a"), what="A") is not None
-    err = capsys.readouterr()
-    assert err.out == "" and err.err.splitlines()[0] == "gaitopt: compiling A ..."
-    codegen.set_progress(False)
+    assert capsys.readouterr() == ("", "")  # captured: not a terminal
+    monkeypatch.setenv("GAITOPT_PROGRESS", "1")
     assert codegen.cached_library(["b"], "probe", lambda: _probe_source("b"), what="B") is not None
-    assert capsys.readouterr().err == ""
+    err = capsys.readouterr()
+    assert err.out == "" and err.err.splitlines()[0] == "gaitopt: compiling B ..."
+    codegen.set_progress(False)
+    assert codegen.cached_library(["c"], "probe", lambda: _probe_source("c"), what="C") is not None
+    assert capsys.readouterr() == ("", "")
+    codegen.set_progress(True)
+    monkeypatch.setenv("GAITOPT_PROGRESS", "0")
+    assert codegen.cached_library(["d"], "probe", lambda: _probe_source("d"), what="D") is not None
+    assert capsys.readouterr() == ("", "")
     with pytest.raises(ValueError, match="progress: must be True, False or a callable"):
         codegen.set_progress("loud")  # type: ignore[arg-type]
 

@@ -15,6 +15,9 @@ Environment variables
 ``GAITOPT_CC``
     The C compiler (default ``$CC``, else the first of ``cc``, ``gcc``,
     ``clang`` on the PATH). Set it to an empty string to disable compilation.
+``GAITOPT_PROGRESS``
+    ``1``: the progress lines of slow compiles go to stderr even where it is
+    not a terminal; ``0``: never (see :func:`set_progress`).
 ``GAITOPT_CFLAGS``
     Optimisation flags (default ``-O3 -march=native -ffp-contract=off``,
     falling back to ``-O3 -ffp-contract=off`` where the compiler refuses
@@ -26,6 +29,17 @@ Environment variables
     the native CPU is cached under a key that includes the CPU's model and
     features, so a cache shared by different machines keeps one library per
     CPU.
+
+Background compiles
+-------------------
+:func:`background_library` returns at once: a library missing from the
+cache is compiled by a detached process (:mod:`gaitopt._util.cbuild`) that
+installs it under the same lock, atomically and with its manifest, while
+the caller runs the functions in the virtual machine; it outlives the
+process that started it, so that the next one finds the cache warm. The
+optimiser uses it for the first solve of a problem structure
+(:mod:`gaitopt.optim.solve`). A compile that takes longer than
+:data:`PROGRESS_AFTER` seconds prints a progress line (:func:`set_progress`).
 
 Safety
 ------
@@ -710,7 +724,14 @@ PROGRESS_AFTER = 1.0
 
 
 def _to_stderr(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
+    """Print ``line`` on stderr where it is a terminal (or ``GAITOPT_PROGRESS=1``)."""
+    env = os.environ.get("GAITOPT_PROGRESS", "")
+    stream = sys.stderr
+    if env == "0" or stream is None:
+        return
+    if env != "1" and not (hasattr(stream, "isatty") and stream.isatty()):
+        return
+    print(line, file=stream, flush=True)
 
 
 _progress_sink: Callable[[str], None] | None = _to_stderr
@@ -727,8 +748,11 @@ def set_progress(progress: bool | Callable[[str], None] | None) -> None:
     Parameters
     ----------
     progress : bool or callable
-        ``True`` (the default): the lines go to stderr; ``False`` or ``None``:
-        nowhere; a callable receives each line (a ``str``, no newline).
+        ``True`` (the default): the lines go to stderr where it is a terminal
+        (so that a program's captured output and one-line errors stay as they
+        were), or wherever it goes with ``GAITOPT_PROGRESS=1``
+        (``GAITOPT_PROGRESS=0``: nowhere); ``False`` or ``None``: nowhere; a
+        callable receives each line (a ``str``, no newline).
     """
     global _progress_sink
     if progress is True:

@@ -5,7 +5,11 @@ Hessian by CasADi's algorithmic differentiation, MUMPS by default). The NLP
 functions run as compiled C when a compiler is found: they are generated and
 compiled once per problem *structure* and cached on disk
 (:mod:`gaitopt.model.codegen`), so a warm cache loads the solver in about a
-millisecond and never rebuilds the symbolic problem. Within a process,
+millisecond and never rebuilds the symbolic problem. A structure not in the
+cache is compiled in the background (``SolverOptions(compile="auto")``): its
+first solve runs at once in the CasADi virtual machine, and later solves load
+the compiled code once it is ready; ``compile="yes"`` (or
+``GAITOPT_NLP_COMPILE=yes``) compiles first. Within a process,
 structures and solvers are kept in bounded, locked LRU caches
 (:class:`gaitopt._util.cache.LRUCache`).
 
