@@ -337,3 +337,24 @@ def test_a_failed_background_compile_warns_once_and_the_vm_stays(
     assert len(warnings) == 1 and "background compile of the NLP of compass_gait" in warnings[0]
     assert "virtual machine" in warnings[0]
     assert _entries(background) == [] and len(codegen._background) == 1
+
+
+def test_a_build_sweeps_what_a_killed_build_left(tmp_path) -> None:
+    """The temporary library and build folder of a build killed outright (SIGKILL runs
+    no clean-up) are removed by the next build of that library, under its lock; other
+    files are kept."""
+    target = tmp_path / "lib.so"
+    stale = [tmp_path / ".lib.so.abc123.tmp.so", tmp_path / ".lib.so.sha256.x1.tmp.sha256"]
+    for p in stale:
+        p.write_bytes(b"half")
+    (tmp_path / ".build-lib.so-q1w2").mkdir()
+    (tmp_path / ".build-lib.so-q1w2" / "src.c").write_text("int x;")
+    keep = [tmp_path / ".other.so.abc.tmp.so", tmp_path / "notes.txt"]
+    for p in keep:
+        p.write_text("keep")
+    with cbuild.file_lock(target):
+        size, digest = cbuild.build(_probe_source("sweep"), target, "cc", ["-O2"])
+    assert size == target.stat().st_size and len(digest) == 64
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["lib.so", "lib.so.lock", *(p.name for p in keep)]
+    )

@@ -30,6 +30,7 @@ import contextlib
 import hashlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -167,8 +168,9 @@ def build(source: str, target: Path, cc: str, flags: list[str]) -> tuple[int, st
     # The compiler writes the library straight into atomic_path's temporary file
     # (same folder): the rename makes it appear whole or not at all. Mode 0o755
     # before the umask: never writable by the group or others.
+    _sweep(target)
     with (
-        tempfile.TemporaryDirectory(dir=target.parent, prefix=".build-") as tmp,
+        tempfile.TemporaryDirectory(dir=target.parent, prefix=f".build-{target.name}-") as tmp,
         atomic.atomic_path(target, mode=0o755) as out,
     ):
         src = Path(tmp, "src.c")
@@ -191,6 +193,23 @@ def build(source: str, target: Path, cc: str, flags: list[str]) -> tuple[int, st
         finally:
             os.close(fd)
     return size, digest
+
+
+def _sweep(target: Path) -> None:
+    """Remove what a build of ``target`` killed outright (SIGKILL) left behind: its
+    temporary library and build folder. Called under ``target``'s lock, so no build
+    of ``target`` is running; the files were never loaded (only ``target`` is)."""
+    temporary, folder = f".{target.name}.", f".build-{target.name}-"
+    with contextlib.suppress(OSError):
+        for entry in os.scandir(target.parent):
+            name = entry.name
+            if not (name.startswith(folder) or (name.startswith(temporary) and ".tmp" in name)):
+                continue
+            if entry.is_dir(follow_symlinks=False):
+                shutil.rmtree(entry.path, ignore_errors=True)
+            else:
+                with contextlib.suppress(OSError):
+                    os.unlink(entry.path)
 
 
 def _matches_manifest(target: Path) -> bool:

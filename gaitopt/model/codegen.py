@@ -903,6 +903,7 @@ def _hand_off(job: BackgroundCompile, source: Callable[[], str], cc: str, flags:
             stderr=subprocess.PIPE,
             start_new_session=True,  # not ended by the caller's Ctrl-C; outlives it
             env=env,
+            cwd=root,  # `-m` puts the folder first on sys.path: this gaitopt's, not the caller's
         )
     except Exception as exc:  # the generator or the process start failed: the VM stays
         announce.finish(ok=False)
