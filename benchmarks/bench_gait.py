@@ -31,8 +31,10 @@ Run: ``python benchmarks/bench_gait.py [--repeats 3]``
     compass gait, five_link and RABBIT with Bezier degree 6 (the presets'
     default gaits; five_link and RABBIT are HZD problems, two structures
     each); side by side with the same process once the cache is warm (best of
-    ``--repeats``) and with the old behaviour, compile first
-    (``GAITOPT_NLP_COMPILE=yes``), cold. Wall time of the whole process (start,
+    ``--repeats``), with the old behaviour, compile first
+    (``GAITOPT_NLP_COMPILE=yes``), cold, and with no compiling at all
+    (``GAITOPT_NLP_COMPILE=no``: the virtual machine's time, the floor of
+    the cold case). Wall time of the whole process (start,
     imports, solve, exit) and of ``optimize_gait``; each compile left running
     by a process ends before the next measurement. Targets (on the solve in a
     fresh process, as in (a)): compass <= 0.6 s cold, five_link and RABBIT
@@ -598,11 +600,13 @@ def first_touch_tables(repeats: int) -> None:
                 key=lambda r: r["solve"],
             )
             old = _first_child(name, degree, old_dir, "yes")
-            agree = max(abs(cold["cost"] - warm["cost"]), abs(old["cost"] - warm["cost"]))
+            vm = _first_child(name, degree, os.path.join(tmp, f"{name}-vm"), "no")
+            agree = max(abs(r["cost"] - warm["cost"]) for r in (cold, old, vm))
             for case, r in (
                 ("cold, VM first (new)", cold),
                 (f"warm (best of {repeats})", warm),
                 ("cold, compile first (old)", old),
+                ("VM only (compile no): the floor", vm),
             ):
                 rows.append(
                     [
