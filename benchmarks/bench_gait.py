@@ -579,7 +579,8 @@ def _first_child(name: str, degree: int, cache: str, mode: str) -> dict:
     # The compiles it left running end before anything else is measured.
     deadline = time.monotonic() + 600
     while time.monotonic() < deadline:
-        locks = [p for p in os.listdir(cache) if p.endswith(".so.lock")] if os.path.isdir(cache) else []
+        names = os.listdir(cache) if os.path.isdir(cache) else []
+        locks = [p for p in names if p.endswith(".so.lock")]
         if all(cbuild.lock_is_free(Path(cache, p[: -len(".lock")])) for p in locks):
             break
         time.sleep(0.05)
