@@ -358,3 +358,21 @@ def test_a_build_sweeps_what_a_killed_build_left(tmp_path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         ["lib.so", "lib.so.lock", *(p.name for p in keep)]
     )
+
+
+def test_the_first_solve_defers_the_c_and_the_second_starts_it(background, lines) -> None:
+    """The first solve generates no C (it costs that solve nothing); the structure's
+    next solve starts the compile and still runs in the VM; once the library is
+    there, the next one runs compiled, at the same optimum."""
+    robot, spec = problems.default_problem("compass_gait")
+    model = gaitopt.build_model(robot)
+    first = gaitopt.optimize_gait(model, spec)
+    (job,) = codegen._background.values()
+    assert job.status == "deferred" and first.timing["compiled"] == 0.0
+    assert _entries(background) == []  # no library, no manifest, no temporary file
+    second = gaitopt.optimize_gait(model, spec)
+    assert job.status != "deferred" and second.timing["compiled"] == 0.0
+    assert job.wait(180) == job.target
+    third = gaitopt.optimize_gait(model, spec)
+    assert third.timing["compiled"] == 1.0
+    _same_optimum(second, third)

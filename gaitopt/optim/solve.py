@@ -7,7 +7,8 @@ compiled once per problem *structure* and cached on disk
 (:mod:`gaitopt.model.codegen`), so a warm cache loads the solver in about a
 millisecond and never rebuilds the symbolic problem. A structure not in the
 cache is compiled in the background (``SolverOptions(compile="auto")``): its
-first solve runs at once in the CasADi virtual machine, and later solves load
+first solve runs at once in the CasADi virtual machine (generating no C), its
+next solve (or the process's exit) starts the compile, and later solves load
 the compiled code once it is ready; ``compile="yes"`` (or
 ``GAITOPT_NLP_COMPILE=yes``) compiles first. Within a process,
 structures and solvers are kept in bounded, locked LRU caches
@@ -78,8 +79,8 @@ class _Structure:
         """Whether a solver in the virtual machine could now load compiled code."""
         if self.library is not None:
             return True
-        if self.pending is not None:
-            return self.pending.finished()
+        if self.pending is not None:  # a deferred compile is started by the next solve
+            return self.pending.status == "deferred" or self.pending.finished()
         return not self.failed
 
     def nlp(self) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -212,6 +213,7 @@ def _library(
         job = entry.pending
         if job is not None:
             if not wait and not job.finished():
+                job.start()  # a compile deferred by the first solve starts at the second
                 return None
             got = job.wait() if wait else job.result()
             entry.pending = None
@@ -233,7 +235,9 @@ def _library(
         if wait:
             lib = codegen.cached_library(parts, "gait_nlp", source, what=what)
         else:
-            got_bg = codegen.background_library(parts, "gait_nlp", source, what=what)
+            # Deferred: the first solve pays nothing for the C (not even generating it);
+            # the compile starts at the structure's next solve, or at the latest at exit.
+            got_bg = codegen.background_library(parts, "gait_nlp", source, what=what, defer=True)
             if isinstance(got_bg, codegen.BackgroundCompile):
                 entry.pending = got_bg
                 return None
@@ -250,9 +254,9 @@ def _solver(
 ) -> tuple[Transcription, ca.Function, bool]:
     """The transcription, the Ipopt solver of ``mode`` and whether it runs compiled C.
 
-    A structure first met runs in the virtual machine while its C compiles in
-    the background (``solver.compile="auto"``); a later call loads the
-    compiled code once it is ready. ``wait`` (or ``solver.compile="yes"``)
+    A structure first met runs in the virtual machine; its next call starts
+    the background compile (``solver.compile="auto"``; :func:`_library`), and
+    a later call loads the compiled code once it is ready. ``wait`` (or ``solver.compile="yes"``)
     compiles first.
     """
     entry = _structure(model, spec, key)
@@ -274,10 +278,14 @@ def _solver(
         return ca.nlpsol("gait", "ipopt", nlp, {**opts, **fns}), False
 
     skey = (key, want, tuple(sorted(opts.items())), id(spec.cost))
-    solver, compiled = _solvers.get_or_build(
-        skey, lambda: make(_library(entry, model, spec, key, wait) if want else None)
-    )
-    if not compiled and want and (wait or entry.may_upgrade()):
+    built: list[bool] = []
+
+    def build() -> tuple[ca.Function, bool]:
+        built.append(True)
+        return make(_library(entry, model, spec, key, wait) if want else None)
+
+    solver, compiled = _solvers.get_or_build(skey, build)
+    if not built and not compiled and want and (wait or entry.may_upgrade()):
         lib = _library(entry, model, spec, key, wait)
         if lib is not None:
             solver, compiled = _solvers.put(skey, make(lib))
