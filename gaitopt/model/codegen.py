@@ -1076,7 +1076,8 @@ atexit.register(_start_deferred_at_exit)
 
 
 def wait_for_background(timeout: float | None = None) -> bool:
-    """Wait for this process's background compiles; whether all have ended."""
+    """Start this process's deferred background compiles and wait (at most
+    ``timeout`` s in all) for every background compile; whether all have ended."""
     deadline = None if timeout is None else time.monotonic() + timeout
     for job in list(_background.values()):
         job.start()
