@@ -16,7 +16,13 @@ import numpy as np
 import gaitopt
 from gaitopt import problems
 
-__all__ = ["arr", "flat_compass_gait", "free_five_link", "random_states"]
+__all__ = [
+    "arr",
+    "flat_compass_gait",
+    "free_five_link",
+    "random_states",
+    "write_v1_library",
+]
 
 
 def random_states(
@@ -63,3 +69,48 @@ def flat_compass_gait(**changes: Any) -> tuple[Any, gaitopt.GaitSpec]:
     problem before the default moved to the passive gait's slope and step)."""
     robot = problems.get("compass_gait", actuated=True, slope=0.0)
     return robot, problems.default_gait("compass_gait", step_length=0.5, **changes)
+
+
+#: The root attributes of a version-1 library file, in the order it wrote them.
+V1_HEADER = (
+    "format",
+    "version",
+    "gaitopt_version",
+    "model_hash",
+    "robot_json",
+    "spec_json",
+    "grid_json",
+    "stability",
+    "created",
+)
+
+
+def write_v1_library(v2_path: str | os.PathLike[str], out_path: str | os.PathLike[str]) -> Path:
+    """Write the version-2 library folder ``v2_path`` as a version-1 library file
+    ``out_path`` (one HDF5 file, the schema of :mod:`gaitopt.library.store_v1`):
+    the root attributes from the index's header (``version = 1``) and every stored
+    point's group copied unchanged from its shard under ``/gaits``."""
+    import json
+    import sqlite3
+
+    import h5py
+
+    from gaitopt._util.h5io import open_h5, write_attrs
+
+    src, out = Path(v2_path), Path(out_path)
+    db = sqlite3.connect((src / "index.sqlite").absolute().as_uri() + "?mode=ro", uri=True)
+    try:
+        header = dict(db.execute("SELECT name, value FROM header").fetchall())
+        rows = db.execute("SELECT key, shard, point_index FROM entries").fetchall()
+    finally:
+        db.close()
+    attrs: dict[str, Any] = {k: header[k] for k in V1_HEADER}
+    attrs["version"] = 1
+    rows.sort(key=lambda r: (json.loads(r[2]), r[0]))
+    with open_h5(out, "w") as fh:
+        write_attrs(fh, attrs)
+        gaits = fh.create_group("gaits")
+        for key, shard, _ in rows:
+            with h5py.File(src / "shards" / shard, "r") as sh:
+                sh.copy(sh["gaits"][key], gaits, name=key)
+    return out

@@ -344,10 +344,10 @@ def generate(
     if path.exists() and resume:
         try:
             store = _check_resume(path, header)
-            keys, _, _, statuses = store.columns()
-            index = dict(zip(keys, statuses))
+            # Every row decoded (and so checked): a damaged index is not extended.
+            index = {key: row["entry_status"] for key, row in store.rows()}
         except ValueError as exc:
-            if "damaged" not in str(exc):
+            if not str(exc).startswith(f"{path}: damaged"):
                 raise
             raise ValueError(
                 f"{exc}; it cannot be resumed: replace it with overwrite=True"

@@ -193,7 +193,15 @@ class GaitLibrary:
         return _Entries(self)
 
     def _row(self, key: str) -> dict[str, Any] | None:
-        return self._store.row(key) if key in self._pos else None
+        if key not in self._pos:
+            return None
+        row = self._store.row(key)
+        if row is None:  # rows are only ever added: the index is damaged
+            raise ValueError(
+                f"{self.path}: damaged library: the index listed {key!r} when it was opened "
+                "and has no row for it now"
+            )
+        return row
 
     def _solved_keys(self) -> list[str]:
         solved = np.flatnonzero(self._status == "solved")

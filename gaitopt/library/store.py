@@ -542,6 +542,8 @@ def _json(value: Any, what: str) -> Any:
         return json.loads(_text(value, what))
     except json.JSONDecodeError as exc:
         raise ValueError(f"{what} is not valid JSON ({exc})") from None
+    except RecursionError:
+        raise ValueError(f"{what} is nested too deeply to be read") from None
 
 
 def _numbers(value: Any, what: str) -> dict[str, Any]:
@@ -583,6 +585,17 @@ class Store:
 
     def _read_header(self) -> dict[str, Any]:
         with self._db() as db:
+            # One read transaction: the file cannot change between the two looks.
+            db.execute("BEGIN")
+            pages = int(db.execute("PRAGMA page_count").fetchone()[0])
+            page_size = int(db.execute("PRAGMA page_size").fetchone()[0])
+            size = os.stat(self.index_path).st_size
+            if size < pages * page_size:
+                # SQLite reads the missing pages as empty: rows would silently vanish.
+                raise ValueError(
+                    f"{self.path}: damaged library: {INDEX_NAME} is truncated ({size} bytes, "
+                    f"its header says {pages} pages of {page_size} bytes)"
+                )
             tables = {
                 name: (kind, sql)
                 for kind, name, sql in db.execute("SELECT type, name, sql FROM sqlite_master")
@@ -613,9 +626,9 @@ class Store:
             if not isinstance(version, str) or not version.isdigit():
                 raise ValueError(f"version must be an integer, got {version!r}")
             if not 2 <= int(version) <= LIBRARY_FORMAT_VERSION:
-                raise ValueError(
-                    f"library version {version} is not supported (this gaitopt reads 1 to "
-                    f"{LIBRARY_FORMAT_VERSION})"
+                raise ValueError(  # newer, not damaged: named as such
+                    f"{self.path}: library version {version} is not supported (this gaitopt "
+                    f"reads 1 to {LIBRARY_FORMAT_VERSION})"
                 )
             out: dict[str, Any] = {k: _text(raw.get(k), k) for k in _HEADER_TEXT}
             out["version"] = int(version)
@@ -754,6 +767,8 @@ class Store:
             if p.is_symlink():
                 raise ValueError(f"{p}: is a symbolic link; refused")
         where = f"{shard}:/gaits/{key}"
+        if not shard.exists():
+            raise ValueError(f"{shard}: missing (the index lists {key!r} in it); damaged library")
         with read_h5(shard) as fh:
             gaits = fh.get("gaits")
             if gaits is None or key not in gaits:
