@@ -5,12 +5,15 @@ speeds on two slopes; ``--workers`` pool workers) is generated in a child
 process, which is killed with SIGKILL ``--kills`` times, each at a random
 moment up to ``--max-delay`` s after the run's first new commit; each time
 the same command resumes it (``resume=True``), and a last run finishes it.
-After each kill the script records:
+The library is a folder (an SQLite index and HDF5 shards, see
+:mod:`gaitopt.library.store`). After each kill the script records:
 
 ``committed``
-    the grid points in the file (it must open);
+    the grid points in the index (the library must open);
+``unreadable``
+    committed points whose stored gait (or row) cannot be read;
 ``lost``
-    points that were in the file before this run and are not after it;
+    points that were in the library before this run and are not after it;
 ``duplicated``
     points solved a second time (a stored point whose worker or time changed)
     or stored twice (two entries with one grid index);
@@ -18,10 +21,16 @@ After each kill the script records:
     processes of the killed run (its workers, the resource tracker) still
     alive 5 s after the kill;
 ``stale tmp``
-    the killed commit's temporary file, if any (the next run removes it).
+    the killed commit's temporary files, if any (a shard copy in
+    ``shards/``, or the first commit's folder beside the library; the next
+    run removes them);
+``uncommitted``
+    groups in the shards without a row in the index (a kill between a
+    commit's shard append and its index transaction: not part of the
+    library, solved again by the next run).
 
-Targets: 0 lost, 0 duplicated, 0 orphans, and every point stored once at the
-end.
+Targets: 0 unreadable, 0 lost, 0 duplicated, 0 orphans, and every point stored
+once at the end.
 
     python benchmarks/bench_kill_resume.py [--points 30] [--workers 2] [--kills 5] [--seed 0]
 """
@@ -73,33 +82,48 @@ def group(pgid: int) -> list[int]:
     return out
 
 
-def snapshot(path: Path) -> dict[str, Any]:
-    """Per stored key: (grid index, worker, elapsed); raises if the file does not open."""
+def snapshot(path: Path) -> tuple[dict[str, Any], int]:
+    """Per stored key: (grid index, (worker, elapsed)), and how many stored points do
+    not read back; raises if the library does not open."""
     from gaitopt.library import GaitLibrary
 
     if not path.exists():
-        return {}
+        return {}, 0
     lib = GaitLibrary(path)
-    return {k: (r["index"], lib_attr(path, k)) for k, r in lib.entries.items()}
-
-
-def lib_attr(path: Path, key: str) -> tuple[str, float]:
-    import h5py
-
-    with h5py.File(path, "r") as fh:
-        a = fh["gaits"][key].attrs
-        return str(a["worker"]), float(a["elapsed"])
+    out, unreadable = {}, 0
+    for k, r in lib.entries.items():
+        out[k] = (r["index"], (r["worker"], r["elapsed"]))
+        try:
+            if r["entry_status"] != "error":
+                lib.gait(k)
+        except (ValueError, OSError):
+            unreadable += 1
+    return out, unreadable
 
 
 def stored(path: Path) -> int:
-    """How many points the file holds now (0 while it is missing or being replaced)."""
-    import h5py
+    """How many points the library's index holds now (0 while it does not exist)."""
+    from gaitopt.library.store import open_store
 
     try:
-        with h5py.File(path, "r") as fh:
-            return len(fh["gaits"])
-    except (OSError, KeyError):
+        return len(open_store(path).columns()[0])
+    except (OSError, ValueError):
         return 0
+
+
+def leftovers(path: Path, keys: set[str]) -> tuple[int, int]:
+    """Temporary files of a killed commit, and shard groups the index does not list."""
+    import h5py
+
+    stale = len(list(path.parent.glob(f".{path.name}.*.tmp")))
+    uncommitted = 0
+    shards = path / "shards"
+    if shards.is_dir():
+        stale += len(list(shards.glob(".*.tmp")))
+        for shard in shards.glob("*.h5"):
+            with h5py.File(shard, "r") as fh:
+                uncommitted += len(set(fh["gaits"]) - keys)
+    return stale, uncommitted
 
 
 def run(path: Path, points: int, workers: int, delay: float | None) -> dict[str, Any]:
@@ -154,21 +178,22 @@ def main() -> int:
     )
     args = ap.parse_args()
     rng = random.Random(args.seed)
-    path = Path(tempfile.mkdtemp()) / "killed.h5"
+    path = Path(tempfile.mkdtemp()) / "killed"
     before: dict[str, Any] = {}
     rows = []
-    totals = {"lost": 0, "duplicated": 0, "orphans": 0}
+    totals = {"unreadable": 0, "lost": 0, "duplicated": 0, "orphans": 0}
     for k in range(args.kills + 1):
         last = k == args.kills
         delay = None if last else rng.uniform(0.0, args.max_delay)
         r = run(path, args.points, args.workers, delay)
-        after = snapshot(path)
+        after, unreadable = snapshot(path)
         lost = [key for key in before if key not in after]
         resolved = [key for key in before if key in after and after[key][1] != before[key][1]]
         indices = [v[0] for v in after.values()]
         twice = len(indices) - len(set(indices))
-        stale = len(list(path.parent.glob(f".{path.name}.*.tmp")))
+        stale, uncommitted = leftovers(path, set(after))
         dup = len(resolved) + twice
+        totals["unreadable"] += unreadable
         totals["lost"] += len(lost)
         totals["duplicated"] += dup
         totals["orphans"] += r["orphans"]
@@ -179,7 +204,19 @@ def main() -> int:
             what = f"{'final run' if last else 'ended before kill'} (exit {r['code']})"
             exit_time = "-"
         rows.append(
-            [k + 1, what, len(before), len(after), len(lost), dup, r["orphans"], exit_time, stale]
+            [
+                k + 1,
+                what,
+                len(before),
+                len(after),
+                unreadable,
+                len(lost),
+                dup,
+                r["orphans"],
+                exit_time,
+                stale,
+                uncommitted,
+            ]
         )
         before = after
     heads = [
@@ -187,11 +224,13 @@ def main() -> int:
         "what",
         "before",
         "committed",
+        "unreadable",
         "lost",
         "duplicated",
         "orphans",
         "exit [s]",
         "stale tmp",
+        "uncommitted",
     ]
     widths = [max(len(str(x)) for x in col) for col in zip(heads, *rows)]
     line = "| " + " | ".join(f"{{:{w}}}" for w in widths) + " |"
@@ -207,8 +246,9 @@ def main() -> int:
     complete = len(before) == expected
     verdict = "met" if not any(totals.values()) else "NOT met"
     print(
-        f"total: lost {totals['lost']}, duplicated {totals['duplicated']}, orphans "
-        f"{totals['orphans']} (target 0/0/0: {verdict}); final library: {len(before)} of "
+        f"total: unreadable {totals['unreadable']}, lost {totals['lost']}, duplicated "
+        f"{totals['duplicated']}, orphans {totals['orphans']} (target 0/0/0/0: {verdict}); "
+        f"final library: {len(before)} of "
         f"{expected} points ({'complete' if complete else 'INCOMPLETE'})"
     )
     return 0

@@ -1,7 +1,7 @@
 """A small gait library on a process pool, and a gait looked up between grid points.
 
-Run: ``python gait_library.py [--workers 2]`` (writes ``library.h5`` into the
-current folder; an interrupted run resumes with ``resume=True``).
+Run: ``python gait_library.py [--workers 2]`` (writes the library folder ``library``
+into the current folder; an interrupted run resumes with ``resume=True``).
 """
 
 from __future__ import annotations
@@ -21,10 +21,10 @@ def main() -> None:
     spec = spec.replace(hzd=gaitopt.HZD(bezier_degree=5), mid_step_clearance=0.05)
     grid = {"speed": [0.6, 0.8], "slope": [0.0, 0.02]}
     report = gaitopt.generate_library(
-        model, spec, grid, "library.h5", workers=args.workers, overwrite=True, progress=False
+        model, spec, grid, "library", workers=args.workers, overwrite=True, progress=False
     )
     print(report.table())
-    lib = gaitopt.GaitLibrary("library.h5")
+    lib = gaitopt.GaitLibrary("library")
     print(f"{len(lib)} solved gaits")
     nearest = lib.query(speed=0.65, slope=0.0)
     print(f"nearest to 0.65 m/s: {nearest.metrics['speed']:.3f} m/s ({nearest.status})")

@@ -833,15 +833,22 @@ def test_a_gait_file_is_not_a_library(library, tmp_path, capsys) -> None:
 
 
 def test_library_fuzz_gives_errors_not_crashes(tmp_path) -> None:
-    """50 one-byte mutants of a one-gait library, each opened and read in a child
-    process: errors that name the file, no crash, nothing else."""
+    """One-byte mutants of a one-gait library folder (its index and its shard) and of
+    its version-1 file, each opened and read in a child process: errors that name
+    the file, no crash, nothing else."""
     spec = importlib.util.spec_from_file_location("bench_fuzz", ROOT / "benchmarks/bench_fuzz.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)  # type: ignore[union-attr]
     path = mod.small_library(tmp_path, speeds=(0.3,), stability=False)
     assert len(GaitLibrary(path)) == 1
-    counts = mod.fuzz(path, 50, seed=5, kind="library")
-    assert sum(counts.values()) == 50
-    assert counts.get("crash", 0) == 0 and counts.get("hang", 0) == 0, counts
-    assert not [k for k in counts if k.startswith("uncaught")], counts
-    assert counts.get("error", 0) > 0 and counts.get("ok", 0) > 0, counts
+    assert mod.targets(path) == ["index.sqlite", "shards/000000.h5"]
+    v1 = write_v1_library(path, tmp_path / "library_v1.h5")
+    assert GaitLibrary(v1).version == 1 and len(GaitLibrary(v1)) == 1
+    for lib, n in ((path, 60), (v1, 40)):
+        counts = mod.fuzz(lib, n, seed=5, kind="library")
+        assert sum(counts.values()) == n
+        assert counts.get("crash", 0) == 0 and counts.get("hang", 0) == 0, (lib, counts)
+        assert not [k for k in counts if k.startswith("uncaught")], (lib, counts)
+        assert counts.get("error", 0) > 0 and counts.get("ok", 0) > 0, (lib, counts)
+    # The mutants were read from copies: the library is as it was.
+    _same_library(GaitLibrary(path), GaitLibrary(v1))

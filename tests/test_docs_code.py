@@ -53,7 +53,7 @@ COPIES: dict[str, tuple[str, ...]] = {
 #: the files they write that the page reads under another name: {written: read}).
 NEEDS: dict[str, tuple[tuple[str, ...], dict[str, str]]] = {
     # The schemas page reads "a gait file" and "a library": the HZD how-to writes
-    # five_link_hzd.h5, the library how-to lib.h5.
+    # five_link_hzd.h5, the library how-to the library folder lib.
     "schemas.md": (("howto/hzd-gait.md", "howto/library.md"), {"five_link_hzd.h5": "gait.h5"}),
 }
 
@@ -121,6 +121,8 @@ def test_page_code_runs(page: str, tmp_path: Path) -> None:
             for path in _RAN[other].iterdir():
                 if path.is_file() and path.suffix != ".py":
                     shutil.copyfile(path, tmp_path / path.name)
+                elif path.is_dir() and (path / "index.sqlite").is_file():  # a library
+                    shutil.copytree(path, tmp_path / path.name)
         else:
             run_page(other, tmp_path)
     for written, read in renames.items():

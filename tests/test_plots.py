@@ -159,9 +159,9 @@ def test_library_plots(five_link_hzd, tmp_path) -> None:
     _, spec = problems.default_problem("five_link")
     spec = spec.replace(hzd=gaitopt.HZD(5), mid_step_clearance=0.05)
     generate(
-        model, spec, {"speed": [0.8, 0.85, 0.9]}, tmp_path / "l.h5", stability=True, progress=False
+        model, spec, {"speed": [0.8, 0.85, 0.9]}, tmp_path / "l", stability=True, progress=False
     )
-    lib = GaitLibrary(tmp_path / "l.h5")
+    lib = GaitLibrary(tmp_path / "l")
     arr = lib.summary(as_pandas=False)
     fig = plots.library_metrics(lib)
     (cot,) = _line(fig, "cost_of_transport@nan")
@@ -256,4 +256,4 @@ def test_demo_writes_every_promised_file(tmp_path, capsys) -> None:
         assert im.format == "PNG"
     with Image.open(out / "speed_change.gif") as im:
         assert im.n_frames > 10
-    assert len(gaitopt.GaitLibrary(out / "speed_library.h5")) == 5
+    assert len(gaitopt.GaitLibrary(out / "speed_library")) == 5

@@ -139,9 +139,15 @@ CHECKS: dict[str, str] = {
         assert run.info["reference_updates"] == 29
     """,
     "Gait libraries": """
+        import math, os
         from gaitopt.library.query import INTERPOLATION_STATUSES
         assert report.solved == report.total == 4 and not report.failed
         assert len(lib) == 4
+        # A folder (version 2) holding its index; the two points nearest (0.72, 0.01)
+        # are 0.2 speed steps and 0.5 slope steps away, in the grid's order.
+        assert lib.version == 2 and os.path.isfile("lib/index.sqlite")
+        assert [k for k, _ in near] == ["speed=0.7,slope=0", "speed=0.7,slope=0.02"], near
+        assert all(abs(d - math.hypot(0.2, 0.5)) < 1e-9 for _, d in near), near
         assert (gait.spec.speed, gait.robot.slope) == (0.7, 0.0)
         assert between.status in INTERPOLATION_STATUSES
         assert abs(between.duration - gait.spec.step_length / 0.75) < 1e-9

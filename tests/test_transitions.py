@@ -52,7 +52,7 @@ def walk(request, tmp_path_factory):
     """A robot, its library, the reference and the transition run."""
     name = request.param
     model, spec = _problem(name)
-    path = tmp_path_factory.mktemp(name) / "lib.h5"
+    path = tmp_path_factory.mktemp(name) / "lib"
     report = generate(model, spec, {"speed": SPEEDS}, path, progress=False)
     assert report.solved == len(SPEEDS)
     lib = GaitLibrary(path)

@@ -20,7 +20,7 @@
    gait (``gait.h5``), and the summary table (``summary.md``,
    ``summary.csv``), which is printed too.
 5. **Speed change** -- RABBIT walks 0.4 -> 0.9 -> 0.5 m/s on an HZD gait
-   library (:func:`speed_change`: the library ``speed_library.h5``, the
+   library (:func:`speed_change`: the library ``speed_library``, the
    per-step table ``speed_change.md``, printed too, the speed plot
    ``speed_profile.png`` and the animation ``speed_change.gif``).
 
@@ -295,7 +295,7 @@ def speed_change(out: str | Path, quick: bool = False, progress: Progress = True
     Generates an HZD library over speed (``quick``: 0.3, 0.4, 0.5, 0.7 and 0.9
     m/s on 12 intervals; else 0.3:1.0:0.1 on the default 25), walks the
     schedule with a :class:`~gaitopt.library.LibraryReference` and writes
-    ``speed_library.h5``, ``speed_change.md`` (the per-step table and the
+    ``speed_library``, ``speed_change.md`` (the per-step table and the
     steps to within 5 % of each target), ``speed_profile.png`` and
     ``speed_change.gif`` into ``out``.
 
@@ -313,7 +313,7 @@ def speed_change(out: str | Path, quick: bool = False, progress: Progress = True
     if quick:
         spec = spec.replace(intervals=12)
     model = build_model(robot)
-    lib_path = out / "speed_library.h5"
+    lib_path = out / "speed_library"
     say(f"  generating the library ({len(speeds)} speeds, {spec.intervals} intervals) ...")
     generate(model, spec, {"speed": speeds}, lib_path, overwrite=True, progress=False)
     lib = GaitLibrary(lib_path)

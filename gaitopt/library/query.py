@@ -1,6 +1,6 @@
 """Reading a gait library: lookup, interpolation between grid points, summaries.
 
->>> lib = GaitLibrary("lib.h5")                       # doctest: +SKIP
+>>> lib = GaitLibrary("lib")                          # doctest: +SKIP
 >>> len(lib), lib.grid                                 # doctest: +SKIP
 >>> gait = lib.query(speed=0.72, slope=0.01)           # the nearest solved gait
 >>> between = lib.interpolate(speed=0.72, slope=0.01)  # a gait between grid points
@@ -125,12 +125,13 @@ def _blend_state(gaits: list[Gait], w: np.ndarray) -> dict[str, Any]:
 
 
 class GaitLibrary:
-    """A gait library file (see the module docstring).
+    """A gait library (see the module docstring).
 
     Parameters
     ----------
     path : path-like
-        The HDF5 file written by :func:`gaitopt.library.generate`.
+        The library folder written by :func:`gaitopt.library.generate` (or a
+        version-1 library file, read as well: :mod:`gaitopt.library.store`).
     model : BipedModel, optional
         When given, the library's model hash must match ``model.hash``.
     """
