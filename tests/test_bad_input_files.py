@@ -25,6 +25,7 @@ from gaitopt.apps import cli
 from gaitopt.apps.cli import main
 from gaitopt.apps.evaluation import load_tuning
 from gaitopt.library import GaitLibrary
+from gaitopt.library.store import migrate
 from gaitopt.model.biped import model_hash
 from gaitopt.model.robot import RobotSpec
 from gaitopt.optim.spec import SolverOptions
@@ -353,6 +354,15 @@ def test_simulation_and_library_files_that_reach_out_are_refused(tmp_path: Path)
         fh["leak"] = h5py.ExternalLink("/nonexistent/x.h5", "/")
     with pytest.raises(ValueError, match=f"^{lib}: /leak is an external link"):
         GaitLibrary(lib)
+    # A library folder's shard: refused when a gait is read from it.
+    folder = migrate(DATA / "library.h5", tmp_path / "lib")
+    (shard,) = (folder / "shards").iterdir()
+    with h5py.File(shard, "a") as fh:
+        fh["leak"] = h5py.ExternalLink("/nonexistent/x.h5", "/")
+    lib2 = GaitLibrary(folder)
+    for key in lib2.entries:
+        with pytest.raises(ValueError, match=f"^{shard}: /leak is an external link"):
+            lib2.gait(key)
     for mutate, expect in (
         (_set_attr("status", "pwned"), "status: must be one of completed"),
         (_set_attr("info_json", "null"), "info_json: must hold a JSON object"),

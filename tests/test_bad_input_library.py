@@ -104,9 +104,13 @@ def test_the_grid_size_limit_and_max_points(capsys, tmp_path) -> None:
     # The total counts: 3 x 2 = 6 points against a limit of 5, raised to 6.
     argv = _generate("--speed", "0.3:0.5:0.1", "--slope", "0.04,0.05", "--out", str(tmp_path))
     _cli_error(capsys, [*argv, "--max-points", "5"], "6 grid points exceed the limit of 5")
-    # With --max-points 6 the grid passes (the run stops at the --out directory).
+    # With --max-points 6 the grid passes (the run stops at --out, a folder that is
+    # not a library).
+    (tmp_path / "notes.txt").write_text("not a library")
     shown = "grid: speed 3 x slope 2 = 6 points"
-    _cli_error(capsys, [*argv, "--max-points", "6"], "is a directory", out=shown)
+    _cli_error(
+        capsys, [*argv, "--max-points", "6"], "is a folder that is not a gaitopt library", out=shown
+    )
     for bad in ("0", "-3", "2.5", "many"):
         _cli_error(capsys, [*argv, "--max-points", bad], "--max-points: must be an integer >= 1")
     # The API: the same limit, and max_points= raises it.
@@ -178,10 +182,12 @@ def test_negative_ranges_parse(argv, slope) -> None:
 
 
 def test_negative_ranges_reach_the_grid(capsys, tmp_path) -> None:
-    # The README's range: 5 slopes (the run stops at --out, a directory).
+    # The README's range: 5 slopes (the run stops at --out, a folder that is not a
+    # library).
+    (tmp_path / "notes.txt").write_text("not a library")
     argv = _generate("--slope", "-0.05:0.05:0.025", "--speed", "0.3", "--out", str(tmp_path))
     shown = "grid: speed 1 x slope 5 = 5 points"
-    _cli_error(capsys, argv, str(tmp_path), "is a directory", out=shown)
+    _cli_error(capsys, argv, str(tmp_path), "is a folder that is not a gaitopt library", out=shown)
     _cli_error(capsys, _generate("--slope", "-inf,0", "--out", "x.h5"), "--slope", "finite")
     _cli_error(capsys, _generate("--step-length", "-0.5", "--out", "x.h5"), "--step-length: ")
 
@@ -328,8 +334,9 @@ def test_flags_must_be_booleans(compass, tmp_path) -> None:
 def test_out_that_cannot_be_written_is_refused_before_work(compass, tmp_path) -> None:
     model, spec = compass
     (tmp_path / "file").write_text("x")
-    with pytest.raises(ValueError, match="is a directory"):
+    with pytest.raises(ValueError, match="is a folder that is not a gaitopt library"):
         generate(model, spec, {"speed": [0.3]}, tmp_path, progress=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]  # left as it was
     with pytest.raises(ValueError, match="is not a directory"):
         generate(model, spec, {"speed": [0.3]}, tmp_path / "file" / "x.h5", progress=False)
 
