@@ -355,18 +355,20 @@ def generate(
     header = _header(model, base_spec, grid)
     writer = LibraryWriter(path)
     store: Store | None = None
-    if path.exists() and resume:
+    # An empty folder (made for the library) is where a new library goes.
+    exists = path.exists() and not (path.is_dir() and not any(path.iterdir()))
+    if exists and resume:
         try:
             store = _check_resume(path, header)
-            keys, _, _, statuses = store.columns()
-            index = dict(zip(keys, statuses))
+            # Every row decoded (and so checked): a damaged index is not extended.
+            index = {key: row["entry_status"] for key, row in store.rows()}
         except ValueError as exc:
-            if "damaged" not in str(exc):
+            if not str(exc).startswith(f"{path}: damaged"):
                 raise
             raise ValueError(
                 f"{exc}; it cannot be resumed: replace it with overwrite=True"
             ) from None
-    elif path.exists() and not overwrite:
+    elif exists and not overwrite:
         raise ValueError(
             f"{path}: exists; pass resume=True to finish it or overwrite=True to replace it"
         )

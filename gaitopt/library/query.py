@@ -144,12 +144,13 @@ def _blend_state(gaits: list[Gait], w: np.ndarray) -> dict[str, Any]:
 
 
 class GaitLibrary:
-    """A gait library file (see the module docstring).
+    """A gait library (see the module docstring).
 
     Parameters
     ----------
     path : path-like
-        The HDF5 file written by :func:`gaitopt.library.generate`.
+        The library folder written by :func:`gaitopt.library.generate` (or a
+        version-1 library file, read as well: :mod:`gaitopt.library.store`).
     model : BipedModel, optional
         When given, the library's model hash must match ``model.hash``.
     """
@@ -213,7 +214,15 @@ class GaitLibrary:
         return _Entries(self)
 
     def _row(self, key: str) -> dict[str, Any] | None:
-        return self._store.row(key) if key in self._pos else None
+        if key not in self._pos:
+            return None
+        row = self._store.row(key)
+        if row is None:  # rows are only ever added: the index is damaged
+            raise ValueError(
+                f"{self.path}: damaged library: the index listed {key!r} when it was opened "
+                "and has no row for it now"
+            )
+        return row
 
     def _solved_keys(self) -> list[str]:
         solved = np.flatnonzero(self._status == "solved")
