@@ -327,3 +327,29 @@ def test_the_summary_streams_every_row_in_grid_order(large, monkeypatch) -> None
     assert (np.diff(index @ np.array([36, 3, 1])) > 0).all()
     assert np.count_nonzero(table["entry_status"] == "solved") == len(lib)
     assert set(table["speed"]) == set(axes["speed"])
+
+
+def test_only_readers_have_a_query_budget(large, tmp_path, monkeypatch) -> None:
+    """The writer's connection lives the whole run: no budget may interrupt it (a
+    run of 10,000 points was once interrupted after 60 s). A reader's statement
+    past its budget is one clear error."""
+    path, _ = large
+    gait = load_gait(GAIT)
+    out = tmp_path / "lib"
+    writer = LibraryWriter(out)
+    writer.start(_header(gait, {"speed": [0.1 * i for i in range(1, 9)]}))
+    # Budgets of 0.3 s, checked at every step; commits 0.4 s apart.
+    monkeypatch.setattr(store_mod, "QUERY_TIMEOUT", 0.3)
+    monkeypatch.setattr(store_mod, "_PROGRESS_STEPS", 1)
+    for i in range(1, 9):
+        v = 0.1 * i
+        writer.commit([Entry(f"speed={v:g}", {"speed": v}, (i - 1,), gait, "solved", "")])
+        time.sleep(0.4)
+    writer.close()
+    monkeypatch.setattr(store_mod, "QUERY_TIMEOUT", 60.0)
+    assert len(GaitLibrary(out)) == 8
+    monkeypatch.setattr(store_mod, "QUERY_TIMEOUT", -1.0)
+    with pytest.raises(ValueError, match=r"index\.sqlite took longer than -1 s; refused"):
+        GaitLibrary(path)
+    with pytest.raises(ValueError, match=r"index\.sqlite took longer than -1 s; refused"):
+        GaitLibrary(path).summary(as_pandas=False)

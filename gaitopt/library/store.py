@@ -122,6 +122,8 @@ _SHARD_NAME = re.compile(r"[0-9]{6}\.h5")
 #: The longest an index query may run before it is abandoned, s (a crafted index
 #: must not hang a reader).
 QUERY_TIMEOUT = 60.0
+#: How many SQLite VM steps pass between checks of a reader's budget.
+_PROGRESS_STEPS = 100_000
 #: How long a reader or the writer waits for the other's lock on the index, s.
 BUSY_TIMEOUT = 30.0
 
@@ -489,7 +491,7 @@ def _arm(db: sqlite3.Connection) -> None:
     """Abandon a reader's statement that runs longer than :data:`QUERY_TIMEOUT` from
     now (a crafted index must not hang a reader; the writer's own is not limited)."""
     deadline = time.monotonic() + QUERY_TIMEOUT
-    db.set_progress_handler(lambda: int(time.monotonic() > deadline), 100_000)
+    db.set_progress_handler(lambda: int(time.monotonic() > deadline), _PROGRESS_STEPS)
 
 
 def _connect(path: Path, readonly: bool, create: bool = False) -> sqlite3.Connection:
@@ -580,16 +582,22 @@ class Store:
 
     @contextlib.contextmanager
     def _db(self) -> Iterator[sqlite3.Connection]:
+        db = None
         try:
             db = _connect(self.index_path, readonly=True)
-        except sqlite3.Error as exc:
-            raise _damaged(self.path, INDEX_NAME, exc) from None
-        try:
             yield db
+        except sqlite3.OperationalError as exc:
+            if str(exc) == "interrupted":
+                raise ValueError(
+                    f"{self.path}: reading {INDEX_NAME} took longer than {QUERY_TIMEOUT:g} s; "
+                    "refused (a damaged or crafted index)"
+                ) from None
+            raise _damaged(self.path, INDEX_NAME, exc) from None
         except sqlite3.Error as exc:
             raise _damaged(self.path, INDEX_NAME, exc) from None
         finally:
-            db.close()
+            if db is not None:
+                db.close()
 
     def _read_header(self) -> dict[str, Any]:
         with self._db() as db:
