@@ -527,17 +527,9 @@ def _obtain(
     if problem is None:
         stats["cache_hits"] += 1
         return target
-    if not writable:
-        warn_fallback(
-            f"cache-readonly:{target.parent}",
-            f"cannot write the compile cache {target.parent} (permission denied or a "
-            "read-only file system); set GAITOPT_CACHE_DIR to a writable folder",
-        )
+    if _cannot_build(target, writable, cc, flags):
         return None
     toolchain = (cc, " ".join(flags))
-    if toolchain in _broken_toolchains:
-        warn_fallback(f"compile:{toolchain}", f"{cc} cannot compile with flags {toolchain[1]!r}")
-        return None
     try:
         with _file_lock(target):
             problem = _entry_problem(target)  # another process may have built it meanwhile
@@ -654,6 +646,23 @@ def compile_functions(
         for n, f in zip(names, loaded, strict=True):
             _loaded[(str(target), n)] = f
         return loaded
+
+
+def _cannot_build(target: Path, writable: bool, cc: str, flags: Sequence[str]) -> bool:
+    """Whether the library at ``target`` cannot be built here (a read-only cache, a
+    compiler that failed before in this process); warns once for each."""
+    if not writable:
+        warn_fallback(
+            f"cache-readonly:{target.parent}",
+            f"cannot write the compile cache {target.parent} (permission denied or a "
+            "read-only file system); set GAITOPT_CACHE_DIR to a writable folder",
+        )
+        return True
+    toolchain = (cc, " ".join(flags))
+    if toolchain in _broken_toolchains:
+        warn_fallback(f"compile:{toolchain}", f"{cc} cannot compile with flags {toolchain[1]!r}")
+        return True
+    return False
 
 
 def _cached_target(
@@ -1039,16 +1048,7 @@ def background_library(
         with _lock:
             stats["cache_hits"] += 1
         return target
-    if not writable:
-        warn_fallback(
-            f"cache-readonly:{target.parent}",
-            f"cannot write the compile cache {target.parent} (permission denied or a "
-            "read-only file system); set GAITOPT_CACHE_DIR to a writable folder",
-        )
-        return None
-    toolchain = (cc, " ".join(flags))
-    if toolchain in _broken_toolchains:
-        warn_fallback(f"compile:{toolchain}", f"{cc} cannot compile with flags {toolchain[1]!r}")
+    if _cannot_build(target, writable, cc, flags):
         return None
     with _lock:
         job = _background.get(str(target))
