@@ -709,6 +709,16 @@ def first_touch_tables(repeats: int) -> None:
             title="(f) First touch: the first solve in a fresh process",
         )
     )
+    # The floor of any fresh process: the interpreter with numpy and casadi imported.
+    floor = min(_bare_process() for _ in range(repeats))
+    targets.append(
+        [
+            f"a fresh process: python -c 'import numpy, casadi' <= {WARM_TARGET:g} s",
+            f"{floor:.3f} s",
+            "",
+            floor <= WARM_TARGET,
+        ]
+    )
     print()
     print(
         format_table(
@@ -717,6 +727,13 @@ def first_touch_tables(repeats: int) -> None:
             title="(f) Targets",
         )
     )
+
+
+def _bare_process() -> float:
+    """Wall time of a fresh ``python -c 'import numpy, casadi'``, s."""
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "import numpy, casadi"], check=True)
+    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":
