@@ -43,8 +43,9 @@ Run: ``python benchmarks/bench_gait.py [--repeats 3]``
     imports, solve, exit) and of ``optimize_gait``; each compile left running
     by a process ends before the next measurement. Targets (on the solve in a
     fresh process, as in (a)): compass <= 0.6 s cold, five_link and RABBIT
-    <= 2 s cold, every preset <= 0.15 s warm. ``--only first`` runs this part
-    alone.
+    <= 2 s cold, every preset <= 0.15 s warm; beside them, a fresh ``python -c
+    "import numpy, casadi"`` against 0.15 s: the floor of any fresh process on
+    this machine. ``--only first`` runs this part alone.
 
 The other parts compile first (``GAITOPT_NLP_COMPILE=yes`` unless set), so that a
 warm-up leaves the cache warm for the fresh processes that follow.
