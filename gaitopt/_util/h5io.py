@@ -69,11 +69,11 @@ def atomic_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
 #: read gait by gait is walked once, not per gait. Only files unmodified for
 #: :data:`_SETTLED` seconds are kept, so that an edit cannot hide within the file
 #: system's timestamp resolution.
-_CONTAINED: set[tuple[int, ...]] = set()
+_CONTAINED: set[tuple[int | str | None, ...]] = set()
 _SETTLED = 2.0
 
 
-def check_contained(fh: h5py.File, path: Any) -> None:
+def check_contained(fh: h5py.Group, path: Any, prefix: str = "") -> None:
     """Refuse a file whose objects reach outside it.
 
     Walks every link of the file without following any (the links' metadata,
@@ -94,7 +94,7 @@ def check_contained(fh: h5py.File, path: Any) -> None:
     def link(name: bytes, info: Any) -> int | None:
         if info.type != h5py.h5l.TYPE_HARD:
             kind = link_kinds.get(info.type, "a user-defined link")
-            problems.append(f"/{name.decode(errors='replace')} is {kind}")
+            problems.append(f"{prefix}/{name.decode(errors='replace')} is {kind}")
             return 1
         return None
 
@@ -103,7 +103,7 @@ def check_contained(fh: h5py.File, path: Any) -> None:
             return None
         try:
             dcpl = h5py.h5d.open(fh.id, name).get_create_plist()
-            where = "/" + name.decode(errors="replace")
+            where = f"{prefix}/" + name.decode(errors="replace")
             if dcpl.get_layout() == h5py.h5d.VIRTUAL:
                 problems.append(f"{where} is a virtual dataset")
                 return 1
@@ -136,7 +136,7 @@ def check_contained(fh: h5py.File, path: Any) -> None:
 
 
 @contextlib.contextmanager
-def read_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
+def read_h5(path: str | os.PathLike[str], within: str | None = None) -> Iterator[h5py.File]:
     """Open an HDF5 file for reading; a damaged file is a ``ValueError`` naming it.
 
     The file must be a regular file whose objects stay inside it
@@ -145,6 +145,11 @@ def read_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
     block on a file it cannot read (a broken header, a missing or mistyped
     dataset) becomes one ``ValueError`` with the path; ``ValueError`` from the
     block passes unchanged, and a missing file is a ``FileNotFoundError``.
+
+    ``within`` (a group's path, such as ``"/gaits/speed=0.5"``) limits the
+    checks to that group, reached by hard links, and what it holds: a reader
+    of one group of a large file (a library shard) then checks what it reads,
+    not the whole file. Nothing else of the file may be read in the block.
     """
     import h5py  # here, not at the top: solving and simulating never load h5py
 
@@ -157,17 +162,18 @@ def read_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
     if not stat.S_ISREG(st.st_mode):
         kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file"
         raise ValueError(f"{path}: is {kind}, expected an HDF5 file")
-    key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+    key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns, within)
     checked = key in _CONTAINED  # this version of the file passed every check below
     checksummed = checked or _is_checksummed(path)
     if not checksummed:  # nothing read here is checked: try it in a child first
         _read_in_sandbox(path)
     try:
         with h5py.File(path, "r") as fh:
-            if not checked:
-                if checksummed and _has_variable_length(fh):
+            node = fh if within is None or checked else _hard_group(fh, within, path)
+            if not checked and node is not None:
+                if checksummed and _has_variable_length(node):
                     _read_in_sandbox(path)
-                check_contained(fh, path)
+                check_contained(node, path, "" if within is None else within.rstrip("/"))
                 if time.time() - max(st.st_mtime, st.st_ctime) > _SETTLED:
                     _CONTAINED.add(key)
             yield fh
@@ -177,6 +183,27 @@ def read_h5(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
         raise ValueError(
             f"{path}: damaged or not a gaitopt HDF5 file ({type(exc).__name__}: {exc})"
         ) from None
+
+
+def _hard_group(fh: h5py.File, within: str, path: Any) -> h5py.Group | None:
+    """The group at ``within``, each step of the way a hard link (else a ``ValueError``);
+    None where it is missing (the caller finds it missing, and reads nothing of it)."""
+    import h5py
+
+    node: h5py.Group = fh
+    for part in [p for p in within.split("/") if p]:
+        link = node.get(part, getlink=True)
+        if link is None:
+            return None
+        if not isinstance(link, h5py.HardLink):
+            raise ValueError(
+                f"{path}: {within} is reached through a link that is not a hard link; refused "
+                "(gaitopt files hold only their own groups and datasets)"
+            )
+        node = node[part]
+        if not isinstance(node, h5py.Group):
+            raise ValueError(f"{path}: {within} is not a group")
+    return node
 
 
 #: The HDF5 signature, and the offsets where it may start (after a user block).
@@ -215,7 +242,7 @@ def _is_checksummed(path: str | os.PathLike[str]) -> bool:
     return False
 
 
-def _has_variable_length(fh: h5py.File) -> bool:
+def _has_variable_length(fh: h5py.Group) -> bool:
     """Whether any attribute or dataset holds variable-length data.
 
     Variable-length strings and sequences live in HDF5's global heap, which has

@@ -530,13 +530,17 @@ class GaitLibrary:
 
         x_minus, x_plus = state_mix("x_minus"), state_mix("x_plus")
         robot = robot_for(self.robot, point)
-        model = self._model_for(robot)
         bezier = phase_range = None
         if all(g.bezier is not None for g in gaits):
             bezier = mix(lambda g: g.bezier)
             lo, hi = (float(v) for v in mix(lambda g: np.asarray(g.phase_range)))
             phase_range = (lo, hi)
-        imp = model.functions["impact"](q=x_minus[:nq], dq=x_minus[nq:])
+        # The request's robot differs from the library's in its slope at most: the
+        # library's model evaluates its impact map with that slope as a parameter
+        # (no model is built per slope; the restricted map of HZD gaits needs one).
+        base = self._model_for(self.robot)
+        p = base.param_vector(slope=robot.slope)
+        imp = base.parametric["impact"](q=x_minus[:nq], dq=x_minus[nq:], p=p)
         x_pred = np.concatenate(
             [np.asarray(imp["q_plus"]).ravel(), np.asarray(imp["dq_plus"]).ravel()]
         )
@@ -560,7 +564,7 @@ class GaitLibrary:
             timing={},
             spec=spec,
             robot=robot,
-            model_hash=model.hash,
+            model_hash=model_hash(robot),
             scheme=g0.scheme,
             degree=g0.degree,
             intervals=g0.intervals,
@@ -584,7 +588,7 @@ class GaitLibrary:
         if bezier is not None:
             from ..sim.zero_dynamics import restricted_map
 
-            rm = restricted_map(model, gait)
+            rm = restricted_map(self._model_for(robot), gait)
             mismatch = abs(rm.zeta_star - rm.zeta_gait) / max(abs(rm.zeta_gait), 1e-12)
             metrics["zero_dynamics_mismatch"] = float(mismatch)
             metrics["zero_dynamics_delta2"] = float(rm.delta2)

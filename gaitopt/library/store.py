@@ -786,7 +786,7 @@ class Store:
         where = f"{shard}:/gaits/{key}"
         if not shard.exists():
             raise ValueError(f"{shard}: missing (the index lists {key!r} in it); damaged library")
-        with read_h5(shard) as fh:
+        with read_h5(shard, within=f"/gaits/{key}") as fh:  # checks what is read
             gaits = fh.get("gaits")
             if gaits is None or key not in gaits:
                 raise ValueError(f"{where}: missing (the index lists it); damaged library")
