@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -354,15 +355,24 @@ def test_simulation_and_library_files_that_reach_out_are_refused(tmp_path: Path)
         fh["leak"] = h5py.ExternalLink("/nonexistent/x.h5", "/")
     with pytest.raises(ValueError, match=f"^{lib}: /leak is an external link"):
         GaitLibrary(lib)
-    # A library folder's shard: refused when a gait is read from it.
+    # A library folder's shard: the gait read is checked (its group and what it
+    # holds, reached by hard links), so a link in it, or a group that is a link, is
+    # refused; the shard's other gaits still read.
     folder = migrate(DATA / "library.h5", tmp_path / "lib")
     (shard,) = (folder / "shards").iterdir()
+    first, second = sorted(GaitLibrary(folder).entries)[:2]
     with h5py.File(shard, "a") as fh:
-        fh["leak"] = h5py.ExternalLink("/nonexistent/x.h5", "/")
+        fh[f"gaits/{first}/trajectory/leak"] = h5py.ExternalLink("/nonexistent/x.h5", "/")
     lib2 = GaitLibrary(folder)
-    for key in lib2.entries:
-        with pytest.raises(ValueError, match=f"^{shard}: /leak is an external link"):
-            lib2.gait(key)
+    leak = f"/gaits/{first}/trajectory/leak"
+    with pytest.raises(ValueError, match=f"^{re.escape(str(shard))}: {re.escape(leak)} is an ext"):
+        lib2.gait(first)
+    assert lib2.gait(second).success
+    with h5py.File(shard, "a") as fh:
+        fh.move(f"gaits/{second}", "moved")
+        fh[f"gaits/{second}"] = h5py.SoftLink("/moved")
+    with pytest.raises(ValueError, match="reached through a link that is not a hard link"):
+        GaitLibrary(folder).gait(second)
     for mutate, expect in (
         (_set_attr("status", "pwned"), "status: must be one of completed"),
         (_set_attr("info_json", "null"), "info_json: must hold a JSON object"),
@@ -545,7 +555,9 @@ def test_link_walk_runs_once_per_file_version(
 
     walks: list[str] = []
     walk = h5io.check_contained
-    monkeypatch.setattr(h5io, "check_contained", lambda fh, p: (walks.append(str(p)), walk(fh, p)))
+    monkeypatch.setattr(
+        h5io, "check_contained", lambda fh, p, *a: (walks.append(str(p)), walk(fh, p, *a))
+    )
     monkeypatch.setattr(h5io, "_SETTLED", -1.0)  # every file counts as settled
     path = tmp_path / "g.h5"
     shutil.copyfile(gait_file, path)

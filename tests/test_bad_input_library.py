@@ -145,7 +145,7 @@ def test_wrong_types_are_value_errors(compass, library, tmp_path) -> None:
         generate("compass_gait", spec, {"speed": [0.3]}, tmp_path / "x.h5")
     with pytest.raises(ValueError, match=r"^base_spec: expected a GaitSpec"):
         generate(model, {"speed": 0.3}, {"speed": [0.3]}, tmp_path / "x.h5")
-    with pytest.raises(ValueError, match=r"^out: expected a file path"):
+    with pytest.raises(ValueError, match=r"^out: expected a path for the library folder"):
         generate(model, spec, {"speed": [0.3]}, 3)
     with pytest.raises(ValueError, match=r"^path: expected a library file path"):
         GaitLibrary(3)  # type: ignore[arg-type]
