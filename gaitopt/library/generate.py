@@ -62,6 +62,12 @@ STABILITY_CHECK = StabilityCheck(closed_loop=True, method="cycle")
 
 _MODELS: dict[str, Any] = {}
 
+#: Group commits (:func:`generate`): the results that arrived are committed together
+#: once COMMIT_INTERVAL seconds have passed since the last commit or COMMIT_GAITS
+#: gaits are waiting (a shard's worth), and always at the end and before an error.
+COMMIT_INTERVAL = 0.5
+COMMIT_GAITS = 64
+
 
 def _model(robot_dict: dict[str, Any]) -> Any:
     """The model of a robot (cached per process: workers build each robot once)."""
@@ -462,11 +468,30 @@ def generate(
             t = task(point, guess, st["key"], note)
             running[backend.submit(solve_point, t)] = (c, point)
 
+    # Group commit: what has arrived is committed together, every COMMIT_INTERVAL or
+    # COMMIT_GAITS gaits (a commit's fixed cost, fsyncs and a shard copy, is then
+    # shared), and always before an error goes on and at the end.
+    pending: list[Entry] = []
+    last_commit = [time.perf_counter()]
+
+    def flush() -> None:
+        writer.commit(pending)
+        for e in pending:  # nothing of the gaits is kept once stored
+            times.append(e.extra["t_done"])
+            stored_keys.append(e.key)
+            e.gait = None
+        pending.clear()
+        last_commit[0] = time.perf_counter()
+
     try:
         for c in range(len(state)):
             launch(c)
         while running:
-            done = backend.wait_any(running)
+            try:
+                done = backend.wait_any(running)
+            except BaseException:
+                flush()  # the results received are committed before the error goes on
+                raise
             batch = []
             for fut in done:
                 c, point = running.pop(fut)
@@ -504,13 +529,16 @@ def generate(
                 except BaseException:
                     # A launch that fails (a lost Dask scheduler): the results
                     # received are committed before the error goes on.
-                    writer.commit(batch)
+                    pending.extend(batch)
+                    flush()
                     raise
-            writer.commit(batch)
-            for e in batch:  # nothing of the gaits is kept once stored
-                times.append(e.extra["t_done"])
-                stored_keys.append(e.key)
-                e.gait = None
+            pending.extend(batch)
+            if (
+                not running
+                or len(pending) >= COMMIT_GAITS
+                or time.perf_counter() - last_commit[0] >= COMMIT_INTERVAL
+            ):
+                flush()
             if bar is not None:
                 bar.update(len(done))
                 bar.set_postfix(solved=solved, failed=sum(failed.values()))
