@@ -45,6 +45,7 @@ __all__ = [
     "Entry",
     "EntryStatus",
     "encode",
+    "entry_status",
     "read_row",
     "store_entry",
     "write_entry",
@@ -118,6 +119,13 @@ def write_entry(gaits: h5py.Group, e: Entry) -> h5py.Group:
     return g
 
 
+def entry_status(value: Any) -> EntryStatus:
+    """``value`` checked to be one of :data:`ENTRY_STATUSES` (else a ``ValueError``)."""
+    if value not in ENTRY_STATUSES:
+        raise ValueError(f"entry_status must be one of {', '.join(ENTRY_STATUSES)}, got {value!r}")
+    return value  # type: ignore[no-any-return]
+
+
 def _mapping(value: Any, what: str) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise ValueError(f"{what} must be a JSON object, got {type(value).__name__}")
@@ -143,9 +151,7 @@ def read_row(g: h5py.Group) -> dict[str, Any]:
     index = np.asarray(g.attrs["point_index"])
     if index.dtype.kind not in "iu" or index.ndim > 1:
         raise ValueError(f"point_index must be integers, got {index!r}")
-    status = a.get("entry_status", "")
-    if status not in ENTRY_STATUSES:
-        raise ValueError(f"entry_status must be one of {', '.join(ENTRY_STATUSES)}, got {status!r}")
+    status = entry_status(a.get("entry_status", ""))
     texts = {k: a.get(k, "") for k in ("entry_message", "message", "status", "worker")}
     for k, v in texts.items():
         if not isinstance(v, str):

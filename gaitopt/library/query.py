@@ -187,6 +187,7 @@ class GaitLibrary:
         self._points = points
         self._idx = idx
         self._status = np.asarray(status, dtype="U6")
+        self._solved = np.flatnonzero(self._status == "solved")  # positions, a snapshot
         order = np.lexsort(idx.T[::-1]) if len(keys) else np.zeros(0, np.int64)
         self._rank = np.empty(len(keys), np.int64)
         self._rank[order] = np.arange(len(keys))
@@ -225,11 +226,11 @@ class GaitLibrary:
         return row
 
     def _solved_keys(self) -> list[str]:
-        solved = np.flatnonzero(self._status == "solved")
+        solved = self._solved
         return [self._keys[i] for i in solved[np.argsort(self._rank[solved])]]
 
     def __len__(self) -> int:
-        return int(np.count_nonzero(self._status == "solved"))
+        return int(self._solved.size)
 
     def __iter__(self) -> Iterator[Gait]:
         for key in self._solved_keys():
@@ -304,7 +305,7 @@ class GaitLibrary:
         if axes not in self._trees:
             from scipy.spatial import cKDTree
 
-            solved = np.flatnonzero(self._status == "solved")
+            solved = self._solved
             cols = np.array([self.grid.names.index(a) for a in axes], np.int64)
             scale = np.array([1.0 / self._spacing(a) for a in axes])
             x = self._points[np.ix_(solved, cols)] * scale
@@ -340,7 +341,7 @@ class GaitLibrary:
         k = integer("k", k, lo=1)
         req = self._request(values, need_all=False)
         axes = tuple(a for a in self.grid.names if a in req)
-        solved = np.flatnonzero(self._status == "solved")
+        solved = self._solved
         if solved.size == 0:
             raise LookupError(f"{self.path}: the library has no solved gait")
         if not axes:  # every solved point is at distance 0
@@ -360,7 +361,7 @@ class GaitLibrary:
 
     def query(self, **values: float) -> Gait:
         """The solved gait nearest to ``values`` (see the module docstring)."""
-        if not np.any(self._status == "solved"):
+        if self._solved.size == 0:
             self._request(values, need_all=False)
             raise LookupError(f"{self.path}: the library has no solved gait")
         return self.gait(self.nearest(1, **values)[0][0])

@@ -85,6 +85,7 @@ from .entry import (
     Entry,
     EntryStatus,
     _mapping,
+    entry_status,
     read_row,
     store_entry,
 )
@@ -671,14 +672,8 @@ class Store:
             for a, v in zip(self._axes, values):
                 if _float(v, a) != point[a] or not math.isfinite(point[a]):
                     raise ValueError(f"{a} is {v!r}, but point_json says {point[a]!r}")
-            index = _json(d["point_index"], "point_index")
-            if not isinstance(index, list) or len(index) != len(self._axes):
-                raise ValueError(f"point_index must be a list of {len(self._axes)} integers")
-            status = d["entry_status"]
-            if status not in ENTRY_STATUSES:
-                raise ValueError(
-                    f"entry_status must be one of {', '.join(ENTRY_STATUSES)}, got {status!r}"
-                )
+            index = self._point_index(d["point_index"])
+            status = entry_status(d["entry_status"])
             success = _int(d["success"], "success")
             if success > 1:
                 raise ValueError(f"success must be 0 or 1, got {success}")
@@ -697,7 +692,7 @@ class Store:
                 raise ValueError(f"shard must be a name NNNNNN.h5, got {shard!r}")
             row = {
                 "point": point,
-                "index": tuple(_int(i, "point_index[]") for i in index),
+                "index": index,
                 "entry_status": status,
                 "entry_message": _text(d["entry_message"], "entry_message"),
                 "message": _text(d["message"], "message"),
@@ -714,6 +709,13 @@ class Store:
         except DECODE_ERRORS as exc:
             raise _damaged(self.path, f"{INDEX_NAME}: entry {key!r}", exc) from None
         return key, row
+
+    def _point_index(self, raw: Any) -> tuple[int, ...]:
+        """A row's ``point_index``: a JSON list of one integer >= 0 per axis."""
+        index = _json(raw, "point_index")
+        if not isinstance(index, list) or len(index) != len(self._axes):
+            raise ValueError(f"point_index must be a list of {len(self._axes)} integers")
+        return tuple(_int(i, "point_index[]") for i in index)
 
     def _select(self) -> str:
         return f"SELECT {', '.join(map(_quote, (*self._axes, *_COLUMNS)))} FROM entries"
@@ -753,15 +755,8 @@ class Store:
                     p = [_float(v, a) for a, v in zip(self._axes, values[1 : 1 + d])]
                     if not all(math.isfinite(v) for v in p):
                         raise ValueError(f"the point {p} is not finite")
-                    i = _json(values[-2], "point_index")
-                    if not isinstance(i, list) or len(i) != d:
-                        raise ValueError(f"point_index must be a list of {d} integers")
-                    if values[-1] not in ENTRY_STATUSES:
-                        raise ValueError(
-                            f"entry_status must be one of {', '.join(ENTRY_STATUSES)}, "
-                            f"got {values[-1]!r}"
-                        )
-                    idx.append([_int(v, "point_index[]") for v in i])
+                    idx.append(self._point_index(values[-2]))
+                    entry_status(values[-1])
                 except DECODE_ERRORS as exc:
                     raise _damaged(self.path, f"{INDEX_NAME}: entry {key!r}", exc) from None
                 keys.append(key)
@@ -827,9 +822,12 @@ class StoreV1:
         pts = np.asarray(
             [[self._index[k]["point"][a] for a in self._axes] for k in keys], float
         ).reshape(len(keys), d)
-        idx = np.asarray([self._index[k]["index"] for k in keys], np.int64)
-        if idx.size == 0 or idx.shape != (len(keys), d):
-            idx = idx.reshape(len(keys), -1) if keys else np.zeros((0, d), np.int64)
+        rows = [self._index[k]["index"] for k in keys]
+        idx = (
+            np.asarray(rows, np.int64).reshape(len(keys), -1)
+            if keys
+            else np.zeros((0, d), np.int64)
+        )
         return keys, pts, idx, [self._index[k]["entry_status"] for k in keys]
 
     @contextlib.contextmanager
