@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import shutil
 
 import numpy as np
@@ -222,6 +223,181 @@ def test_animation_and_filmstrip_files(runs, tmp_path) -> None:
         assert im.format == "PNG"
     with pytest.raises(ValueError, match="n: need at least 2"):
         animate.filmstrip(run, n=1, model=model)
+
+
+# ------------------------------------------------------------- several gaits
+def _gid_lines(ax, prefix):
+    return [ln for ln in ax.lines if str(ln.get_gid()).startswith(prefix)]
+
+
+def _legend(ax) -> list[str]:
+    return [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_labels_name_robot_controller_and_speed_and_are_unique(runs) -> None:
+    _, gait, full, smc = runs
+    items = plots.labelled([gait, smc, gait, smc])
+    labels = [label for label, _ in items]
+    g = f"five_link {gait.metrics['speed']:.2f} m/s"
+    r = f"five_link SlidingMode {np.mean(smc.events['speed']):.2f} m/s"
+    assert labels == [g, r, f"{g} (2)", f"{r} (2)"]
+    # The walks are the inputs' arrays, in order; a dict's keys are the labels.
+    np.testing.assert_array_equal(items[1][1].q, smc.q)
+    assert [label for label, _ in plots.labelled({"b": full, "a": gait})] == ["b", "a"]
+    assert plots.labelled(gait)[0][0] == g
+
+
+def test_several_gaits_or_a_layout_that_is_not_one_are_refused(runs) -> None:
+    _, gait, full, _ = runs
+    with pytest.raises(TypeError, match=r"^obj: expected a Gait, a SimResult or a Walk, or a"):
+        plots.phase_portraits(3.0)
+    with pytest.raises(TypeError, match=r"^obj: expected"):
+        plots.joint_angles("gait.h5")  # a path is not a gait: load it first
+    with pytest.raises(TypeError, match=r"^obj\[1\]: expected a Gait.*got int"):
+        plots.joint_angles([gait, 1])
+    with pytest.raises(ValueError, match=r"^obj: an empty list"):
+        plots.joint_angles([])
+    with pytest.raises(ValueError, match=r"^runs: an empty dict"):
+        plots.torques({})
+    with pytest.raises(TypeError, match=r"^runs\['b'\]: expected a Gait.*got str"):
+        plots.torques({"a": full, "b": "run.h5"})
+    with pytest.raises(TypeError, match=r"^obj: the dict's keys are the labels and must be str"):
+        plots.stride_length({0.8: gait})
+    for f in (plots.joint_angles, plots.stride_length, plots.torques):
+        with pytest.raises(ValueError, match=r"^layout: one of 'overlay', 'side', got 'x'"):
+            f([gait, full], layout="x")
+    with pytest.raises(ValueError, match=r"^layout: one of"):
+        plots.joint_angles(gait, layout="x")  # checked for one gait too
+    with pytest.raises(ValueError, match=r"^n: need at least 2"):
+        animate.filmstrip([gait, full], n=1)
+
+
+def test_phase_portraits_of_two_gaits_draw_both_orbits_and_jumps(runs) -> None:
+    _, gait, _, smc = runs
+    fig = plots.phase_portraits([gait, smc])
+    nq = gait.q.shape[0]
+    assert len([ax for ax in fig.axes if ax.get_visible()]) == nq
+    for i in range(nq):
+        ax = fig.axes[i]
+        assert len(_gid_lines(ax, "orbit")) == 2
+        for k, res in enumerate((gait, smc)):
+            (ln,) = _line(fig, f"orbit{i}@{k}", i)
+            np.testing.assert_array_equal(ln.get_xdata(), res.q[i])
+            np.testing.assert_array_equal(ln.get_ydata(), res.dq[i])
+        # The gait's one impact, the run's every impact, each from x- to x+.
+        (jump,) = _line(fig, "impact@0", i)
+        np.testing.assert_allclose(jump.get_xdata(), [gait.x_minus[i], gait.x_plus[i]])
+        np.testing.assert_allclose(jump.get_ydata(), [gait.x_minus[nq + i], gait.x_plus[nq + i]])
+        jumps = _line(fig, "impact@1", i)
+        assert len(jumps) == smc.n_steps
+        np.testing.assert_allclose(
+            [jl.get_xdata()[1] for jl in jumps], smc.events["x_plus"][i], atol=0
+        )
+        # One colour per gait.
+        colours = {
+            k: {ln.get_color() for ln in ax.lines if ln.get_gid().endswith(f"@{k}")} for k in (0, 1)
+        }
+        assert len(colours[0]) == len(colours[1]) == 1 and colours[0] != colours[1]
+    assert _legend(fig.axes[0])[:2] == [label for label, _ in plots.labelled([gait, smc])]
+    assert [fig.axes[i].get_title() for i in range(nq)] == [lk.name for lk in gait.robot.links]
+
+
+def test_overlay_draws_every_gait_on_one_axes_and_side_one_column_each(runs) -> None:
+    model, gait, full, smc = runs
+    results = {"gait": gait, "adaptive": full, "smc": smc}
+    fig = plots.joint_angles(results)  # overlay by default
+    (ax,) = fig.axes
+    nq = model.nq
+    assert len(_gid_lines(ax, "q")) == len(results) * nq
+    for k, res in enumerate(results.values()):
+        for i in range(nq):
+            (ln,) = _line(fig, f"q{i}@{k}")
+            np.testing.assert_array_equal(ln.get_xdata(), res.t)
+            np.testing.assert_array_equal(ln.get_ydata(), res.q[i])
+    names = [f"$q_{i + 1}$ {n}" for i, n in enumerate(model.coordinate_names)]
+    assert _legend(ax) == [*results, *names, "impact"]
+    # Side by side: one column per gait in one row, the angle axes shared.
+    fig = plots.joint_angles(results, layout="side")
+    axes = fig.axes
+    assert len(axes) == len(results)
+    pos = [a.get_position() for a in axes]
+    assert all(p.y0 == pytest.approx(pos[0].y0) for p in pos)
+    assert all(b.x0 > a.x1 for a, b in itertools.pairwise(pos))
+    assert all(axes[0].get_shared_y_axes().joined(axes[0], a) for a in axes[1:])
+    assert len({a.get_ylim() for a in axes}) == 1
+    for a, (label, res) in zip(axes, results.items()):
+        assert a.get_title().startswith(label)
+        for i in range(nq):
+            (ln,) = [x for x in a.lines if x.get_gid() == f"q{i}"]
+            np.testing.assert_array_equal(ln.get_ydata(), res.q[i])
+        np.testing.assert_allclose(_impact_times(a), plots.walk_of(res).impacts)
+    # Two panels (x, y) per gait: a column each, the rows' axes shared.
+    fig = plots.hip_position([full, smc], model, layout="side")
+    assert len(fig.axes) == 4
+    hx = [ln for a in fig.axes for ln in a.lines if ln.get_gid() == "hip_x"]
+    assert len(hx) == 2
+    for ln, res in zip(hx, (full, smc)):
+        ref = plots.world_points(plots.walk_of(res), model, ["hip"])["hip"][0]
+        np.testing.assert_allclose(ln.get_ydata(), ref)
+    # Steps per run, overlaid.
+    fig = plots.stride_length([full, smc])
+    for k, res in enumerate((full, smc)):
+        (ln,) = _line(fig, f"stride@{k}")
+        np.testing.assert_allclose(ln.get_ydata(), res.events["step_length"])
+
+
+def test_torque_and_error_legends_name_the_actuated_joints(runs) -> None:
+    model, _, full, smc = runs
+    pair = {"with adaptive SMC": full, "without": smc}
+    names = list(model.input_names)
+    # u_j drives the joint of link j (+1) against its parent (-1): the names' order.
+    idx = {n: i for i, n in enumerate(model.coordinate_names)}
+    for j, name in enumerate(names):
+        (link,) = [lk for lk in model.robot.links if lk.joint == name]
+        assert model.B[idx[link.name], j] == 1 and model.B[idx[link.parent], j] == -1
+    fig = plots.torques(pair)
+    assert _legend(fig.axes[0]) == names
+    assert fig.axes[0].get_shared_y_axes().joined(fig.axes[0], fig.axes[1])
+    fig = plots.tracking_errors(pair)
+    assert _legend(fig.axes[0]) == names
+    # Overlaid: one axes, a line per run and joint, the legend the runs and the joints.
+    fig = plots.torques(pair, layout="overlay", event_time=1.5)
+    (ax,) = fig.axes
+    assert len(_gid_lines(ax, "u")) == 2 * model.nu
+    for k, run in enumerate(pair.values()):
+        for j in range(model.nu):
+            (ln,) = _line(fig, f"u{j}@{k}")
+            np.testing.assert_array_equal(ln.get_ydata(), run.u[j])
+    assert _legend(ax) == [*pair, *names]
+    assert [ln.get_xdata()[0] for ln in ax.lines if ln.get_gid() == "event"] == [1.5]
+    # Tracking: a panel per actuated joint, titled with its name.
+    fig = plots.tracking(pair, model)
+    assert [a.get_title() for a in fig.axes if a.get_visible()] == names
+
+
+def test_filmstrip_of_two_gaits_is_one_figure_a_row_each_on_one_scale(runs) -> None:
+    model, gait, _, smc = runs
+    fig = animate.filmstrip({"gait": gait, "walk": smc}, model=model, n=4)
+    assert len(fig.axes) == 2
+    top, bottom = fig.axes
+    assert top.get_title().startswith("gait: ") and bottom.get_title().startswith("walk: ")
+    assert bottom.get_position().y1 < top.get_position().y0
+    assert top.get_xlim() == bottom.get_xlim() and top.get_ylim() == bottom.get_ylim()
+    for ax, res in ((top, gait), (bottom, smc)):
+        fr = animate.frames(res, model, fps=1000.0)
+        k = np.linspace(0, len(fr["t"]) - 1, 4).round().astype(int)
+        for j in range(4):
+            lines = [ln for ln in ax.lines if ln.get_gid() == f"frame{j}"]
+            assert len(lines) == model.nq
+            for ln, seg in zip(lines, fr["segments"][k[j]]):
+                np.testing.assert_allclose(ln.get_xydata(), seg)
+    # The last figures' stance feet (the stance shins' distal ends): the gait's at the
+    # origin, the walk's as far ahead as it walked, on the shared x axis.
+    feet = [
+        next(ln for ln in ax.lines if ln.get_gid() == "frame3").get_xdata()[1]
+        for ax in (top, bottom)
+    ]
+    assert feet == pytest.approx([0.0, smc.events["step_length"].sum()], abs=1e-9)
 
 
 # --------------------------------------------------------------------- demo

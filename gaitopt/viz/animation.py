@@ -4,6 +4,7 @@
 >>> animate.animate(run, "walk.gif")          # doctest: +SKIP  (GIF with pillow)
 >>> animate.animate(run, "walk.mp4")          # doctest: +SKIP  (where ffmpeg is present)
 >>> animate.filmstrip(gait, "step.png")       # doctest: +SKIP
+>>> animate.filmstrip({"slow": g1, "fast": g2})   # doctest: +SKIP  (a row each, one scale)
 >>> animate.poses(model, [q0, q1], "robot.png")   # doctest: +SKIP  (the robot, posed)
 
 The robot is drawn link by link (each from its proximal joint to its distal
@@ -30,7 +31,7 @@ from matplotlib.figure import Figure
 from .._util.atomic import write_with
 from .._util.validate import number
 from ..model.biped import build_model
-from .plots import walk_of, world_points
+from .plots import labelled, walk_of, world_points
 
 __all__ = ["animate", "filmstrip", "frames", "poses"]
 
@@ -187,41 +188,69 @@ def filmstrip(
     dpi: int = 100,
 ) -> Figure:
     """A still of ``n`` stick figures spread over the run, on one ground; saved as PNG
-    when ``path`` is given. Returns the Figure."""
+    when ``path`` is given.
+
+    Parameters
+    ----------
+    obj : Gait or SimResult, or a list, tuple or dict of them
+        One result, or several (:func:`gaitopt.viz.plots.labelled`): one row
+        each, titled with its label, every row on the same scale and the same
+        axes limits (so the step lengths compare).
+    path : str or path-like, optional
+        Save the figure there as PNG, atomically.
+    model : BipedModel, optional
+        For every result; by default each result's own robot's.
+    n : int
+        Figures per row, at least 2.
+    dpi : int
+        Resolution of the saved PNG.
+
+    Returns
+    -------
+    Figure
+        One axes per result; the figures' lines have the gids ``frame0``, ...
+    """
     if isinstance(n, bool) or not isinstance(n, int) or n < 2:
         raise ValueError(f"n: need at least 2 figures, got {n!r}")
-    fr = frames(obj, model, fps=1000.0)
-    k = np.linspace(0, len(fr["t"]) - 1, n).round().astype(int)
-    segs = fr["segments"][k]
-    fig = Figure(figsize=(10, 3))
+    items = labelled(obj)
+    strips = []
+    for _, w in items:
+        fr = frames(w, model, fps=1000.0)
+        k = np.linspace(0, len(fr["t"]) - 1, n).round().astype(int)
+        strips.append((fr, fr["segments"][k], fr["t"][k]))
+    x0, x1, y0, y1 = _limits(np.concatenate([segs for _, segs, _ in strips]))
+    rows = len(items)
+    # One row: as wide as the page; several: each row as high as its scale needs.
+    height = 3.0 if rows == 1 else float(np.clip(9.0 * (y1 + 0.1 - y0) / (x1 - x0) + 0.6, 1.5, 5))
+    fig = Figure(figsize=(10, height * rows))
     FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
-    x0, x1, y0, y1 = _limits(segs)
-    _draw_ground(ax, x0, x1, fr["slope"])
-    times = fr["t"][k]
-    last = -np.inf  # where the last time label stands
-    for j, frame in enumerate(segs):
-        shade = 0.3 + 0.7 * j / max(n - 1, 1)
-        for seg, r in zip(frame, fr["role"]):
-            ax.plot(seg[:, 0], seg[:, 1], "-", alpha=shade, gid=f"frame{j}", **_STYLE[r])
-        # The figure's time above its highest point, unless it would collide.
-        pts = frame.reshape(-1, 2)
-        top = pts[np.argmax(pts[:, 1])]
-        if top[0] - last >= 0.3:
-            last = top[0]
-            ax.annotate(
-                f"{times[j]:.2f} s",
-                (top[0], top[1]),
-                xytext=(0, 4),
-                textcoords="offset points",
-                ha="center",
-                fontsize=7,
-            )
-    ax.set_aspect("equal")
-    ax.set_xlim(x0, x1)
-    ax.set_ylim(y0, y1 + 0.1)  # room for the time labels
-    ax.set_xlabel("x [m]")
-    ax.set_title(f"{n} figures, {times[0]:.2f} ... {times[-1]:.2f} s", fontsize=8)
+    for r, ((label, _), (fr, segs, times)) in enumerate(zip(items, strips)):
+        ax = fig.add_subplot(rows, 1, r + 1)
+        _draw_ground(ax, x0, x1, fr["slope"])
+        last = -np.inf  # where the last time label stands
+        for j, frame in enumerate(segs):
+            shade = 0.3 + 0.7 * j / max(n - 1, 1)
+            for seg, role in zip(frame, fr["role"]):
+                ax.plot(seg[:, 0], seg[:, 1], "-", alpha=shade, gid=f"frame{j}", **_STYLE[role])
+            # The figure's time above its highest point, unless it would collide.
+            pts = frame.reshape(-1, 2)
+            top = pts[np.argmax(pts[:, 1])]
+            if top[0] - last >= 0.3:
+                last = top[0]
+                ax.annotate(
+                    f"{times[j]:.2f} s",
+                    (top[0], top[1]),
+                    xytext=(0, 4),
+                    textcoords="offset points",
+                    ha="center",
+                    fontsize=7,
+                )
+        ax.set_aspect("equal")
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1 + 0.1)  # room for the time labels
+        ax.set_xlabel("x [m]")
+        span = f"{n} figures, {times[0]:.2f} ... {times[-1]:.2f} s"
+        ax.set_title(span if rows == 1 else f"{label}: {span}", fontsize=8)
     fig.tight_layout()
     return _saved(fig, path, "filmstrip", dpi)
 

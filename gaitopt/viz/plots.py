@@ -43,10 +43,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from dataclasses import field as _field
 from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from ..model.biped import build_model
 from ..model.robot import RobotSpec
@@ -59,6 +61,7 @@ __all__ = [
     "hip_position",
     "hip_velocity",
     "joint_angles",
+    "labelled",
     "library_metrics",
     "library_stability",
     "phase_portraits",
@@ -92,11 +95,24 @@ class Walk:
         return self.q.shape[0]
 
 
+def _controller_name(info: Mapping[str, Any]) -> str:
+    """The controller's class name from its ``repr`` in a run's info (``"passive"``)."""
+    text = str(info.get("controller", "run"))
+    return text.split("(", 1)[0] or "run"
+
+
 def walk_of(obj: Any) -> Walk:
-    """A :class:`Walk` from a Gait or a SimResult."""
+    """A :class:`Walk` from a Gait or a SimResult.
+
+    Its ``label`` names the result: a gait's robot and speed (the problem's,
+    else the achieved one), ``"five_link 0.80 m/s"``; a run's robot,
+    controller and mean speed, ``"five_link SlidingMode 0.79 m/s"``.
+    """
     if isinstance(obj, Walk):
         return obj
     if isinstance(obj, Gait):
+        speed = obj.spec.speed if obj.spec.speed is not None else obj.metrics.get("speed")
+        label = obj.robot.name + (f" {speed:.2f} m/s" if speed is not None else "")
         return Walk(
             t=np.asarray(obj.t, float),
             q=obj.q,
@@ -109,14 +125,19 @@ def walk_of(obj: Any) -> Walk:
             step_lengths=np.array([obj.metrics.get("step_length", np.nan)]),
             robot=obj.robot,
             signals={},
-            label=f"gait {obj.robot.name}",
+            label=label,
         )
-    if hasattr(obj, "events") and hasattr(obj, "x"):
+    if _is_run(obj):
         robot = obj.info.get("robot") if isinstance(obj.info.get("robot"), RobotSpec) else None
         if robot is None and "robot_spec" in obj.info:
             robot = RobotSpec.from_dict(obj.info["robot_spec"])
         ev = obj.events
         nx = obj.x.shape[0]
+        speeds = np.asarray(ev.get("speed", []), float)
+        parts = [robot.name if robot is not None else str(obj.info.get("robot", "robot"))]
+        parts.append(_controller_name(obj.info))
+        if speeds.size:
+            parts.append(f"{float(np.mean(speeds)):.2f} m/s")
         return Walk(
             t=np.asarray(obj.t, float),
             q=obj.q,
@@ -129,24 +150,131 @@ def walk_of(obj: Any) -> Walk:
             step_lengths=np.asarray(ev.get("step_length", []), float),
             robot=robot,
             signals=obj.signals,
-            label=str(obj.info.get("controller", "run")),
+            label=" ".join(parts),
         )
     raise TypeError(f"expected a Gait or a SimResult, got {type(obj).__name__}")
 
 
-def _model(walk: Walk, model: Any) -> Any:
+def _is_run(obj: Any) -> bool:
+    return hasattr(obj, "events") and hasattr(obj, "x") and hasattr(obj, "info")
+
+
+def _is_result(obj: Any) -> bool:
+    return isinstance(obj, (Walk, Gait)) or _is_run(obj)
+
+
+_WHAT = "a Gait, a SimResult or a Walk"
+
+
+def _unique(labels: Sequence[str]) -> list[str]:
+    """``labels`` with repeats numbered: the second ``"a"`` becomes ``"a (2)"``."""
+    seen: set[str] = set()
+    out = []
+    for label in labels:
+        new, k = label, 1
+        while new in seen:
+            k += 1
+            new = f"{label} ({k})"
+        seen.add(new)
+        out.append(new)
+    return out
+
+
+def labelled(obj: Any, name: str = "obj") -> list[tuple[str, Walk]]:
+    """The gaits or runs ``obj`` as ``(label, walk)`` pairs, the input of every figure.
+
+    Parameters
+    ----------
+    obj : Gait, SimResult or Walk, or a list, tuple or dict of them
+        One result, several (labelled by :attr:`Walk.label`, repeats
+        numbered ``"... (2)"``), or ``{label: result}``.
+    name : str
+        The argument's name in error messages.
+
+    Returns
+    -------
+    list of (str, Walk)
+        In the given order, with unique labels.
+
+    Raises
+    ------
+    TypeError
+        For anything else (the message names ``name`` and, for an element,
+        its index or key), or a dict key that is not a str.
+    ValueError
+        For an empty list, tuple or dict.
+    """
+    if _is_result(obj):
+        w = walk_of(obj)
+        return [(w.label, w)]
+    if isinstance(obj, Mapping):
+        if not obj:
+            raise ValueError(f"{name}: an empty dict; give at least one gait or run")
+        out = []
+        for key, value in obj.items():
+            if not isinstance(key, str):
+                raise TypeError(
+                    f"{name}: the dict's keys are the labels and must be str, got "
+                    f"{type(key).__name__} {key!r}"
+                )
+            if not _is_result(value):
+                raise TypeError(f"{name}[{key!r}]: expected {_WHAT}, got {type(value).__name__}")
+            out.append((key, walk_of(value)))
+        return out
+    if isinstance(obj, (list, tuple)):
+        if not obj:
+            raise ValueError(
+                f"{name}: an empty {type(obj).__name__}; give at least one gait or run"
+            )
+        walks = []
+        for i, value in enumerate(obj):
+            if not _is_result(value):
+                raise TypeError(f"{name}[{i}]: expected {_WHAT}, got {type(value).__name__}")
+            walks.append(walk_of(value))
+        return list(zip(_unique([w.label for w in walks]), walks))
+    raise TypeError(
+        f"{name}: expected {_WHAT}, or a list, tuple or dict of them, got {type(obj).__name__}"
+    )
+
+
+#: The layouts of a figure of several gaits: all on the same axes, or side by side.
+LAYOUTS = ("overlay", "side")
+
+#: Line styles telling the curves of one gait apart when colour tells the gaits apart.
+_DASHES: list[Any] = [
+    "-",
+    "--",
+    ":",
+    "-.",
+    (0, (5, 1, 1, 1, 1, 1)),
+    (0, (8, 2)),
+    (0, (1, 1)),
+    (0, (3, 1, 1, 1, 1, 1, 1, 1)),
+]
+
+
+def _check_layout(layout: Any) -> str:
+    if not isinstance(layout, str) or layout not in LAYOUTS:
+        raise ValueError(f"layout: one of {', '.join(map(repr, LAYOUTS))}, got {layout!r}")
+    return layout
+
+
+def _model(walk: Walk, model: Any, label: str | None = None) -> Any:
     if model is not None:
+        if model.nq != walk.nq:
+            raise ValueError(
+                f"model: a model of {model.nq} coordinates, but {label or walk.label!r} has "
+                f"{walk.nq}; pass model=None to use each result's own robot"
+            )
         return model
     if walk.robot is None:
         raise ValueError("model: this result does not carry its robot; pass model=")
     return build_model(walk.robot)
 
 
-def _mark_impacts(ax: Any, walk: Walk) -> None:
+def _mark_impacts(ax: Any, walk: Walk, color: Any = "0.6", gid: str = "impact") -> None:
     for k, te in enumerate(walk.impacts):
-        ax.axvline(
-            te, color="0.6", lw=0.8, ls=":", gid="impact", label="impact" if k == 0 else None
-        )
+        ax.axvline(te, color=color, lw=0.8, ls=":", gid=gid, label="impact" if k == 0 else None)
 
 
 def _subplots(
@@ -167,84 +295,296 @@ def _grid(n: int, width: float = 3.2, height: float = 2.4) -> tuple[Figure, np.n
 
 
 def _names(walk: Walk, model: Any = None) -> list[str]:
+    """The coordinates' names: the robot's link names (``q1``, ... without a robot)."""
     if walk.robot is not None:
         return [lk.name for lk in walk.robot.links]
+    if model is not None:
+        return list(model.coordinate_names)
     return [f"q{i + 1}" for i in range(walk.nq)]
 
 
+def _input_names(walk: Walk, n: int, model: Any = None) -> list[str]:
+    """The actuated joints' names in the order of ``u`` (the model's ``input_names``:
+    the robot's actuated links' joints, in link order); ``u1``, ... without a robot."""
+    if walk.robot is not None:
+        names = [str(lk.joint) for lk in walk.robot.links if lk.parent is not None and lk.actuated]
+        if len(names) == n:
+            return names
+    if model is not None and len(model.input_names) == n:
+        return list(model.input_names)
+    return [f"u{j + 1}" for j in range(n)]
+
+
+# ------------------------------------------------------------ the layouts
+@dataclass
+class _Curve:
+    x: np.ndarray
+    y: np.ndarray
+    gid: str
+    label: str | None = None
+    style: dict[str, Any] = _field(default_factory=dict)  # with one gait
+
+
+@dataclass
+class _Panel:
+    curves: list[_Curve]
+    xlabel: str = "time [s]"
+    ylabel: str = ""
+    title: str = ""
+    impacts: bool = True  # mark the impact times
+    jumps: list[tuple[list[float], list[float]]] = _field(default_factory=list)
+
+
+@dataclass
+class _Look:
+    """How a function's figure looks: its title, panel sizes, legend."""
+
+    title: str
+    size: tuple[float, float]  # one panel
+    cols: int = 3  # overlay: panels per row
+    stack: bool = False  # side: one row per gait (else one column per gait)
+    letters: bool = False  # side: panel titles "(A) label"
+    legend: dict[str, Any] | None = None  # legend of one gait (first axes)
+    time: bool = True  # the x axes are time (shared by every panel in "side")
+
+
+def _draw(
+    items: list[tuple[str, Walk]],
+    panels_of: Callable[[str, Walk], list[_Panel]],
+    layout: str,
+    look: _Look,
+    event_time: float | None = None,
+) -> Figure:
+    """One figure of the gaits ``items``, each drawn as the panels ``panels_of(label,
+    walk)`` (the same number for every gait), in ``layout``.
+
+    One gait: its panels, styled per curve (``_Curve.style``), as the figure of one
+    gait (either layout). ``"overlay"``: the panels once, each gait in its own
+    colour and its curves told apart by line style; the gids get ``@k`` (``k``
+    the gait's index). ``"side"``: each gait's panels in its own column (or row,
+    ``look.stack``), axes shared.
+    """
+    layout = _check_layout(layout)
+    panels = [panels_of(label, w) for label, w in items]
+    n, p = len(items), len(panels[0])
+    w_, h_ = look.size
+    if len({len(pn) for pn in panels}) > 1:
+        raise ValueError("obj: the gaits differ in their numbers of panels; plot them apart")
+    side = (layout == "side" and n > 1) or (n == 1 and look.stack)
+    if not side:
+        cols = min(p, look.cols)
+        rows = int(np.ceil(p / cols))
+        fig, grid = _subplots(rows, cols, figsize=(w_ * cols, h_ * rows), squeeze=False)
+        axes = grid.ravel()
+        for ax in axes[p:]:
+            ax.set_visible(False)
+        cells = [[axes[i] for i in range(p)] for _ in range(n)]
+    elif look.stack:
+        fig, grid = _subplots(
+            n, p, figsize=(w_ * p, h_ * n), squeeze=False, sharex=True, sharey="col"
+        )
+        cells = [list(grid[k]) for k in range(n)]
+    else:
+        width = w_ if n == 1 else min(16.0, max(w_, 4.2 * n))
+        fig, grid = _subplots(
+            p,
+            n,
+            figsize=(width, h_ * p),
+            squeeze=False,
+            sharex=True if look.time else "row",
+            sharey="row",
+        )
+        cells = [list(grid[:, k]) for k in range(n)]
+    many = n > 1 and not side
+    for k, ((label, w), gait_panels) in enumerate(zip(items, panels)):
+        colour = f"C{k % 10}"
+        for i, (panel, ax) in enumerate(zip(gait_panels, cells[k])):
+            for j, c in enumerate(panel.curves):
+                if many:
+                    style = {**c.style, "color": colour, "ls": _DASHES[j % len(_DASHES)]}
+                    style.pop("linestyle", None)
+                    name = f"{label}: {c.label}" if c.label else label
+                    ax.plot(c.x, c.y, label=name, gid=f"{c.gid}@{k}", **style)
+                else:
+                    ax.plot(c.x, c.y, label=c.label, gid=c.gid, **c.style)
+            for xs, ys in panel.jumps:
+                if many:
+                    ax.plot(xs, ys, color=colour, lw=0.8, ls="--", gid=f"impact@{k}")
+                else:
+                    ax.plot(xs, ys, color="C3", lw=0.8, gid="impact")
+            if panel.impacts:
+                if many:
+                    _mark_impacts(ax, w, color=colour, gid=f"impact@{k}")
+                else:
+                    _mark_impacts(ax, w)
+            if event_time is not None and (k == 0 or side):
+                ax.axvline(event_time, color="k", lw=0.8, gid="event")
+            inner_x = side and (k < n - 1 if look.stack else look.time and i < p - 1)
+            if panel.xlabel and not inner_x:
+                ax.set_xlabel(panel.xlabel)
+            if panel.ylabel and not (side and not look.stack and k > 0):
+                ax.set_ylabel(panel.ylabel)
+            if side and look.letters:
+                ax.set_title(f"({chr(65 + k)}) {label}", fontsize=9)
+            elif side and n > 1 and (i == 0 or look.stack):
+                ax.set_title(f"{label}\n{panel.title}" if panel.title else label, fontsize=9)
+            elif panel.title:
+                ax.set_title(panel.title, fontsize=9)
+    first = cells[0][0]
+    if many:
+        handles = [
+            Line2D([], [], color=f"C{k % 10}", label=label) for k, (label, _) in enumerate(items)
+        ]
+        curves = panels[0][0].curves
+        if len(curves) > 1:
+            handles += [
+                Line2D([], [], color="0.35", ls=_DASHES[j % len(_DASHES)], label=c.label)
+                for j, c in enumerate(curves)
+            ]
+        if any(pn.impacts for pn in panels[0]) and any(w.impacts.size for _, w in items):
+            handles.append(Line2D([], [], color="0.5", lw=0.8, ls=":", label="impact"))
+        if any(pn.jumps for pns in panels for pn in pns):
+            handles.append(Line2D([], [], color="0.5", lw=0.8, ls="--", label="impact"))
+        first.legend(handles=handles, fontsize=7, ncol=2, loc="best")
+    elif look.legend is not None:
+        first.legend(**look.legend)
+    if p == 1 and not side:
+        first.set_title(look.title)
+    else:
+        fig.suptitle(look.title)
+    fig.tight_layout()
+    return fig
+
+
 # ------------------------------------------------------------ figs. 4, 5
-def joint_angles(obj: Any) -> Figure:
-    """Absolute link angles against time with the impacts marked (the paper's fig. 4)."""
-    w = walk_of(obj)
-    fig, ax = _subplots(figsize=(7, 3.6))
-    for i, name in enumerate(_names(w)):
-        ax.plot(w.t, w.q[i], label=f"$q_{i + 1}$ {name}", gid=f"q{i}")
-    _mark_impacts(ax, w)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("absolute angle [rad]")
-    ax.set_title("Joint angles (legs relabelled at each impact)")
-    ax.legend(fontsize=7, ncol=2, loc="best")
-    fig.tight_layout()
-    return fig
+def joint_angles(obj: Any, layout: str = "overlay") -> Figure:
+    """Absolute link angles against time with the impacts marked (the paper's fig. 4).
+
+    Parameters
+    ----------
+    obj : Gait or SimResult, or a list, tuple or dict of them
+        See :func:`labelled`.
+    layout : {"overlay", "side"}
+        Several gaits: on one axes (a colour per gait, a line style per link)
+        or one panel per gait, the angle axes shared.
+    """
+    items = labelled(obj)
+
+    def panels(label: str, w: Walk) -> list[_Panel]:
+        curves = [
+            _Curve(w.t, w.q[i], f"q{i}", f"$q_{i + 1}$ {name}") for i, name in enumerate(_names(w))
+        ]
+        return [_Panel(curves, ylabel="absolute angle [rad]")]
+
+    look = _Look(
+        "Joint angles (legs relabelled at each impact)",
+        (7, 3.6),
+        legend={"fontsize": 7, "ncol": 2, "loc": "best"},
+    )
+    return _draw(items, panels, layout, look)
 
 
-def phase_portraits(obj: Any) -> Figure:
+def phase_portraits(obj: Any, layout: str = "overlay") -> Figure:
     """``q_i`` against ``dq_i`` for every coordinate (the paper's fig. 5); each impact's
-    velocity jump is the straight line from the pre- to the post-impact state."""
-    w = walk_of(obj)
-    names = _names(w)
-    fig, axes = _grid(w.nq)
-    for i, ax in enumerate(axes[: w.nq]):
-        ax.plot(w.q[i], w.dq[i], lw=0.9, gid=f"orbit{i}")
-        for k in range(w.x_minus.shape[1]):
-            ax.plot(
-                [w.x_minus[i, k], w.x_plus[i, k]],
-                [w.x_minus[w.nq + i, k], w.x_plus[w.nq + i, k]],
-                color="C3",
-                lw=0.8,
-                gid="impact",
+    velocity jump is the straight line from the pre- to the post-impact state.
+
+    Parameters
+    ----------
+    obj : Gait or SimResult, or a list, tuple or dict of them
+        See :func:`labelled`.
+    layout : {"overlay", "side"}
+        Several gaits: one panel per coordinate with every gait in it (a
+        colour per gait, the jumps dashed), or a column of panels per gait
+        (rows: the coordinates, each row's axes shared).
+    """
+    items = labelled(obj)
+
+    def panels(label: str, w: Walk) -> list[_Panel]:
+        out = []
+        for i, name in enumerate(_names(w)):
+            jumps = [
+                (
+                    [float(w.x_minus[i, k]), float(w.x_plus[i, k])],
+                    [float(w.x_minus[w.nq + i, k]), float(w.x_plus[w.nq + i, k])],
+                )
+                for k in range(w.x_minus.shape[1])
+            ]
+            out.append(
+                _Panel(
+                    [_Curve(w.q[i], w.dq[i], f"orbit{i}", None, {"lw": 0.9})],
+                    xlabel=f"$q_{i + 1}$ [rad]",
+                    ylabel=f"$\\dot q_{i + 1}$ [rad/s]",
+                    title=name,
+                    impacts=False,
+                    jumps=jumps,
+                )
             )
-        ax.set_xlabel(f"$q_{i + 1}$ [rad]")
-        ax.set_ylabel(f"$\\dot q_{i + 1}$ [rad/s]")
-        ax.set_title(names[i], fontsize=9)
-    fig.suptitle("Phase portraits (red: impacts)")
-    fig.tight_layout()
-    return fig
+        return out
+
+    _same_size(items, "nq", "coordinates")
+    title = "Phase portraits (red: impacts)" if len(items) == 1 else "Phase portraits"
+    look = _Look(title, (3.2, 2.4), time=False)
+    return _draw(items, panels, layout, look)
+
+
+def _same_size(items: list[tuple[str, Walk]], attr: str, what: str) -> None:
+    """Several gaits in one figure must have the same number of ``what``."""
+    sizes = {label: getattr(w, attr) for label, w in items}
+    if len(set(sizes.values())) > 1:
+        raise ValueError(f"obj: the gaits differ in their numbers of {what} ({sizes})")
 
 
 # --------------------------------------------------------------- fig. 6
-def energy(obj: Any, model: Any = None) -> Figure:
+def energy(obj: Any, model: Any = None, layout: str = "side") -> Figure:
     """Total, kinetic and potential energy (the paper's fig. 6); the potential energy is
-    measured from the current stance foot, so it jumps at impacts on slopes."""
-    w = walk_of(obj)
-    m = _model(w, model)
-    E = m.functions["energy"].map(w.t.size)(w.q, w.dq)
-    kin, pot, tot = (np.asarray(v).ravel() for v in E)
-    fig, ax = _subplots(figsize=(7, 3.2))
-    ax.plot(w.t, tot, label="total", gid="total")
-    ax.plot(w.t, kin, label="kinetic", gid="kinetic")
-    ax.plot(w.t, pot, label="potential", gid="potential")
-    _mark_impacts(ax, w)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("energy [J]")
-    ax.set_title("Energy")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return fig
+    measured from the current stance foot, so it jumps at impacts on slopes.
+
+    Parameters
+    ----------
+    obj : Gait or SimResult, or a list, tuple or dict of them
+        See :func:`labelled`.
+    model : BipedModel, optional
+        For every gait; by default each gait's own robot's.
+    layout : {"side", "overlay"}
+        Several gaits: a panel each, the energy axes shared, or all on one
+        axes (a colour per gait; total, kinetic, potential by line style).
+    """
+    items = labelled(obj)
+
+    def panels(label: str, w: Walk) -> list[_Panel]:
+        m = _model(w, model, label)
+        E = m.functions["energy"].map(w.t.size)(w.q, w.dq)
+        kin, pot, tot = (np.asarray(v).ravel() for v in E)
+        curves = [
+            _Curve(w.t, tot, "total", "total"),
+            _Curve(w.t, kin, "kinetic", "kinetic"),
+            _Curve(w.t, pot, "potential", "potential"),
+        ]
+        return [_Panel(curves, ylabel="energy [J]")]
+
+    return _draw(items, panels, layout, _Look("Energy", (7, 3.2), legend={"fontsize": 8}))
 
 
 # --------------------------------------------------------------- fig. 7
-def stride_length(obj: Any) -> Figure:
-    """Step length at each impact (the paper's fig. 7)."""
-    w = walk_of(obj)
-    fig, ax = _subplots(figsize=(6, 3))
-    steps = np.arange(1, w.step_lengths.size + 1)
-    ax.plot(steps, w.step_lengths, "o-", gid="stride")
-    ax.set_xlabel("step")
-    ax.set_ylabel("step length [m]")
-    ax.set_title("Stride length")
-    fig.tight_layout()
-    return fig
+def stride_length(obj: Any, layout: str = "overlay") -> Figure:
+    """Step length at each impact (the paper's fig. 7).
+
+    Parameters
+    ----------
+    obj : Gait or SimResult, or a list, tuple or dict of them
+        See :func:`labelled`.
+    layout : {"overlay", "side"}
+        Several gaits: on one axes (a colour per gait) or a panel each, the
+        step length axes shared.
+    """
+    items = labelled(obj)
+
+    def panels(label: str, w: Walk) -> list[_Panel]:
+        steps = np.arange(1, w.step_lengths.size + 1)
+        curve = _Curve(steps, w.step_lengths, "stride", None, {"marker": "o"})
+        return [_Panel([curve], xlabel="step", ylabel="step length [m]", impacts=False)]
+
+    return _draw(items, panels, layout, _Look("Stride length", (6, 3), time=False))
 
 
 # ----------------------------------------------------------- figs. 8, 9
@@ -273,39 +613,80 @@ def world_points(
     return pos
 
 
-def hip_position(obj: Any, model: Any = None, frame: str = "world") -> Figure:
-    """Hip position, horizontal and vertical (the paper's fig. 8)."""
-    w = walk_of(obj)
-    m = _model(w, model)
-    hip = world_points(w, m, ["hip"], frame)["hip"]
+def hip_position(
+    obj: Any, model: Any = None, frame: str = "world", layout: str = "overlay"
+) -> Figure:
+    """Hip position, horizontal and vertical (the paper's fig. 8).
+
+    Parameters
+    ----------
+    obj : Gait or SimResult, or a list, tuple or dict of them
+        See :func:`labelled`.
+    model : BipedModel, optional
+        For every gait; by default each gait's own robot's.
+    frame : {"world", "stance"}
+        The world frame (the stance feet accumulating over the steps) or
+        relative to the current stance foot.
+    layout : {"overlay", "side"}
+        Several gaits: the two panels once, a colour per gait, or a column per
+        gait (rows: ``x`` and ``y``, each row's axes shared).
+    """
+    if frame not in ("world", "stance"):
+        raise ValueError(f"frame: 'world' or 'stance', got {frame!r}")
+    items = labelled(obj)
+
+    def xy(label: str, w: Walk) -> np.ndarray:
+        return world_points(w, _model(w, model, label), ["hip"], frame)["hip"]
+
     where = "world frame" if frame == "world" else "from stance foot"
-    return _xy_panels(w, hip, ("x [m]", "y [m]"), ("hip_x", "hip_y"), f"Hip position ({where})")
+    return _xy_panels(
+        items, xy, ("x [m]", "y [m]"), ("hip_x", "hip_y"), f"Hip position ({where})", layout
+    )
 
 
 def _xy_panels(
-    w: Walk, xy: np.ndarray, ylabels: tuple[str, str], gids: tuple[str, str], title: str
+    items: list[tuple[str, Walk]],
+    xy: Callable[[str, Walk], np.ndarray],
+    ylabels: tuple[str, str],
+    gids: tuple[str, str],
+    title: str,
+    layout: str,
 ) -> Figure:
-    """The horizontal and vertical components of ``xy`` (``(2, n)``) against time, side by
-    side, with the impacts marked."""
-    fig, axes = _subplots(1, 2, figsize=(9, 3))
-    for ax, row, ylabel, gid in zip(axes, xy, ylabels, gids):
-        ax.plot(w.t, row, gid=gid)
-        ax.set_ylabel(ylabel)
-        _mark_impacts(ax, w)
-        ax.set_xlabel("time [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    """The horizontal and vertical components of ``xy(label, walk)`` (``(2, n)``)
+    against time, side by side, with the impacts marked."""
+
+    def panels(label: str, w: Walk) -> list[_Panel]:
+        rows = xy(label, w)
+        return [
+            _Panel([_Curve(w.t, row, gid)], ylabel=ylabel)
+            for row, ylabel, gid in zip(rows, ylabels, gids)
+        ]
+
+    return _draw(items, panels, layout, _Look(title, (4.5, 3), cols=2))
 
 
-def hip_velocity(obj: Any, model: Any = None) -> Figure:
-    """Hip velocity, horizontal and vertical (the paper's fig. 9)."""
-    w = walk_of(obj)
-    m = _model(w, model)
-    f = m.functions["point_velocities"]
-    V = f.map(w.t.size)(w.q, w.dq)
-    v = np.asarray(dict(zip(f.name_out(), V))["hip"]).reshape(2, -1)
-    return _xy_panels(w, v, ("$v_x$ [m/s]", "$v_y$ [m/s]"), ("hip_vx", "hip_vy"), "Hip velocity")
+def hip_velocity(obj: Any, model: Any = None, layout: str = "overlay") -> Figure:
+    """Hip velocity, horizontal and vertical (the paper's fig. 9).
+
+    Parameters
+    ----------
+    obj : Gait or SimResult, or a list, tuple or dict of them
+        See :func:`labelled`.
+    model : BipedModel, optional
+        For every gait; by default each gait's own robot's.
+    layout : {"overlay", "side"}
+        As :func:`hip_position`.
+    """
+    items = labelled(obj)
+
+    def xy(label: str, w: Walk) -> np.ndarray:
+        f = _model(w, model, label).functions["point_velocities"]
+        V = f.map(w.t.size)(w.q, w.dq)
+        return np.asarray(dict(zip(f.name_out(), V))["hip"]).reshape(2, -1)
+
+    return _xy_panels(
+        items, xy, ("$v_x$ [m/s]", "$v_y$ [m/s]"), ("hip_vx", "hip_vy"), "Hip velocity", layout
+    )
 
 
 # ------------------------------------------------------ figs. 10, 11, 12
@@ -313,85 +694,119 @@ def _actuated(walk: Walk, model: Any) -> np.ndarray:
     return np.asarray(model.B, float).T @ walk.q
 
 
-def tracking(obj: Any, model: Any = None) -> Figure:
+def tracking(obj: Any, model: Any = None, layout: str = "overlay") -> Figure:
     """Desired and actual actuated angles (the paper's fig. 10): the actual ``B' q``
-    and the desired ``B' q - y``, ``y`` being the tracking error at the true state."""
-    w = walk_of(obj)
-    m = _model(w, model)
-    y = tracking_error(w)
-    if y is None:
-        raise ValueError("obj: the run records no tracking error (no controller or reference)")
-    actual = _actuated(w, m)
-    desired = actual - y
-    fig, axes = _grid(m.nu)
-    for j, ax in enumerate(axes[: m.nu]):
-        ax.plot(w.t, actual[j], color="C0", lw=1.2, label="actual", gid=f"actual{j}")
-        ax.plot(w.t, desired[j], color="C3", ls="--", lw=1.0, label="desired", gid=f"desired{j}")
-        _mark_impacts(ax, w)
-        ax.set_title(
-            m.joint_names[j] if hasattr(m, "joint_names") else f"joint {j + 1}", fontsize=9
-        )
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel("angle [rad]")
-    axes[0].legend(fontsize=7)
-    fig.suptitle("Tracking of the joint motion")
-    fig.tight_layout()
-    return fig
+    and the desired ``B' q - y``, ``y`` being the tracking error at the true state.
+
+    Parameters
+    ----------
+    obj : SimResult, or a list, tuple or dict of them
+        See :func:`labelled`; runs with a controller tracking a reference.
+    model : BipedModel, optional
+        For every run; by default each run's own robot's.
+    layout : {"overlay", "side"}
+        Several runs: one panel per actuated joint with every run in it (a
+        colour per run; actual solid, desired dashed), or a column of panels
+        per run (rows: the joints, each row's axes shared).
+    """
+    items = labelled(obj)
+
+    def panels(label: str, w: Walk) -> list[_Panel]:
+        m = _model(w, model, label)
+        y = tracking_error(w)
+        if y is None:
+            where = "obj" if len(items) == 1 else f"obj[{label!r}]"
+            raise ValueError(
+                f"{where}: the run records no tracking error (no controller or reference)"
+            )
+        actual = _actuated(w, m)
+        desired = actual - y
+        out = []
+        for j, name in enumerate(_input_names(w, m.nu, m)):
+            act = _Curve(w.t, actual[j], f"actual{j}", "actual", {"color": "C0", "lw": 1.2})
+            des = _Curve(
+                w.t, desired[j], f"desired{j}", "desired", {"color": "C3", "ls": "--", "lw": 1.0}
+            )
+            out.append(_Panel([act, des], ylabel="angle [rad]", title=name))
+        return out
+
+    look = _Look("Tracking of the joint motion", (3.2, 2.4), legend={"fontsize": 7})
+    return _draw(items, panels, layout, look)
 
 
-def _runs(runs: Mapping[str, Any] | Sequence[Any]) -> list[tuple[str, Walk]]:
-    if isinstance(runs, Mapping):
-        return [(str(k), walk_of(v)) for k, v in runs.items()]
-    return [(walk_of(v).label, walk_of(v)) for v in runs]
+def _runs(runs: Any) -> list[tuple[str, Walk]]:
+    """:func:`labelled` of ``runs`` (the name of the comparison functions' argument)."""
+    return labelled(runs, "runs")
 
 
 def _per_run(
-    runs: Mapping[str, Any] | Sequence[Any],
-    series: Callable[[str, Walk], tuple[np.ndarray, np.ndarray]],
+    runs: Any,
+    series: Callable[[str, Walk], tuple[np.ndarray, np.ndarray, list[str]]],
     symbol: str,
     ylabel: str,
     title: str,
     event_time: float | None,
+    layout: str,
 ) -> Figure:
-    """One panel per run, (A), (B), ...: ``series(label, walk) -> (t, rows)``, each
-    row drawn as ``symbol_j``; ``event_time`` marks the disturbance."""
+    """One panel per run, (A), (B), ... (``"side"``), or every run on one axes
+    (``"overlay"``): ``series(label, walk) -> (t, rows, names)``, each row drawn
+    with its name, gid ``symbol_j``; ``event_time`` marks the disturbance."""
     items = _runs(runs)
-    fig, axes = _subplots(len(items), 1, figsize=(7, 2.6 * len(items)), squeeze=False, sharex=True)
-    for k, ((label, w), ax) in enumerate(zip(items, axes[:, 0])):
-        t, rows = series(label, w)
-        for j in range(rows.shape[0]):
-            ax.plot(t, rows[j], lw=0.8, label=f"${symbol}_{j + 1}$", gid=f"{symbol}{j}")
-        if event_time is not None:
-            ax.axvline(event_time, color="k", lw=0.8, gid="event")
-        ax.set_title(f"({chr(65 + k)}) {label}", fontsize=9)
-        ax.set_ylabel(ylabel)
-    axes[0, 0].legend(fontsize=7, ncol=4)
-    axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+
+    def panels(label: str, w: Walk) -> list[_Panel]:
+        t, rows, names = series(label, w)
+        curves = [
+            _Curve(t, rows[j], f"{symbol}{j}", names[j], {"lw": 0.8}) for j in range(rows.shape[0])
+        ]
+        return [_Panel(curves, ylabel=ylabel, impacts=False)]
+
+    look = _Look(title, (7, 2.6), stack=True, letters=True, legend={"fontsize": 7, "ncol": 4})
+    return _draw(items, panels, layout, look, event_time)
 
 
-def torques(runs: Mapping[str, Any] | Sequence[Any], event_time: float | None = None) -> Figure:
+def torques(runs: Any, event_time: float | None = None, layout: str = "side") -> Figure:
     """Input torques of several runs, one panel per run (the paper's fig. 11: (A) with
-    adaptive SMC, (B) without); ``event_time`` marks the disturbance."""
-    return _per_run(
-        runs, lambda _, w: (w.t_u, w.u), "u", "torque [N m]", "Input torques", event_time
-    )
+    adaptive SMC, (B) without); ``event_time`` marks the disturbance.
+
+    Parameters
+    ----------
+    runs : Gait or SimResult, or a list, tuple or dict of them
+        See :func:`labelled`; a dict's keys title the panels.
+    event_time : float, optional
+        A vertical line there (s), e.g. the disturbance.
+    layout : {"side", "overlay"}
+        One panel per run, stacked, the axes shared; or every run on one
+        axes (a colour per run, a line style per joint). The legend names the
+        actuated joints (the model's ``input_names``).
+    """
+
+    def series(label: str, w: Walk) -> tuple[np.ndarray, np.ndarray, list[str]]:
+        return w.t_u, w.u, _input_names(w, w.u.shape[0])
+
+    return _per_run(runs, series, "u", "torque [N m]", "Input torques", event_time, layout)
 
 
-def tracking_errors(
-    runs: Mapping[str, Any] | Sequence[Any], event_time: float | None = None
-) -> Figure:
-    """Tracking errors of several runs, one panel per run (the paper's fig. 12)."""
+def tracking_errors(runs: Any, event_time: float | None = None, layout: str = "side") -> Figure:
+    """Tracking errors of several runs, one panel per run (the paper's fig. 12).
 
-    def errors(label: str, w: Walk) -> tuple[np.ndarray, np.ndarray]:
+    Parameters
+    ----------
+    runs : SimResult, or a list, tuple or dict of them
+        See :func:`labelled`; runs with a controller tracking a reference.
+    event_time : float, optional
+        A vertical line there (s), e.g. the disturbance.
+    layout : {"side", "overlay"}
+        As :func:`torques`. The legend names the outputs: the actuated joints
+        whose angles they track.
+    """
+
+    def errors(label: str, w: Walk) -> tuple[np.ndarray, np.ndarray, list[str]]:
         y = tracking_error(w)
         if y is None:
-            raise ValueError(f"{label}: the run records no tracking error")
-        return w.t, y
+            raise ValueError(f"runs[{label!r}]: the run records no tracking error")
+        return w.t, y, _input_names(w, y.shape[0])
 
-    return _per_run(runs, errors, "e", "error [rad]", "Tracking errors", event_time)
+    return _per_run(runs, errors, "e", "error [rad]", "Tracking errors", event_time, layout)
 
 
 # ----------------------------------------------------------- stability
