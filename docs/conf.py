@@ -46,8 +46,10 @@ templates_path = ["_templates"]
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
 myst_heading_anchors = 3
 # The notebooks are stored without outputs (tests/test_notebooks.py runs them);
-# the docs build executes them (about 30 s on two cores), so the rendered pages
-# show the outputs of the code as it is. A notebook that fails fails the build.
+# the docs build executes them at full size (each within about 2 min on two
+# cores), so the rendered pages show the outputs of the code as it is. A
+# notebook that fails fails the build. They write into temporary folders (or
+# GAITOPT_OUTPUT), never into docs/notebooks/.
 nb_execution_mode = "force"
 nb_execution_timeout = 600
 nb_execution_raise_on_error = True
