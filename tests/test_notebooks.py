@@ -118,6 +118,7 @@ def _check_02(text: str, images: int, saved: list[str]) -> None:
 
 
 def _check_03(text: str, images: int, saved: list[str]) -> None:
+    assert saved == []
     assert "adaptive-smc+rnn" in text and "walked 6" in text
 
 
@@ -151,6 +152,7 @@ def _check_05(text: str, images: int, saved: list[str]) -> None:
 
 
 def _check_06(text: str, images: int, saved: list[str]) -> None:
+    assert saved == [] and images == 2
     rows = _rows(text, "scheme", "resim error")
     # scheme N status cost iterations solve total resim rel change
     table: dict[str, dict[int, list[str]]] = {}
@@ -172,6 +174,7 @@ def _check_06(text: str, images: int, saved: list[str]) -> None:
 
 
 def _check_07(text: str, images: int, saved: list[str]) -> None:
+    assert saved == [] and images == 2
     assert "all solved: True" in text
     rows = _rows(text, "target Fr", "CoT")
     robots = set()
