@@ -798,6 +798,32 @@ def cmd_library_migrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_library_view(args: argparse.Namespace) -> int:
+    """Write a library's viewer page: one self-contained HTML file."""
+    from ..files import kind
+    from ..viz.viewer import library_html
+
+    try:
+        what = kind(args.path)
+    except (OSError, ValueError) as exc:
+        raise CLIError(str(exc)) from None
+    if what != "library":
+        raise CLIError(f"{args.path}: a {what} file, not a gait library")
+    out = _out_file(args.out, args.overwrite)
+    assert out is not None  # --out is required
+    try:
+        page = library_html(args.path)
+    except (OSError, ValueError) as exc:
+        msg = str(exc)
+        raise CLIError(msg if msg.startswith(args.path) else f"{args.path}: {msg}") from None
+    try:
+        write_text(out, page)
+    except OSError as exc:
+        raise CLIError(f"--out: {exc}") from None
+    print(f"wrote {out} ({len(page.encode('utf-8')) / 1e3:.0f} kB): open it in a browser")
+    return 0
+
+
 # ------------------------------------------------------------ gaitopt robot
 def cmd_robot_schema(args: argparse.Namespace) -> int:
     """Print the JSON Schema of robot description files."""
@@ -1253,7 +1279,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_experiment)
 
     p = sub.add_parser("library", help="gait libraries: generate a grid of gaits, show one")
-    lsub = p.add_subparsers(dest="library_command", metavar="{generate,show,migrate}")
+    lsub = p.add_subparsers(dest="library_command", metavar="{generate,show,migrate,view}")
     p.set_defaults(func=lambda a, p=p: (p.print_help(), 0)[1])
     gen = lsub.add_parser("generate", help="solve a grid of gaits into a library folder")
     _add_robot_choice(gen)
@@ -1295,6 +1321,15 @@ def build_parser() -> argparse.ArgumentParser:
     mig.add_argument("--out", required=True, help="the new library folder")
     mig.add_argument("--overwrite", action="store_true", help="replace an existing library")
     mig.set_defaults(func=cmd_library_migrate)
+    view = lsub.add_parser(
+        "view",
+        help="write a library's viewer: one self-contained HTML page (sliders over the grid, "
+        "the stick figure walking, angle and torque plots, metrics, stability)",
+    )
+    view.add_argument("path", help="the library (a folder, or a version-1 file)")
+    view.add_argument("--out", required=True, help="the HTML file to write")
+    view.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    view.set_defaults(func=cmd_library_view)
 
     p = sub.add_parser("robot", help="robot description files: check and draw one, the schema")
     rsub = p.add_subparsers(dest="robot_command", metavar="{check,schema,import}")
