@@ -103,7 +103,7 @@ def test_data_equal_the_library(v1_page: str, v1: GaitLibrary) -> None:
         g = p["gait"]
         assert g["t"] == np.round(gait.t, d).tolist()
         assert g["q"] == np.round(gait.q, d).tolist()
-        assert g["t_u"] == np.round(gait.t_u, d).tolist()
+        assert np.array_equal(gait.t_u, gait.t) and g["t_u"] is None  # the same times
         assert g["u"] == np.round(gait.u, dt).tolist()
         st = v1.stability(p["key"])
         if st is None:
@@ -129,22 +129,25 @@ def test_animation_is_the_gaits_kinematics(v1_page: str, v1: GaitLibrary) -> Non
         gait, a = v1.gait(p["key"]), p["animation"]
         fps = min(viewer.ANIMATION_FPS, viewer.MAX_FRAMES / gait.duration)
         f = frames(gait, model, fps=fps)
+        assert a["unit"] == viewer.FIGURE_UNIT == 1e-3
         segs = np.asarray(a["segments"])
+        assert segs.dtype == np.int64
         assert segs.shape == (f["t"].size, 2 * 2 * 2) and segs.shape[0] <= viewer.MAX_FRAMES + 1
-        assert segs.tolist() == np.round(f["segments"].reshape(segs.shape[0], -1), 4).tolist()
+        assert segs.tolist() == np.round(f["segments"].reshape(segs.shape[0], -1) / 1e-3).tolist()
+        segs = segs * 1e-3
         assert a["dt"] == pytest.approx(gait.duration / (segs.shape[0] - 1), rel=1e-12)
         assert a["slope"] == gait.robot.slope == p["point"]["slope"]
         # The next step's stance foot: where the swing foot is just before impact
         # (the swing leg's distal end in the last frame), a step length away from the
         # stance foot at the origin, on the ground of the point's slope.
-        advance = np.asarray(a["advance"])
+        advance = np.asarray(a["advance"]) * 1e-3
         swing_end = segs[-1].reshape(2, 2, 2)[1, 1]
         stance_end = segs[0].reshape(2, 2, 2)[0, 1]
-        assert np.abs(stance_end).max() <= 1e-4
-        assert np.abs(swing_end - advance).max() <= 2e-4
-        assert np.hypot(*advance) == pytest.approx(gait.metrics["step_length"], abs=2e-4)
+        assert np.abs(stance_end).max() <= 1e-3
+        assert np.abs(swing_end - advance).max() <= 1e-3
+        assert np.hypot(*advance) == pytest.approx(gait.metrics["step_length"], abs=1e-3)
         if p["entry_status"] == "solved":  # the failed solve ends off the ground
-            assert advance[1] == pytest.approx(-np.tan(gait.robot.slope) * advance[0], abs=2e-4)
+            assert advance[1] == pytest.approx(-np.tan(gait.robot.slope) * advance[0], abs=1e-3)
 
 
 def test_long_trajectories_are_downsampled(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -25,12 +25,13 @@ inlined, the figures are SVG drawn by a few hundred lines of plain JavaScript
 **Sizes.** Each trajectory is downsampled to at most :data:`MAX_SAMPLES`
 samples (evenly spaced sample indices, the first and the last kept; a gait of
 the default 20 intervals has 41 samples and is kept whole) and rounded:
-times, angles and positions to :data:`DECIMALS_STATE` decimals (0.1 ms, 0.1
-mrad, 0.1 mm), torques to :data:`DECIMALS_TORQUE` (1 mN m). The animation has
-:data:`ANIMATION_FPS` frames per second of gait time, at most
-:data:`MAX_FRAMES` per step. Metrics and stability are stored unrounded. A
-compass-gait point takes about 3 kB, so a 1000-point library makes a page of
-about 3 MB.
+times and angles to :data:`DECIMALS_STATE` decimals (0.1 ms, 0.1 mrad),
+torques to :data:`DECIMALS_TORQUE` (1 mN m); the torques' times are left out
+where they are the states' times. The animation has :data:`ANIMATION_FPS`
+frames per second of gait time, at most :data:`MAX_FRAMES` per step, its link
+end points integers of :data:`FIGURE_UNIT` (1 mm: a fifth of a pixel at the
+page's scale). Metrics and stability are stored unrounded. A compass-gait
+point takes about 3 kB, so a 1000-point library makes a page of about 3 MB.
 
 **Safety.** Every string from the library (robot and link names, messages)
 is data: the JSON has ``<``, ``>``, ``&`` and U+2028/U+2029 escaped
@@ -57,6 +58,7 @@ __all__ = [
     "ANIMATION_FPS",
     "DECIMALS_STATE",
     "DECIMALS_TORQUE",
+    "FIGURE_UNIT",
     "MAX_FRAMES",
     "MAX_SAMPLES",
     "downsample_index",
@@ -72,9 +74,11 @@ DECIMALS_STATE = 4
 #: Decimals kept of torques (N m).
 DECIMALS_TORQUE = 3
 #: Animation frames per second of gait time ...
-ANIMATION_FPS = 30.0
+ANIMATION_FPS = 25.0
 #: ... and at most this many per step.
-MAX_FRAMES = 60
+MAX_FRAMES = 50
+#: The animation's link end points are integers in units of this length (1 mm).
+FIGURE_UNIT = 1e-3
 
 #: Metrics listed first in the page's table (the others follow by name).
 _FIRST_METRICS = (
@@ -181,17 +185,17 @@ def _stability(lib: Any, key: str, row: dict[str, Any]) -> dict[str, Any] | None
 
 
 def _trajectories(gait: Any) -> dict[str, Any]:
-    i = downsample_index(np.asarray(gait.t).size)
-    j = downsample_index(np.asarray(gait.t_u).size)
-    return {
-        "t": _rounded(np.asarray(gait.t, float)[i], DECIMALS_STATE),
+    t, t_u = np.asarray(gait.t, float), np.asarray(gait.t_u, float)
+    i = downsample_index(t.size)
+    j = downsample_index(t_u.size)
+    out = {
+        "t": _rounded(t[i], DECIMALS_STATE),
         "q": _rounded(np.asarray(gait.q, float)[:, i], DECIMALS_STATE),
-        "t_u": _rounded(np.asarray(gait.t_u, float)[j], DECIMALS_STATE),
-        "u": _rounded(
-            np.asarray(gait.u, float).reshape(-1, np.asarray(gait.t_u).size)[:, j],
-            DECIMALS_TORQUE,
-        ),
+        # Omitted where the torques share the states' times (the page then uses t).
+        "t_u": None if np.array_equal(t, t_u) else _rounded(t_u[j], DECIMALS_STATE),
+        "u": _rounded(np.asarray(gait.u, float).reshape(-1, t_u.size)[:, j], DECIMALS_TORQUE),
     }
+    return out
 
 
 def _animation(gait: Any, model: Any) -> dict[str, Any]:
@@ -207,10 +211,16 @@ def _animation(gait: Any, model: Any) -> dict[str, Any]:
     t = np.asarray(f["t"], float)
     return {
         "dt": float(t[1] - t[0]) if t.size > 1 else 0.0,
-        "segments": _rounded(segs.reshape(segs.shape[0], -1), DECIMALS_STATE),
-        "advance": _rounded(landed[:2], DECIMALS_STATE),
+        "unit": FIGURE_UNIT,
+        "segments": _figure_units(segs.reshape(segs.shape[0], -1)),
+        "advance": _figure_units(landed[:2]),
         "slope": _clean(float(gait.robot.slope)),
     }
+
+
+def _figure_units(a: np.ndarray) -> list[Any]:
+    """Positions (m) as integers of :data:`FIGURE_UNIT` (a third of the JSON's floats)."""
+    return np.round(np.asarray(a, float) / FIGURE_UNIT).astype(np.int64).tolist()  # type: ignore[no-any-return]
 
 
 def library_data(lib: Any) -> dict[str, Any]:
