@@ -55,6 +55,8 @@ NEEDS: dict[str, tuple[tuple[str, ...], dict[str, str]]] = {
     # The schemas page reads "a gait file" and "a library": the HZD how-to writes
     # five_link_hzd.h5, the library how-to the library folder lib.
     "schemas.md": (("howto/hzd-gait.md", "howto/library.md"), {"five_link_hzd.h5": "gait.h5"}),
+    # The viewer page views the library the library how-to writes (lib).
+    "howto/viewer.md": (("howto/library.md",), {}),
 }
 
 FENCE = re.compile(r"^```(\w+)\n(.*?)^```", re.S | re.M)

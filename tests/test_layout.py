@@ -375,6 +375,7 @@ def test_wheel_holds_only_the_gaitopt_package(wheel: Path) -> None:
     # The package data: the robot file schema (robot_schema() reads it) and the tuning.
     assert "gaitopt/model/robot.schema.json" in names
     assert "gaitopt/apps/data/five_link_tuning.json" in names
+    assert "gaitopt/viz/data/viewer.html" in names  # the library viewer's page
     # Every source module is in it, under its installed name.
     for module, path in source_modules().items():
         rel = module.replace(".", "/") + ("/__init__.py" if path.name == "__init__.py" else ".py")

@@ -26,9 +26,7 @@ from gaitopt.viz.animation import frames
 
 V1 = Path(__file__).resolve().parent / "data" / "library_v1.h5"
 HOSTILE = "</script><script>alert(1)</script>"
-DATA_RE = re.compile(
-    r'<script type="application/json" id="gaitopt-data">(.*?)</script>', re.DOTALL
-)
+DATA_RE = re.compile(r'<script type="application/json" id="gaitopt-data">(.*?)</script>', re.DOTALL)
 
 
 def page_data(page: str) -> dict[str, Any]:
@@ -56,7 +54,9 @@ def v2_copy(tmp_path: Path, name: str = "lib") -> Path:
 
 
 def test_page_fetches_nothing(v1_page: str) -> None:
-    attrs = re.findall(r"""\b(?:src|href|action|srcset|poster|data)\s*=\s*["']?([^"'\s>]*)""", v1_page)
+    attrs = re.findall(
+        r"""\b(?:src|href|action|srcset|poster|data)\s*=\s*["']?([^"'\s>]*)""", v1_page
+    )
     assert not [a for a in attrs if "//" in a or ":" in a]
     assert "<link" not in v1_page.lower()
     assert "<iframe" not in v1_page.lower() and "<img" not in v1_page.lower()
@@ -231,7 +231,7 @@ def test_write_viewer(tmp_path: Path) -> None:
     assert page_data(out.read_text("utf-8"))["library"]["robot"] == "compass_gait"
     assert list(out.parent.iterdir()) == [out]  # no temporary left
     out.write_text("keep")
-    with pytest.raises(FileExistsError, match="lib.html: exists; pass overwrite=True"):
+    with pytest.raises(FileExistsError, match=r"lib\.html: exists; pass overwrite=True"):
         viewer.write_viewer(V1, out)
     assert out.read_text() == "keep"
     viewer.write_viewer(GaitLibrary(V1), out, overwrite=True)
@@ -241,7 +241,7 @@ def test_write_viewer(tmp_path: Path) -> None:
 def test_bad_libraries(tmp_path: Path) -> None:
     text = tmp_path / "notes.txt"
     text.write_text("hello")
-    with pytest.raises(ValueError, match="notes.txt"):
+    with pytest.raises(ValueError, match=r"notes\.txt"):
         viewer.library_html(text)
     empty = v2_copy(tmp_path)
     db = sqlite3.connect(empty / "index.sqlite")

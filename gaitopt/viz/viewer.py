@@ -333,7 +333,8 @@ def _json_for_script(data: Any) -> str:
 
 def render(data: dict[str, Any]) -> str:
     """The page of :func:`library_data`'s ``data``."""
-    template = resources.files("gaitopt.viz").joinpath("data", _TEMPLATE).read_text("utf-8")
+    source = resources.files("gaitopt.viz").joinpath("data").joinpath(_TEMPLATE)
+    template = source.read_text("utf-8")
     title = html.escape(f"gaitopt library: {data['library']['robot']} ({data['library']['name']})")
     return template.replace(_TITLE_MARK, title, 1).replace(_DATA_MARK, _json_for_script(data), 1)
 
@@ -344,9 +345,7 @@ def library_html(lib: Any) -> str:
     return render(library_data(lib))
 
 
-def write_viewer(
-    lib_or_path: Any, out: str | os.PathLike[str], *, overwrite: bool = False
-) -> Path:
+def write_viewer(lib_or_path: Any, out: str | os.PathLike[str], *, overwrite: bool = False) -> Path:
     """Write the viewer page of a library to ``out`` (atomically, with the umask's
     permissions) and return its path.
 
