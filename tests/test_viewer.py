@@ -6,6 +6,7 @@ The page in a real browser: tests/test_viewer_browser.py.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -165,6 +166,29 @@ def test_long_trajectories_are_downsampled(monkeypatch: pytest.MonkeyPatch) -> N
         assert p["gait"]["t"] == np.round(gait.t[i], 4).tolist()
         assert p["gait"]["q"] == np.round(gait.q[:, i], 4).tolist()
         assert p["gait"]["u"] == np.round(gait.u[:, i], 3).tolist()
+
+
+def test_a_diverged_solve_has_no_figure(monkeypatch: pytest.MonkeyPatch) -> None:
+    # A failed solve whose stored states are not finite: its finite samples are
+    # plotted, the others null (JSON has no NaN), and no figure is drawn from it.
+    read = GaitLibrary.gait
+
+    def gait(self: GaitLibrary, key: str) -> Any:
+        g = read(self, key)
+        if key != "speed=0.5,slope=-0.02":
+            return g
+        q = g.q.copy()
+        q[1, 5:9] = np.nan
+        return dataclasses.replace(g, q=q)
+
+    monkeypatch.setattr(GaitLibrary, "gait", gait)
+    data = viewer.library_data(V1)
+    by_key = {p["key"]: p for p in data["points"]}
+    bad = by_key["speed=0.5,slope=-0.02"]
+    assert bad["animation"] is None
+    assert bad["gait"]["q"][1][4] is not None and bad["gait"]["q"][1][5:9] == [None] * 4
+    assert by_key["speed=0.5,slope=0"]["animation"] is not None
+    json.loads(viewer._json_for_script(data))  # strict JSON
 
 
 def test_a_version_2_library_gives_the_same_page_data(v1_page: str, tmp_path: Path) -> None:

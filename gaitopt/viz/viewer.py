@@ -198,9 +198,13 @@ def _trajectories(gait: Any) -> dict[str, Any]:
     return out
 
 
-def _animation(gait: Any, model: Any) -> dict[str, Any]:
+def _animation(gait: Any, model: Any) -> dict[str, Any] | None:
+    """The stick figure's frames of one step, or None where the gait's states are not
+    finite (a solve that diverged: its plots show the finite samples)."""
     from .animation import frames
 
+    if not (np.all(np.isfinite(gait.q)) and np.all(np.isfinite(gait.x_minus))):
+        return None
     duration = float(gait.t[-1] - gait.t[0])
     fps = min(ANIMATION_FPS, MAX_FRAMES / duration) if duration > 0 else ANIMATION_FPS
     f = frames(gait, model, fps=fps)
