@@ -12,18 +12,20 @@ import importlib.util
 import os
 import re
 import shutil
+import sqlite3
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
-from gaitopt.library import GaitLibrary
+from gaitopt.library import GaitLibrary, migrate
 from gaitopt.viz import viewer
 
 pytestmark = pytest.mark.browser
 
 V1 = Path(__file__).resolve().parent / "data" / "library_v1.h5"
+HOSTILE = "</script><script>alert(1)</script>"
 CHROMIUM = "/usr/bin/chromium" if os.path.exists("/usr/bin/chromium") else shutil.which("chromium")
 ARGS = [
     "--headless",
@@ -86,6 +88,19 @@ def is_a_frame(fig: np.ndarray, anim: dict[str, Any], steps: int = 4) -> bool:
     return False
 
 
+def hostile_page(tmp_path: Path) -> Path:
+    """The viewer of a library whose failed point's message is markup."""
+    lib = migrate(V1, tmp_path / "hostile")
+    db = sqlite3.connect(lib / "index.sqlite")
+    with db:
+        db.execute(
+            "UPDATE entries SET message = ? WHERE entry_status = 'failed'",
+            (HOSTILE + "<b>bold</b><img src=x onerror=alert(2)>",),
+        )
+    db.close()
+    return viewer.write_viewer(lib, tmp_path / "hostile.html")
+
+
 def check_metrics(page: Any, row: dict[str, Any]) -> None:
     shown = metrics_shown(page)
     want = {"cost": row["cost"], "iterations": row["iterations"], **row["metrics"]}
@@ -102,6 +117,7 @@ def test_viewer_in_chromium(tmp_path: Path) -> None:
     console: list[tuple[str, str]] = []
     errors: list[str] = []
     requests: list[str] = []
+    dialogs: list[str] = []
     blocked: list[str] = []
 
     def route(r: Any) -> None:
@@ -182,6 +198,13 @@ def test_viewer_in_chromium(tmp_path: Path) -> None:
             assert torque_path(page) not in (d0, d1)
             page.wait_for_timeout(300)
             shot = page.screenshot(path=str(tmp_path / "viewer.png"), full_page=True)
+
+            # A hostile message is shown as text: no script runs, no element is added.
+            page.on("dialog", lambda d: (dialogs.append(d.message), d.dismiss()))
+            page.goto(hostile_page(tmp_path).as_uri())
+            page.locator('#points tr[data-key="speed=0.5,slope=-0.02"]').click()
+            assert HOSTILE in page.locator("#status .msg").text_content()
+            assert page.locator("script").count() == 2 and page.locator("b").count() == 0
         finally:
             ctx.close()
 
@@ -191,6 +214,7 @@ def test_viewer_in_chromium(tmp_path: Path) -> None:
         (Path(art) / "viewer.png").write_bytes(shot)
     assert shot[:8] == b"\x89PNG\r\n\x1a\n"
     assert not blocked, blocked
-    assert requests == [out.as_uri()]
+    assert requests == [out.as_uri(), (tmp_path / "hostile.html").as_uri()]
+    assert not dialogs, dialogs
     assert not errors, errors
     assert not [m for m in console if m[0] in ("error", "warning")], console
