@@ -342,9 +342,74 @@ def cmd_optimize(args: argparse.Namespace) -> int:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    """Print the summary of a saved gait."""
-    gait = _load_gait(args.path)
-    print(gait.summary())
+    """Print the summary of any saved file: a gait, a simulation, a library or a tuning."""
+    from . import inspect
+
+    try:
+        what, obj = inspect.load(args.path)
+        text = inspect.summary(what, obj)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    print(text)
+    return 0
+
+
+def _inspected(args: argparse.Namespace):
+    """The file of ``gaitopt plot/animate``, or the library point ``--point``/``--at`` select."""
+    from . import inspect
+
+    try:
+        at = inspect.parse_at(args.at or [])
+        return inspect.open_subject(args.path, args.point, at)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """Draw one figure of a saved file into a PNG, PDF or SVG file."""
+    from . import inspect
+
+    if not 10 <= args.dpi <= 1200:
+        raise CLIError(f"--dpi: must be in [10, 1200], got {args.dpi}")
+    try:
+        inspect.figure_format(args.out)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    out = _out_file(args.out, args.overwrite)
+    sub = _inspected(args)
+    try:
+        fig = inspect.figure(sub, args.kind)
+        path = inspect.save_figure(fig, out, dpi=args.dpi)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    except OSError as exc:
+        raise CLIError(f"--out: {exc}") from None
+    print(f"saved {path}")
+    return 0
+
+
+def cmd_animate(args: argparse.Namespace) -> int:
+    """Write the stick-figure animation of a saved gait or simulation (GIF or MP4)."""
+    from . import inspect
+
+    for flag, value in (("--fps", args.fps), ("--speed", args.speed)):
+        if not (math.isfinite(value) and value > 0):
+            raise CLIError(f"{flag}: must be a finite number > 0, got {value}")
+    if not 10 <= args.dpi <= 1200:
+        raise CLIError(f"--dpi: must be in [10, 1200], got {args.dpi}")
+    try:
+        inspect.animation_suffix(args.out)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    out = _out_file(args.out, args.overwrite)
+    sub = _inspected(args)
+    try:
+        path = inspect.animate(sub, out, fps=args.fps, speed=args.speed, dpi=args.dpi)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    except OSError as exc:
+        raise CLIError(f"--out: {exc}") from None
+    print(f"saved {path}")
     return 0
 
 
@@ -770,17 +835,14 @@ def cmd_library_generate(args: argparse.Namespace) -> int:
 
 def cmd_library_show(args: argparse.Namespace) -> int:
     """Print a library's summary."""
+    from .inspect import library_table
+
     try:
-        lib = GaitLibrary(args.path)
-        arr = lib.summary(as_pandas=False)
+        text = library_table(GaitLibrary(args.path))
     except (OSError, ValueError) as exc:
         msg = str(exc)
         raise CLIError(msg if msg.startswith(args.path) else f"{args.path}: {msg}") from None
-    heads = [*lib.grid.names, "status", "iterations", "cost", "duration", "peak_torque"]
-    heads = [h for h in heads if h in arr.dtype.names]
-    rows = [[r[h] for h in heads] for r in arr]
-    fmts = [".4g" if arr.dtype[h].kind == "f" else None for h in heads]
-    print(format_table(heads, rows, fmts, title=repr(lib)))
+    print(text)
     return 0
 
 
@@ -1347,9 +1409,49 @@ def build_parser() -> argparse.ArgumentParser:
     imp.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     imp.set_defaults(func=cmd_robot_import)
 
-    p = sub.add_parser("show", help="print the summary of a saved gait")
-    p.add_argument("path", help="gait file (HDF5)")
+    p = sub.add_parser(
+        "show", help="print the summary of a saved gait, simulation, library or tuning"
+    )
+    p.add_argument("path", help="the file (or library folder); its kind is read from it")
     p.set_defaults(func=cmd_show)
+
+    from .inspect import PLOT_KINDS
+
+    p = sub.add_parser("plot", help="draw a figure of a saved gait, simulation or library")
+    p.add_argument("path", help="the file (or library folder)")
+    p.add_argument(
+        "--kind",
+        choices=list(PLOT_KINDS),
+        help="the figure (which apply depends on the file; without --kind: angles for a "
+        "gait or a simulation, library for a library)",
+    )
+    p.add_argument("--out", required=True, help="the figure file: .png, .pdf or .svg")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    p.add_argument("--dpi", type=int, default=100, help="resolution, dots per inch")
+    p.add_argument("--point", metavar="KEY", help="a library: plot the gait of this point")
+    p.add_argument(
+        "--at",
+        action="append",
+        metavar="AXIS=VALUE",
+        help="a library: plot the solved gait nearest to these grid values (repeatable)",
+    )
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("animate", help="write a stick-figure animation of a saved gait or run")
+    p.add_argument("path", help="the gait or simulation file (or a library, with --point/--at)")
+    p.add_argument("--out", required=True, help="the animation: .gif, or .mp4 (needs ffmpeg)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    p.add_argument("--fps", type=float, default=25.0, help="frames per second of the file")
+    p.add_argument("--speed", type=float, default=1.0, help="playback speed, 1 = real time")
+    p.add_argument("--dpi", type=int, default=80, help="resolution, dots per inch")
+    p.add_argument("--point", metavar="KEY", help="a library: animate the gait of this point")
+    p.add_argument(
+        "--at",
+        action="append",
+        metavar="AXIS=VALUE",
+        help="a library: animate the solved gait nearest to these grid values (repeatable)",
+    )
+    p.set_defaults(func=cmd_animate)
     return parser
 
 
