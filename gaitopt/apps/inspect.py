@@ -226,7 +226,7 @@ def library_table(lib: Any) -> str:
                 bool(r["stable"]) if stored else None,
                 max_abs if math.isfinite(max_abs) else None,
             ]
-        heads += ["stability", "stable", "max |eigenvalue|"]
+        heads += ["stability", "stable", "max_abs_eigenvalue"]
         fmts += [None, None, ".4g"]
         title += f"; stability under {lib.stability_controller or 'the stored controller'}"
     return format_table(heads, rows, fmts, title=title)

@@ -1,0 +1,276 @@
+"""gaitopt show / plot / animate FILE: any saved file's summary, figures and animation.
+
+The files are the saved fixtures of tests/data (a five-link HZD gait, a one-step
+computed-torque run of it, the version-1 library with stored stability), so no
+gait is solved here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from gaitopt import files
+from gaitopt.apps import evaluation
+from gaitopt.apps import inspect as insp
+from gaitopt.apps.cli import main
+from gaitopt.library.store import migrate
+from gaitopt.model.biped import build_model
+from gaitopt.optim.stability import StabilityReport
+from gaitopt.viz.animation import frames
+from gaitopt.viz.plots import walk_of
+
+DATA = Path(__file__).parent / "data"
+GAIT = DATA / "pre_refactor" / "five_link_hzd.h5"
+SIM = DATA / "pre_refactor" / "sim_computed_torque.h5"
+LIB_V1 = DATA / "library_v1.h5"
+LIB_NO_STABILITY = DATA / "pre_refactor" / "library.h5"
+
+
+def _ok(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
+    assert main(argv) == 0, capsys.readouterr().err
+    return capsys.readouterr().out
+
+
+def _refused(capsys: pytest.CaptureFixture[str], argv: list[str], *needles: str) -> str:
+    assert main(argv) == 2
+    cap = capsys.readouterr()
+    lines = cap.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("gaitopt: error: "), cap.err
+    assert "Traceback" not in cap.err and cap.out == ""
+    for n in needles:
+        assert n in lines[0], lines[0]
+    return lines[0]
+
+
+def _table(text: str) -> tuple[list[str], list[list[str]]]:
+    rows = [
+        [c.strip() for c in line.strip().strip("|").split("|")]
+        for line in text.splitlines()
+        if line.startswith("|") and not line.startswith("|-")
+    ]
+    return rows[0], rows[1:]
+
+
+# -------------------------------------------------------------------- show
+def test_show_prints_the_summary_of_a_gait_a_simulation_and_a_tuning(capsys) -> None:
+    _, gait = files.load(GAIT)
+    out = _ok(capsys, ["show", str(GAIT)])
+    assert out == gait.summary() + "\n"
+    assert "| cost" in out and "2031.92" in out and "optimal" in out
+    _, sim = files.load(SIM)
+    out = _ok(capsys, ["show", str(SIM)])
+    assert out == sim.summary() + "\n" and "completed" in out and "0.8292 m/s" in out
+    tuning = evaluation.load_tuning(evaluation.SHIPPED)
+    out = _ok(capsys, ["show", str(evaluation.SHIPPED)])
+    assert out == tuning.table() + "\n"
+    for name, r in tuning.results.items():
+        assert name in out and f"{r.cost:.4g}" in out
+
+
+@pytest.mark.parametrize("version", [1, 2])
+def test_show_and_library_show_print_the_stored_stability(tmp_path, capsys, version) -> None:
+    path = LIB_V1 if version == 1 else migrate(LIB_V1, tmp_path / "lib")
+    _, lib = files.load(path)
+    arr = lib.summary(as_pandas=False)
+    out = _ok(capsys, ["show", str(path)])
+    assert _ok(capsys, ["library", "show", str(path)]) == out  # one table
+    assert "stability under computed-torque" in out.splitlines()[0]
+    heads, rows = _table(out)
+    assert heads[-3:] == ["stability", "stable", "max_abs_eigenvalue"]
+    assert len(rows) == len(arr) == 6
+    for row, r in zip(rows, arr):
+        cell = dict(zip(heads, row))
+        assert float(cell["speed"]) == r["speed"] and float(cell["slope"]) == r["slope"]
+        assert float(cell["cost"]) == pytest.approx(r["cost"], rel=5e-4)
+        assert cell["status"] == r["status"]
+        stored = lib.stability(str(r["key"]))
+        if stored is None:  # the failed solve: no stability evaluated
+            assert (cell["stability"], cell["stable"], cell["max_abs_eigenvalue"]) == ("-",) * 3
+            continue
+        assert cell["stability"] == stored["status"]
+        assert cell["stable"] == ("yes" if r["stable"] else "no")
+        if math.isnan(r["max_abs_eigenvalue"]):
+            assert cell["max_abs_eigenvalue"] == "-" and stored["eigenvalues"].size == 0
+        else:
+            assert float(cell["max_abs_eigenvalue"]) == pytest.approx(
+                r["max_abs_eigenvalue"], rel=5e-4
+            )
+            assert r["max_abs_eigenvalue"] == pytest.approx(np.abs(stored["eigenvalues"]).max())
+    # The fixture's two evaluated points are unstable (|lambda| 32.07 and 1.213).
+    assert sorted(c[-1] for c in rows if c[-1] != "-") == ["1.213", "32.07"]
+
+
+def test_a_library_without_stability_shows_no_stability_columns(capsys) -> None:
+    out = _ok(capsys, ["show", str(LIB_NO_STABILITY)])
+    heads, rows = _table(out)
+    assert "stable" not in heads and "max_abs_eigenvalue" not in heads
+    assert [r[0] for r in rows] == ["0.7", "0.8"]
+
+
+# -------------------------------------------------------------------- plot
+def test_the_figures_hold_the_files_arrays() -> None:
+    gait = insp.open_subject(GAIT)
+    fig = insp.figure(gait)  # the default: angles
+    lines = {ln.get_gid(): ln for ln in fig.axes[0].lines}
+    for i in range(gait.obj.nq):
+        np.testing.assert_array_equal(lines[f"q{i}"].get_xdata(), gait.obj.t)
+        np.testing.assert_array_equal(lines[f"q{i}"].get_ydata(), gait.obj.q[i])
+    fig = insp.figure(gait, "energy")
+    e = {ln.get_gid(): np.asarray(ln.get_ydata()) for ln in fig.axes[0].lines}
+    np.testing.assert_allclose(e["total"], e["kinetic"] + e["potential"], atol=1e-9)
+    sim = insp.open_subject(SIM)
+    assert insp.kinds(sim) == (
+        "angles", "phase", "torques", "energy", "hip", "stride", "tracking", "errors",
+    )  # fmt: skip
+    fig = insp.figure(sim, "tracking")
+    model = build_model(walk_of(sim.obj).robot)
+    actual = np.asarray(model.B, float).T @ sim.obj.q
+    for j, ax in enumerate(fig.axes[: model.nu]):
+        line = next(ln for ln in ax.lines if ln.get_gid() == f"actual{j}")
+        np.testing.assert_allclose(line.get_ydata(), actual[j], rtol=0, atol=1e-12)
+    fig = insp.figure(sim, "stride")
+    np.testing.assert_array_equal(fig.axes[0].lines[0].get_ydata(), sim.obj.events["step_length"])
+
+
+def test_plot_writes_a_png_pdf_and_svg_of_the_figure(tmp_path, capsys) -> None:
+    out = tmp_path / "angles.png"
+    assert _ok(capsys, ["plot", str(GAIT), "--out", str(out), "--dpi", "50"]) == f"saved {out}\n"
+    with Image.open(out) as im:
+        assert im.format == "PNG" and im.size == (350, 180)  # 7 x 3.6 in at 50 dpi
+    _ok(capsys, ["plot", str(SIM), "--kind", "torques", "--out", str(tmp_path / "u.pdf")])
+    assert (tmp_path / "u.pdf").read_bytes()[:5] == b"%PDF-"
+    _ok(capsys, ["plot", str(LIB_V1), "--kind", "stability", "--out", str(tmp_path / "s.svg")])
+    assert "<svg" in (tmp_path / "s.svg").read_text()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["angles.png", "s.svg", "u.pdf"]
+
+
+def test_eigenvalues_of_a_library_point_and_of_a_gait(tmp_path) -> None:
+    _, lib = files.load(LIB_V1)
+    ev = lib.stability("speed=0.5,slope=0")["eigenvalues"]
+    for sub in (
+        insp.open_subject(LIB_V1, point="speed=0.5,slope=0"),
+        insp.open_subject(LIB_V1, at=insp.parse_at(["speed=0.52", "slope=0.001"])),
+    ):
+        assert sub.point == "speed=0.5,slope=0" and "eigenvalues" in insp.kinds(sub)
+        lines = {ln.get_gid(): ln for ln in insp.figure(sub, "eigenvalues").axes[0].lines}
+        np.testing.assert_array_equal(lines["eigenvalues"].get_xdata(), ev.real)
+        np.testing.assert_array_equal(lines["eigenvalues"].get_ydata(), ev.imag)
+    # A gait with its stability check's eigenvalues stored.
+    _, gait = files.load(GAIT)
+    ev = np.array([0.5 + 0.1j, 0.5 - 0.1j, -0.2])
+    rep = StabilityReport(
+        "stable", "m", "computed-torque", "closed_loop", 0.51, True, eigenvalues=ev
+    )
+    path = dataclasses.replace(gait, stability=rep).save(tmp_path / "g.h5")
+    sub = insp.open_subject(path)
+    assert insp.kinds(sub)[-1] == "eigenvalues"
+    lines = {ln.get_gid(): ln for ln in insp.figure(sub, "eigenvalues").axes[0].lines}
+    np.testing.assert_array_equal(lines["eigenvalues"].get_xdata(), ev.real)
+
+
+def test_kinds_that_do_not_apply_are_refused_naming_those_that_do(tmp_path, capsys) -> None:
+    png = str(tmp_path / "x.png")
+    gait_kinds = "kinds for this file: angles, phase, torques, energy, hip"
+    _refused(capsys, ["plot", str(GAIT), "--kind", "stride", "--out", png], "stride", gait_kinds)
+    _refused(capsys, ["plot", str(GAIT), "--kind", "eigenvalues", "--out", png], gait_kinds)
+    _refused(capsys, ["plot", str(GAIT), "--kind", "library", "--out", png], gait_kinds)
+    _refused(
+        capsys,
+        ["plot", str(LIB_V1), "--kind", "angles", "--out", png],
+        "--point KEY or --at AXIS=VALUE",
+        "kinds for this file: library, stability",
+    )
+    _refused(
+        capsys,
+        ["plot", str(LIB_NO_STABILITY), "--kind", "stability", "--out", png],
+        "gaitopt library generate --stability",
+        "kinds for this file: library",
+    )
+    _refused(
+        capsys,
+        [
+            "plot",
+            str(LIB_V1),
+            "--point",
+            "speed=0.4,slope=0",
+            "--kind",
+            "eigenvalues",
+            *["--out", png],
+        ],
+        "stores no Poincaré eigenvalues",
+        gait_kinds,
+    )
+    _, sim = files.load(SIM)
+    quiet = {k: v for k, v in sim.signals.items() if k not in ("y_true", "signal_y")}
+    path = dataclasses.replace(sim, signals=quiet).save(tmp_path / "passive.h5")
+    _refused(
+        capsys,
+        ["plot", str(path), "--kind", "tracking", "--out", png],
+        "records no tracking error",
+        "kinds for this file: angles, phase, torques, energy, hip, stride",
+    )
+    _refused(capsys, ["plot", str(evaluation.SHIPPED), "--out", png], "nothing to plot")
+    _refused(
+        capsys, ["plot", str(LIB_V1), "--point", "nope", "--out", png], "no point 'nope'", "speed="
+    )
+    _refused(capsys, ["plot", str(GAIT), "--point", "k", "--out", png], "is a gait file")
+    _refused(capsys, ["plot", str(LIB_V1), "--at", "speed", "--out", png], "AXIS=NUMBER")
+    _refused(capsys, ["plot", str(GAIT), "--out", str(tmp_path / "x.jpg")], ".png, .pdf, .svg")
+    _refused(capsys, ["plot", str(GAIT), "--out", png, "--dpi", "0"], "--dpi")
+    _refused(capsys, ["animate", str(LIB_V1), "--out", str(tmp_path / "w.gif")], "--point KEY")
+    _refused(capsys, ["animate", str(GAIT), "--out", str(tmp_path / "w.avi")], ".gif or .mp4")
+    _refused(capsys, ["animate", str(GAIT), "--out", str(tmp_path / "w.gif"), "--fps", "0"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["passive.h5"]
+
+
+# ----------------------------------------------------------------- animate
+@pytest.mark.parametrize(("fps", "speed"), [(5.0, 1.0), (4.0, 0.5)])
+def test_animate_writes_a_gif_of_the_frames(tmp_path, capsys, fps, speed) -> None:
+    out = tmp_path / "walk.gif"
+    argv = ["animate", str(SIM), "--out", str(out), "--fps", str(fps), "--speed", str(speed)]
+    _ok(capsys, [*argv, "--dpi", "30"])
+    _, sim = files.load(SIM)
+    n = frames(sim, fps=fps, speed=speed)["t"].size
+    assert n == math.floor((sim.t[-1] - sim.t[0]) * fps / speed) + 1
+    with Image.open(out) as im:
+        assert im.format == "GIF" and im.n_frames == n and im.size == (180, 102)
+
+
+def test_mp4_without_ffmpeg_suggests_a_gif(tmp_path, capsys, monkeypatch) -> None:
+    from matplotlib import animation
+
+    monkeypatch.setattr(animation.writers, "is_available", lambda name: False)
+    _refused(capsys, ["animate", str(GAIT), "--out", str(tmp_path / "w.mp4")], "ffmpeg", ".gif")
+    assert list(tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------------ errors
+@pytest.mark.parametrize("command", ["show", "plot", "animate"])
+def test_bad_files_and_outputs_are_one_line_errors(tmp_path, capsys, command) -> None:
+    out = {"show": [], "plot": ["--out", str(tmp_path / "o.png")]}.get(
+        command, ["--out", str(tmp_path / "o.gif")]
+    )
+    text = tmp_path / "notes.h5"
+    text.write_text("not a gaitopt file\n")
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes(GAIT.read_bytes()[:2000])
+    before = sorted(os.listdir(tmp_path))
+    _refused(capsys, [command, str(text), *out], "notes.h5: not a gaitopt file")
+    _refused(capsys, [command, str(cut), *out], "cut.h5")
+    _refused(capsys, [command, str(tmp_path / "none.h5"), *out], "none.h5: no such file")
+    if command != "show":
+        kept = tmp_path / f"kept{Path(out[1]).suffix}"
+        kept.write_bytes(b"keep me")
+        _refused(capsys, [command, str(GAIT), "--out", str(kept)], "exists", "--overwrite")
+        assert kept.read_bytes() == b"keep me"
+        kept.unlink()
+        under_a_file = text / f"x{Path(out[1]).suffix}"
+        _refused(capsys, [command, str(GAIT), "--out", str(under_a_file)], "cannot write")
+    assert sorted(os.listdir(tmp_path)) == before
