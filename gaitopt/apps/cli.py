@@ -376,6 +376,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CLIError(str(exc)) from None
     out = _out_file(args.out, args.overwrite)
+    assert out is not None  # --out is required
     sub = _inspected(args)
     try:
         fig = inspect.figure(sub, args.kind)
@@ -402,6 +403,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CLIError(str(exc)) from None
     out = _out_file(args.out, args.overwrite)
+    assert out is not None  # --out is required
     sub = _inspected(args)
     try:
         path = inspect.animate(sub, out, fps=args.fps, speed=args.speed, dpi=args.dpi)
