@@ -137,6 +137,15 @@ def test_the_figures_hold_the_files_arrays() -> None:
         np.testing.assert_allclose(line.get_ydata(), actual[j], rtol=0, atol=1e-12)
     fig = insp.figure(sim, "stride")
     np.testing.assert_array_equal(fig.axes[0].lines[0].get_ydata(), sim.obj.events["step_length"])
+    lib = insp.open_subject(LIB_V1)
+    arr = lib.obj.summary(as_pandas=False)
+    fig = insp.figure(lib)  # the default: library
+    for s in (-0.02, 0.0):
+        rows = arr[(arr["slope"] == s) & (arr["entry_status"] == "solved")]
+        line = next(ln for ln in fig.axes[0].lines if ln.get_gid() == f"cost_of_transport@{s:g}")
+        np.testing.assert_array_equal(line.get_xdata(), rows["speed"])
+        np.testing.assert_array_equal(line.get_ydata(), rows["cost_of_transport"])
+    assert [len(ln.get_xdata()) for ln in fig.axes[0].lines] == [2, 3]  # 0.5 m/s failed
 
 
 def test_plot_writes_a_png_pdf_and_svg_of_the_figure(tmp_path, capsys) -> None:
