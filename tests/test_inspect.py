@@ -231,6 +231,9 @@ def test_kinds_that_do_not_apply_are_refused_naming_those_that_do(tmp_path, caps
     )
     _refused(capsys, ["plot", str(GAIT), "--point", "k", "--out", png], "is a gait file")
     _refused(capsys, ["plot", str(LIB_V1), "--at", "speed", "--out", png], "AXIS=NUMBER")
+    _refused(
+        capsys, ["plot", str(LIB_V1), "--at", "mass=1", "--out", png], "mass: not an axis", "slope"
+    )
     _refused(capsys, ["plot", str(GAIT), "--out", str(tmp_path / "x.jpg")], ".png, .pdf, .svg")
     _refused(capsys, ["plot", str(GAIT), "--out", png, "--dpi", "0"], "--dpi")
     _refused(capsys, ["animate", str(LIB_V1), "--out", str(tmp_path / "w.gif")], "--point KEY")

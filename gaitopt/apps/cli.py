@@ -380,11 +380,11 @@ def cmd_plot(args: argparse.Namespace) -> int:
     sub = _inspected(args)
     try:
         fig = inspect.figure(sub, args.kind)
-        path = inspect.save_figure(fig, out, dpi=args.dpi)
+        path = _save_result(
+            out, lambda p: inspect.save_figure(fig, p, dpi=args.dpi), True, args.overwrite
+        )
     except ValueError as exc:
         raise CLIError(str(exc)) from None
-    except OSError as exc:
-        raise CLIError(f"--out: {exc}") from None
     print(f"saved {path}")
     return 0
 
@@ -406,11 +406,14 @@ def cmd_animate(args: argparse.Namespace) -> int:
     assert out is not None  # --out is required
     sub = _inspected(args)
     try:
-        path = inspect.animate(sub, out, fps=args.fps, speed=args.speed, dpi=args.dpi)
+        path = _save_result(
+            out,
+            lambda p: inspect.animate(sub, p, fps=args.fps, speed=args.speed, dpi=args.dpi),
+            True,
+            args.overwrite,
+        )
     except ValueError as exc:
         raise CLIError(str(exc)) from None
-    except OSError as exc:
-        raise CLIError(f"--out: {exc}") from None
     print(f"saved {path}")
     return 0
 
