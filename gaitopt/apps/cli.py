@@ -186,6 +186,27 @@ def cmd_codegen(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    """Export a saved gait, simulation or library as CSV, MATLAB, NumPy or JSON."""
+    from .. import export as ex
+
+    if not args.path.strip():
+        raise CLIError("FILE: must name a file, got an empty path")
+    if args.out is not None and not args.out.strip():
+        raise CLIError("--out: must name a file, got an empty path")
+    try:
+        out = ex.export(args.path, args.format, args.out, overwrite=args.overwrite)
+        from ..files import kind
+
+        written = ex.outputs(out, args.format, kind(args.path))
+    except (OSError, ValueError) as exc:
+        text = " ".join(str(exc).split())
+        raise CLIError(text.replace(" (overwrite=True)", "")) from None
+    for path in written:
+        print(f"saved {path}")
+    return 0
+
+
 def _spec_from_args(args: argparse.Namespace, check_stability: bool = False):
     """The preset's default gait problem with the options given on the command line
     (``check_stability``: with the stability check of the ``--stability-*`` options)."""
@@ -1125,6 +1146,22 @@ def build_parser() -> argparse.ArgumentParser:
         "<name>.failed<suffix>)",
     )
     p.set_defaults(func=cmd_codegen)
+
+    p = sub.add_parser(
+        "export",
+        help="export a saved gait, simulation or library as CSV, MATLAB .mat, NumPy .npz or JSON",
+    )
+    p.add_argument("path", metavar="FILE", help="a gait or simulation file, or a library")
+    p.add_argument(
+        "--format", required=True, choices=("csv", "mat", "npz", "json"), help="the format"
+    )
+    p.add_argument(
+        "--out",
+        help="the file to write (default: FILE with the format's suffix; a CSV export also "
+        "writes <stem>.events.csv, <stem>.meta.json, ... beside it)",
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("problems", help="list the preset problems and their parameters")
     p.set_defaults(func=cmd_problems)

@@ -204,6 +204,15 @@ class Gait:
         """Torques ``(nu, len(t))`` at times ``t``."""
         return self.sample(t)[1]
 
+    def to_dataframe(self, table: str = "trajectory") -> Any:
+        """The gait as a pandas DataFrame indexed by time ``t`` (s), with named columns
+        ``q_<link>``, ``dq_<link>``, ``ddq_<link>``, ``u_<joint>``
+        (:func:`gaitopt.export.to_dataframe`; ``table="controls"`` or ``"events"`` for
+        the others). Needs pandas (``pip install "gaitopt[pandas]"``)."""
+        from ..export import to_dataframe  # lazy: importing gaitopt never imports pandas
+
+        return to_dataframe(self, table)
+
     def summary(self) -> str:
         """A table of the gait's outcome and metrics."""
         m = self.metrics

@@ -159,6 +159,16 @@ class SimResult:
     def dq(self) -> np.ndarray:
         return self.x[self.x.shape[0] // 2 :]
 
+    def to_dataframe(self, table: str = "samples") -> Any:
+        """The run as a pandas DataFrame indexed by time ``t`` (s; an impact time appears
+        twice, before and after), with named columns ``q_<link>``, ``dq_<link>``,
+        ``u_<joint>``, ``energy`` and the signals (:func:`gaitopt.export.to_dataframe`;
+        ``table="events"`` for the impacts). Needs pandas (``pip install
+        "gaitopt[pandas]"``)."""
+        from ..export import to_dataframe  # lazy: importing gaitopt never imports pandas
+
+        return to_dataframe(self, table)
+
     def summary(self) -> str:
         """A table of the run's outcome and per-step averages."""
         ev = self.events
