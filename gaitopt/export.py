@@ -51,6 +51,7 @@ import csv
 import json
 import math
 import os
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -368,17 +369,21 @@ def _library_tables(lib: GaitLibrary) -> dict[str, Table]:
     return {"summary": b.table()}
 
 
-def _kind(obj: Any) -> str:
-    from .library import GaitLibrary
-    from .optim.gait import Gait
-    from .sim.simulation import SimResult
+#: The classes of what can be exported, by kind: (module, class).
+_CLASSES = {
+    "gait": (f"{__package__}.optim.gait", "Gait"),
+    "simulation": (f"{__package__}.sim.simulation", "SimResult"),
+    "library": (f"{__package__}.library.query", "GaitLibrary"),
+}
 
-    if isinstance(obj, Gait):
-        return "gait"
-    if isinstance(obj, SimResult):
-        return "simulation"
-    if isinstance(obj, GaitLibrary):
-        return "library"
+
+def _kind(obj: Any) -> str:
+    # An object of a class whose module is not loaded is not of that class: a gait's
+    # export does not import the simulator (and SciPy's integrators).
+    for kind, (module, name) in _CLASSES.items():
+        mod = sys.modules.get(module)
+        if mod is not None and isinstance(obj, getattr(mod, name)):
+            return kind
     raise WrongType(
         f"source: expected a file path, a Gait, a SimResult or a GaitLibrary, got {show(obj)}"
     )

@@ -267,9 +267,10 @@ def test_public_names_are_sorted_and_resolve() -> None:
 
 
 def test_import_gaitopt_loads_nothing_heavy() -> None:
-    """The namespace is lazy: ``import gaitopt`` loads no numerics, and the optimiser
-    alone loads neither SciPy's integrators nor matplotlib."""
-    heavy = ("casadi", "scipy", "matplotlib", "h5py")
+    """The namespace is lazy: ``import gaitopt`` loads no numerics (nor pandas, nor the
+    export module), and the optimiser alone loads neither SciPy's integrators nor
+    matplotlib."""
+    heavy = ("casadi", "scipy", "matplotlib", "h5py", "pandas", "gaitopt.export")
     code = (
         f"import sys, gaitopt; print([m for m in {heavy!r} if m in sys.modules]); "
         "gaitopt.optimize_gait; print([m for m in ('scipy.integrate', 'matplotlib') "
