@@ -837,7 +837,10 @@ def export(
     ValueError
         An unknown format (naming the formats), a tuning file, a damaged or
         foreign file (naming it), an existing output without ``overwrite``
-        (naming the file), a wrong type (:class:`~gaitopt._util.validate.WrongType`).
+        (naming the file), an output that is the source itself, a wrong type
+        (:class:`~gaitopt._util.validate.WrongType`).
+    FileNotFoundError
+        No file at the source path.
     OSError
         An output that cannot be written (naming it).
     """

@@ -19,7 +19,7 @@ import pytest
 import gaitopt
 from gaitopt import controllers
 from gaitopt.apps.cli import main
-from gaitopt.export import FORMATS, export, matlab_name, outputs, tables
+from gaitopt.export import FORMATS, export, matlab_name, outputs, signal_columns, tables
 from gaitopt.library import GaitLibrary
 from gaitopt.library.store import migrate
 from gaitopt.model.robot import RobotSpec
@@ -202,6 +202,21 @@ def test_torques_on_another_grid_are_the_transcriptions_interpolant(gait, tmp_pa
     assert meta["torques_on_t"] == "interpolated"
 
 
+def test_an_hzd_gaits_bezier_coefficients_are_in_the_metadata(gait, tmp_path) -> None:
+    bezier = np.arange(5.0).reshape(1, 5) / 7.0
+    hzd = dataclasses.replace(gait, bezier=bezier, phase_range=(0.1, 0.9), phase="theta")
+    meta = json.loads(export(hzd, "json", tmp_path / "h.json").read_text())["meta"]["hzd"]
+    assert meta == {
+        "phase": "theta",
+        "phase_range": [0.1, 0.9],
+        "joints": [JOINT],
+        "bezier": bezier.tolist(),
+    }
+    m = sio.loadmat(export(hzd, "mat", tmp_path / "h.mat"), simplify_cells=True)["meta"]["hzd"]
+    assert np.array_equal(m["bezier"], bezier[0]) and m["phase"] == "theta"
+    assert json.loads(export(gait, "json", tmp_path / "g.json").read_text())["meta"]["hzd"] is None
+
+
 # ------------------------------------------------------------ simulations
 def _sim_matrix(sim) -> np.ndarray:
     return np.column_stack([sim.t, sim.x.T, sim.u.T, sim.energy])
@@ -248,6 +263,29 @@ def test_a_simulation_in_every_format_reads_back_with_its_signals(sim_file, sim)
     sa = doc["tables"]["samples"]
     assert np.array_equal(np.column_stack([sa["data"][c] for c in head]), _sim_matrix(sim))
     assert doc["tables"]["events"]["data"]["step_length"] == sim.events.step_length.tolist()
+
+
+def test_signals_are_named_by_their_rows() -> None:
+    links = ["torso", "femur_1", "tibia_1", "femur_2", "tibia_2"]
+    joints = ["hip_1", "knee_1", "hip_2", "knee_2"]
+    assert signal_columns("y_true", 4, links, joints) == [f"y_true_{j}" for j in joints]
+    assert signal_columns("swing_height_start", 1, links, joints) == ["swing_height_start"]
+    assert signal_columns("x_meas", 10, links, joints)[4:6] == [
+        "x_meas_q_tibia_2",
+        "x_meas_dq_torso",
+    ]
+    assert signal_columns("tau", 5, links, joints)[0] == "tau_torso"
+    assert signal_columns("bound", 3, links, joints) == ["bound_1", "bound_2", "bound_3"]
+    # With one actuated joint a one-row signal is that joint's, unless one value per sample.
+    assert signal_columns("signal_y", 1, links[:2], ["hip"]) == ["signal_y_hip"]
+    assert signal_columns("hip_height", 1, links[:2], ["hip"]) == ["hip_height"]
+
+
+def test_a_simulation_without_its_robot_has_numbered_names(sim) -> None:
+    bare = dataclasses.replace(sim, info={})
+    cols = tables(bare)["samples"].columns
+    assert cols[:6] == ("t", "q_1", "q_2", "dq_1", "dq_2", "u_1")
+    assert np.array_equal(tables(bare)["samples"].column("q_2"), sim.q[1])
 
 
 def test_to_dataframe_is_indexed_by_time_with_the_named_columns(gait, sim) -> None:
