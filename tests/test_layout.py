@@ -32,6 +32,16 @@ import gaitopt
 ROOT = Path(__file__).resolve().parent.parent
 LAYERS = ("_util", "model", "optim", "controllers", "sim", "library", "viz", "problems", "apps")
 TOP = len(LAYERS)  # gaitopt/__init__.py and gaitopt/__main__.py
+#: Top-level modules that read or write every kind of result (gait, simulation, library,
+#: tuning): at the layer of the apps, which use them.
+READERS = ("files", "export")
+#: Upward imports made on purpose, each inside one method: (module, target) -> why.
+UPWARD = {
+    ("gaitopt.optim.gait", "gaitopt.export"): "Gait.to_dataframe delegates to gaitopt.export",
+    ("gaitopt.sim.simulation", "gaitopt.export"): (
+        "SimResult.to_dataframe delegates to gaitopt.export"
+    ),
+}
 #: Where each installed package's sources are (see [tool.setuptools.package-dir]).
 SOURCES = {"gaitopt": ROOT / "gaitopt", "gaitopt.controllers": ROOT / "controllers"}
 SOURCES["gaitopt.problems"] = ROOT / "problems"
@@ -69,6 +79,8 @@ def layer(module: str) -> int | None:
         return TOP
     if parts[1] == "_version":
         return 0  # a leaf: the version string
+    if parts[1] in READERS:
+        return LAYERS.index("apps")
     return LAYERS.index(parts[1]) if parts[1] in LAYERS else TOP
 
 
@@ -130,6 +142,8 @@ def violations(imports: list[Import]) -> list[str]:
         src, dst = layer(imp.module), layer(imp.target)
         if imp.target.split(".")[0] in ("controllers", "problems"):
             bad.append(f"{imp.module}:{imp.line}: old top-level name: {imp.text}")
+        elif (imp.module, imp.target) in UPWARD:
+            continue
         elif src is not None and dst is not None and dst > src:
             bad.append(
                 f"{imp.module}:{imp.line}: layer {LAYERS[src] if src < TOP else 'top'} imports "
@@ -158,6 +172,8 @@ def test_imports_point_to_the_same_or_an_earlier_layer() -> None:
     imports = all_imports()
     assert len(imports) > 200  # function-level imports included
     assert violations(imports) == []
+    found = {(imp.module, imp.target) for imp in imports}
+    assert set(UPWARD) <= found  # no stale exemption
 
 
 def test_no_core_module_imports_problems() -> None:
