@@ -488,3 +488,17 @@ def test_cli_export_errors_are_one_line(gait_file, tmp_path, capsys) -> None:
         main(["export", str(gait_file), "--format", "json", "--out", str(out), "--overwrite"]) == 0
     )
     assert json.loads(out.read_text())["kind"] == "gait"
+
+
+def test_cli_export_of_a_library_folder_and_a_run(sim_file, tmp_path, capsys) -> None:
+    folder = migrate(DATA / "library_v1.h5", tmp_path / "lib")
+    assert main(["export", str(folder), "--format", "csv"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines == [f"saved {tmp_path / 'lib.csv'}", f"saved {tmp_path / 'lib.meta.json'}"]
+    got = pd.read_csv(tmp_path / "lib.csv", index_col="key")
+    pd.testing.assert_frame_equal(got, GaitLibrary(folder).summary(), check_exact=True)
+    out = tmp_path / "run.npz"
+    assert main(["export", str(sim_file), "--format", "npz", "--out", str(out)]) == 0
+    assert capsys.readouterr().out == f"saved {out}\n"
+    with np.load(out, allow_pickle=False) as z:
+        assert str(z["kind"]) == "simulation"
