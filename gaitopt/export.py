@@ -66,7 +66,7 @@ from ._version import __version__
 if TYPE_CHECKING:
     import pandas as pd
 
-    from .library import GaitLibrary
+    from .library.query import GaitLibrary
     from .model.robot import RobotSpec
     from .optim.gait import Gait
     from .sim.simulation import SimResult
@@ -855,17 +855,18 @@ def export(
         raise ValueError("out: must name a file, got an empty path")
     src_text = ""
     if isinstance(source, (str, os.PathLike)) and not isinstance(source, bool):
-        from . import files
+        from .files import kind as file_kind
+        from .files import load
 
         if not str(source).strip():
             raise ValueError("source: must name a file, got an empty path")
         src_path = Path(source)
-        if files.kind(src_path) == "tuning":
+        if file_kind(src_path) == "tuning":
             raise ValueError(
                 f"{src_path}: a tuning file; export writes gaits, simulations and libraries "
                 "(files of kind gait, simulation or library)"
             )
-        kind, obj = files.load(src_path)
+        kind, obj = load(src_path)
         src_text = str(src_path)
         target = Path(out) if out is not None else _default_out(src_path, fmt)
     else:
