@@ -502,3 +502,11 @@ def test_cli_export_of_a_library_folder_and_a_run(sim_file, tmp_path, capsys) ->
     assert capsys.readouterr().out == f"saved {out}\n"
     with np.load(out, allow_pickle=False) as z:
         assert str(z["kind"]) == "simulation"
+
+
+def test_the_cli_offers_the_formats_of_the_module(capsys) -> None:
+    with pytest.raises(SystemExit):
+        main(["export", "x.h5", "--format", "xlsx"])
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert f"choose from {', '.join(repr(f) for f in FORMATS)}" in err

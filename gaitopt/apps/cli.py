@@ -1153,12 +1153,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("path", metavar="FILE", help="a gait or simulation file, or a library")
     p.add_argument(
-        "--format", required=True, choices=("csv", "mat", "npz", "json"), help="the format"
+        "--format", required=True, choices=("csv", "mat", "npz", "json"), help="the file format"
     )
     p.add_argument(
         "--out",
-        help="the file to write (default: FILE with the format's suffix; a CSV export also "
-        "writes <stem>.events.csv, <stem>.meta.json, ... beside it)",
+        help="the file to write; without it, FILE with the format's suffix (a CSV export "
+        "also writes <stem>.events.csv, <stem>.meta.json, ... beside it)",
     )
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.set_defaults(func=cmd_export)
