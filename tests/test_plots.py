@@ -375,6 +375,31 @@ def test_torque_and_error_legends_name_the_actuated_joints(runs) -> None:
     assert [a.get_title() for a in fig.axes if a.get_visible()] == names
 
 
+def test_speed_profiles_of_several_runs(runs) -> None:
+    _, gait, full, smc = runs
+    pair = {"adaptive": full, "smc": smc}
+    fig = plots.speed_profile(pair)
+    (ax,) = fig.axes
+    for k, run in enumerate(pair.values()):
+        (ln,) = _line(fig, f"speed@{k}")
+        np.testing.assert_array_equal(ln.get_xdata(), run.events["t"])
+        np.testing.assert_array_equal(ln.get_ydata(), run.events["speed"])
+    assert _legend(ax) == list(pair)
+    fig = plots.speed_profile(pair, layout="side")
+    assert len(fig.axes) == 2
+    assert fig.axes[0].get_shared_y_axes().joined(*fig.axes)
+    assert [a.get_title() for a in fig.axes] == [
+        f"({c}) {label} ({r.n_steps} steps, {r.status})"
+        for c, (label, r) in zip("AB", pair.items())
+    ]
+    with pytest.raises(TypeError, match=r"^run\[1\]: expected a SimResult, got Gait"):
+        plots.speed_profile([full, gait])
+    with pytest.raises(ValueError, match=r"^report: one report for 2 runs"):
+        plots.speed_profile(pair, report=object())
+    with pytest.raises(ValueError, match=r"^report: 1 reports for 2 runs"):
+        plots.speed_profile(pair, report=[None])
+
+
 def test_filmstrip_of_two_gaits_is_one_figure_a_row_each_on_one_scale(runs) -> None:
     model, gait, _, smc = runs
     fig = animate.filmstrip({"gait": gait, "walk": smc}, model=model, n=4)

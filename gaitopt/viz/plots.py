@@ -939,55 +939,144 @@ def survival_maps(
 
 
 # ------------------------------------------------------------ transitions
-def speed_profile(run: Any, report: Any = None, tol: float = 0.05) -> Figure:
+def _sources(obj: Any) -> list[Any]:
+    """The results in ``obj`` in the order of :func:`labelled` (validated there)."""
+    if _is_result(obj):
+        return [obj]
+    if isinstance(obj, Mapping):
+        return list(obj.values())
+    return list(obj)
+
+
+def _reports(report: Any, items: list[tuple[str, Walk]], keys: list[Any]) -> list[Any]:
+    """One report (or None) per run: ``report`` for one run, else a list or dict of them
+    matching ``run``."""
+    n = len(items)
+    if report is None:
+        return [None] * n
+    if isinstance(report, Mapping):
+        if set(report) - set(keys):
+            raise ValueError(
+                f"report: keys {sorted(map(str, set(report) - set(keys)))} are not runs' "
+                f"labels ({keys})"
+            )
+        return [report.get(k) for k in keys]
+    if isinstance(report, (list, tuple)):
+        if len(report) != n:
+            raise ValueError(f"report: {len(report)} reports for {n} runs; give one per run")
+        return list(report)
+    if n != 1:
+        raise ValueError(
+            f"report: one report for {n} runs; give a list or dict of one report per run"
+        )
+    return [report]
+
+
+def _draw_target(ax: Any, rep: Any, t_imp: np.ndarray, tol: float, colour: Any, k: Any) -> None:
+    """A report's target speed per step (a step line) and its band of ``tol``."""
+    rows = rep.rows
+    if "target_speed" not in (rows.dtype.names or ()):
+        raise ValueError("report: its schedule has no speed axis")
+    n = min(len(rows), t_imp.size)
+    if not n:
+        return
+    suffix = "" if k is None else f"@{k}"
+    starts = np.asarray(rows["t_start"][:n], float)
+    edges = np.r_[starts, t_imp[n - 1]]
+    target = np.asarray(rows["target_speed"][:n], float)
+    ax.stairs(target, edges, color=colour, ls="--", lw=1.0, label="target", gid=f"target{suffix}")
+    ax.stairs(
+        target * (1 + tol),
+        edges,
+        baseline=target * (1 - tol),
+        fill=True,
+        color="0.85",
+        alpha=1.0 if k is None else 0.5,
+        label=f"±{tol:.0%}",
+        gid=f"band{suffix}",
+    )
+
+
+def speed_profile(
+    run: Any, report: Any = None, tol: float = 0.05, layout: str = "overlay"
+) -> Figure:
     """Speed per step (step length over duration, at each impact) against time.
 
     Parameters
     ----------
-    run : SimResult
-        A walk.
-    report : TransitionReport, optional
+    run : SimResult, or a list, tuple or dict of them
+        One walk or several (:func:`labelled`).
+    report : TransitionReport, or a list or dict of them, optional
         Its :meth:`~gaitopt.library.LibraryReference.report`: adds the target
         speed per step (a step line) and its band of ``tol`` (gids
         ``"speed"``, ``"target"``, ``"band"``; impacts are markers on the
-        speed line).
+        speed line). For several runs, one report per run (a list in the
+        runs' order, or a dict by the runs' keys), or None.
     tol : float
         The band's relative width.
+    layout : {"overlay", "side"}
+        Several runs: on one axes (a colour per run, the gids ``"speed@k"``,
+        ``"target@k"``, ``"band@k"``), or a panel each, stacked, the axes
+        shared.
     """
-    if not (hasattr(run, "events") and hasattr(run, "x")):
-        raise TypeError(f"run: expected a SimResult, got {type(run).__name__}")
-    ev = run.events
-    if not np.size(ev["t"]):
-        raise ValueError("run: no impacts, so no step speeds")
-    t_imp = np.asarray(ev["t"], float)
-    speed = np.asarray(ev["speed"], float)
-    fig, ax = _subplots(figsize=(7, 3.2))
-    if report is not None:
-        rows = report.rows
-        if "target_speed" not in (rows.dtype.names or ()):
-            raise ValueError("report: its schedule has no speed axis")
-        n = min(len(rows), t_imp.size)
-        starts = np.asarray(rows["t_start"][:n], float)
-        edges = np.r_[starts, t_imp[n - 1]] if n else np.zeros(0)
-        target = np.asarray(rows["target_speed"][:n], float)
-        if n:
-            ax.stairs(target, edges, color="0.3", ls="--", lw=1.0, label="target", gid="target")
-            ax.stairs(
-                target * (1 + tol),
-                edges,
-                baseline=target * (1 - tol),
-                fill=True,
-                color="0.85",
-                label=f"±{tol:.0%}",
-                gid="band",
-            )
-    ax.plot(t_imp, speed, "o-", ms=3, color="C0", label="speed (per step)", gid="speed")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("speed [m/s]")
-    ax.legend(fontsize=7, loc="best")
-    status = getattr(run, "status", "")
-    ax.set_title(
-        f"Speed per step ({len(speed)} steps{', ' + status if status else ''})", fontsize=9
+    layout = _check_layout(layout)
+    items = labelled(run, "run")
+    sources = _sources(run)
+    keys: list[Any] = list(run) if isinstance(run, Mapping) else [lb for lb, _ in items]
+    where = (
+        ["run"]
+        if _is_result(run)
+        else [f"run[{k!r}]" for k in run]
+        if isinstance(run, Mapping)
+        else [f"run[{i}]" for i in range(len(items))]
     )
+    for src, at in zip(sources, where):
+        if not _is_run(src):
+            raise TypeError(f"{at}: expected a SimResult, got {type(src).__name__}")
+    reps = _reports(report, items, keys)
+    for src, at in zip(sources, where):
+        if not np.size(src.events["t"]):
+            raise ValueError(f"{at}: no impacts, so no step speeds")
+    n = len(items)
+    side = layout == "side" and n > 1
+    if side:
+        fig, grid = _subplots(n, 1, figsize=(7, 2.8 * n), squeeze=False, sharex=True, sharey=True)
+        axes = list(grid[:, 0])
+    else:
+        fig, ax0 = _subplots(figsize=(7, 3.2))
+        axes = [ax0] * n
+    for k, ((label, _), src, rep, ax) in enumerate(zip(items, sources, reps, axes)):
+        ev = src.events
+        t_imp = np.asarray(ev["t"], float)
+        speed = np.asarray(ev["speed"], float)
+        colour = "C0" if n == 1 or side else f"C{k % 10}"
+        tag = None if n == 1 or side else k
+        if rep is not None:
+            _draw_target(ax, rep, t_imp, tol, "0.3" if tag is None else colour, tag)
+        ax.plot(
+            t_imp,
+            speed,
+            "o-",
+            ms=3,
+            color=colour,
+            label="speed (per step)" if tag is None else label,
+            gid="speed" if tag is None else f"speed@{k}",
+        )
+        ax.set_ylabel("speed [m/s]")
+        status = getattr(src, "status", "")
+        what = f"{len(speed)} steps{', ' + status if status else ''}"
+        if side:
+            ax.set_title(f"({chr(65 + k)}) {label} ({what})", fontsize=9)
+        elif n == 1:
+            ax.set_title(f"Speed per step ({what})", fontsize=9)
+        if side or k == 0:
+            ax.legend(fontsize=7, loc="best")
+    axes[-1].set_xlabel("time [s]")
+    if n > 1:
+        if side:
+            fig.suptitle("Speed per step")
+        else:
+            axes[0].set_title("Speed per step", fontsize=9)
+            axes[0].legend(fontsize=7, loc="best")
     fig.tight_layout()
     return fig
