@@ -7,31 +7,59 @@ step), a :class:`~gaitopt.sim.simulation.SimResult` (a walk), a
 (nothing is shown or saved; ``fig.savefig(...)`` does that). Impact markers
 are vertical lines with the gid ``"impact"`` at the impact times.
 
-===========================  ====================================================
-:func:`joint_angles`         absolute link angles over time, impacts marked
-                             (fig. 4)
-:func:`phase_portraits`      ``q_i`` against ``dq_i``: the limit cycles, with
-                             the impacts' velocity jumps as straight lines
-                             (fig. 5)
-:func:`energy`               total, kinetic and potential energy (fig. 6)
-:func:`stride_length`        step length per step (fig. 7)
-:func:`hip_position`         hip position in the world frame, along and above
-                             the ground (fig. 8)
-:func:`hip_velocity`         hip velocity (fig. 9)
-:func:`tracking`             desired and actual actuated angles (fig. 10)
-:func:`torques`              input torques of several runs side by side, e.g.
-                             with and without adaptive SMC (fig. 11)
-:func:`tracking_errors`      tracking errors of several runs (fig. 12)
-:func:`eigenvalues`          Poincaré eigenvalues in the unit circle
-:func:`library_metrics`      cost of transport and peak torque against speed,
-                             one line per slope
-:func:`library_stability`    the largest Poincaré eigenvalue modulus against
-                             speed
-:func:`survival_maps`        robustness maps: which runs of a two-parameter
-                             sweep walked, one panel per controller
-:func:`speed_profile`        speed per step against time, with the target of a
-                             gait transition (:class:`~gaitopt.library.LibraryReference`)
-===========================  ====================================================
+**Comparing gaits.** The functions of gaits and runs (the first ten below)
+take one result, a list or tuple of them, or a dict ``{label: result}``
+(:func:`labelled` normalises: a list's results are labelled by robot and
+speed, e.g. ``"five_link 0.83 m/s"``, a run's also by controller,
+``"five_link SlidingMode 0.83 m/s"``, repeats numbered ``"... (2)"``).
+``layout="overlay"`` draws every result on the same axes (a colour per
+result, the curves of one result told apart by line style; a legend names
+the results and the joints; each line's gid gets ``@k``, ``k`` the result's
+index), ``layout="side"`` gives each result its own column (or, for the
+torques, the tracking errors and the speed profile, its own row) of one
+figure with shared axes (gids unchanged). One result draws the same figure
+in either layout. Legends name the joints: the robot's link names for the
+angles, its actuated joints' names (the model's ``input_names``) for the
+torques and the tracking errors (whose outputs are the actuated joints'
+angles); ``q1``, ... and ``u1``, ... only for a result without its robot.
+
+=========================  ========  =========================================
+function                   several   what
+=========================  ========  =========================================
+:func:`joint_angles`       overlay   absolute link angles over time, impacts
+                                     marked (fig. 4)
+:func:`phase_portraits`    overlay   ``q_i`` against ``dq_i``: the limit
+                                     cycles, with the impacts' velocity jumps
+                                     as straight lines (fig. 5)
+:func:`energy`             side      total, kinetic and potential energy
+                                     (fig. 6)
+:func:`stride_length`      overlay   step length per step (fig. 7)
+:func:`hip_position`       overlay   hip position in the world frame, along
+                                     and above the ground (fig. 8)
+:func:`hip_velocity`       overlay   hip velocity (fig. 9)
+:func:`tracking`           overlay   desired and actual actuated angles
+                                     (fig. 10)
+:func:`torques`            side      input torques, e.g. with and without
+                                     adaptive SMC (fig. 11)
+:func:`tracking_errors`    side      tracking errors (fig. 12)
+:func:`speed_profile`      overlay   speed per step against time, with the
+                                     target of a gait transition
+                                     (:class:`~gaitopt.library.LibraryReference`)
+:func:`eigenvalues`                  Poincaré eigenvalues in the unit circle
+:func:`library_metrics`              cost of transport and peak torque
+                                     against speed, one line per slope
+:func:`library_stability`            the largest Poincaré eigenvalue modulus
+                                     against speed
+:func:`survival_maps`                robustness maps: which runs of a
+                                     two-parameter sweep walked, one panel
+                                     per controller
+=========================  ========  =========================================
+
+("several": the default layout for several results.)
+
+>>> plots.phase_portraits([slow, fast])                   # doctest: +SKIP
+>>> plots.torques({"adaptive SMC": run1, "SMC": run2})    # doctest: +SKIP
+>>> plots.joint_angles([slow, fast], layout="side")       # doctest: +SKIP
 
 The world frame: the first stance foot is the origin; at each impact the new
 stance foot is where the swing foot touched down, so positions accumulate
@@ -56,6 +84,7 @@ from ..optim.gait import Gait
 from ..sim.metrics import step_index, tracking_error
 
 __all__ = [
+    "LAYOUTS",
     "eigenvalues",
     "energy",
     "hip_position",
