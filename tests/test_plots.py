@@ -375,6 +375,21 @@ def test_torque_and_error_legends_name_the_actuated_joints(runs) -> None:
     assert [a.get_title() for a in fig.axes if a.get_visible()] == names
 
 
+def test_a_result_without_its_robot_has_numbered_names(runs) -> None:
+    _, gait, _, _ = runs
+    w = plots.walk_of(gait)
+    w.robot = None
+    fig = plots.joint_angles(w)
+    assert _legend(fig.axes[0]) == [f"$q_{i}$ q{i}" for i in range(1, 6)] + ["impact"]
+    assert _legend(plots.torques(w).axes[0]) == ["u1", "u2", "u3", "u4"]
+    # With its robot: the links' and the actuated joints' names.
+    fig = plots.joint_angles(gait)
+    names = [lk.name for lk in gait.robot.links]
+    assert _legend(fig.axes[0]) == [f"$q_{i + 1}$ {n}" for i, n in enumerate(names)] + ["impact"]
+    actuated = [lk.joint for lk in gait.robot.links if lk.parent is not None and lk.actuated]
+    assert _legend(plots.torques(gait).axes[0]) == actuated
+
+
 def test_speed_profiles_of_several_runs(runs) -> None:
     _, gait, full, smc = runs
     pair = {"adaptive": full, "smc": smc}

@@ -218,11 +218,12 @@ def filmstrip(
         fr = frames(w, model, fps=1000.0)
         k = np.linspace(0, len(fr["t"]) - 1, n).round().astype(int)
         strips.append((fr, fr["segments"][k], fr["t"][k]))
-    x0, x1, y0, y1 = _limits(np.concatenate([segs for _, segs, _ in strips]))
+    x0, x1, y0, y1 = _limits(np.concatenate([segs.reshape(-1, 2, 2) for _, segs, _ in strips]))
     rows = len(items)
-    # One row: as wide as the page; several: each row as high as its scale needs.
-    height = 3.0 if rows == 1 else float(np.clip(9.0 * (y1 + 0.1 - y0) / (x1 - x0) + 0.6, 1.5, 5))
-    fig = Figure(figsize=(10, height * rows))
+    # One row: as wide as the page; several: rows 3 in high, as wide as their scale needs.
+    aspect = (x1 - x0) / (y1 + 0.1 - y0)
+    width = 10.0 if rows == 1 else float(np.clip(2.4 * aspect + 1.0, 5.0, 12.0))
+    fig = Figure(figsize=(width, 3.0 * rows))
     FigureCanvasAgg(fig)
     for r, ((label, _), (fr, segs, times)) in enumerate(zip(items, strips)):
         ax = fig.add_subplot(rows, 1, r + 1)

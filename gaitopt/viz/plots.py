@@ -375,6 +375,7 @@ class _Look:
     letters: bool = False  # side: panel titles "(A) label"
     legend: dict[str, Any] | None = None  # legend of one gait (first axes)
     time: bool = True  # the x axes are time (shared by every panel in "side")
+    panels: str = "panels"  # what the panels are, for messages
 
 
 def _draw(
@@ -395,11 +396,15 @@ def _draw(
     """
     layout = _check_layout(layout)
     panels = [panels_of(label, w) for label, w in items]
-    n, p = len(items), len(panels[0])
+    counts = {label: len(pn) for (label, _), pn in zip(items, panels)}
+    n, p = len(items), max(counts.values())
     w_, h_ = look.size
-    if len({len(pn) for pn in panels}) > 1:
-        raise ValueError("obj: the gaits differ in their numbers of panels; plot them apart")
     side = (layout == "side" and n > 1) or (n == 1 and look.stack)
+    if len(set(counts.values())) > 1 and not side:
+        raise ValueError(
+            f"obj: the results differ in their numbers of {look.panels} ({counts}); "
+            "draw them with layout='side'"
+        )
     if not side:
         cols = min(p, look.cols)
         rows = int(np.ceil(p / cols))
@@ -412,7 +417,10 @@ def _draw(
         fig, grid = _subplots(
             n, p, figsize=(w_ * p, h_ * n), squeeze=False, sharex=True, sharey="col"
         )
-        cells = [list(grid[k]) for k in range(n)]
+        cells = [list(grid[k, : len(panels[k])]) for k in range(n)]
+        for k in range(n):
+            for ax in grid[k, len(panels[k]) :]:
+                ax.set_visible(False)
     else:
         width = w_ if n == 1 else min(16.0, max(w_, 4.2 * n))
         fig, grid = _subplots(
@@ -421,9 +429,13 @@ def _draw(
             figsize=(width, h_ * p),
             squeeze=False,
             sharex=True if look.time else "row",
-            sharey="row",
+            # Rows of different robots' panels hold different quantities.
+            sharey="row" if len(set(counts.values())) == 1 else False,
         )
-        cells = [list(grid[:, k]) for k in range(n)]
+        cells = [list(grid[: len(panels[k]), k]) for k in range(n)]
+        for k in range(n):
+            for ax in grid[len(panels[k]) :, k]:
+                ax.set_visible(False)
     many = n > 1 and not side
     for k, ((label, w), gait_panels) in enumerate(zip(items, panels)):
         colour = f"C{k % 10}"
@@ -448,10 +460,14 @@ def _draw(
                     _mark_impacts(ax, w)
             if event_time is not None and (k == 0 or side):
                 ax.axvline(event_time, color="k", lw=0.8, gid="event")
-            inner_x = side and (k < n - 1 if look.stack else look.time and i < p - 1)
+            last = i == len(gait_panels) - 1
+            inner_x = side and (k < n - 1 if look.stack else look.time and not last)
+            if side and not look.stack and last and i < p - 1:
+                ax.tick_params(labelbottom=True)  # the column's last panel above hidden ones
             if panel.xlabel and not inner_x:
                 ax.set_xlabel(panel.xlabel)
-            if panel.ylabel and not (side and not look.stack and k > 0):
+            shared_y = len(set(counts.values())) == 1
+            if panel.ylabel and not (side and not look.stack and k > 0 and shared_y):
                 ax.set_ylabel(panel.ylabel)
             if side and look.letters:
                 ax.set_title(f"({chr(65 + k)}) {label}", fontsize=9)
@@ -464,12 +480,16 @@ def _draw(
         handles = [
             Line2D([], [], color=f"C{k % 10}", label=label) for k, (label, _) in enumerate(items)
         ]
-        curves = panels[0][0].curves
-        if len(curves) > 1:
-            handles += [
-                Line2D([], [], color="0.35", ls=_DASHES[j % len(_DASHES)], label=c.label)
-                for j, c in enumerate(curves)
-            ]
+        # The line styles' names: the first panel's curves (of gaits of different
+        # robots, every robot's names of that curve, joined by " / ").
+        n_curves = max(len(pns[0].curves) for pns in panels)
+        if n_curves > 1:
+            for j in range(n_curves):
+                names = [pns[0].curves[j].label for pns in panels if j < len(pns[0].curves)]
+                label = " / ".join(dict.fromkeys(str(x) for x in names if x))
+                handles.append(
+                    Line2D([], [], color="0.35", ls=_DASHES[j % len(_DASHES)], label=label)
+                )
         if any(pn.impacts for pn in panels[0]) and any(w.impacts.size for _, w in items):
             handles.append(Line2D([], [], color="0.5", lw=0.8, ls=":", label="impact"))
         if any(pn.jumps for pns in panels for pn in pns):
@@ -477,6 +497,11 @@ def _draw(
         first.legend(handles=handles, fontsize=7, ncol=2, loc="best")
     elif look.legend is not None:
         first.legend(**look.legend)
+        # Side by side, gaits of other robots name their own curves.
+        names0 = [c.label for c in panels[0][0].curves]
+        for k in range(1, n):
+            if [c.label for c in panels[k][0].curves] != names0:
+                cells[k][0].legend(**look.legend)
     if p == 1 and not side:
         first.set_title(look.title)
     else:
@@ -550,17 +575,9 @@ def phase_portraits(obj: Any, layout: str = "overlay") -> Figure:
             )
         return out
 
-    _same_size(items, "nq", "coordinates")
     title = "Phase portraits (red: impacts)" if len(items) == 1 else "Phase portraits"
-    look = _Look(title, (3.2, 2.4), time=False)
+    look = _Look(title, (3.2, 2.4), time=False, panels="coordinates")
     return _draw(items, panels, layout, look)
-
-
-def _same_size(items: list[tuple[str, Walk]], attr: str, what: str) -> None:
-    """Several gaits in one figure must have the same number of ``what``."""
-    sizes = {label: getattr(w, attr) for label, w in items}
-    if len(set(sizes.values())) > 1:
-        raise ValueError(f"obj: the gaits differ in their numbers of {what} ({sizes})")
 
 
 # --------------------------------------------------------------- fig. 6
@@ -759,7 +776,9 @@ def tracking(obj: Any, model: Any = None, layout: str = "overlay") -> Figure:
             out.append(_Panel([act, des], ylabel="angle [rad]", title=name))
         return out
 
-    look = _Look("Tracking of the joint motion", (3.2, 2.4), legend={"fontsize": 7})
+    look = _Look(
+        "Tracking of the joint motion", (3.2, 2.4), legend={"fontsize": 7}, panels="actuated joints"
+    )
     return _draw(items, panels, layout, look)
 
 
