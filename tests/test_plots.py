@@ -7,6 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
+from helpers import flat_compass_gait
 from PIL import Image
 
 import gaitopt
@@ -388,6 +389,28 @@ def test_a_result_without_its_robot_has_numbered_names(runs) -> None:
     assert _legend(fig.axes[0]) == [f"$q_{i + 1}$ {n}" for i, n in enumerate(names)] + ["impact"]
     actuated = [lk.joint for lk in gait.robot.links if lk.parent is not None and lk.actuated]
     assert _legend(plots.torques(gait).axes[0]) == actuated
+
+
+def test_results_of_different_robots_side_by_side(runs) -> None:
+    model, gait, _, _ = runs
+    robot, spec = flat_compass_gait()
+    compass = gaitopt.optimize_gait(gaitopt.build_model(robot), spec)
+    assert compass.success, compass.message
+    pair = [compass, gait]
+    with pytest.raises(ValueError, match=r"^obj: the results differ in their numbers of coord"):
+        plots.phase_portraits(pair)  # overlaid, the panels would mix coordinates
+    fig = plots.phase_portraits(pair, layout="side")
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(shown) == 2 + 5
+    for res in pair:
+        for i, name in enumerate(lk.name for lk in res.robot.links):
+            (ax,) = [a for a in shown if a.get_title().split("\n")[-1] == name]
+            (ln,) = [x for x in ax.lines if x.get_gid() == f"orbit{i}"]
+            np.testing.assert_array_equal(ln.get_ydata(), res.dq[i])
+    # Each run's legend names its own robot's actuated joints.
+    fig = plots.torques({"compass": compass, "five_link": gait})
+    assert [_legend(ax) for ax in fig.axes] == [["hip_joint"], list(model.input_names)]
+    assert [lk.joint for lk in robot.links if lk.actuated] == ["hip_joint"]
 
 
 def test_speed_profiles_of_several_runs(runs) -> None:
