@@ -386,7 +386,8 @@ def _draw(
     event_time: float | None = None,
 ) -> Figure:
     """One figure of the gaits ``items``, each drawn as the panels ``panels_of(label,
-    walk)`` (the same number for every gait), in ``layout``.
+    walk)`` (the same number for every gait, except side by side: gaits of robots
+    with more coordinates or joints fill more cells), in ``layout``.
 
     One gait: its panels, styled per curve (``_Curve.style``), as the figure of one
     gait (either layout). ``"overlay"``: the panels once, each gait in its own
