@@ -36,6 +36,7 @@ import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 if sys.version_info >= (3, 11):
@@ -534,13 +535,17 @@ def test_command_line_walkthrough_runs(tmp_path: Path, monkeypatch, capsys) -> N
     from gaitopt import load_sim
     from gaitopt.apps.cli import main
 
-    lines = [line for line in synopsis_lines() if re.search(r"(^| )(--gait )?gait\.h5\b", line)]
+    lines = [line for line in synopsis_lines() if re.search(r"(^| )(gait|walk|sim)\.h5\b", line)]
     assert [shlex.split(line)[1] for line in lines] == [
         "optimize",
         "show",
         "simulate",
         "simulate",
         "stability",
+        "show",
+        "export",
+        "plot",
+        "animate",
     ]
     # The getting-started page shows the same walkthrough.
     page = (ROOT / "docs" / "getting-started.md").read_text(encoding="utf-8")
@@ -558,7 +563,22 @@ def test_command_line_walkthrough_runs(tmp_path: Path, monkeypatch, capsys) -> N
     assert walk.status == "max_steps" and walk.n_steps == 20, walk.message
     disturbed = load_sim(tmp_path / "sim.h5")
     assert disturbed.status == "completed", disturbed.message
-    stability = printed[-1]
+    # The saved walk, read back by the commands for any saved file.
+    assert printed[5].strip() == walk.summary().strip(), printed[5]
+    samples = np.genfromtxt(tmp_path / "walk.csv", delimiter=",", names=True)
+    assert len(samples) == walk.t.size and np.array_equal(samples["t"], walk.t)
+    events = np.genfromtxt(tmp_path / "walk.events.csv", delimiter=",", names=True)
+    assert np.array_equal(np.atleast_1d(events["t"]), walk.events["t"])
+    assert (tmp_path / "tracking.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    from PIL import Image
+
+    from gaitopt import load_gait
+    from gaitopt.viz.animation import frames
+
+    with Image.open(tmp_path / "step.gif") as gif:
+        n_frames = gif.n_frames
+    assert n_frames == len(frames(load_gait(tmp_path / "gait.h5"), fps=25.0)["t"])  # animate's fps
+    stability = printed[4]
     assert re.search(r"^\| stable\s*\| yes\s*\|$", stability, re.M), stability
     lam = float(re.search(r"^\| max \|eigenvalue\|\s*\|\s*([0-9.]+)", stability, re.M).group(1))
     claim = re.search(r"stable: yes \(\|λ\| ([0-9.]+)\)", README.read_text(encoding="utf-8"))
