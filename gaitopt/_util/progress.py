@@ -4,8 +4,8 @@ A ``progress`` argument is a :data:`Progress`, ``bool | Callable[[str], None]``:
 
 ``True``
     the function's own display: a tqdm bar with an ETA where it counts items
-    (:func:`gaitopt.library.generate`), lines printed to stdout otherwise
-    (:func:`gaitopt.apps.demo.run`);
+    (:func:`gaitopt.library.generate`), lines printed to stderr otherwise
+    (:func:`gaitopt.apps.demo.run`): standard output is for results;
 ``False``
     nothing;
 a callable
@@ -17,20 +17,23 @@ a callable
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
 
-__all__ = ["Progress", "line_sink"]
+__all__ = ["Progress", "line_sink", "print_line"]
 
 #: The type of a ``progress`` argument (see the module docstring).
 Progress = bool | Callable[[str], None]
 
 
-def _print(line: str) -> None:
-    print(line, flush=True)
+def print_line(line: str) -> None:
+    """A progress line on stderr (the display of ``progress=True``)."""
+    sys.stderr.write(line + "\n")
+    sys.stderr.flush()
 
 
 def line_sink(progress: Progress | None, name: str = "progress") -> Callable[[str], None] | None:
-    """Where progress lines go: ``print`` for ``True``, ``None`` (nowhere) for ``False``
+    """Where progress lines go: stderr for ``True``, ``None`` (nowhere) for ``False``
     or ``None``, the callable itself otherwise.
 
     Raises
@@ -39,7 +42,7 @@ def line_sink(progress: Progress | None, name: str = "progress") -> Callable[[st
         For anything else, naming the argument.
     """
     if progress is True:
-        return _print
+        return print_line
     if progress is False or progress is None:
         return None
     if callable(progress):

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import copy
 import dataclasses
+import logging
 import math
 import os
 import re
 import sys
 import traceback
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
@@ -38,10 +42,35 @@ from ..problems import scenarios
 FAMILY_NAMES = ("pd", "computed-torque", "smc", "adaptive-smc", "adaptive-smc+rnn")
 
 
+#: The controllers of ``--controller`` (``passive``: none).
+CONTROLLER_NAMES = ("computed-torque", "pd", "passive")
+
 #: ``gaitopt simulate --max-steps N`` without ``--t-final`` runs for this many
 #: times N nominal step durations at most (steps a little slower than the
 #: gait's still reach N).
 STEPS_TIME_FACTOR = 2.0
+
+
+#: The messages of the library and the commands (``-v``, ``-q``; see :func:`main`).
+logger = logging.getLogger("gaitopt")
+#: The progress lines of the commands' long steps: shown on stderr unless ``-q``
+#: (or ``GAITOPT_PROGRESS=0``).
+progress_logger = logging.getLogger("gaitopt.progress")
+
+
+def _say(line: str) -> None:
+    """A progress line of a command (stderr; ``-q`` hides it)."""
+    progress_logger.info("%s", line)
+
+
+def _say_indented(line: str) -> None:
+    """A progress line of a step within a command."""
+    progress_logger.info("  %s", line)
+
+
+def _report_line(line: str) -> None:
+    """A line of a command's report (its results: stdout, whatever ``-q`` says)."""
+    print(line, flush=True)
 
 
 class CLIError(Exception):
@@ -96,10 +125,10 @@ def _save_result(path: Path, save, success: bool, overwrite: bool) -> Path:
     target = path
     if path.exists() and not success:
         target = beside(path, "failed")
-        print(f"the result failed: {path} kept, the failed result written to {target}")
+        logger.warning("the result failed: %s kept, the failed result written to %s", path, target)
     elif path.exists() and not overwrite:  # created while the command ran
         target = beside(path, "new")
-        print(f"{path} appeared meanwhile and is kept; the result written to {target}")
+        logger.warning("%s appeared meanwhile and is kept; the result written to %s", path, target)
     try:
         return Path(save(target))
     except OSError as exc:
@@ -164,7 +193,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         args.out,
         quick=args.quick,
         states=args.states,
-        progress=True,
+        progress=_report_line,  # the demo's report: its results, on stdout
     )
     return 0
 
@@ -266,9 +295,9 @@ def _spec_from_args(args: argparse.Namespace, check_stability: bool = False):
         raise CLIError(str(exc)) from None
     # spec.derived: what default_spec derived, less the fields given here (replace drops them).
     if spec.derived:
-        print(f"defaults derived from {robot.name}:", flush=True)
+        _say(f"defaults derived from {robot.name}:")
         for key, how in spec.derived.items():
-            print(f"  {key} = {_show_value(getattr(spec, key))}: {how}", flush=True)
+            _say(f"  {key} = {_show_value(getattr(spec, key))}: {how}")
     return robot, spec
 
 
@@ -284,10 +313,9 @@ def _show_value(value) -> str:
 def _solve_gait(robot: RobotSpec, spec: GaitSpec) -> Gait:
     """Optimise ``spec`` on ``robot``; print the summary and the stability check (the
     gait is returned whether it solved or not)."""
-    print(
+    _say(
         f"optimising a {robot.name} gait ({spec.transcription}, N = {spec.intervals}"
-        f"{', HZD' if spec.hzd else ''}) ...",
-        flush=True,
+        f"{', HZD' if spec.hzd else ''}) ..."
     )
     model = build_model(robot)
     try:
@@ -299,7 +327,7 @@ def _solve_gait(robot: RobotSpec, spec: GaitSpec) -> Gait:
         print(f"stability: {gait.stability.summary()}")
         if gait.stability.status == "unstable":
             hint = "" if spec.stability and spec.stability.enforce else "; try --enforce-stability"
-            print(f"warning: this gait is not stable under its controller{hint}")
+            logger.warning("this gait is not stable under its controller%s", hint)
     return gait
 
 
@@ -380,11 +408,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         scenario = scenarios.get(args.scenario) if args.scenario else None
         controller = _controller(args.controller, args)
         ref = reference_from_gait(model, gait, args.reference)
-        print(
+        _say(
             f"simulating {gait.robot.name}: {args.controller}, {ref.kind}-based reference, "
             f"{t_final:g} s{f' or {args.max_steps} steps' if args.max_steps else ''}, "
-            f"scenario {args.scenario or 'nominal'} ...",
-            flush=True,
+            f"scenario {args.scenario or 'nominal'} ..."
         )
         result = simulate(
             model,
@@ -414,7 +441,9 @@ def cmd_stability(args: argparse.Namespace) -> int:
         guess = problems.module(args.problem).__dict__.get("PASSIVE_GAIT_GUESS")
     if guess is not None:
         # A preset with a passive gait: the passive limit cycle, no controller.
-        lc = find_limit_cycle(build_model(robot), guess=guess, jacobian=args.jacobian)
+        lc = find_limit_cycle(
+            build_model(robot), guess=guess, jacobian=args.jacobian, progress=_say
+        )
     else:
         given = (
             args.stability_controller,
@@ -428,7 +457,12 @@ def cmd_stability(args: argparse.Namespace) -> int:
         controller = _controller(args.controller, args)
         try:
             lc = find_limit_cycle(
-                model, controller, gait if controller else None, guess=gait, jacobian=args.jacobian
+                model,
+                controller,
+                gait if controller else None,
+                guess=gait,
+                jacobian=args.jacobian,
+                progress=_say,
             )
         except ValueError as exc:
             raise CLIError(str(exc)) from None
@@ -465,7 +499,7 @@ def _experiment_inputs(
     if args.gait:
         return model, gait
     if not args.robot and (args.problem or "five_link") == "five_link":
-        print("optimising the five_link HZD gait ...", flush=True)
+        _say("optimising the five_link HZD gait ...")
         return model, experiments.paper_gait(model)
     # Another robot: its default gait problem, as `gaitopt optimize` solves it.
     defaults = argparse.ArgumentParser(add_help=False)
@@ -484,7 +518,7 @@ def _tuning(args: argparse.Namespace, model, gait):
     """The tuning of ``--tuning FILE``, or the shipped one (re-tuned if it does not fit)."""
     from . import evaluation
 
-    say = lambda line: print(f"  {line}", flush=True)  # noqa: E731
+    say = _say_indented
     try:
         if getattr(args, "tuning", None):
             tuning = evaluation.load_tuning(args.tuning)
@@ -493,12 +527,11 @@ def _tuning(args: argparse.Namespace, model, gait):
                 raise CLIError(f"--tuning {args.tuning}: {problem}")
             return tuning
         if model.robot.name != "five_link":
-            print(
+            _say(
                 f"re-tuning every controller for {model.robot.name} by the evaluation's "
                 f"protocol ({evaluation.Protocol().budget} runs of the training cases per "
                 "controller: from half a minute to a few minutes on two cores, 2 min for "
-                "rabbit; `gaitopt experiment tune --out FILE` saves one for --tuning) ...",
-                flush=True,
+                "rabbit; `gaitopt experiment tune --out FILE` saves one for --tuning) ..."
             )
         return evaluation.default_tuning(model, gait, progress=say)
     except ValueError as exc:
@@ -529,7 +562,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             f"--mass-scales: expected numbers separated by commas, got {args.mass_scales!r}"
         ) from None
     tuning = _tuning(args, model, gait)
-    say = lambda line: print(f"  {line}", flush=True)  # noqa: E731
+    say = _say_indented
     try:
         sample_time = None if args.continuous else args.sample_time
         configs = [("as published", evaluation.as_published(sample_time))]
@@ -606,7 +639,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
             gait,
             families=families,
             protocol=protocol,
-            progress=lambda line: print(f"  {line}", flush=True),
+            progress=_say_indented,
         )
     except ValueError as exc:
         raise CLIError(str(exc)) from None
@@ -646,7 +679,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
             sweeps=rob.default_sweeps(model, args.size),
             steps=args.steps,
             threads=args.threads,
-            progress=lambda line: print(f"  {line}", flush=True),
+            progress=_say_indented,
         )
     except ValueError as exc:
         raise CLIError(str(exc)) from None
@@ -743,8 +776,8 @@ def cmd_library_generate(args: argparse.Namespace) -> int:
         raise CLIError("--speed: the preset's gait has no step length; give --step-length too")
     model = build_model(robot)
     executor = "dask" if dask_local else None
-    print(f"grid: {grid.describe()}", flush=True)
-    print(f"generating {len(grid)} gaits of {robot.name} into {args.out} ...", flush=True)
+    _say(f"grid: {grid.describe()}")
+    _say(f"generating {len(grid)} gaits of {robot.name} into {args.out} ...")
     try:
         report = generate(
             model,
@@ -760,7 +793,7 @@ def cmd_library_generate(args: argparse.Namespace) -> int:
             overwrite=args.overwrite,
             retry_failed=args.retry_failed,
             stability=args.stability,
-            progress=not args.no_progress,
+            progress=not args.no_progress and progress_logger.isEnabledFor(logging.INFO),
         )
     except (ValueError, OSError) as exc:
         raise _library_error(exc) from None
@@ -1013,14 +1046,16 @@ def _add_gait_options(p: argparse._ActionsContainer, ranges: bool = False) -> No
     if not ranges:
         p.add_argument("--slope", type=float, help="ground slope, rad (positive downhill)")
     p.add_argument(
-        "--cost", choices=["torque_squared_per_distance", "torque_squared", "cost_of_transport"]
+        "--cost",
+        choices=["torque_squared_per_distance", "torque_squared", "cost_of_transport"],
+        help="the cost to minimise",
     )
     p.add_argument("--torque-limit", type=float, help="|u| limit on every joint, N m")
     p.add_argument("--velocity-limit", type=float, help="|dq| limit, rad/s")
     p.add_argument("--min-clearance", type=float, help="swing-foot clearance, m")
     p.add_argument("--mid-step-clearance", type=float, help="swing-foot height at mid-step, m")
     p.add_argument("--mu", type=float, help="friction coefficient")
-    p.add_argument("--transcription", choices=list(SCHEMES))
+    p.add_argument("--transcription", choices=list(SCHEMES), help="the transcription scheme")
     p.add_argument("--intervals", type=int, help="number of mesh intervals N")
     p.add_argument("--degree", type=int, help="Radau degree d")
     p.add_argument(
@@ -1083,9 +1118,120 @@ def _gait_options_given(args: argparse.Namespace) -> list[str]:
     ]
 
 
+#: A ``{a,b,c}`` metavar longer than this shows the option's name instead (the
+#: choices are listed in its help).
+CHOICES_METAVAR_WIDTH = 30
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """The help of every ``gaitopt`` command: each option's default and choices stated.
+
+    An option with choices ends its help with ``(choices: a, b, c)``; one that takes
+    a value and has a default other than ``None`` ends it with ``(default: X)``
+    (unless the help names ``%(default)s`` itself). Flags (``store_true``, ``-v``)
+    state their meaning, no default. A short set of choices is the metavar
+    (``{rk4,adaptive}``), a long one the option's name (``COST``). Subcommands are
+    listed one a line with their help, under the metavar ``COMMAND``.
+    """
+
+    @staticmethod
+    def shows_default(action: argparse.Action) -> bool:
+        """Whether the help of ``action`` states its default (a value, not a flag)."""
+        return (
+            action.nargs != 0
+            and action.default is not None
+            and action.default is not argparse.SUPPRESS
+            and not isinstance(action, argparse._SubParsersAction)
+        )
+
+    @staticmethod
+    def shows_choices(action: argparse.Action) -> bool:
+        """Whether the help of ``action`` lists its choices (subcommands: one a line)."""
+        return action.choices is not None and not isinstance(action, argparse._SubParsersAction)
+
+    def _with_extras(self, action: argparse.Action, text: str) -> str:
+        extra = []
+        if self.shows_choices(action) and "%(choices)" not in text:
+            extra.append("(choices: %(choices)s)")
+        if self.shows_default(action) and "%(default)" not in text:
+            extra.append("(default: %(default)s)")
+        return " ".join([text.rstrip(), *extra]).strip()
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        return text if text is argparse.SUPPRESS else self._with_extras(action, text)
+
+    def _format_action(self, action: argparse.Action) -> str:
+        # An option without help still states its default and choices.
+        if not (action.help and action.help.strip()):
+            extras = self._with_extras(action, "")
+            if extras:
+                action = copy.copy(action)
+                action.help = extras
+        return super()._format_action(action)
+
+    def _metavar_formatter(self, action: argparse.Action, default_metavar: str):
+        if isinstance(action, argparse._SubParsersAction):
+            action = copy.copy(action)
+            action.metavar = "COMMAND"
+        elif action.metavar is None and action.choices is not None:
+            braces = "{" + ",".join(str(c) for c in action.choices) + "}"
+            if len(braces) > CHOICES_METAVAR_WIDTH:
+                action = copy.copy(action)
+                action.metavar = default_metavar
+        return super()._metavar_formatter(action, default_metavar)
+
+
+class _VerboseCount(argparse.Action):
+    """``-v`` after a subcommand: counted where ``-v`` before it is, and added to it."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        setattr(namespace, self.dest, (getattr(namespace, self.dest, None) or 0) + 1)
+
+
+#: The help of ``-v`` and ``-q`` (on ``gaitopt`` and after every subcommand).
+VERBOSE_HELP = "more messages on stderr: -v the steps' information, -vv debugging too"
+QUIET_HELP = "no progress nor information on stderr (results and errors are still shown)"
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, with a usage error as one line (``gaitopt optimize: error: argument
-    --intervals: invalid int value: '1.5' (see gaitopt optimize --help)``), exit 2."""
+    --intervals: invalid int value: '1.5' (see gaitopt optimize --help)``), exit 2;
+    every option's default and choices in the help (:class:`HelpFormatter`, for the
+    subcommands' parsers too), and ``-v``/``-q`` accepted after every subcommand."""
+
+    def __init__(
+        self,
+        *args: Any,
+        formatter_class: type[argparse.HelpFormatter] = HelpFormatter,
+        top: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(*args, formatter_class=formatter_class, **kwargs)
+        if top:
+            self.add_argument("-v", "--verbose", action="count", default=0, help=VERBOSE_HELP)
+            self.add_argument("-q", "--quiet", action="store_true", help=QUIET_HELP)
+        elif self.add_help:
+            # After the subcommand: added to the count given before it (main reads both).
+            self.add_argument(
+                "-v",
+                "--verbose",
+                action=_VerboseCount,
+                dest="verbose_after",
+                default=argparse.SUPPRESS,
+                help=VERBOSE_HELP,
+            )
+            self.add_argument(
+                "-q",
+                "--quiet",
+                action="store_true",
+                dest="quiet_after",
+                default=argparse.SUPPRESS,
+                help=QUIET_HELP,
+            )
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -1097,6 +1243,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="gaitopt",
         description="Biped walking research toolbox: models, gaits, compiled simulation, "
         "robust tracking control.",
+        top=True,
     )
     parser.add_argument("--version", action="version", version=f"gaitopt {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -1104,7 +1251,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "demo", help="the main job: models, a gait, the paper's experiments, figures"
     )
-    p.add_argument("--out", default="results", help="output folder (default results/)")
+    p.add_argument("--out", default="results", help="output folder")
     p.add_argument("--quick", action="store_true", help="6 steps per run, a 2 s animation")
     p.add_argument("--states", type=int, default=10000, help="states per timing batch")
     p.add_argument(
@@ -1157,9 +1304,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--controller",
         default="computed-torque",
-        help="computed-torque (default), pd, passive, ...",
+        choices=CONTROLLER_NAMES,
+        help="the controller that tracks the gait (passive: none)",
     )
-    p.add_argument("--reference", default="auto", choices=["auto", "time", "phase"])
+    p.add_argument(
+        "--reference",
+        default="auto",
+        choices=["auto", "time", "phase"],
+        help="the reference's clock (auto: the phase variable for HZD gaits, else the time)",
+    )
     p.add_argument(
         "--t-final",
         type=float,
@@ -1167,7 +1320,12 @@ def build_parser() -> argparse.ArgumentParser:
         f"{STEPS_TIME_FACTOR:g} x the steps x the gait's step duration)",
     )
     p.add_argument("--h", type=float, default=1e-3, help="RK4 step, s")
-    p.add_argument("--integrator", default="rk4", choices=["rk4", "adaptive"])
+    p.add_argument(
+        "--integrator",
+        default="rk4",
+        choices=["rk4", "adaptive"],
+        help="fixed-step RK4 (--h) or adaptive steps",
+    )
     p.add_argument("--max-steps", type=int, help="stop after this many steps (a success)")
     p.add_argument("--scenario", help="a scenario of problems.scenarios (e.g. paper-disturbance)")
     p.add_argument("--out", help="save the result to this HDF5 file")
@@ -1187,8 +1345,18 @@ def build_parser() -> argparse.ArgumentParser:
         problem="a preset: its passive gait (compass_gait), or its default gait optimised "
         "first and tracked by --controller",
     )
-    p.add_argument("--controller", default="computed-torque")
-    p.add_argument("--jacobian", default="fd", choices=["fd", "sensitivity"])
+    p.add_argument(
+        "--controller",
+        default="computed-torque",
+        choices=CONTROLLER_NAMES,
+        help="the controller that tracks the gait (passive: none)",
+    )
+    p.add_argument(
+        "--jacobian",
+        default="fd",
+        choices=["fd", "sensitivity"],
+        help="the return map's Jacobian: finite differences or the variational equations",
+    )
     _add_optimize_options(
         p.add_argument_group("the gait problem (with --problem or --robot)"),
         stability_check=False,
@@ -1220,7 +1388,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--controllers",
         default=",".join(FAMILY_NAMES),
-        help="controllers to tune or map (default: all five)",
+        help="controllers to tune or map, comma-separated",
     )
     p.add_argument("--budget", type=int, default=40, help="tune: evaluations per controller")
     p.add_argument("--seed", type=int, default=0, help="tune: seed of the Sobol sample")
@@ -1228,13 +1396,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--configuration",
         choices=["tuned", "as-published"],
         default="tuned",
-        help="robustness: which gains (default tuned)",
+        help="robustness: which gains",
     )
     p.add_argument(
         "--size", choices=["full", "small"], default="full", help="robustness: grid size"
     )
     p.add_argument("--threads", type=int, help="robustness: threads (default: every core)")
-    p.add_argument("--scenarios", default="A,B,C", help="paper: any of A,B,C (default all)")
+    p.add_argument("--scenarios", default="A,B,C", help="paper: any of A,B,C, comma-separated")
     p.add_argument(
         "--mass-scales", default="1.1,1.2,1.3,1.4,1.5", help="paper: mass factors of scenario B"
     )
@@ -1400,21 +1568,113 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     return build_parser().parse_args(_attach_negative_values(argv))
 
 
+#: The exit status of a command whose output pipe closed (``gaitopt problems | head -1``):
+#: the shell's convention for a process ended by SIGPIPE (128 + 13), without a message.
+EXIT_BROKEN_PIPE = 141
+
+
+class _Format(logging.Formatter):
+    """``gaitopt: message``; ``gaitopt: warning: message`` at WARNING and above."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = record.getMessage()
+        if text.startswith("gaitopt: "):  # the compile lines carry the prefix already
+            text = text[len("gaitopt: ") :]
+        if record.levelno >= logging.ERROR:
+            text = f"error: {text}"
+        elif record.levelno >= logging.WARNING:
+            text = f"warning: {text}"
+        return f"gaitopt: {text}"
+
+
+def _verbosity(args: argparse.Namespace) -> tuple[int, bool]:
+    """The ``-v`` count and ``-q``, given before or after the subcommand (added up)."""
+    verbose = int(getattr(args, "verbose", 0) or 0) + int(getattr(args, "verbose_after", 0) or 0)
+    quiet = bool(getattr(args, "quiet", False) or getattr(args, "quiet_after", False))
+    if verbose and quiet:
+        raise CLIError("-q/--quiet and -v/--verbose: give one of them")
+    return verbose, quiet
+
+
+@contextlib.contextmanager
+def _messages(verbose: int, quiet: bool):
+    """The command's messages on stderr for its duration: one handler on the ``gaitopt``
+    logger (WARNING, INFO with ``-v``, DEBUG with ``-vv``, ERROR with ``-q``), the
+    progress lines (:data:`progress_logger`: shown unless ``-q`` or
+    ``GAITOPT_PROGRESS=0``), the compile progress lines silenced by ``-q``, and
+    :mod:`warnings` shown as ``gaitopt: warning: ...``. Everything is restored after."""
+    level = logging.ERROR if quiet else (logging.WARNING, logging.INFO)[min(verbose, 1)]
+    if verbose >= 2:
+        level = logging.DEBUG
+    shown = not quiet and os.environ.get("GAITOPT_PROGRESS", "") != "0"
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Format())
+    before = (logger.level, progress_logger.level, codegen._progress_sink, warnings.showwarning)
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        logger.warning("%s", message)
+
+    logger.addHandler(handler)
+    logger.setLevel(level)
+    progress_logger.setLevel(min(level, logging.INFO) if shown else logging.ERROR)
+    if not shown:
+        codegen.set_progress(False)
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(before[0])
+        progress_logger.setLevel(before[1])
+        codegen._progress_sink = before[2]
+        warnings.showwarning = before[3]
+
+
+def _quiet_pipe() -> None:
+    """The reader of stdout has gone: what is still buffered goes nowhere, silently."""
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``gaitopt`` console script."""
+    """Entry point of the ``gaitopt`` console script.
+
+    Exit status: 0 done, 1 a failed result (or an internal error), 2 a user error,
+    130 interrupted, 141 the output pipe closed (``gaitopt problems | head -1``).
+    """
+    try:
+        try:
+            status = _main(argv)
+            sys.stdout.flush()  # a closed pipe is found here, not at the exit
+            return status
+        except SystemExit:  # --help, --version, a usage error
+            sys.stdout.flush()
+            raise
+    except BrokenPipeError:
+        _quiet_pipe()
+        return EXIT_BROKEN_PIPE
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parse_args(argv)
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 0
     try:
-        return int(args.func(args) or 0)
+        verbose, quiet = _verbosity(args)
+        with _messages(verbose, quiet):
+            return int(args.func(args) or 0)
     except CLIError as exc:
         print(f"gaitopt: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("gaitopt: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        raise
     except Exception as exc:  # the last resort: one line, the traceback on request
         if os.environ.get("GAITOPT_DEBUG", "") not in ("", "0"):
             traceback.print_exc()

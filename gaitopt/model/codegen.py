@@ -741,7 +741,8 @@ def _to_stderr(line: str) -> None:
         return
     if env != "1" and not (hasattr(stream, "isatty") and stream.isatty()):
         return
-    print(line, file=stream, flush=True)
+    stream.write(line + "\n")
+    stream.flush()
 
 
 _progress_sink: Callable[[str], None] | None = _to_stderr

@@ -52,7 +52,6 @@ import inspect
 import io
 import math
 import os
-import sys
 import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
@@ -66,6 +65,7 @@ import numpy as np
 
 from .._util import atomic
 from .._util.processes import exit_with_parent
+from .._util.progress import print_line
 from .._util.validate import WrongType, integer, is_number, number, show
 from ..controllers.base import Controller
 from ..model.biped import BipedModel
@@ -706,10 +706,8 @@ class _Job:
         if self.progress and (done % self.every == 0 or done * self.share >= self.n_runs):
             el = time.perf_counter() - self.t_start
             who = "" if self.share == 1 else f" (one of {self.share} workers)"
-            print(
-                f"rollouts: {done}/{self.n_runs // self.share} runs{who}, {done / el:.1f} runs/s",
-                file=sys.stderr,
-                flush=True,
+            print_line(
+                f"rollouts: {done}/{self.n_runs // self.share} runs{who}, {done / el:.1f} runs/s"
             )
 
 

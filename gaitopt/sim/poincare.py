@@ -21,6 +21,9 @@ one-dimensional restricted Poincaré map on the zero dynamics.
 
 from __future__ import annotations
 
+import logging
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args
 
@@ -28,6 +31,7 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from .._util.progress import Progress, line_sink
 from .._util.tables import format_table
 from .._util.validate import WrongType, integer, positive, show
 from ..controllers.base import Controller
@@ -57,6 +61,8 @@ __all__ = [
 LimitCycleStatus = Literal["converged", "not_converged", "failed"]
 LIMIT_CYCLE_STATUSES: tuple[str, ...] = get_args(LimitCycleStatus)
 
+logger = logging.getLogger(__name__)
+
 
 @dataclass(frozen=True, eq=False)
 class LimitCycle:
@@ -82,6 +88,13 @@ class LimitCycle:
         :data:`LimitCycleStatus`).
     message : str
         Why, in words.
+    iterations : int
+        Newton iterations done.
+    method : str
+        How the Jacobian was computed (``"fd"`` or ``"sensitivity"``).
+    state_names : tuple of str
+        A name per entry of ``state`` (the coordinates, ``d`` + a coordinate for
+        its velocity, ``z[i]`` for the controller's states); empty if unknown.
     """
 
     state: np.ndarray
@@ -96,28 +109,55 @@ class LimitCycle:
     iterations: int = 0
     method: str = "fd"
     info: dict[str, Any] = field(default_factory=dict)
+    state_names: tuple[str, ...] = ()
 
     @property
     def success(self) -> bool:
         return self.status == "converged"
 
     def summary(self) -> str:
+        """The search's outcome, the fixed point and the eigenvalues, as three tables.
+
+        One row per quantity, per state entry (``q`` in rad, ``dq`` in rad/s, then the
+        controller's states) and per eigenvalue (real and imaginary parts and modulus,
+        largest modulus first): nothing wraps however many entries the state has.
+        """
+        lam = np.abs(self.eigenvalues)
         rows = [
             ["status", self.status],
             ["message", self.message],
-            ["fixed point (post-impact)", np.array2string(self.state, precision=6)],
             ["period", f"{self.period:.6f} s"],
             ["step length", f"{self.step_length:.6f} m"],
             ["residual", f"{self.residual:.2e}"],
-            ["eigenvalues", ", ".join(f"{complex(e):.5f}" for e in self.eigenvalues) or "-"],
-            [
-                "max |eigenvalue|",
-                f"{np.abs(self.eigenvalues).max():.6f}" if self.eigenvalues.size else "-",
-            ],
+            ["max |eigenvalue|", f"{lam.max():.6f}" if lam.size else "-"],
             ["stable", "yes" if self.stable else "no"],
             ["Jacobian", self.method],
         ]
-        return format_table(["quantity", "value"], rows)
+        state = np.asarray(self.state, dtype=float).ravel()
+        names = list(self.state_names)
+        if len(names) != state.size:
+            names = [f"x[{i}]" for i in range(state.size)]
+        point = format_table(
+            ["entry", "value"],
+            [[n, float(v)] for n, v in zip(names, state, strict=True)],
+            [None, ".6f"],
+            title="fixed point (post-impact state):",
+        )
+        eig = [
+            [i + 1, float(np.real(e)), float(np.imag(e)), float(m)]
+            for i, (e, m) in enumerate(zip(self.eigenvalues, lam, strict=True))
+        ]
+        eigen = (
+            format_table(
+                ["#", "real", "imag", "modulus"],
+                eig,
+                [None, ".6f", ".6f", ".6f"],
+                title="Poincare eigenvalues (on the section, largest modulus first):",
+            )
+            if eig
+            else "Poincare eigenvalues: none (the search failed)"
+        )
+        return "\n\n".join([format_table(["quantity", "value"], rows), point, eigen])
 
 
 class _Map:
@@ -181,9 +221,17 @@ class _Map:
         _, _, vt = np.linalg.svd(normal[None, :])
         return vt[1:].T
 
-    def jacobian_fd(self, state: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    def jacobian_fd(
+        self,
+        state: np.ndarray,
+        eps: float = 1e-6,
+        column: Callable[[int], None] | None = None,
+    ) -> np.ndarray:
+        """Central differences, a column per state entry (``column(j)`` before each)."""
         J = np.zeros((self.n, self.n))
         for j in range(self.n):
+            if column is not None:
+                column(j)
             e = np.zeros(self.n)
             e[j] = eps * max(1.0, abs(state[j]))
             fp, _ = self(state + e)
@@ -343,6 +391,7 @@ def find_limit_cycle(
     max_iter: int = 25,
     rtol: float = 1e-12,
     atol: float = 1e-12,
+    progress: Progress | None = None,
 ) -> LimitCycle:
     """A period-one limit cycle near ``guess`` by Newton's method on the return map.
 
@@ -366,6 +415,10 @@ def find_limit_cycle(
         Newton iterations at most.
     rtol, atol : float
         Tolerances of the integrator.
+    progress : bool or callable, optional
+        A line per Newton iteration and per Jacobian (its residual, the time so
+        far; see :mod:`gaitopt._util.progress`); default none. The Jacobian's
+        columns are logged at DEBUG level on this module's logger.
 
     Returns
     -------
@@ -378,8 +431,32 @@ def find_limit_cycle(
         raise ValueError(f"jacobian: must be 'fd' or 'sensitivity', got {show(jacobian)}")
     tol = positive("tol", tol)
     max_iter = integer("max_iter", max_iter, lo=1, hi=1000)
+    say = line_sink(progress)
     pm = _Map(model, controller, reference, rtol, atol)
     x = _start_state(pm, guess, "guess")
+    t0 = time.perf_counter()
+    names = (
+        *model.coordinate_names,
+        *(f"d{n}" for n in model.coordinate_names),
+        *(f"z[{i}]" for i in range(pm.n - model.nx)),
+    )
+
+    def report(line: str) -> None:
+        line = f"limit cycle: {line} ({time.perf_counter() - t0:.1f} s)"
+        if say is not None:
+            say(line)
+        else:
+            logger.debug(line)
+
+    def jac(x: np.ndarray, where: str = "") -> np.ndarray:
+        if jacobian == "sensitivity":
+            report(f"Jacobian{where} by sensitivities ...")
+            return pm.jacobian_sensitivity(x)
+        report(f"Jacobian{where} by finite differences, {pm.n} columns ...")
+        return pm.jacobian_fd(
+            x, column=lambda j: logger.debug("limit cycle: Jacobian column %d/%d", j + 1, pm.n)
+        )
+
     status: LimitCycleStatus = "not_converged"
     message = f"no convergence in {max_iter} Newton iterations"
     res = np.inf
@@ -391,10 +468,11 @@ def find_limit_cycle(
             Px, info = pm(x)
             r = Px - x
             res = float(np.abs(r).max())
+            report(f"iteration {it}: residual {res:.2e} (tol {tol:.0e})")
             if res <= tol:
                 status, message = "converged", f"residual {res:.2e} after {it - 1} Newton steps"
                 break
-            J = pm.jacobian_fd(x) if jacobian == "fd" else pm.jacobian_sensitivity(x)
+            J = jac(x)
             dx = np.linalg.solve(J - np.eye(pm.n), -r)
             # Damped Newton: do not let a step more than double the residual.
             lam = 1.0
@@ -409,9 +487,20 @@ def find_limit_cycle(
             x = x + lam * dx
     except (RuntimeError, np.linalg.LinAlgError) as exc:
         return LimitCycle(
-            x, np.nan, np.nan, np.zeros(0), False, res, J, "failed", str(exc), it, jacobian
+            x,
+            np.nan,
+            np.nan,
+            np.zeros(0),
+            False,
+            res,
+            J,
+            "failed",
+            str(exc),
+            it,
+            jacobian,
+            state_names=names,
         )
-    J = pm.jacobian_fd(x) if jacobian == "fd" else pm.jacobian_sensitivity(x)
+    J = jac(x, " at the fixed point" if status == "converged" else " at the last iterate")
     V = pm.section_basis(x)
     eig = np.linalg.eigvals(V.T @ J @ V)
     eig = eig[np.argsort(-np.abs(eig))]
@@ -427,4 +516,5 @@ def find_limit_cycle(
         message=message,
         iterations=it,
         method=jacobian,
+        state_names=names,
     )
