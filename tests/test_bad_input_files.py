@@ -438,7 +438,7 @@ def test_failed_result_never_replaces_a_file(
     before = out.read_bytes()
     assert main([*OPTIMIZE, "--max-iter", "1", "--overwrite", "--out", str(out)]) == 1
     failed = tmp_path / "existing.failed.h5"
-    text = capsys.readouterr().out
+    text = capsys.readouterr().err  # a warning
     assert f"the result failed: {out} kept, the failed result written to {failed}" in text
     assert out.read_bytes() == before
     assert gaitopt.load_gait(failed).status == "max_iterations"

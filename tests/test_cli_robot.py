@@ -25,9 +25,12 @@ def _max_eigenvalue(text: str) -> float:
     return float(m.group(1))
 
 
-def test_simulate_and_stability_optimise_the_robot_s_gait_first(tmp_path, capsys) -> None:
+def test_simulate_and_stability_optimise_the_robot_s_gait_first(
+    tmp_path, capsys, monkeypatch
+) -> None:
     """The --robot path solves the problem optimize solves: the walk keeps the speed
     asked for, and the limit cycle is the one of the saved gait, eigenvalues included."""
+    monkeypatch.setenv("GAITOPT_PROGRESS", "1")  # the progress lines, on stderr
     sim = tmp_path / "s.h5"
     argv = ["simulate", "--robot", THREE_LINK, *GAIT, "--max-steps", "3", "--out", str(sim)]
     assert main(argv) == 0
@@ -39,8 +42,8 @@ def test_simulate_and_stability_optimise_the_robot_s_gait_first(tmp_path, capsys
     assert np.asarray(run.events["speed"]) == pytest.approx(0.8, rel=1e-2)
 
     assert main(["stability", "--robot", THREE_LINK, *GAIT]) == 0
-    out = capsys.readouterr().out
-    assert "optimising a three_link gait" in out
+    out, err = capsys.readouterr()
+    assert "optimising a three_link gait" in err
     assert re.search(r"^\| stable\s*\| yes\s*\|$", out, re.M), out
     lam = _max_eigenvalue(out)
     assert 0.0 < lam < 1.0
@@ -52,17 +55,21 @@ def test_simulate_and_stability_optimise_the_robot_s_gait_first(tmp_path, capsys
     assert _max_eigenvalue(capsys.readouterr().out) == pytest.approx(lam, abs=2e-6)
 
 
-def test_stability_of_a_preset_without_a_passive_gait_optimises_its_gait(capsys) -> None:
+def test_stability_of_a_preset_without_a_passive_gait_optimises_its_gait(
+    capsys, monkeypatch
+) -> None:
     """five_link has no passive gait: its default (HZD) gait is optimised and its
     limit cycle under computed torque found; compass_gait keeps its passive cycle."""
+    monkeypatch.setenv("GAITOPT_PROGRESS", "1")  # the progress lines, on stderr
     assert main(["stability", "--problem", "five_link", "--intervals", "12"]) == 0
-    out = capsys.readouterr().out
-    assert "optimising a five_link gait" in out and "HZD" in out
+    out, err = capsys.readouterr()
+    assert "optimising a five_link gait" in err and "HZD" in err
     assert re.search(r"^\| stable\s*\| yes\s*\|$", out, re.M), out
     assert 0.0 < _max_eigenvalue(out) < 1.0
     assert main(["stability", "--problem", "compass_gait"]) == 0
-    out = capsys.readouterr().out
-    assert "optimising" not in out  # the passive limit cycle, no gait problem
+    out, err = capsys.readouterr()
+    assert "optimising" not in err  # the passive limit cycle, no gait problem
+    assert "limit cycle: iteration 1: residual " in err
     assert _max_eigenvalue(out) == pytest.approx(0.5798, abs=1e-3)
 
 
@@ -163,8 +170,8 @@ def test_robustness_as_published_runs_on_a_robot_of_one_s_own(tmp_path, capsys) 
     out = tmp_path / "rob"
     argv = ["experiment", "robustness", "--robot", THREE_LINK, "--configuration", "as-published"]
     argv += ["--size", "small", "--controllers", "computed-torque", "--steps", "8"]
-    assert main([*argv, "--threads", "1", "--out", str(out)]) == 0, capsys.readouterr()
-    assert "optimising a three_link gait" in capsys.readouterr().out
+    assert main([*argv, "-v", "--threads", "1", "--out", str(out)]) == 0, capsys.readouterr()
+    assert "optimising a three_link gait" in capsys.readouterr().err
     with open(out / "robustness.csv", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     for sweep in ("disturbance", "push"):

@@ -430,7 +430,7 @@ def test_progress_true_prints_the_lines(capsys) -> None:
     from gaitopt._util.progress import line_sink
 
     line_sink(True)("a line")
-    assert capsys.readouterr().out == "a line\n"
+    assert capsys.readouterr() == ("", "a line\n")  # progress on stderr, never stdout
 
 
 def test_solving_and_simulating_load_no_h5py_nor_matplotlib(tmp_path) -> None:

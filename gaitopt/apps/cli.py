@@ -11,6 +11,7 @@ import math
 import os
 import re
 import sys
+import textwrap
 import traceback
 import warnings
 from collections.abc import Sequence
@@ -53,8 +54,8 @@ STEPS_TIME_FACTOR = 2.0
 
 #: The messages of the library and the commands (``-v``, ``-q``; see :func:`main`).
 logger = logging.getLogger("gaitopt")
-#: The progress lines of the commands' long steps: shown on stderr unless ``-q``
-#: (or ``GAITOPT_PROGRESS=0``).
+#: The progress lines of the commands' long steps, on stderr: shown where it is a
+#: terminal, with ``-v`` or ``GAITOPT_PROGRESS=1``; never with ``-q``.
 progress_logger = logging.getLogger("gaitopt.progress")
 
 
@@ -295,9 +296,10 @@ def _spec_from_args(args: argparse.Namespace, check_stability: bool = False):
         raise CLIError(str(exc)) from None
     # spec.derived: what default_spec derived, less the fields given here (replace drops them).
     if spec.derived:
-        _say(f"defaults derived from {robot.name}:")
+        # The problem solved: part of the command's report.
+        print(f"defaults derived from {robot.name}:", flush=True)
         for key, how in spec.derived.items():
-            _say(f"  {key} = {_show_value(getattr(spec, key))}: {how}")
+            print(f"  {key} = {_show_value(getattr(spec, key))}: {how}", flush=True)
     return robot, spec
 
 
@@ -776,7 +778,7 @@ def cmd_library_generate(args: argparse.Namespace) -> int:
         raise CLIError("--speed: the preset's gait has no step length; give --step-length too")
     model = build_model(robot)
     executor = "dask" if dask_local else None
-    _say(f"grid: {grid.describe()}")
+    print(f"grid: {grid.describe()}", flush=True)  # the report's header
     _say(f"generating {len(grid)} gaits of {robot.name} into {args.out} ...")
     try:
         report = generate(
@@ -793,7 +795,7 @@ def cmd_library_generate(args: argparse.Namespace) -> int:
             overwrite=args.overwrite,
             retry_failed=args.retry_failed,
             stability=args.stability,
-            progress=not args.no_progress and progress_logger.isEnabledFor(logging.INFO),
+            progress=not args.no_progress and logger.isEnabledFor(logging.WARNING),  # -q
         )
     except (ValueError, OSError) as exc:
         raise _library_error(exc) from None
@@ -1170,6 +1172,11 @@ class HelpFormatter(argparse.HelpFormatter):
                 action.help = extras
         return super()._format_action(action)
 
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        # Not within a name (computed-torque) nor a path.
+        text = " ".join(text.split())
+        return textwrap.wrap(text, width, break_on_hyphens=False, break_long_words=False)
+
     def _metavar_formatter(self, action: argparse.Action, default_metavar: str):
         if isinstance(action, argparse._SubParsersAction):
             action = copy.copy(action)
@@ -1232,6 +1239,12 @@ class _Parser(argparse.ArgumentParser):
                 default=argparse.SUPPRESS,
                 help=QUIET_HELP,
             )
+
+    def _print_message(self, message: str, file: Any = None) -> None:
+        # argparse would swallow a closed pipe (``gaitopt --help | head -1``): main
+        # ends quietly with the pipe's exit status instead.
+        if message:
+            (file or sys.stderr).write(message)
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -1600,16 +1613,19 @@ def _verbosity(args: argparse.Namespace) -> tuple[int, bool]:
 def _messages(verbose: int, quiet: bool):
     """The command's messages on stderr for its duration: one handler on the ``gaitopt``
     logger (WARNING, INFO with ``-v``, DEBUG with ``-vv``, ERROR with ``-q``), the
-    progress lines (:data:`progress_logger`: shown unless ``-q`` or
-    ``GAITOPT_PROGRESS=0``), the compile progress lines silenced by ``-q``, and
+    progress lines (:data:`progress_logger`: shown where stderr is a terminal, with
+    ``-v`` or ``GAITOPT_PROGRESS=1``; never with ``-q`` or ``GAITOPT_PROGRESS=0``),
+    the compile progress lines among them, and
     :mod:`warnings` shown as ``gaitopt: warning: ...``. Everything is restored after."""
     level = logging.ERROR if quiet else (logging.WARNING, logging.INFO)[min(verbose, 1)]
     if verbose >= 2:
         level = logging.DEBUG
-    shown = not quiet and os.environ.get("GAITOPT_PROGRESS", "") != "0"
+    env = os.environ.get("GAITOPT_PROGRESS", "")
+    terminal = getattr(sys.stderr, "isatty", lambda: False)()
+    shown = not quiet and env != "0" and (env == "1" or verbose >= 1 or terminal)
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(_Format())
-    before = (logger.level, progress_logger.level, codegen._progress_sink, warnings.showwarning)
+    before = (logger.level, progress_logger.level, codegen._progress_sink)
 
     def show(message, category, filename, lineno, file=None, line=None) -> None:
         logger.warning("%s", message)
@@ -1617,17 +1633,17 @@ def _messages(verbose: int, quiet: bool):
     logger.addHandler(handler)
     logger.setLevel(level)
     progress_logger.setLevel(min(level, logging.INFO) if shown else logging.ERROR)
-    if not shown:
-        codegen.set_progress(False)
-    warnings.showwarning = show
+    # The compile progress lines: the command's progress lines (-q hides them).
+    codegen.set_progress(_say if shown else False)
     try:
-        yield
+        with warnings.catch_warnings():  # restores showwarning (the filters are kept)
+            warnings.showwarning = show
+            yield
     finally:
         logger.removeHandler(handler)
         logger.setLevel(before[0])
         progress_logger.setLevel(before[1])
         codegen._progress_sink = before[2]
-        warnings.showwarning = before[3]
 
 
 def _quiet_pipe() -> None:
