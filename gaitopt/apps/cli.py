@@ -1212,12 +1212,12 @@ class _Parser(argparse.ArgumentParser):
 
     def __init__(
         self,
-        *args: Any,
+        *,
         formatter_class: type[argparse.HelpFormatter] = HelpFormatter,
         top: bool = False,
         **kwargs: Any,
     ) -> None:
-        super().__init__(*args, formatter_class=formatter_class, **kwargs)
+        super().__init__(formatter_class=formatter_class, **kwargs)
         if top:
             self.add_argument("-v", "--verbose", action="count", default=0, help=VERBOSE_HELP)
             self.add_argument("-q", "--quiet", action="store_true", help=QUIET_HELP)

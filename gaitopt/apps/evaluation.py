@@ -526,6 +526,7 @@ def run_cases(
     plant: Any = None,
     h: float = 1e-3,
     keep: bool = False,
+    progress: Progress = False,
 ) -> list[dict[str, Any]]:
     """Run ``(controller, case)`` pairs and return one metrics row per pair.
 
@@ -534,8 +535,9 @@ def run_cases(
     ``rms_error`` (the RMS of ``||y||`` over the whole run), ``status`` and
     ``message``, and the run itself under ``"run"`` when ``keep``. The runs
     go through the batched runner :func:`~gaitopt.sim.batch.rollouts` (each
-    equal to a :func:`~gaitopt.simulate` call). A case's own plant options
-    (sensing) replace ``plant``'s, whose torque limit they keep.
+    equal to a :func:`~gaitopt.simulate` call), whose ``progress`` lines (runs
+    done) go where ``progress`` says (:mod:`gaitopt._util.progress`). A case's own
+    plant options (sensing) replace ``plant``'s, whose torque limit they keep.
     """
     from ..sim.batch import Rollout, rollouts
     from ..sim.settings import SimSettings
@@ -562,6 +564,7 @@ def run_cases(
         settings=SimSettings(h=h),
         metrics=functools.partial(_case_metrics, model=model),
         keep=keep,
+        progress=progress,
     )
     drop = ("index", "event_time", "required")
     rows = [{k: v for k, v in r.items() if k not in drop} for r in res.rows]

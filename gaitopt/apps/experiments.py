@@ -644,7 +644,13 @@ def comparison(
     if say is not None:
         say(f"{len(items)} runs: {len(configurations)} configurations x {len(cases)} cases")
     rows_m = evaluation.run_cases(
-        model, gait, items, steps=steps, plant=protocol.plant(), keep=keep_runs
+        model,
+        gait,
+        items,
+        steps=steps,
+        plant=protocol.plant(),
+        keep=keep_runs,
+        progress=say or False,
     )
     rows = []
     runs = {}
@@ -768,7 +774,9 @@ def ablation(
     items = [(c, case) for case in cases for c in ctrls.values()]
     if say is not None:
         say(f"ablation: {len(items)} runs")
-    ms = evaluation.run_cases(model, gait, items, steps=steps, plant=tuning.protocol.plant())
+    ms = evaluation.run_cases(
+        model, gait, items, steps=steps, plant=tuning.protocol.plant(), progress=say or False
+    )
     rows = []
     names = list(ctrls)
     for k, m in enumerate(ms):

@@ -332,6 +332,7 @@ def robustness(
         runs,
         threads=threads,
         metrics=functools.partial(_metrics, model=model, steps=steps),
+        progress=say or False,
     )
     rows = [{**m, **{k: v for k, v in r.items() if k != "onset"}} for m, r in zip(meta, res.rows)]
     return RobustnessResult(

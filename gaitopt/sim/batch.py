@@ -65,7 +65,7 @@ import numpy as np
 
 from .._util import atomic
 from .._util.processes import exit_with_parent
-from .._util.progress import print_line
+from .._util.progress import Progress, line_sink
 from .._util.validate import WrongType, integer, is_number, number, show
 from ..controllers.base import Controller
 from ..model.biped import BipedModel
@@ -615,7 +615,7 @@ class _Job:
         metrics: Callable[[SimResult], Mapping[str, Any]] | None,
         steps_required: int | None,
         keep: bool,
-        progress: bool,
+        progress: Callable[[str], None] | None,
         n_runs: int,
         t_start: float,
     ) -> None:
@@ -703,10 +703,12 @@ class _Job:
             row[k] = v
         self.outcomes.append((p.index, row, result if self.keep else None, list(m)))
         done = len(self.outcomes)
-        if self.progress and (done % self.every == 0 or done * self.share >= self.n_runs):
+        if self.progress is not None and (
+            done % self.every == 0 or done * self.share >= self.n_runs
+        ):
             el = time.perf_counter() - self.t_start
             who = "" if self.share == 1 else f" (one of {self.share} workers)"
-            print_line(
+            self.progress(
                 f"rollouts: {done}/{self.n_runs // self.share} runs{who}, {done / el:.1f} runs/s"
             )
 
@@ -760,7 +762,7 @@ def rollouts(
     metrics: Callable[[SimResult], Mapping[str, Any]] | None = None,
     steps_required: int | None = None,
     keep: bool = False,
-    progress: bool = False,
+    progress: Progress = False,
     parallel: str = "auto",
 ) -> RolloutResult:
     """Evaluate many closed-loop runs with compiled, batched RK4 (see the module docstring).
@@ -796,8 +798,10 @@ def rollouts(
         ``max_steps``, else 1).
     keep : bool
         Keep every run's full result (``RolloutResult.results``).
-    progress : bool
-        Report progress on standard error.
+    progress : bool or callable
+        A line about every twentieth of the runs done (``rollouts: 40/200 runs,
+        12.5 runs/s``): on standard error for ``True``, to a callable
+        (:mod:`gaitopt._util.progress`).
     parallel : {"auto", "processes", "threads"}
         ``"processes"``: every group's runs split over ``threads`` forked
         worker processes, each running its share serially (POSIX only; a
@@ -856,9 +860,11 @@ def rollouts(
         raise WrongType(f"metrics: expected a callable, got {type(metrics).__name__}")
     if steps_required is not None:
         steps_required = integer("steps_required", steps_required, lo=1)
-    for name, flag in (("keep", keep), ("progress", progress)):
-        if not isinstance(flag, bool):
-            raise WrongType(f"{name}: expected a bool, got {type(flag).__name__}")
+    if not isinstance(keep, bool):
+        raise WrongType(f"keep: expected a bool, got {type(keep).__name__}")
+    if not (isinstance(progress, bool) or callable(progress)):
+        raise WrongType(f"progress: expected a bool or a callable, got {type(progress).__name__}")
+    say = line_sink(progress)
     if parallel not in _PARALLEL:
         raise ValueError(f"parallel: must be one of {', '.join(_PARALLEL)}, got {show(parallel)}")
     if parallel == "auto":
@@ -907,7 +913,7 @@ def rollouts(
         build = time.perf_counter() - t0
         build_total += build
         compiled.append((members, fns, build))
-    job = _Job(model, metrics, steps_required, keep, progress, n_runs, t_start)
+    job = _Job(model, metrics, steps_required, keep, say, n_runs, t_start)
     workers = min(threads, n_runs) if parallel == "processes" else threads
     if parallel == "processes" and workers > 1:
         # The mapped chunks the workers will use, built once here (and kept
