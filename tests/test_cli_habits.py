@@ -138,22 +138,72 @@ def test_verbose_and_quiet_set_what_stderr_shows(monkeypatch, capsys) -> None:
     )
 
 
-def test_stability_progress_and_its_table(monkeypatch, capsys) -> None:
-    """`gaitopt stability`: a progress line per Newton iteration and per Jacobian on
-    stderr (with -v; a Jacobian's columns with -vv), none with -q nor by default off a
-    terminal; on stdout the LimitCycle's summary, the same every time."""
+def test_compile_progress_lines_are_the_command_s_progress(monkeypatch, capsys) -> None:
+    """Within a command, a slow compile's lines are progress lines: one ``gaitopt:``
+    prefix, shown with GAITOPT_PROGRESS=1 off a terminal, hidden by -q; the library's
+    own sink is back afterwards."""
+    from gaitopt.model import codegen
+
+    def command(args: argparse.Namespace) -> int:
+        sink = codegen._progress_sink  # as a slow compile does
+        if sink is not None:
+            sink("gaitopt: compiling the model ...")
+        return 0
+
+    monkeypatch.setattr(cli, "cmd_problems", command)
+    sink = codegen._progress_sink
+    monkeypatch.setenv("GAITOPT_PROGRESS", "1")
+    assert main(["problems"]) == 0
+    assert capsys.readouterr().err == "gaitopt: compiling the model ...\n"
+    assert main(["problems", "-q"]) == 0
+    assert capsys.readouterr().err == ""
+    monkeypatch.setenv("GAITOPT_PROGRESS", "0")
+    assert main(["-v", "problems"]) == 0
+    assert capsys.readouterr().err == ""
+    assert codegen._progress_sink is sink
+
+
+def test_rollouts_report_their_runs_to_a_progress_callable(five_link_hzd) -> None:
+    """The experiments' batched runs: a line per run here (2 runs: every twentieth is
+    every run), counting up to the number of runs."""
+    from gaitopt import controllers
+    from gaitopt.sim.batch import Rollout, rollouts
+
+    model, gait = five_link_hzd
+    ct = controllers.paper_controllers(1e-3)["computed-torque"]  # as test_batch's
+    runs = [Rollout(ct, 0.05), Rollout(ct, 0.1)]
+    lines: list[str] = []
+    res = rollouts(model, gait, runs, parallel="threads", threads=1, progress=lines.append)
+    assert len(res.rows) == 2
+    assert [re.match(r"rollouts: (\d+)/2 runs, [0-9.]+ runs/s$", line)[1] for line in lines] == [
+        "1",
+        "2",
+    ], lines
+    with pytest.raises(TypeError, match="progress: expected a bool or a callable, got str"):
+        rollouts(model, gait, runs, progress="loud")  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def passive_cycle():
+    """compass_gait's passive limit cycle, and the progress lines of its search."""
     from gaitopt.sim.poincare import find_limit_cycle
 
+    model = gaitopt.build_model(problems.get("compass_gait"))
+    lines: list[str] = []
+    guess = problems.module("compass_gait").PASSIVE_GAIT_GUESS
+    return model, find_limit_cycle(model, guess=guess, progress=lines.append), lines
+
+
+def test_stability_progress_and_its_table(passive_cycle, monkeypatch, capsys) -> None:
+    """`gaitopt stability`: a progress line per Newton iteration and per Jacobian on
+    stderr (with -v; a Jacobian's columns with -vv), none by default off a terminal;
+    on stdout the LimitCycle's summary, the same every time."""
+    _, lc, lines = passive_cycle
     argv = ["stability", "--problem", "compass_gait"]
     monkeypatch.delenv("GAITOPT_PROGRESS", raising=False)
     assert main(argv) == 0
     out, err = capsys.readouterr()
     assert err == ""  # not a terminal
-    model = gaitopt.build_model(problems.get("compass_gait"))
-    lines: list[str] = []
-    lc = find_limit_cycle(
-        model, guess=problems.module("compass_gait").PASSIVE_GAIT_GUESS, progress=lines.append
-    )
     assert out == lc.summary() + "\n"
     assert main(["-v", *argv]) == 0
     out_v, err_v = capsys.readouterr()
@@ -166,19 +216,14 @@ def test_stability_progress_and_its_table(monkeypatch, capsys) -> None:
     assert main([*argv, "-vv"]) == 0
     err_vv = capsys.readouterr().err
     assert err_vv.count("gaitopt: limit cycle: Jacobian column 4/4\n") == lc.iterations
-    monkeypatch.setenv("GAITOPT_PROGRESS", "1")
-    assert main([*argv, "-q"]) == 0
-    assert capsys.readouterr() == (out, "")
 
 
-def test_the_stability_summary_is_a_table_of_the_fixed_point_and_eigenvalues() -> None:
+def test_the_stability_summary_is_a_table_of_the_fixed_point_and_eigenvalues(
+    passive_cycle,
+) -> None:
     """One row per state entry and per eigenvalue, numbers equal to the LimitCycle's to
     the printed precision; no numpy array, no line wider than the tables need."""
-    from gaitopt.sim.poincare import find_limit_cycle
-
-    model = gaitopt.build_model(problems.get("compass_gait"))
-    guess = problems.module("compass_gait").PASSIVE_GAIT_GUESS
-    lc = find_limit_cycle(model, guess=guess)
+    model, lc, _ = passive_cycle
     text = lc.summary()
     assert "[" not in text and "j," not in text
     assert max(len(line) for line in text.splitlines()) < 80
@@ -251,7 +296,10 @@ def test_the_library_does_not_print() -> None:
     allowed files only (and in each of them)."""
     printing = set()
     for path in sorted((ROOT / "gaitopt").rglob("*.py")):
-        tree = ast.parse(path.read_text(encoding="utf-8"))
+        source = path.read_text(encoding="utf-8")
+        if "print" not in source:
+            continue
+        tree = ast.parse(source)
         for node in ast.walk(tree):
             if (
                 isinstance(node, ast.Call)
