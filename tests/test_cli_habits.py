@@ -87,7 +87,20 @@ def test_the_help_states_a_default_and_choices_once(capsys) -> None:
     assert "(choices: rk4, adaptive) (default: rk4)" in text
     # A long set of choices: the option's name as metavar, the choices in the help.
     assert "--cost COST the cost to minimise (choices: torque_squared_per_distance, " in text
-    assert "--controller {computed-torque,pd,passive}" in text
+    names = cli.controller_names()
+    assert sorted(names) == [
+        "adaptive-smc",
+        "adaptive-smc+rnn",
+        "computed-torque",
+        "passive",
+        "pd",
+        "smc",
+    ]
+    shown = ", ".join(names)
+    controller = "--controller CONTROLLER the controller that tracks the gait (passive: none)"
+    assert f"{controller} (choices: {shown}) (default: computed-torque)" in text
+    for name in names:  # each accepted, the paper's included
+        assert parse_args(["simulate", "--gait", "g.h5", "--controller", name]).controller == name
     assert "computed-torque (default)" not in text  # the hand-written one is gone
 
 

@@ -43,8 +43,12 @@ from ..problems import scenarios
 FAMILY_NAMES = ("pd", "computed-torque", "smc", "adaptive-smc", "adaptive-smc+rnn")
 
 
-#: The controllers of ``--controller`` (``passive``: none).
-CONTROLLER_NAMES = ("computed-torque", "pd", "passive")
+def controller_names() -> list[str]:
+    """The choices of ``--controller``: ``passive`` (none) and the controllers the
+    command line knows by name (``gaitopt.controllers.CLI_CONTROLLERS``)."""
+    extra = getattr(controllers, "CLI_CONTROLLERS", {})
+    return list(dict.fromkeys(["computed-torque", "pd", "passive", *extra]))
+
 
 #: ``gaitopt simulate --max-steps N`` without ``--t-final`` runs for this many
 #: times N nominal step durations at most (steps a little slower than the
@@ -1317,7 +1321,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--controller",
         default="computed-torque",
-        choices=CONTROLLER_NAMES,
+        choices=controller_names(),
         help="the controller that tracks the gait (passive: none)",
     )
     p.add_argument(
@@ -1361,7 +1365,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--controller",
         default="computed-torque",
-        choices=CONTROLLER_NAMES,
+        choices=controller_names(),
         help="the controller that tracks the gait (passive: none)",
     )
     p.add_argument(
