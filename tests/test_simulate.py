@@ -311,4 +311,8 @@ def test_cli_simulate_and_stability(five_link_hzd, tmp_path, capsys) -> None:
     assert main(["stability", "--problem", "compass_gait"]) == 0
     text = capsys.readouterr().out
     assert "stable" in text and "yes" in text
-    assert main(["simulate", "--gait", str(gpath), "--controller", "magic"]) == 2
+    with pytest.raises(SystemExit) as exc:  # a usage error: --controller has choices
+        main(["simulate", "--gait", str(gpath), "--controller", "magic"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--controller: invalid choice: 'magic'" in err, err
