@@ -1415,7 +1415,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out",
         help="the file to write; without it, FILE with the format's suffix (a CSV export "
-        "also writes <stem>.events.csv, <stem>.meta.json, ... beside it)",
+        "also writes <stem>.events.csv and <stem>.meta.json beside it, and for a gait "
+        "<stem>.controls.csv)",
     )
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.set_defaults(func=cmd_export)
@@ -1568,7 +1569,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_experiment)
 
     p = sub.add_parser("library", help="gait libraries: generate a grid of gaits, show one")
-    lsub = p.add_subparsers(dest="library_command", metavar="{generate,show,migrate,view}")
+    lsub = p.add_subparsers(dest="library_command", metavar="COMMAND")
     p.set_defaults(func=lambda a, p=p: (p.print_help(), 0)[1])
     gen = lsub.add_parser("generate", help="solve a grid of gaits into a library folder")
     _add_robot_choice(gen)
@@ -1621,7 +1622,7 @@ def build_parser() -> argparse.ArgumentParser:
     view.set_defaults(func=cmd_library_view)
 
     p = sub.add_parser("robot", help="robot description files: check and draw one, the schema")
-    rsub = p.add_subparsers(dest="robot_command", metavar="{check,schema,import}")
+    rsub = p.add_subparsers(dest="robot_command", metavar="COMMAND")
     p.set_defaults(func=lambda a, p=p: (p.print_help(), 0)[1])
     chk = rsub.add_parser(
         "check", help="validate a robot file, print its facts, draw it (--out robot.png)"
