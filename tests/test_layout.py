@@ -32,6 +32,16 @@ import gaitopt
 ROOT = Path(__file__).resolve().parent.parent
 LAYERS = ("_util", "model", "optim", "controllers", "sim", "library", "viz", "problems", "apps")
 TOP = len(LAYERS)  # gaitopt/__init__.py and gaitopt/__main__.py
+#: Top-level modules that read or write every kind of result (gait, simulation, library,
+#: tuning): at the layer of the apps, which use them.
+READERS = ("files", "export")
+#: Upward imports made on purpose, each inside one method: (module, target) -> why.
+UPWARD = {
+    ("gaitopt.optim.gait", "gaitopt.export"): "Gait.to_dataframe delegates to gaitopt.export",
+    ("gaitopt.sim.simulation", "gaitopt.export"): (
+        "SimResult.to_dataframe delegates to gaitopt.export"
+    ),
+}
 #: Where each installed package's sources are (see [tool.setuptools.package-dir]).
 SOURCES = {"gaitopt": ROOT / "gaitopt", "gaitopt.controllers": ROOT / "controllers"}
 SOURCES["gaitopt.problems"] = ROOT / "problems"
@@ -69,6 +79,8 @@ def layer(module: str) -> int | None:
         return TOP
     if parts[1] == "_version":
         return 0  # a leaf: the version string
+    if parts[1] in READERS:
+        return LAYERS.index("apps")
     return LAYERS.index(parts[1]) if parts[1] in LAYERS else TOP
 
 
@@ -130,6 +142,8 @@ def violations(imports: list[Import]) -> list[str]:
         src, dst = layer(imp.module), layer(imp.target)
         if imp.target.split(".")[0] in ("controllers", "problems"):
             bad.append(f"{imp.module}:{imp.line}: old top-level name: {imp.text}")
+        elif (imp.module, imp.target) in UPWARD:
+            continue
         elif src is not None and dst is not None and dst > src:
             bad.append(
                 f"{imp.module}:{imp.line}: layer {LAYERS[src] if src < TOP else 'top'} imports "
@@ -158,6 +172,8 @@ def test_imports_point_to_the_same_or_an_earlier_layer() -> None:
     imports = all_imports()
     assert len(imports) > 200  # function-level imports included
     assert violations(imports) == []
+    found = {(imp.module, imp.target) for imp in imports}
+    assert set(UPWARD) <= found  # no stale exemption
 
 
 def test_no_core_module_imports_problems() -> None:
@@ -267,9 +283,10 @@ def test_public_names_are_sorted_and_resolve() -> None:
 
 
 def test_import_gaitopt_loads_nothing_heavy() -> None:
-    """The namespace is lazy: ``import gaitopt`` loads no numerics, and the optimiser
-    alone loads neither SciPy's integrators nor matplotlib."""
-    heavy = ("casadi", "scipy", "matplotlib", "h5py")
+    """The namespace is lazy: ``import gaitopt`` loads no numerics (nor pandas, nor the
+    export module), and the optimiser alone loads neither SciPy's integrators nor
+    matplotlib."""
+    heavy = ("casadi", "scipy", "matplotlib", "h5py", "pandas", "gaitopt.export")
     code = (
         f"import sys, gaitopt; print([m for m in {heavy!r} if m in sys.modules]); "
         "gaitopt.optimize_gait; print([m for m in ('scipy.integrate', 'matplotlib') "
@@ -375,6 +392,7 @@ def test_wheel_holds_only_the_gaitopt_package(wheel: Path) -> None:
     # The package data: the robot file schema (robot_schema() reads it) and the tuning.
     assert "gaitopt/model/robot.schema.json" in names
     assert "gaitopt/apps/data/five_link_tuning.json" in names
+    assert "gaitopt/viz/data/viewer.html" in names  # the library viewer's page
     # Every source module is in it, under its installed name.
     for module, path in source_modules().items():
         rel = module.replace(".", "/") + ("/__init__.py" if path.name == "__init__.py" else ".py")
@@ -430,7 +448,7 @@ def test_progress_true_prints_the_lines(capsys) -> None:
     from gaitopt._util.progress import line_sink
 
     line_sink(True)("a line")
-    assert capsys.readouterr().out == "a line\n"
+    assert capsys.readouterr() == ("", "a line\n")  # progress on stderr, never stdout
 
 
 def test_solving_and_simulating_load_no_h5py_nor_matplotlib(tmp_path) -> None:

@@ -7,6 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
+from helpers import flat_compass_gait
 from PIL import Image
 
 import gaitopt
@@ -373,6 +374,68 @@ def test_torque_and_error_legends_name_the_actuated_joints(runs) -> None:
     # Tracking: a panel per actuated joint, titled with its name.
     fig = plots.tracking(pair, model)
     assert [a.get_title() for a in fig.axes if a.get_visible()] == names
+
+
+def test_a_result_without_its_robot_has_numbered_names(runs) -> None:
+    _, gait, _, _ = runs
+    w = plots.walk_of(gait)
+    w.robot = None
+    fig = plots.joint_angles(w)
+    assert _legend(fig.axes[0]) == [f"$q_{i}$ q{i}" for i in range(1, 6)] + ["impact"]
+    assert _legend(plots.torques(w).axes[0]) == ["u1", "u2", "u3", "u4"]
+    # With its robot: the links' and the actuated joints' names.
+    fig = plots.joint_angles(gait)
+    names = [lk.name for lk in gait.robot.links]
+    assert _legend(fig.axes[0]) == [f"$q_{i + 1}$ {n}" for i, n in enumerate(names)] + ["impact"]
+    actuated = [lk.joint for lk in gait.robot.links if lk.parent is not None and lk.actuated]
+    assert _legend(plots.torques(gait).axes[0]) == actuated
+
+
+def test_results_of_different_robots_side_by_side(runs) -> None:
+    model, gait, _, _ = runs
+    robot, spec = flat_compass_gait()
+    compass = gaitopt.optimize_gait(gaitopt.build_model(robot), spec)
+    assert compass.success, compass.message
+    pair = [compass, gait]
+    with pytest.raises(ValueError, match=r"^obj: the results differ in their numbers of coord"):
+        plots.phase_portraits(pair)  # overlaid, the panels would mix coordinates
+    fig = plots.phase_portraits(pair, layout="side")
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(shown) == 2 + 5
+    for res in pair:
+        for i, name in enumerate(lk.name for lk in res.robot.links):
+            (ax,) = [a for a in shown if a.get_title().split("\n")[-1] == name]
+            (ln,) = [x for x in ax.lines if x.get_gid() == f"orbit{i}"]
+            np.testing.assert_array_equal(ln.get_ydata(), res.dq[i])
+    # Each run's legend names its own robot's actuated joints.
+    fig = plots.torques({"compass": compass, "five_link": gait})
+    assert [_legend(ax) for ax in fig.axes] == [["hip_joint"], list(model.input_names)]
+    assert [lk.joint for lk in robot.links if lk.actuated] == ["hip_joint"]
+
+
+def test_speed_profiles_of_several_runs(runs) -> None:
+    _, gait, full, smc = runs
+    pair = {"adaptive": full, "smc": smc}
+    fig = plots.speed_profile(pair)
+    (ax,) = fig.axes
+    for k, run in enumerate(pair.values()):
+        (ln,) = _line(fig, f"speed@{k}")
+        np.testing.assert_array_equal(ln.get_xdata(), run.events["t"])
+        np.testing.assert_array_equal(ln.get_ydata(), run.events["speed"])
+    assert _legend(ax) == list(pair)
+    fig = plots.speed_profile(pair, layout="side")
+    assert len(fig.axes) == 2
+    assert fig.axes[0].get_shared_y_axes().joined(*fig.axes)
+    assert [a.get_title() for a in fig.axes] == [
+        f"({c}) {label} ({r.n_steps} steps, {r.status})"
+        for c, (label, r) in zip("AB", pair.items())
+    ]
+    with pytest.raises(TypeError, match=r"^run\[1\]: expected a SimResult, got Gait"):
+        plots.speed_profile([full, gait])
+    with pytest.raises(ValueError, match=r"^report: one report for 2 runs"):
+        plots.speed_profile(pair, report=object())
+    with pytest.raises(ValueError, match=r"^report: 1 reports for 2 runs"):
+        plots.speed_profile(pair, report=[None])
 
 
 def test_filmstrip_of_two_gaits_is_one_figure_a_row_each_on_one_scale(runs) -> None:

@@ -7,31 +7,59 @@ step), a :class:`~gaitopt.sim.simulation.SimResult` (a walk), a
 (nothing is shown or saved; ``fig.savefig(...)`` does that). Impact markers
 are vertical lines with the gid ``"impact"`` at the impact times.
 
-===========================  ====================================================
-:func:`joint_angles`         absolute link angles over time, impacts marked
-                             (fig. 4)
-:func:`phase_portraits`      ``q_i`` against ``dq_i``: the limit cycles, with
-                             the impacts' velocity jumps as straight lines
-                             (fig. 5)
-:func:`energy`               total, kinetic and potential energy (fig. 6)
-:func:`stride_length`        step length per step (fig. 7)
-:func:`hip_position`         hip position in the world frame, along and above
-                             the ground (fig. 8)
-:func:`hip_velocity`         hip velocity (fig. 9)
-:func:`tracking`             desired and actual actuated angles (fig. 10)
-:func:`torques`              input torques of several runs side by side, e.g.
-                             with and without adaptive SMC (fig. 11)
-:func:`tracking_errors`      tracking errors of several runs (fig. 12)
-:func:`eigenvalues`          Poincaré eigenvalues in the unit circle
-:func:`library_metrics`      cost of transport and peak torque against speed,
-                             one line per slope
-:func:`library_stability`    the largest Poincaré eigenvalue modulus against
-                             speed
-:func:`survival_maps`        robustness maps: which runs of a two-parameter
-                             sweep walked, one panel per controller
-:func:`speed_profile`        speed per step against time, with the target of a
-                             gait transition (:class:`~gaitopt.library.LibraryReference`)
-===========================  ====================================================
+**Comparing gaits.** The functions of gaits and runs (the first ten below)
+take one result, a list or tuple of them, or a dict ``{label: result}``
+(:func:`labelled` normalises: a list's results are labelled by robot and
+speed, e.g. ``"five_link 0.83 m/s"``, a run's also by controller,
+``"five_link SlidingMode 0.83 m/s"``, repeats numbered ``"... (2)"``).
+``layout="overlay"`` draws every result on the same axes (a colour per
+result, the curves of one result told apart by line style; a legend names
+the results and the joints; each line's gid gets ``@k``, ``k`` the result's
+index), ``layout="side"`` gives each result its own column (or, for the
+torques, the tracking errors and the speed profile, its own row) of one
+figure with shared axes (gids unchanged). One result draws the same figure
+in either layout. Legends name the joints: the robot's link names for the
+angles, its actuated joints' names (the model's ``input_names``) for the
+torques and the tracking errors (whose outputs are the actuated joints'
+angles); ``q1``, ... and ``u1``, ... only for a result without its robot.
+
+=========================  ========  =========================================
+function                   several   what
+=========================  ========  =========================================
+:func:`joint_angles`       overlay   absolute link angles over time, impacts
+                                     marked (fig. 4)
+:func:`phase_portraits`    overlay   ``q_i`` against ``dq_i``: the limit
+                                     cycles, with the impacts' velocity jumps
+                                     as straight lines (fig. 5)
+:func:`energy`             side      total, kinetic and potential energy
+                                     (fig. 6)
+:func:`stride_length`      overlay   step length per step (fig. 7)
+:func:`hip_position`       overlay   hip position in the world frame, along
+                                     and above the ground (fig. 8)
+:func:`hip_velocity`       overlay   hip velocity (fig. 9)
+:func:`tracking`           overlay   desired and actual actuated angles
+                                     (fig. 10)
+:func:`torques`            side      input torques, e.g. with and without
+                                     adaptive SMC (fig. 11)
+:func:`tracking_errors`    side      tracking errors (fig. 12)
+:func:`speed_profile`      overlay   speed per step against time, with the
+                                     target of a gait transition
+                                     (:class:`~gaitopt.library.LibraryReference`)
+:func:`eigenvalues`                  Poincaré eigenvalues in the unit circle
+:func:`library_metrics`              cost of transport and peak torque
+                                     against speed, one line per slope
+:func:`library_stability`            the largest Poincaré eigenvalue modulus
+                                     against speed
+:func:`survival_maps`                robustness maps: which runs of a
+                                     two-parameter sweep walked, one panel
+                                     per controller
+=========================  ========  =========================================
+
+("several": the default layout for several results.)
+
+>>> plots.phase_portraits([slow, fast])                   # doctest: +SKIP
+>>> plots.torques({"adaptive SMC": run1, "SMC": run2})    # doctest: +SKIP
+>>> plots.joint_angles([slow, fast], layout="side")       # doctest: +SKIP
 
 The world frame: the first stance foot is the origin; at each impact the new
 stance foot is where the swing foot touched down, so positions accumulate
@@ -56,6 +84,7 @@ from ..optim.gait import Gait
 from ..sim.metrics import step_index, tracking_error
 
 __all__ = [
+    "LAYOUTS",
     "eigenvalues",
     "energy",
     "hip_position",
@@ -346,6 +375,7 @@ class _Look:
     letters: bool = False  # side: panel titles "(A) label"
     legend: dict[str, Any] | None = None  # legend of one gait (first axes)
     time: bool = True  # the x axes are time (shared by every panel in "side")
+    panels: str = "panels"  # what the panels are, for messages
 
 
 def _draw(
@@ -356,7 +386,8 @@ def _draw(
     event_time: float | None = None,
 ) -> Figure:
     """One figure of the gaits ``items``, each drawn as the panels ``panels_of(label,
-    walk)`` (the same number for every gait), in ``layout``.
+    walk)`` (the same number for every gait, except side by side: gaits of robots
+    with more coordinates or joints fill more cells), in ``layout``.
 
     One gait: its panels, styled per curve (``_Curve.style``), as the figure of one
     gait (either layout). ``"overlay"``: the panels once, each gait in its own
@@ -366,11 +397,15 @@ def _draw(
     """
     layout = _check_layout(layout)
     panels = [panels_of(label, w) for label, w in items]
-    n, p = len(items), len(panels[0])
+    counts = {label: len(pn) for (label, _), pn in zip(items, panels)}
+    n, p = len(items), max(counts.values())
     w_, h_ = look.size
-    if len({len(pn) for pn in panels}) > 1:
-        raise ValueError("obj: the gaits differ in their numbers of panels; plot them apart")
     side = (layout == "side" and n > 1) or (n == 1 and look.stack)
+    if len(set(counts.values())) > 1 and not side:
+        raise ValueError(
+            f"obj: the results differ in their numbers of {look.panels} ({counts}); "
+            "draw them with layout='side'"
+        )
     if not side:
         cols = min(p, look.cols)
         rows = int(np.ceil(p / cols))
@@ -383,7 +418,10 @@ def _draw(
         fig, grid = _subplots(
             n, p, figsize=(w_ * p, h_ * n), squeeze=False, sharex=True, sharey="col"
         )
-        cells = [list(grid[k]) for k in range(n)]
+        cells = [list(grid[k, : len(panels[k])]) for k in range(n)]
+        for k in range(n):
+            for ax in grid[k, len(panels[k]) :]:
+                ax.set_visible(False)
     else:
         width = w_ if n == 1 else min(16.0, max(w_, 4.2 * n))
         fig, grid = _subplots(
@@ -392,9 +430,13 @@ def _draw(
             figsize=(width, h_ * p),
             squeeze=False,
             sharex=True if look.time else "row",
-            sharey="row",
+            # Rows of different robots' panels hold different quantities.
+            sharey="row" if len(set(counts.values())) == 1 else False,
         )
-        cells = [list(grid[:, k]) for k in range(n)]
+        cells = [list(grid[: len(panels[k]), k]) for k in range(n)]
+        for k in range(n):
+            for ax in grid[len(panels[k]) :, k]:
+                ax.set_visible(False)
     many = n > 1 and not side
     for k, ((label, w), gait_panels) in enumerate(zip(items, panels)):
         colour = f"C{k % 10}"
@@ -419,10 +461,14 @@ def _draw(
                     _mark_impacts(ax, w)
             if event_time is not None and (k == 0 or side):
                 ax.axvline(event_time, color="k", lw=0.8, gid="event")
-            inner_x = side and (k < n - 1 if look.stack else look.time and i < p - 1)
+            last = i == len(gait_panels) - 1
+            inner_x = side and (k < n - 1 if look.stack else look.time and not last)
+            if side and not look.stack and last and i < p - 1:
+                ax.tick_params(labelbottom=True)  # the column's last panel above hidden ones
             if panel.xlabel and not inner_x:
                 ax.set_xlabel(panel.xlabel)
-            if panel.ylabel and not (side and not look.stack and k > 0):
+            shared_y = len(set(counts.values())) == 1
+            if panel.ylabel and not (side and not look.stack and k > 0 and shared_y):
                 ax.set_ylabel(panel.ylabel)
             if side and look.letters:
                 ax.set_title(f"({chr(65 + k)}) {label}", fontsize=9)
@@ -435,12 +481,16 @@ def _draw(
         handles = [
             Line2D([], [], color=f"C{k % 10}", label=label) for k, (label, _) in enumerate(items)
         ]
-        curves = panels[0][0].curves
-        if len(curves) > 1:
-            handles += [
-                Line2D([], [], color="0.35", ls=_DASHES[j % len(_DASHES)], label=c.label)
-                for j, c in enumerate(curves)
-            ]
+        # The line styles' names: the first panel's curves (of gaits of different
+        # robots, every robot's names of that curve, joined by " / ").
+        n_curves = max(len(pns[0].curves) for pns in panels)
+        if n_curves > 1:
+            for j in range(n_curves):
+                names = [pns[0].curves[j].label for pns in panels if j < len(pns[0].curves)]
+                label = " / ".join(dict.fromkeys(str(x) for x in names if x))
+                handles.append(
+                    Line2D([], [], color="0.35", ls=_DASHES[j % len(_DASHES)], label=label)
+                )
         if any(pn.impacts for pn in panels[0]) and any(w.impacts.size for _, w in items):
             handles.append(Line2D([], [], color="0.5", lw=0.8, ls=":", label="impact"))
         if any(pn.jumps for pns in panels for pn in pns):
@@ -448,6 +498,11 @@ def _draw(
         first.legend(handles=handles, fontsize=7, ncol=2, loc="best")
     elif look.legend is not None:
         first.legend(**look.legend)
+        # Side by side, gaits of other robots name their own curves.
+        names0 = [c.label for c in panels[0][0].curves]
+        for k in range(1, n):
+            if [c.label for c in panels[k][0].curves] != names0:
+                cells[k][0].legend(**look.legend)
     if p == 1 and not side:
         first.set_title(look.title)
     else:
@@ -521,17 +576,9 @@ def phase_portraits(obj: Any, layout: str = "overlay") -> Figure:
             )
         return out
 
-    _same_size(items, "nq", "coordinates")
     title = "Phase portraits (red: impacts)" if len(items) == 1 else "Phase portraits"
-    look = _Look(title, (3.2, 2.4), time=False)
+    look = _Look(title, (3.2, 2.4), time=False, panels="coordinates")
     return _draw(items, panels, layout, look)
-
-
-def _same_size(items: list[tuple[str, Walk]], attr: str, what: str) -> None:
-    """Several gaits in one figure must have the same number of ``what``."""
-    sizes = {label: getattr(w, attr) for label, w in items}
-    if len(set(sizes.values())) > 1:
-        raise ValueError(f"obj: the gaits differ in their numbers of {what} ({sizes})")
 
 
 # --------------------------------------------------------------- fig. 6
@@ -730,7 +777,9 @@ def tracking(obj: Any, model: Any = None, layout: str = "overlay") -> Figure:
             out.append(_Panel([act, des], ylabel="angle [rad]", title=name))
         return out
 
-    look = _Look("Tracking of the joint motion", (3.2, 2.4), legend={"fontsize": 7})
+    look = _Look(
+        "Tracking of the joint motion", (3.2, 2.4), legend={"fontsize": 7}, panels="actuated joints"
+    )
     return _draw(items, panels, layout, look)
 
 
@@ -939,55 +988,144 @@ def survival_maps(
 
 
 # ------------------------------------------------------------ transitions
-def speed_profile(run: Any, report: Any = None, tol: float = 0.05) -> Figure:
+def _sources(obj: Any) -> list[Any]:
+    """The results in ``obj`` in the order of :func:`labelled` (validated there)."""
+    if _is_result(obj):
+        return [obj]
+    if isinstance(obj, Mapping):
+        return list(obj.values())
+    return list(obj)
+
+
+def _reports(report: Any, items: list[tuple[str, Walk]], keys: list[Any]) -> list[Any]:
+    """One report (or None) per run: ``report`` for one run, else a list or dict of them
+    matching ``run``."""
+    n = len(items)
+    if report is None:
+        return [None] * n
+    if isinstance(report, Mapping):
+        if set(report) - set(keys):
+            raise ValueError(
+                f"report: keys {sorted(map(str, set(report) - set(keys)))} are not runs' "
+                f"labels ({keys})"
+            )
+        return [report.get(k) for k in keys]
+    if isinstance(report, (list, tuple)):
+        if len(report) != n:
+            raise ValueError(f"report: {len(report)} reports for {n} runs; give one per run")
+        return list(report)
+    if n != 1:
+        raise ValueError(
+            f"report: one report for {n} runs; give a list or dict of one report per run"
+        )
+    return [report]
+
+
+def _draw_target(ax: Any, rep: Any, t_imp: np.ndarray, tol: float, colour: Any, k: Any) -> None:
+    """A report's target speed per step (a step line) and its band of ``tol``."""
+    rows = rep.rows
+    if "target_speed" not in (rows.dtype.names or ()):
+        raise ValueError("report: its schedule has no speed axis")
+    n = min(len(rows), t_imp.size)
+    if not n:
+        return
+    suffix = "" if k is None else f"@{k}"
+    starts = np.asarray(rows["t_start"][:n], float)
+    edges = np.r_[starts, t_imp[n - 1]]
+    target = np.asarray(rows["target_speed"][:n], float)
+    ax.stairs(target, edges, color=colour, ls="--", lw=1.0, label="target", gid=f"target{suffix}")
+    ax.stairs(
+        target * (1 + tol),
+        edges,
+        baseline=target * (1 - tol),
+        fill=True,
+        color="0.85",
+        alpha=1.0 if k is None else 0.5,
+        label=f"±{tol:.0%}",
+        gid=f"band{suffix}",
+    )
+
+
+def speed_profile(
+    run: Any, report: Any = None, tol: float = 0.05, layout: str = "overlay"
+) -> Figure:
     """Speed per step (step length over duration, at each impact) against time.
 
     Parameters
     ----------
-    run : SimResult
-        A walk.
-    report : TransitionReport, optional
+    run : SimResult, or a list, tuple or dict of them
+        One walk or several (:func:`labelled`).
+    report : TransitionReport, or a list or dict of them, optional
         Its :meth:`~gaitopt.library.LibraryReference.report`: adds the target
         speed per step (a step line) and its band of ``tol`` (gids
         ``"speed"``, ``"target"``, ``"band"``; impacts are markers on the
-        speed line).
+        speed line). For several runs, one report per run (a list in the
+        runs' order, or a dict by the runs' keys), or None.
     tol : float
         The band's relative width.
+    layout : {"overlay", "side"}
+        Several runs: on one axes (a colour per run, the gids ``"speed@k"``,
+        ``"target@k"``, ``"band@k"``), or a panel each, stacked, the axes
+        shared.
     """
-    if not (hasattr(run, "events") and hasattr(run, "x")):
-        raise TypeError(f"run: expected a SimResult, got {type(run).__name__}")
-    ev = run.events
-    if not np.size(ev["t"]):
-        raise ValueError("run: no impacts, so no step speeds")
-    t_imp = np.asarray(ev["t"], float)
-    speed = np.asarray(ev["speed"], float)
-    fig, ax = _subplots(figsize=(7, 3.2))
-    if report is not None:
-        rows = report.rows
-        if "target_speed" not in (rows.dtype.names or ()):
-            raise ValueError("report: its schedule has no speed axis")
-        n = min(len(rows), t_imp.size)
-        starts = np.asarray(rows["t_start"][:n], float)
-        edges = np.r_[starts, t_imp[n - 1]] if n else np.zeros(0)
-        target = np.asarray(rows["target_speed"][:n], float)
-        if n:
-            ax.stairs(target, edges, color="0.3", ls="--", lw=1.0, label="target", gid="target")
-            ax.stairs(
-                target * (1 + tol),
-                edges,
-                baseline=target * (1 - tol),
-                fill=True,
-                color="0.85",
-                label=f"±{tol:.0%}",
-                gid="band",
-            )
-    ax.plot(t_imp, speed, "o-", ms=3, color="C0", label="speed (per step)", gid="speed")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("speed [m/s]")
-    ax.legend(fontsize=7, loc="best")
-    status = getattr(run, "status", "")
-    ax.set_title(
-        f"Speed per step ({len(speed)} steps{', ' + status if status else ''})", fontsize=9
+    layout = _check_layout(layout)
+    items = labelled(run, "run")
+    sources = _sources(run)
+    keys: list[Any] = list(run) if isinstance(run, Mapping) else [lb for lb, _ in items]
+    where = (
+        ["run"]
+        if _is_result(run)
+        else [f"run[{k!r}]" for k in run]
+        if isinstance(run, Mapping)
+        else [f"run[{i}]" for i in range(len(items))]
     )
+    for src, at in zip(sources, where):
+        if not _is_run(src):
+            raise TypeError(f"{at}: expected a SimResult, got {type(src).__name__}")
+    reps = _reports(report, items, keys)
+    for src, at in zip(sources, where):
+        if not np.size(src.events["t"]):
+            raise ValueError(f"{at}: no impacts, so no step speeds")
+    n = len(items)
+    side = layout == "side" and n > 1
+    if side:
+        fig, grid = _subplots(n, 1, figsize=(7, 2.8 * n), squeeze=False, sharex=True, sharey=True)
+        axes = list(grid[:, 0])
+    else:
+        fig, ax0 = _subplots(figsize=(7, 3.2))
+        axes = [ax0] * n
+    for k, ((label, _), src, rep, ax) in enumerate(zip(items, sources, reps, axes)):
+        ev = src.events
+        t_imp = np.asarray(ev["t"], float)
+        speed = np.asarray(ev["speed"], float)
+        colour = "C0" if n == 1 or side else f"C{k % 10}"
+        tag = None if n == 1 or side else k
+        if rep is not None:
+            _draw_target(ax, rep, t_imp, tol, "0.3" if tag is None else colour, tag)
+        ax.plot(
+            t_imp,
+            speed,
+            "o-",
+            ms=3,
+            color=colour,
+            label="speed (per step)" if tag is None else label,
+            gid="speed" if tag is None else f"speed@{k}",
+        )
+        ax.set_ylabel("speed [m/s]")
+        status = getattr(src, "status", "")
+        what = f"{len(speed)} steps{', ' + status if status else ''}"
+        if side:
+            ax.set_title(f"({chr(65 + k)}) {label} ({what})", fontsize=9)
+        elif n == 1:
+            ax.set_title(f"Speed per step ({what})", fontsize=9)
+        if side or k == 0:
+            ax.legend(fontsize=7, loc="best")
+    axes[-1].set_xlabel("time [s]")
+    if n > 1:
+        if side:
+            fig.suptitle("Speed per step")
+        else:
+            axes[0].set_title("Speed per step", fontsize=9)
+            axes[0].legend(fontsize=7, loc="best")
     fig.tight_layout()
     return fig
