@@ -76,8 +76,8 @@ def test_the_default_gait_walks_20_steps_under_the_default_controller(
         ["simulate", "--gait", str(cli_gaits[name]), "--max-steps", str(STEPS), "--out", str(out)]
     )
     assert rc == 0, text
-    assert "computed-torque" in text  # the default controller
     run = gaitopt.load_sim(out)
+    assert str(run.info["controller"]).startswith("ComputedTorque(")  # the default controller
     assert run.status == "max_steps", run.message
     assert run.n_steps == STEPS and value(text, "steps") == str(STEPS)
     # It walks the gait: the last steps are the gait's step.
