@@ -286,3 +286,40 @@ def test_bad_files_and_outputs_are_one_line_errors(tmp_path, capsys, command) ->
         under_a_file = text / f"x{Path(out[1]).suffix}"
         _refused(capsys, [command, str(GAIT), "--out", str(under_a_file)], "cannot write")
     assert sorted(os.listdir(tmp_path)) == before
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "needle"),
+    [
+        ("--fps", "1e9", "--fps: must be <= 100"),
+        ("--fps", "nan", "--fps: must be finite"),
+        ("--fps", "-3", "--fps: must be >= 0.1"),
+        ("--speed", "1e-9", "--speed: must be >= 0.01"),
+        ("--speed", "inf", "--speed: must be finite"),
+        ("--dpi", "100000", "--dpi: must be an integer <= 1200"),
+    ],
+)
+def test_animation_options_out_of_range_are_refused(tmp_path, capsys, option, value, needle):
+    # Before: --fps 1e9 or --speed 1e-9 made ~1e10 frames (MemoryError, or the
+    # process killed by the kernel).
+    out = tmp_path / "w.gif"
+    _refused(capsys, ["animate", str(GAIT), "--out", str(out), option, value], needle)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_animation_over_the_memory_budget_is_refused_before_drawing(tmp_path, capsys):
+    # In range one by one, too many pixels together: 0.77 s x 100 fps / 0.01 speed.
+    _, gait = files.load(GAIT)
+    n = math.floor((gait.t[-1] - gait.t[0]) * 100 / 0.01) + 1
+    assert n > insp.MAX_ANIMATION_FRAMES
+    argv = ["animate", str(GAIT), "--out", str(tmp_path / "w.gif"), "--fps", "100"]
+    line = _refused(capsys, [*argv, "--speed", "0.01"], f"{n} frames", "lower --fps")
+    assert "480 x 272 pixels" in line  # the default 80 dpi of a 6 x 3.4 in figure
+    _refused(capsys, [*argv, "--dpi", "1200"], "7200 x 4080 pixels", "Mpixel")
+    assert list(tmp_path.iterdir()) == []
+    sub = insp.open_subject(GAIT)
+    with pytest.raises(ValueError, match="frames"):
+        insp.animate(sub, tmp_path / "w.gif", fps=100, speed=0.01)
+    with pytest.raises(ValueError, match="--dpi"):
+        insp.save_figure(insp.figure(sub), tmp_path / "f.png", dpi=10**6)
+    assert list(tmp_path.iterdir()) == []

@@ -390,9 +390,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
     """Draw one figure of a saved file into a PNG, PDF or SVG file."""
     from . import inspect
 
-    if not 10 <= args.dpi <= 1200:
-        raise CLIError(f"--dpi: must be in [10, 1200], got {args.dpi}")
     try:
+        inspect.check_dpi(args.dpi)
         inspect.figure_format(args.out)
     except ValueError as exc:
         raise CLIError(str(exc)) from None
@@ -414,12 +413,8 @@ def cmd_animate(args: argparse.Namespace) -> int:
     """Write the stick-figure animation of a saved gait or simulation (GIF or MP4)."""
     from . import inspect
 
-    for flag, value in (("--fps", args.fps), ("--speed", args.speed)):
-        if not (math.isfinite(value) and value > 0):
-            raise CLIError(f"{flag}: must be a finite number > 0, got {value}")
-    if not 10 <= args.dpi <= 1200:
-        raise CLIError(f"--dpi: must be in [10, 1200], got {args.dpi}")
     try:
+        inspect.check_animation(args.fps, args.speed, args.dpi)
         inspect.animation_suffix(args.out)
     except ValueError as exc:
         raise CLIError(str(exc)) from None
@@ -427,6 +422,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
     assert out is not None  # --out is required
     sub = _inspected(args)
     try:
+        inspect.check_animation_size(sub, args.fps, args.speed, args.dpi)
         path = _save_result(
             out,
             lambda p: inspect.animate(sub, p, fps=args.fps, speed=args.speed, dpi=args.dpi),

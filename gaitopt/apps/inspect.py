@@ -77,6 +77,20 @@ FIGURE_FORMATS = ("png", "pdf", "svg")
 #: The animation formats: GIF (Pillow) and MP4 (ffmpeg).
 ANIMATION_SUFFIXES = (".gif", ".mp4")
 
+#: ``--fps`` range of an animation (a GIF's frame delay is whole centiseconds, at least 1).
+FPS_RANGE = (0.1, 100.0)
+#: ``--speed`` range of an animation (playback speed, 1 = real time).
+SPEED_RANGE = (0.01, 100.0)
+#: ``--dpi`` range of a figure and of an animation.
+DPI_RANGE = (10, 1200)
+#: The animation's frames are held in memory until written: at most this many pixels
+#: of all frames together (about 1 GB as RGBA) ...
+MAX_ANIMATION_PIXELS = 250_000_000
+#: ... and at most this many frames.
+MAX_ANIMATION_FRAMES = 5000
+#: The animation's figure size, inches (:func:`gaitopt.viz.animation.animate`).
+ANIMATION_FIGSIZE = (6.0, 3.4)
+
 _ONE_GAIT = ("angles", "phase", "torques", "energy", "hip")
 
 
@@ -337,7 +351,9 @@ def figure_format(path: str | os.PathLike[str]) -> str:
 
 
 def save_figure(fig: Any, path: str | os.PathLike[str], dpi: int = 100) -> Path:
-    """Write ``fig`` to ``path`` (PNG, PDF or SVG by its suffix), atomically."""
+    """Write ``fig`` to ``path`` (PNG, PDF or SVG by its suffix), atomically; ``dpi``
+    in :data:`DPI_RANGE`."""
+    dpi = check_dpi(dpi)
     fmt = figure_format(path)
     return write_with(Path(path), lambda tmp: fig.savefig(tmp, format=fmt, dpi=dpi))
 
@@ -362,11 +378,67 @@ def animation_suffix(path: str | os.PathLike[str]) -> str:
     return suffix
 
 
+def check_dpi(dpi: Any) -> int:
+    """``dpi`` checked to be an integer in :data:`DPI_RANGE` (``--dpi``)."""
+    from .._util.validate import integer
+
+    lo, hi = DPI_RANGE
+    return integer("--dpi", dpi, lo=lo, hi=hi)
+
+
+def check_animation(fps: Any, speed: Any, dpi: Any) -> tuple[float, float, int]:
+    """``fps``, ``speed`` and ``dpi`` checked to lie in :data:`FPS_RANGE`,
+    :data:`SPEED_RANGE` and :data:`DPI_RANGE` (one ``ValueError`` naming the option
+    and its range)."""
+    from .._util.validate import number
+
+    fps = number("--fps", fps, lo=FPS_RANGE[0], hi=FPS_RANGE[1])
+    speed = number("--speed", speed, lo=SPEED_RANGE[0], hi=SPEED_RANGE[1])
+    return fps, speed, check_dpi(dpi)
+
+
+def animation_frames(duration: float, fps: float, speed: float) -> int:
+    """The number of frames of an animation of a run of ``duration`` seconds
+    (:func:`gaitopt.viz.animation.frames`: ``floor(T fps / speed) + 1``, at least 2)."""
+    if not math.isfinite(duration) or duration < 0:
+        return 2
+    return max(2, math.floor(duration * fps / speed) + 1)
+
+
+def check_animation_size(sub: Subject, fps: float, speed: float, dpi: int) -> int:
+    """The animation's frame count, refused (``ValueError`` naming ``--fps``,
+    ``--speed`` and ``--dpi``) when over :data:`MAX_ANIMATION_FRAMES` frames or
+    :data:`MAX_ANIMATION_PIXELS` pixels in all (the frames are held in memory).
+    0 for a file that does not animate (:func:`animate` says why)."""
+    if sub.what not in ("gait", "simulation"):
+        return 0
+    t = np.asarray(sub.obj.t, float)
+    duration = float(t[-1] - t[0]) if t.size else 0.0
+    n = animation_frames(duration, fps, speed)
+    w, h = (round(s * dpi) for s in ANIMATION_FIGSIZE)
+    pixels = n * w * h
+    if n > MAX_ANIMATION_FRAMES or pixels > MAX_ANIMATION_PIXELS:
+        raise ValueError(
+            f"--fps/--speed/--dpi: {sub.name} ({duration:.4g} s) would animate as {n} frames "
+            f"of {w} x {h} pixels; at most {MAX_ANIMATION_FRAMES} frames and "
+            f"{MAX_ANIMATION_PIXELS / 1e6:.0f} Mpixel in all: lower --fps or --dpi, or raise "
+            "--speed"
+        )
+    return n
+
+
 def animate(
     sub: Subject, path: str | os.PathLike[str], fps: float = 25.0, speed: float = 1.0, dpi: int = 80
 ) -> Path:
     """Write the stick-figure animation of a gait or a simulation to ``path``
-    (:func:`gaitopt.viz.animation.animate`: atomically)."""
+    (:func:`gaitopt.viz.animation.animate`: atomically).
+
+    ``fps``, ``speed`` and ``dpi`` must lie in :data:`FPS_RANGE`,
+    :data:`SPEED_RANGE` and :data:`DPI_RANGE`, and the animation must fit
+    :data:`MAX_ANIMATION_FRAMES` and :data:`MAX_ANIMATION_PIXELS`
+    (:func:`check_animation_size`), else ``ValueError``.
+    """
+    fps, speed, dpi = check_animation(fps, speed, dpi)
     animation_suffix(path)
     if sub.what not in ("gait", "simulation"):
         more = ""
@@ -375,6 +447,7 @@ def animate(
         raise ValueError(
             f"{sub.name} is a {sub.what} file: only a gait or a simulation animates{more}"
         )
+    check_animation_size(sub, fps, speed, dpi)
     from ..viz import animation
 
     try:
