@@ -402,10 +402,19 @@ def tables(obj: Gait | SimResult | GaitLibrary) -> dict[str, Table]:
 
 
 # --------------------------------------------------------------- metadata
+def _text(s: str) -> str:
+    """``s`` as valid Unicode: a path's undecodable bytes (which Python keeps as lone
+    surrogates, and no UTF-8 file, MATLAB string or JSON reader takes) become U+FFFD."""
+    return s.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
+
+
 def _plain(obj: Any) -> Any:
-    """JSON data: NaN and infinities as None, arrays as lists, tuples as lists."""
+    """JSON data: NaN and infinities as None, arrays as lists, tuples as lists, strings
+    valid Unicode (:func:`_text`)."""
+    if isinstance(obj, str):
+        return _text(obj)
     if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
+        return {_text(str(k)): _plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_plain(v) for v in obj]
     if isinstance(obj, np.ndarray):
@@ -601,7 +610,7 @@ def _mat_table(t: Table) -> dict[str, Any]:
     out["data_columns"] = _mat_cells(t.numeric_columns())
     out["fields"] = _mat_cells(fields)
     out["units"] = _mat_cells(t.units)
-    out["description"] = t.description
+    out["description"] = _text(t.description)
     return out
 
 
@@ -609,7 +618,7 @@ def _mat_cells(items: Any) -> np.ndarray:
     """A cell array (a column) of strings."""
     cells = np.empty((len(items), 1), dtype=object)
     for i, s in enumerate(items):
-        cells[i, 0] = str(s)
+        cells[i, 0] = _text(str(s))
     return cells
 
 
@@ -634,6 +643,8 @@ def _mat_value(v: Any) -> Any:
         return v.astype(float) if v.dtype.kind in "fiub" else _mat_cells(v.ravel())
     if isinstance(v, (bool, np.bool_)):
         return bool(v)
+    if isinstance(v, str):
+        return _text(v)
     return v
 
 
@@ -673,7 +684,7 @@ def outputs(out: str | os.PathLike[str], fmt: str, kind: str) -> list[Path]:
 
 
 def _write_csv(path: Path, t: Table) -> None:
-    cols = [v.tolist() for v in t.values]
+    cols = [[_text(x) for x in v.tolist()] if v.dtype.kind == "U" else v.tolist() for v in t.values]
     with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(t.columns)

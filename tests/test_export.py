@@ -510,3 +510,22 @@ def test_the_cli_offers_the_formats_of_the_module(capsys) -> None:
     err = capsys.readouterr().err
     assert err.count("\n") == 1
     assert f"choose from {', '.join(repr(f) for f in FORMATS)}" in err
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_a_source_named_with_undecodable_bytes_exports_as_valid_unicode(gait, fmt, tmp_path):
+    # A file name that is not UTF-8 (Python keeps its bytes as lone surrogates) was
+    # written into the metadata as is: savemat failed, JSON held "\udcff".
+    src = gait.save(tmp_path / os.fsdecode(b"g\xff.h5"))
+    out = export(src, fmt, tmp_path / f"out.{fmt}")
+    if fmt == "csv":
+        meta = json.loads((tmp_path / "out.meta.json").read_bytes().decode("utf-8"))
+    elif fmt == "json":
+        meta = json.loads(out.read_bytes().decode("utf-8"))["meta"]
+    elif fmt == "npz":
+        with np.load(out, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta_json"]))
+    else:
+        meta = json.loads(str(sio.loadmat(out, squeeze_me=True)["meta"]["json"].item()))
+    assert meta["source"] == str(tmp_path / "g\ufffd.h5")
+    assert "\\udcff" not in json.dumps(meta)
