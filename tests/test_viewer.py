@@ -321,3 +321,15 @@ def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert not (tmp_path / "a.html").exists()
     rc, stdout, _ = run_cli(capsys, str(V1), "--out", str(out), "--overwrite")
     assert rc == 0
+
+
+def test_a_library_named_with_undecodable_bytes(tmp_path: Path, capsys) -> None:
+    # A folder name that is not UTF-8 (lone surrogates in Python) went into the page's
+    # title as is, and writing the page failed with an internal error.
+    lib = v2_copy(tmp_path, os.fsdecode(b"lib\xff"))
+    out = tmp_path / "v.html"
+    rc, _, err = run_cli(capsys, str(lib), "--out", str(out))
+    assert rc == 0, err
+    page = out.read_bytes().decode("utf-8")
+    assert "<title>gaitopt library: compass_gait (lib\ufffd)</title>" in page
+    assert page_data(page)["library"]["name"] == "lib\ufffd"

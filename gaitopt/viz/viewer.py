@@ -135,7 +135,7 @@ def _clean(value: Any) -> Any:
     """``value`` as JSON-ready Python: numpy scalars and arrays as numbers and lists,
     non-finite numbers as ``None``."""
     if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
+        return {_text(str(k)): _clean(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_clean(v) for v in value]
     if isinstance(value, np.ndarray):
@@ -146,9 +146,15 @@ def _clean(value: Any) -> Any:
         return int(value)
     if isinstance(value, (float, np.floating)):
         return float(value) if math.isfinite(value) else None
-    if value is None or isinstance(value, str):
+    if value is None:
         return value
-    return str(value)
+    return _text(value if isinstance(value, str) else str(value))
+
+
+def _text(s: str) -> str:
+    """``s`` as valid Unicode: a path's undecodable bytes (lone surrogates in Python,
+    which no UTF-8 page can hold) become U+FFFD."""
+    return s.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
 
 
 def _rounded(a: Any, decimals: int) -> list[Any]:
@@ -295,31 +301,35 @@ def library_data(lib: Any) -> dict[str, Any]:
     )
     stance, swing = set(robot.legs[0]), set(robot.legs[1])
     links = [lk.name for lk in robot.links]
-    return {
-        "format": "gaitopt.viewer",
-        "version": 1,
-        "library": {
-            "name": lib.path.name,
-            "robot": robot.name,
-            "version": lib.version,
-            "created": lib.created,
-            "stability_controller": lib.stability_controller,
-            "model_hash": lib.model_hash,
-            "stored": len(entries),
-            "solved": len(lib),
-            "grid_points": len(lib.grid),
-        },
-        "axes": [
-            {"name": n, "unit": AXES[n][2] if n in AXES else "", "values": _clean(list(v))}
-            for n, v in lib.grid.axes.items()
-        ],
-        "links": links,
-        "roles": ["stance" if n in stance else "swing" if n in swing else "body" for n in links],
-        "inputs": list(model.input_names),
-        "first": first,
-        "points": points,
-        "rounding": {"state": DECIMALS_STATE, "torque": DECIMALS_TORQUE},
-    }
+    return _clean(
+        {
+            "format": "gaitopt.viewer",
+            "version": 1,
+            "library": {
+                "name": lib.path.name,
+                "robot": robot.name,
+                "version": lib.version,
+                "created": lib.created,
+                "stability_controller": lib.stability_controller,
+                "model_hash": lib.model_hash,
+                "stored": len(entries),
+                "solved": len(lib),
+                "grid_points": len(lib.grid),
+            },
+            "axes": [
+                {"name": n, "unit": AXES[n][2] if n in AXES else "", "values": _clean(list(v))}
+                for n, v in lib.grid.axes.items()
+            ],
+            "links": links,
+            "roles": [
+                "stance" if n in stance else "swing" if n in swing else "body" for n in links
+            ],
+            "inputs": list(model.input_names),
+            "first": first,
+            "points": points,
+            "rounding": {"state": DECIMALS_STATE, "torque": DECIMALS_TORQUE},
+        }
+    )
 
 
 def _json_for_script(data: Any) -> str:
