@@ -47,6 +47,7 @@ documentation (docs/howto/export.md) and :func:`export`.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -685,7 +686,7 @@ def outputs(out: str | os.PathLike[str], fmt: str, kind: str) -> list[Path]:
 
 def _write_csv(path: Path, t: Table) -> None:
     cols = [[_text(x) for x in v.tolist()] if v.dtype.kind == "U" else v.tolist() for v in t.values]
-    with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
+    with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(t.columns)
         w.writerows(zip(*cols))
@@ -722,9 +723,14 @@ def _write(obj: Any, kind: str, fmt: str, paths: list[Path], source: str) -> Non
             "files": {name: p.name for name, p in files.items()},
             "floats": "shortest repr (exact round trip); NaN and infinities as nan, inf, -inf",
         }
-        write_text(paths[-1], json.dumps(_plain(meta), indent=1, allow_nan=False) + "\n")
-        for name in reversed(names):  # the main file last
-            _write_csv(files[name], tabs[name])
+        # Every file is written to its temporary first; only when all are complete are
+        # they renamed (the main file last): an error or Ctrl-C replaces none of them.
+        with contextlib.ExitStack() as stack:
+            tmps = [stack.enter_context(atomic_path(p)) for p in paths]
+            for name, tmp in zip(names, tmps):
+                _write_csv(tmp, tabs[name])
+            text = json.dumps(_plain(meta), indent=1, allow_nan=False) + "\n"
+            tmps[-1].write_bytes(text.encode("utf-8"))
         return
     gaits = _gaits(obj) if kind == "library" else []
     if fmt == "json":

@@ -529,3 +529,30 @@ def test_a_source_named_with_undecodable_bytes_exports_as_valid_unicode(gait, fm
         meta = json.loads(str(sio.loadmat(out, squeeze_me=True)["meta"]["json"].item()))
     assert meta["source"] == str(tmp_path / "g\ufffd.h5")
     assert "\\udcff" not in json.dumps(meta)
+
+
+class _Interrupt:
+    """A value whose text is a Ctrl-C: the write stops in the middle of a table."""
+
+    def __str__(self) -> str:
+        raise KeyboardInterrupt
+
+
+def test_an_interrupted_csv_export_replaces_none_of_its_files(gait, tmp_path, monkeypatch):
+    import gaitopt.export as ex
+
+    out = export(gait, "csv", tmp_path / "g.csv")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    real = ex.tables
+
+    def interrupted(obj):
+        tabs = dict(real(obj))
+        t = tabs["trajectory"]  # the main file, written last before
+        values = (*t.values[:-1], np.array([_Interrupt()] * t.n_rows, dtype=object))
+        tabs["trajectory"] = dataclasses.replace(t, values=values)
+        return tabs
+
+    monkeypatch.setattr(ex, "tables", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        export(dataclasses.replace(gait, cost=gait.cost + 1.0), "csv", out, overwrite=True)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
