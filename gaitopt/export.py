@@ -204,6 +204,10 @@ class Table:
         }
 
 
+#: Names no column may have (an npz export's ``<table>/columns`` and ``<table>/units``).
+_RESERVED = ("columns", "units")
+
+
 class _Builder:
     """Columns collected in order (each 1-D and of one length)."""
 
@@ -219,6 +223,11 @@ class _Builder:
             )
         if any(c[0] == name for c in self.cols):
             raise ValueError(f"{self.name}: two columns named {name!r}")
+        if name in _RESERVED:
+            raise ValueError(
+                f"{self.name}: a column named {name!r} (reserved: the names of the "
+                f"{', '.join(_RESERVED)} arrays of an npz export)"
+            )
         self.cols.append((name, unit, v.ravel()))
 
     def rows(self, prefix: str, unit: str, names: list[str], block: np.ndarray) -> None:
@@ -898,7 +907,12 @@ def export(
             raise ValueError(f"{p}: is the source itself; give another out")
         if p.exists() and not overwrite:
             raise ValueError(f"{p}: exists; give --overwrite (overwrite=True) to replace it")
-    _write(obj, kind, fmt, paths, src_text)
+    try:
+        _write(obj, kind, fmt, paths, src_text)
+    except ValueError as exc:  # a result that does not make tables (a crafted file)
+        if src_text and not str(exc).startswith(src_text):
+            raise ValueError(f"{src_text}: {exc}") from None
+        raise
     return target
 
 

@@ -9,6 +9,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -556,3 +557,31 @@ def test_an_interrupted_csv_export_replaces_none_of_its_files(gait, tmp_path, mo
     with pytest.raises(KeyboardInterrupt):
         export(dataclasses.replace(gait, cost=gait.cost + 1.0), "csv", out, overwrite=True)
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
+@pytest.mark.parametrize(
+    ("signal", "needle"),
+    [
+        ("columns", "a column named 'columns' (reserved"),
+        ("units", "a column named 'units' (reserved"),
+        ("t", "two columns named 't'"),
+    ],
+)
+def test_a_run_whose_signal_names_collide_is_refused_naming_the_file(
+    sim_file, signal, needle, tmp_path, capsys
+) -> None:
+    # Before: a signal named "columns" silently replaced the npz's list of column
+    # names; a clash named no file.
+    import h5py
+
+    crafted = tmp_path / "crafted.h5"
+    shutil.copyfile(sim_file, crafted)
+    with h5py.File(crafted, "r+") as fh:
+        fh["signals"].create_dataset(signal, data=np.zeros(fh["t"].shape))
+    for fmt in FORMATS:
+        with pytest.raises(ValueError, match=rf"^{re.escape(str(crafted))}: samples: ") as err:
+            export(crafted, fmt, tmp_path / f"c.{fmt}")
+        assert needle in str(err.value)
+    assert main(["export", str(crafted), "--format", "npz"]) == 2
+    assert needle in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["crafted.h5"]
