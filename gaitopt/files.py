@@ -27,6 +27,8 @@ import stat
 from pathlib import Path
 from typing import Any
 
+from ._util.validate import show
+
 __all__ = ["KINDS", "kind", "load"]
 
 #: The kinds of file :func:`kind` recognises.
@@ -90,7 +92,7 @@ def _h5_kind(path: Path) -> str:
         return _H5_FORMATS[fmt]
     known = ", ".join(sorted(_H5_FORMATS))
     raise ValueError(
-        f"{path}: an HDF5 file that is not a gaitopt file (format attribute {fmt!r}; "
+        f"{path}: an HDF5 file that is not a gaitopt file (format attribute {show(fmt)}; "
         f"expected one of {known})"
     )
 
@@ -115,7 +117,7 @@ def _json_kind(path: Path, size: int) -> str:
         return "tuning"
     raise ValueError(
         f"{path}: a JSON file that is not a gaitopt file "
-        f"(format {fmt!r}; expected 'gaitopt.tuning')"
+        f"(format {show(fmt)}; expected 'gaitopt.tuning')"
     )
 
 

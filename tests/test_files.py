@@ -45,3 +45,35 @@ def test_a_folder_without_an_index_and_a_missing_path(tmp_path: Path) -> None:
         files.kind(tmp_path)
     with pytest.raises(FileNotFoundError, match="nope"):
         files.kind(tmp_path / "nope")
+
+
+def test_each_kind_is_read_from_the_file(tmp_path: Path) -> None:
+    from gaitopt.apps import evaluation
+
+    for name, want in [
+        ("five_link_hzd.h5", "gait"),
+        ("sim_computed_torque.h5", "simulation"),
+        ("library.h5", "library"),
+    ]:
+        renamed = tmp_path / f"{want}.json"  # the name says nothing
+        renamed.write_bytes((DATA / "pre_refactor" / name).read_bytes())
+        assert files.kind(renamed) == want
+    assert files.kind(evaluation.SHIPPED) == "tuning"
+
+
+@pytest.mark.parametrize("hdf5", [True, False])
+def test_a_foreign_format_field_is_shown_short_and_on_one_line(tmp_path: Path, hdf5) -> None:
+    # Before: the field's repr as is (a numpy array over several lines, a 1 MB string).
+    import h5py
+    import numpy as np
+
+    path = tmp_path / "x.h5"
+    if hdf5:
+        with h5py.File(path, "w") as fh:
+            fh.attrs["format"] = np.arange(1000)
+    else:
+        path.write_text(json.dumps({"format": "x" * 1_000_000}))
+    with pytest.raises(ValueError, match=r"x\.h5") as info:
+        files.kind(path)
+    text = str(info.value)
+    assert "\n" not in text and len(text) < 400, text
