@@ -797,7 +797,7 @@ def _write(obj: Any, kind: str, fmt: str, paths: list[Path], source: str) -> Non
             doc["gait_keys"] = _mat_cells([k for k, _ in gaits])
             doc["gait_fields"] = _mat_cells(list(structs))
         with atomic_path(out) as tmp, open(tmp, "wb") as fh:
-            savemat(fh, doc, do_compression=True, oned_as="column")
+            savemat(fh, doc, do_compression=True, oned_as="column", long_field_names=True)
 
 
 def _default_out(path: Path, fmt: str) -> Path:

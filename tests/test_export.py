@@ -585,3 +585,18 @@ def test_a_run_whose_signal_names_collide_is_refused_naming_the_file(
     assert main(["export", str(crafted), "--format", "npz"]) == 2
     assert needle in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["crafted.h5"]
+
+
+def test_mat_fields_of_more_than_31_characters(gait, tmp_path) -> None:
+    # savemat refuses fields over 31 characters unless asked; MATLAB takes 63. Link
+    # names of a real robot (or a library of three axes' keys) make longer ones.
+    long = "stance_leg_of_the_compass_walker"
+    text = json.dumps(gait.robot.to_dict()).replace('"stance_leg"', f'"{long}"')
+    robot = RobotSpec.from_dict(json.loads(text))
+    renamed = dataclasses.replace(gait, robot=robot)
+    out = export(renamed, "mat", tmp_path / "g.mat")
+    m = sio.loadmat(out, simplify_cells=True)
+    field = f"dq_minus_{long}"
+    assert len(field) > 31
+    assert m["events"][field] == gait.x_minus[2]
+    assert np.array_equal(m["trajectory"][f"ddq_{long}"], gait.ddq[0])
