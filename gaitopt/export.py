@@ -908,7 +908,10 @@ def export(
         if p.exists() and not overwrite:
             raise ValueError(f"{p}: exists; give --overwrite (overwrite=True) to replace it")
     try:
-        _write(obj, kind, fmt, paths, src_text)
+        try:
+            _write(obj, kind, fmt, paths, src_text)
+        except RecursionError:  # metadata (a run's info) nested deeper than Python recurses
+            raise ValueError("metadata: nested too deeply to export") from None
     except ValueError as exc:  # a result that does not make tables (a crafted file)
         if src_text and not str(exc).startswith(src_text):
             raise ValueError(f"{src_text}: {exc}") from None

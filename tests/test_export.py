@@ -600,3 +600,20 @@ def test_mat_fields_of_more_than_31_characters(gait, tmp_path) -> None:
     assert len(field) > 31
     assert m["events"][field] == gait.x_minus[2]
     assert np.array_equal(m["trajectory"][f"ddq_{long}"], gait.ddq[0])
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_a_run_with_deeply_nested_info_is_refused_in_one_line(sim_file, fmt, tmp_path, capsys):
+    # Before: an internal RecursionError (the info of a crafted file, 900 lists deep).
+    import h5py
+
+    crafted = tmp_path / "deep.h5"
+    shutil.copyfile(sim_file, crafted)
+    with h5py.File(crafted, "r+") as fh:
+        info = json.loads(fh.attrs["info_json"])
+        info["x"] = json.loads("[" * 900 + "]" * 900)
+        fh.attrs["info_json"] = json.dumps(info)
+    assert main(["export", str(crafted), "--format", fmt]) == 2
+    err = capsys.readouterr().err
+    assert err == f"gaitopt: error: {crafted}: metadata: nested too deeply to export\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["deep.h5"]
