@@ -333,3 +333,23 @@ def test_a_library_named_with_undecodable_bytes(tmp_path: Path, capsys) -> None:
     page = out.read_bytes().decode("utf-8")
     assert "<title>gaitopt library: compass_gait (lib\ufffd)</title>" in page
     assert page_data(page)["library"]["name"] == "lib\ufffd"
+
+
+def test_a_page_that_appears_meanwhile_is_kept(tmp_path: Path, capsys, monkeypatch) -> None:
+    # Before: the page replaced a file created while it was built, without --overwrite.
+    import gaitopt.viz.viewer as viewer
+
+    out = tmp_path / "v.html"
+    real = viewer.library_html
+
+    def slow(lib: Any) -> str:
+        out.write_text("someone else's page")
+        return real(lib)
+
+    monkeypatch.setattr(viewer, "library_html", slow)
+    rc, stdout, _ = run_cli(capsys, str(V1), "--out", str(out))
+    assert rc == 0
+    assert out.read_text() == "someone else's page"
+    new = tmp_path / "v.new.html"
+    assert f"wrote {new}" in stdout and "appeared meanwhile" in stdout
+    assert page_data(new.read_text("utf-8"))["library"]["solved"] == 5

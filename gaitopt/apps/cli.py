@@ -900,10 +900,7 @@ def cmd_library_view(args: argparse.Namespace) -> int:
     except (OSError, ValueError) as exc:
         msg = str(exc)
         raise CLIError(msg if msg.startswith(args.path) else f"{args.path}: {msg}") from None
-    try:
-        write_text(out, page)
-    except OSError as exc:
-        raise CLIError(f"--out: {exc}") from None
+    out = _save_result(out, lambda p: write_text(p, page), True, args.overwrite)
     print(f"wrote {out} ({len(page.encode('utf-8')) / 1e3:.0f} kB): open it in a browser")
     return 0
 
