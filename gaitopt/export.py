@@ -363,7 +363,9 @@ def _sim_tables(sim: SimResult) -> dict[str, Table]:
     ev.add("impulse_y", "N s", imp[1])
     _state_columns(ev, "_minus", links, np.asarray(e.x_minus, float).reshape(2 * nq, -1))
     _state_columns(ev, "_plus", links, np.asarray(e.x_plus, float).reshape(2 * nq, -1))
-    z_plus = np.asarray(e.z_plus, float).reshape(-1, e.n)
+    z_plus = np.asarray(e.z_plus, float)
+    if z_plus.ndim != 2:  # (nz, n); a run without impacts may hold none
+        z_plus = z_plus.reshape(-1, e.n) if e.n else np.zeros((0, 0))
     ev.rows("z_plus_", "", [str(i + 1) for i in range(z_plus.shape[0])], z_plus)
     return {"samples": sa.table(), "events": ev.table()}
 

@@ -617,3 +617,20 @@ def test_a_run_with_deeply_nested_info_is_refused_in_one_line(sim_file, fmt, tmp
     err = capsys.readouterr().err
     assert err == f"gaitopt: error: {crafted}: metadata: nested too deeply to export\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["deep.h5"]
+
+
+@pytest.mark.parametrize("nz", [0, 2])
+def test_a_run_without_an_impact_exports_an_empty_events_table(sim, nz, tmp_path) -> None:
+    # Before: "cannot reshape array of size 0" (a run that falls before its first step).
+    from gaitopt.sim.events import Events
+
+    run = dataclasses.replace(sim, events=Events.empty(sim.x.shape[0], nz))
+    ev = tables(run)["events"]
+    assert ev.n_rows == 0
+    assert ev.columns == (*_event_columns(), *(f"z_plus_{i + 1}" for i in range(nz)))
+    for fmt in FORMATS:
+        export(run, fmt, tmp_path / f"r.{fmt}")
+    head, rows = _read_csv(tmp_path / "r.events.csv")
+    assert head == list(ev.columns) and rows.size == 0
+    assert run.to_dataframe("events").shape == (0, len(ev.columns) - 1)
+    assert np.array_equal(run.to_dataframe()["u_hip_joint"], sim.u[0])
