@@ -323,3 +323,23 @@ def test_an_animation_over_the_memory_budget_is_refused_before_drawing(tmp_path,
     with pytest.raises(ValueError, match="--dpi"):
         insp.save_figure(insp.figure(sub), tmp_path / "f.png", dpi=10**6)
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("command", "name"),
+    [("plot", "lib.svg"), ("animate", "lib.gif"), ("library view", "lib.html")],
+)
+def test_an_output_that_is_the_source_is_refused_even_with_overwrite(
+    tmp_path, capsys, command, name
+) -> None:
+    # Before: --overwrite replaced the library file with the figure, GIF or page.
+    src = tmp_path / name  # a version-1 library file, whatever its name
+    src.write_bytes(LIB_V1.read_bytes())
+    point = [] if command == "library view" else ["--point", "speed=0.4,slope=0"]
+    argv = [*command.split(), str(src), *point, "--out", str(src), "--overwrite"]
+    _refused(capsys, argv, f"--out: {src} is {src} itself")
+    assert src.read_bytes() == LIB_V1.read_bytes()
+    link = tmp_path / f"link{src.suffix}"
+    link.symlink_to(src)
+    _refused(capsys, [*argv[:-2], str(link), "--overwrite"], "itself")
+    assert src.read_bytes() == LIB_V1.read_bytes()

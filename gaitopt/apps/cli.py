@@ -362,6 +362,14 @@ def cmd_optimize(args: argparse.Namespace) -> int:
     return 0 if gait.success else 1
 
 
+def _not_the_source(out: Path, source: str) -> None:
+    """Refuse an output that is the file it is made from (``--overwrite`` would destroy
+    the source)."""
+    src = Path(source)
+    if out.exists() and src.exists() and os.path.samefile(out, src):
+        raise CLIError(f"--out: {out} is {source} itself; give another --out")
+
+
 def cmd_show(args: argparse.Namespace) -> int:
     """Print the summary of any saved file: a gait, a simulation, a library or a tuning."""
     from . import inspect
@@ -397,6 +405,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
         raise CLIError(str(exc)) from None
     out = _out_file(args.out, args.overwrite)
     assert out is not None  # --out is required
+    _not_the_source(out, args.path)
     sub = _inspected(args)
     try:
         fig = inspect.figure(sub, args.kind)
@@ -420,6 +429,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
         raise CLIError(str(exc)) from None
     out = _out_file(args.out, args.overwrite)
     assert out is not None  # --out is required
+    _not_the_source(out, args.path)
     sub = _inspected(args)
     try:
         inspect.check_animation_size(sub, args.fps, args.speed, args.dpi)
@@ -895,6 +905,7 @@ def cmd_library_view(args: argparse.Namespace) -> int:
         raise CLIError(f"{args.path}: a {what} file, not a gait library")
     out = _out_file(args.out, args.overwrite)
     assert out is not None  # --out is required
+    _not_the_source(out, args.path)
     try:
         page = library_html(args.path)
     except (OSError, ValueError) as exc:
