@@ -865,7 +865,8 @@ def export(
     ValueError
         An unknown format (naming the formats), a tuning file, a damaged or
         foreign file (naming it), an existing output without ``overwrite``
-        (naming the file), an output that is the source itself, a wrong type
+        (naming the file), an output that is the source itself or inside the
+        source library folder, a wrong type
         (:class:`~gaitopt._util.validate.WrongType`).
     FileNotFoundError
         No file at the source path.
@@ -903,10 +904,15 @@ def export(
             raise ValueError(f"out: needed to export a {type(source).__name__} object")
         target = Path(out)
     paths = outputs(target, fmt, kind)
+    src_real = Path(src_text).resolve() if src_text else None
     for p in paths:
         check_writable(p)
-        if src_text and p.exists() and p.resolve() == Path(src_text).resolve():
+        if src_real is not None and p.resolve() == src_real:
             raise ValueError(f"{p}: is the source itself; give another out")
+        if src_real is not None and src_real.is_dir() and src_real in p.resolve().parents:
+            raise ValueError(
+                f"{p}: is inside the library folder {src_text}; give an out outside it"
+            )
         if p.exists() and not overwrite:
             raise ValueError(f"{p}: exists; give --overwrite (overwrite=True) to replace it")
     try:

@@ -634,3 +634,17 @@ def test_a_run_without_an_impact_exports_an_empty_events_table(sim, nz, tmp_path
     assert head == list(ev.columns) and rows.size == 0
     assert run.to_dataframe("events").shape == (0, len(ev.columns) - 1)
     assert np.array_equal(run.to_dataframe()["u_hip_joint"], sim.u[0])
+
+
+def test_an_output_inside_the_source_library_folder_is_refused(tmp_path, capsys) -> None:
+    # Before: --out lib/index.sqlite --overwrite replaced the library's index with CSV.
+    folder = migrate(DATA / "library_v1.h5", tmp_path / "lib")
+    index = folder / "index.sqlite"
+    before = index.read_bytes()
+    for out in (index, folder / "shards" / "x.mat", folder / "sub" / ".." / "x.npz"):
+        with pytest.raises(ValueError, match="inside the library folder"):
+            export(folder, "csv", out, overwrite=True)
+    assert main(["export", str(folder), "--format", "csv", "--out", str(index), "--overwrite"]) == 2
+    assert "is inside the library folder" in capsys.readouterr().err
+    assert index.read_bytes() == before
+    assert len(GaitLibrary(folder)) == 5

@@ -353,3 +353,13 @@ def test_a_page_that_appears_meanwhile_is_kept(tmp_path: Path, capsys, monkeypat
     new = tmp_path / "v.new.html"
     assert f"wrote {new}" in stdout and "appeared meanwhile" in stdout
     assert page_data(new.read_text("utf-8"))["library"]["solved"] == 5
+
+
+def test_a_page_inside_the_library_folder_is_refused(tmp_path: Path, capsys) -> None:
+    # Before: --out lib/index.sqlite --overwrite replaced the library's index.
+    lib = v2_copy(tmp_path)
+    index = lib / "index.sqlite"
+    before = index.read_bytes()
+    rc, _, err = run_cli(capsys, str(lib), "--out", str(index), "--overwrite")
+    assert rc == 2 and "is inside the library folder" in err, err
+    assert index.read_bytes() == before

@@ -363,11 +363,13 @@ def cmd_optimize(args: argparse.Namespace) -> int:
 
 
 def _not_the_source(out: Path, source: str) -> None:
-    """Refuse an output that is the file it is made from (``--overwrite`` would destroy
-    the source)."""
+    """Refuse an output that is the file it is made from, or inside the library folder
+    it is made from (``--overwrite`` would destroy the source)."""
     src = Path(source)
     if out.exists() and src.exists() and os.path.samefile(out, src):
         raise CLIError(f"--out: {out} is {source} itself; give another --out")
+    if src.is_dir() and src.resolve() in out.resolve().parents:
+        raise CLIError(f"--out: {out} is inside the library folder {source}; give another --out")
 
 
 def cmd_show(args: argparse.Namespace) -> int:
