@@ -343,3 +343,17 @@ def test_an_output_that_is_the_source_is_refused_even_with_overwrite(
     link.symlink_to(src)
     _refused(capsys, [*argv[:-2], str(link), "--overwrite"], "itself")
     assert src.read_bytes() == LIB_V1.read_bytes()
+
+
+@pytest.mark.parametrize("where", [{"path": GAIT}, {"path": LIB_V1, "point": "speed=0.4,slope=0"}])
+def test_the_torque_and_phase_figures_hold_the_files_arrays(where) -> None:
+    sub = insp.open_subject(**where)
+    g = sub.obj
+    lines = {ln.get_gid(): ln for ax in insp.figure(sub, "torques").axes for ln in ax.lines}
+    for j in range(g.u.shape[0]):
+        np.testing.assert_array_equal(lines[f"u{j}"].get_xdata(), g.t_u)
+        np.testing.assert_array_equal(lines[f"u{j}"].get_ydata(), g.u[j])
+    lines = {ln.get_gid(): ln for ax in insp.figure(sub, "phase").axes for ln in ax.lines}
+    for i in range(g.nq):
+        np.testing.assert_array_equal(lines[f"orbit{i}"].get_xdata(), g.q[i])
+        np.testing.assert_array_equal(lines[f"orbit{i}"].get_ydata(), g.dq[i])
