@@ -47,6 +47,7 @@ documentation (docs/howto/export.md) and :func:`export`.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -203,6 +204,10 @@ class Table:
         }
 
 
+#: Names no column may have (an npz export's ``<table>/columns`` and ``<table>/units``).
+_RESERVED = ("columns", "units")
+
+
 class _Builder:
     """Columns collected in order (each 1-D and of one length)."""
 
@@ -218,6 +223,11 @@ class _Builder:
             )
         if any(c[0] == name for c in self.cols):
             raise ValueError(f"{self.name}: two columns named {name!r}")
+        if name in _RESERVED:
+            raise ValueError(
+                f"{self.name}: a column named {name!r} (reserved: the names of the "
+                f"{', '.join(_RESERVED)} arrays of an npz export)"
+            )
         self.cols.append((name, unit, v.ravel()))
 
     def rows(self, prefix: str, unit: str, names: list[str], block: np.ndarray) -> None:
@@ -353,7 +363,9 @@ def _sim_tables(sim: SimResult) -> dict[str, Table]:
     ev.add("impulse_y", "N s", imp[1])
     _state_columns(ev, "_minus", links, np.asarray(e.x_minus, float).reshape(2 * nq, -1))
     _state_columns(ev, "_plus", links, np.asarray(e.x_plus, float).reshape(2 * nq, -1))
-    z_plus = np.asarray(e.z_plus, float).reshape(-1, e.n)
+    z_plus = np.asarray(e.z_plus, float)
+    if z_plus.ndim != 2:  # (nz, n); a run without impacts may hold none
+        z_plus = z_plus.reshape(-1, e.n) if e.n else np.zeros((0, 0))
     ev.rows("z_plus_", "", [str(i + 1) for i in range(z_plus.shape[0])], z_plus)
     return {"samples": sa.table(), "events": ev.table()}
 
@@ -402,10 +414,19 @@ def tables(obj: Gait | SimResult | GaitLibrary) -> dict[str, Table]:
 
 
 # --------------------------------------------------------------- metadata
+def _text(s: str) -> str:
+    """``s`` as valid Unicode: a path's undecodable bytes (which Python keeps as lone
+    surrogates, and no UTF-8 file, MATLAB string or JSON reader takes) become U+FFFD."""
+    return s.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
+
+
 def _plain(obj: Any) -> Any:
-    """JSON data: NaN and infinities as None, arrays as lists, tuples as lists."""
+    """JSON data: NaN and infinities as None, arrays as lists, tuples as lists, strings
+    valid Unicode (:func:`_text`)."""
+    if isinstance(obj, str):
+        return _text(obj)
     if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
+        return {_text(str(k)): _plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_plain(v) for v in obj]
     if isinstance(obj, np.ndarray):
@@ -601,7 +622,7 @@ def _mat_table(t: Table) -> dict[str, Any]:
     out["data_columns"] = _mat_cells(t.numeric_columns())
     out["fields"] = _mat_cells(fields)
     out["units"] = _mat_cells(t.units)
-    out["description"] = t.description
+    out["description"] = _text(t.description)
     return out
 
 
@@ -609,7 +630,7 @@ def _mat_cells(items: Any) -> np.ndarray:
     """A cell array (a column) of strings."""
     cells = np.empty((len(items), 1), dtype=object)
     for i, s in enumerate(items):
-        cells[i, 0] = str(s)
+        cells[i, 0] = _text(str(s))
     return cells
 
 
@@ -634,6 +655,8 @@ def _mat_value(v: Any) -> Any:
         return v.astype(float) if v.dtype.kind in "fiub" else _mat_cells(v.ravel())
     if isinstance(v, (bool, np.bool_)):
         return bool(v)
+    if isinstance(v, str):
+        return _text(v)
     return v
 
 
@@ -673,8 +696,8 @@ def outputs(out: str | os.PathLike[str], fmt: str, kind: str) -> list[Path]:
 
 
 def _write_csv(path: Path, t: Table) -> None:
-    cols = [v.tolist() for v in t.values]
-    with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
+    cols = [[_text(x) for x in v.tolist()] if v.dtype.kind == "U" else v.tolist() for v in t.values]
+    with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(t.columns)
         w.writerows(zip(*cols))
@@ -711,9 +734,14 @@ def _write(obj: Any, kind: str, fmt: str, paths: list[Path], source: str) -> Non
             "files": {name: p.name for name, p in files.items()},
             "floats": "shortest repr (exact round trip); NaN and infinities as nan, inf, -inf",
         }
-        write_text(paths[-1], json.dumps(_plain(meta), indent=1, allow_nan=False) + "\n")
-        for name in reversed(names):  # the main file last
-            _write_csv(files[name], tabs[name])
+        # Every file is written to its temporary first; only when all are complete are
+        # they renamed (the main file last): an error or Ctrl-C replaces none of them.
+        with contextlib.ExitStack() as stack:
+            tmps = [stack.enter_context(atomic_path(p)) for p in paths]
+            for name, tmp in zip(names, tmps):
+                _write_csv(tmp, tabs[name])
+            text = json.dumps(_plain(meta), indent=1, allow_nan=False) + "\n"
+            tmps[-1].write_bytes(text.encode("utf-8"))
         return
     gaits = _gaits(obj) if kind == "library" else []
     if fmt == "json":
@@ -771,7 +799,7 @@ def _write(obj: Any, kind: str, fmt: str, paths: list[Path], source: str) -> Non
             doc["gait_keys"] = _mat_cells([k for k, _ in gaits])
             doc["gait_fields"] = _mat_cells(list(structs))
         with atomic_path(out) as tmp, open(tmp, "wb") as fh:
-            savemat(fh, doc, do_compression=True, oned_as="column")
+            savemat(fh, doc, do_compression=True, oned_as="column", long_field_names=True)
 
 
 def _default_out(path: Path, fmt: str) -> Path:
@@ -837,7 +865,8 @@ def export(
     ValueError
         An unknown format (naming the formats), a tuning file, a damaged or
         foreign file (naming it), an existing output without ``overwrite``
-        (naming the file), an output that is the source itself, a wrong type
+        (naming the file), an output that is the source itself or inside the
+        source library folder, a wrong type
         (:class:`~gaitopt._util.validate.WrongType`).
     FileNotFoundError
         No file at the source path.
@@ -875,13 +904,26 @@ def export(
             raise ValueError(f"out: needed to export a {type(source).__name__} object")
         target = Path(out)
     paths = outputs(target, fmt, kind)
+    src_real = Path(src_text).resolve() if src_text else None
     for p in paths:
         check_writable(p)
-        if src_text and p.exists() and p.resolve() == Path(src_text).resolve():
+        if src_real is not None and p.resolve() == src_real:
             raise ValueError(f"{p}: is the source itself; give another out")
+        if src_real is not None and src_real.is_dir() and src_real in p.resolve().parents:
+            raise ValueError(
+                f"{p}: is inside the library folder {src_text}; give an out outside it"
+            )
         if p.exists() and not overwrite:
             raise ValueError(f"{p}: exists; give --overwrite (overwrite=True) to replace it")
-    _write(obj, kind, fmt, paths, src_text)
+    try:
+        try:
+            _write(obj, kind, fmt, paths, src_text)
+        except RecursionError:  # metadata (a run's info) nested deeper than Python recurses
+            raise ValueError("metadata: nested too deeply to export") from None
+    except ValueError as exc:  # a result that does not make tables (a crafted file)
+        if src_text and not str(exc).startswith(src_text):
+            raise ValueError(f"{src_text}: {exc}") from None
+        raise
     return target
 
 

@@ -9,6 +9,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -510,3 +511,140 @@ def test_the_cli_offers_the_formats_of_the_module(capsys) -> None:
     err = capsys.readouterr().err
     assert err.count("\n") == 1
     assert f"choose from {', '.join(repr(f) for f in FORMATS)}" in err
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_a_source_named_with_undecodable_bytes_exports_as_valid_unicode(gait, fmt, tmp_path):
+    # A file name that is not UTF-8 (Python keeps its bytes as lone surrogates) was
+    # written into the metadata as is: savemat failed, JSON held "\udcff".
+    src = gait.save(tmp_path / os.fsdecode(b"g\xff.h5"))
+    out = export(src, fmt, tmp_path / f"out.{fmt}")
+    if fmt == "csv":
+        meta = json.loads((tmp_path / "out.meta.json").read_bytes().decode("utf-8"))
+    elif fmt == "json":
+        meta = json.loads(out.read_bytes().decode("utf-8"))["meta"]
+    elif fmt == "npz":
+        with np.load(out, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta_json"]))
+    else:
+        meta = json.loads(str(sio.loadmat(out, squeeze_me=True)["meta"]["json"].item()))
+    assert meta["source"] == str(tmp_path / "g\ufffd.h5")
+    assert "\\udcff" not in json.dumps(meta)
+
+
+class _Interrupt:
+    """A value whose text is a Ctrl-C: the write stops in the middle of a table."""
+
+    def __str__(self) -> str:
+        raise KeyboardInterrupt
+
+
+def test_an_interrupted_csv_export_replaces_none_of_its_files(gait, tmp_path, monkeypatch):
+    import gaitopt.export as ex
+
+    out = export(gait, "csv", tmp_path / "g.csv")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    real = ex.tables
+
+    def interrupted(obj):
+        tabs = dict(real(obj))
+        t = tabs["trajectory"]  # the main file, written last before
+        values = (*t.values[:-1], np.array([_Interrupt()] * t.n_rows, dtype=object))
+        tabs["trajectory"] = dataclasses.replace(t, values=values)
+        return tabs
+
+    monkeypatch.setattr(ex, "tables", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        export(dataclasses.replace(gait, cost=gait.cost + 1.0), "csv", out, overwrite=True)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
+@pytest.mark.parametrize(
+    ("signal", "needle"),
+    [
+        ("columns", "a column named 'columns' (reserved"),
+        ("units", "a column named 'units' (reserved"),
+        ("t", "two columns named 't'"),
+    ],
+)
+def test_a_run_whose_signal_names_collide_is_refused_naming_the_file(
+    sim_file, signal, needle, tmp_path, capsys
+) -> None:
+    # Before: a signal named "columns" silently replaced the npz's list of column
+    # names; a clash named no file.
+    import h5py
+
+    crafted = tmp_path / "crafted.h5"
+    shutil.copyfile(sim_file, crafted)
+    with h5py.File(crafted, "r+") as fh:
+        fh["signals"].create_dataset(signal, data=np.zeros(fh["t"].shape))
+    for fmt in FORMATS:
+        with pytest.raises(ValueError, match=rf"^{re.escape(str(crafted))}: samples: ") as err:
+            export(crafted, fmt, tmp_path / f"c.{fmt}")
+        assert needle in str(err.value)
+    assert main(["export", str(crafted), "--format", "npz"]) == 2
+    assert needle in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["crafted.h5"]
+
+
+def test_mat_fields_of_more_than_31_characters(gait, tmp_path) -> None:
+    # savemat refuses fields over 31 characters unless asked; MATLAB takes 63. Link
+    # names of a real robot (or a library of three axes' keys) make longer ones.
+    long = "stance_leg_of_the_compass_walker"
+    text = json.dumps(gait.robot.to_dict()).replace('"stance_leg"', f'"{long}"')
+    robot = RobotSpec.from_dict(json.loads(text))
+    renamed = dataclasses.replace(gait, robot=robot)
+    out = export(renamed, "mat", tmp_path / "g.mat")
+    m = sio.loadmat(out, simplify_cells=True)
+    field = f"dq_minus_{long}"
+    assert len(field) > 31
+    assert m["events"][field] == gait.x_minus[2]
+    assert np.array_equal(m["trajectory"][f"ddq_{long}"], gait.ddq[0])
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_a_run_with_deeply_nested_info_is_refused_in_one_line(sim_file, fmt, tmp_path, capsys):
+    # Before: an internal RecursionError (the info of a crafted file, 900 lists deep).
+    import h5py
+
+    crafted = tmp_path / "deep.h5"
+    shutil.copyfile(sim_file, crafted)
+    with h5py.File(crafted, "r+") as fh:
+        info = json.loads(fh.attrs["info_json"])
+        info["x"] = json.loads("[" * 900 + "]" * 900)
+        fh.attrs["info_json"] = json.dumps(info)
+    assert main(["export", str(crafted), "--format", fmt]) == 2
+    err = capsys.readouterr().err
+    assert err == f"gaitopt: error: {crafted}: metadata: nested too deeply to export\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["deep.h5"]
+
+
+@pytest.mark.parametrize("nz", [0, 2])
+def test_a_run_without_an_impact_exports_an_empty_events_table(sim, nz, tmp_path) -> None:
+    # Before: "cannot reshape array of size 0" (a run that falls before its first step).
+    from gaitopt.sim.events import Events
+
+    run = dataclasses.replace(sim, events=Events.empty(sim.x.shape[0], nz))
+    ev = tables(run)["events"]
+    assert ev.n_rows == 0
+    assert ev.columns == (*_event_columns(), *(f"z_plus_{i + 1}" for i in range(nz)))
+    for fmt in FORMATS:
+        export(run, fmt, tmp_path / f"r.{fmt}")
+    head, rows = _read_csv(tmp_path / "r.events.csv")
+    assert head == list(ev.columns) and rows.size == 0
+    assert run.to_dataframe("events").shape == (0, len(ev.columns) - 1)
+    assert np.array_equal(run.to_dataframe()["u_hip_joint"], sim.u[0])
+
+
+def test_an_output_inside_the_source_library_folder_is_refused(tmp_path, capsys) -> None:
+    # Before: --out lib/index.sqlite --overwrite replaced the library's index with CSV.
+    folder = migrate(DATA / "library_v1.h5", tmp_path / "lib")
+    index = folder / "index.sqlite"
+    before = index.read_bytes()
+    for out in (index, folder / "shards" / "x.mat", folder / "sub" / ".." / "x.npz"):
+        with pytest.raises(ValueError, match="inside the library folder"):
+            export(folder, "csv", out, overwrite=True)
+    assert main(["export", str(folder), "--format", "csv", "--out", str(index), "--overwrite"]) == 2
+    assert "is inside the library folder" in capsys.readouterr().err
+    assert index.read_bytes() == before
+    assert len(GaitLibrary(folder)) == 5

@@ -321,3 +321,45 @@ def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert not (tmp_path / "a.html").exists()
     rc, stdout, _ = run_cli(capsys, str(V1), "--out", str(out), "--overwrite")
     assert rc == 0
+
+
+def test_a_library_named_with_undecodable_bytes(tmp_path: Path, capsys) -> None:
+    # A folder name that is not UTF-8 (lone surrogates in Python) went into the page's
+    # title as is, and writing the page failed with an internal error.
+    lib = v2_copy(tmp_path, os.fsdecode(b"lib\xff"))
+    out = tmp_path / "v.html"
+    rc, _, err = run_cli(capsys, str(lib), "--out", str(out))
+    assert rc == 0, err
+    page = out.read_bytes().decode("utf-8")
+    assert "<title>gaitopt library: compass_gait (lib\ufffd)</title>" in page
+    assert page_data(page)["library"]["name"] == "lib\ufffd"
+
+
+def test_a_page_that_appears_meanwhile_is_kept(tmp_path: Path, capsys, monkeypatch) -> None:
+    # Before: the page replaced a file created while it was built, without --overwrite.
+    import gaitopt.viz.viewer as viewer
+
+    out = tmp_path / "v.html"
+    real = viewer.library_html
+
+    def slow(lib: Any) -> str:
+        out.write_text("someone else's page")
+        return real(lib)
+
+    monkeypatch.setattr(viewer, "library_html", slow)
+    rc, stdout, _ = run_cli(capsys, str(V1), "--out", str(out))
+    assert rc == 0
+    assert out.read_text() == "someone else's page"
+    new = tmp_path / "v.new.html"
+    assert f"wrote {new}" in stdout and "appeared meanwhile" in stdout
+    assert page_data(new.read_text("utf-8"))["library"]["solved"] == 5
+
+
+def test_a_page_inside_the_library_folder_is_refused(tmp_path: Path, capsys) -> None:
+    # Before: --out lib/index.sqlite --overwrite replaced the library's index.
+    lib = v2_copy(tmp_path)
+    index = lib / "index.sqlite"
+    before = index.read_bytes()
+    rc, _, err = run_cli(capsys, str(lib), "--out", str(index), "--overwrite")
+    assert rc == 2 and "is inside the library folder" in err, err
+    assert index.read_bytes() == before

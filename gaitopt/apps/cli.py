@@ -396,6 +396,16 @@ def cmd_optimize(args: argparse.Namespace) -> int:
     return 0 if gait.success else 1
 
 
+def _not_the_source(out: Path, source: str) -> None:
+    """Refuse an output that is the file it is made from, or inside the library folder
+    it is made from (``--overwrite`` would destroy the source)."""
+    src = Path(source)
+    if out.exists() and src.exists() and os.path.samefile(out, src):
+        raise CLIError(f"--out: {out} is {source} itself; give another --out")
+    if src.is_dir() and src.resolve() in out.resolve().parents:
+        raise CLIError(f"--out: {out} is inside the library folder {source}; give another --out")
+
+
 def cmd_show(args: argparse.Namespace) -> int:
     """Print the summary of any saved file: a gait, a simulation, a library or a tuning."""
     from . import inspect
@@ -424,14 +434,14 @@ def cmd_plot(args: argparse.Namespace) -> int:
     """Draw one figure of a saved file into a PNG, PDF or SVG file."""
     from . import inspect
 
-    if not 10 <= args.dpi <= 1200:
-        raise CLIError(f"--dpi: must be in [10, 1200], got {args.dpi}")
     try:
+        inspect.check_dpi(args.dpi)
         inspect.figure_format(args.out)
     except ValueError as exc:
         raise CLIError(str(exc)) from None
     out = _out_file(args.out, args.overwrite)
     assert out is not None  # --out is required
+    _not_the_source(out, args.path)
     sub = _inspected(args)
     try:
         fig = inspect.figure(sub, args.kind)
@@ -448,19 +458,17 @@ def cmd_animate(args: argparse.Namespace) -> int:
     """Write the stick-figure animation of a saved gait or simulation (GIF or MP4)."""
     from . import inspect
 
-    for flag, value in (("--fps", args.fps), ("--speed", args.speed)):
-        if not (math.isfinite(value) and value > 0):
-            raise CLIError(f"{flag}: must be a finite number > 0, got {value}")
-    if not 10 <= args.dpi <= 1200:
-        raise CLIError(f"--dpi: must be in [10, 1200], got {args.dpi}")
     try:
+        inspect.check_animation(args.fps, args.speed, args.dpi)
         inspect.animation_suffix(args.out)
     except ValueError as exc:
         raise CLIError(str(exc)) from None
     out = _out_file(args.out, args.overwrite)
     assert out is not None  # --out is required
+    _not_the_source(out, args.path)
     sub = _inspected(args)
     try:
+        inspect.check_animation_size(sub, args.fps, args.speed, args.dpi)
         path = _save_result(
             out,
             lambda p: inspect.animate(sub, p, fps=args.fps, speed=args.speed, dpi=args.dpi),
@@ -938,15 +946,13 @@ def cmd_library_view(args: argparse.Namespace) -> int:
         raise CLIError(f"{args.path}: a {what} file, not a gait library")
     out = _out_file(args.out, args.overwrite)
     assert out is not None  # --out is required
+    _not_the_source(out, args.path)
     try:
         page = library_html(args.path)
     except (OSError, ValueError) as exc:
         msg = str(exc)
         raise CLIError(msg if msg.startswith(args.path) else f"{args.path}: {msg}") from None
-    try:
-        write_text(out, page)
-    except OSError as exc:
-        raise CLIError(f"--out: {exc}") from None
+    out = _save_result(out, lambda p: write_text(p, page), True, args.overwrite)
     print(f"wrote {out} ({len(page.encode('utf-8')) / 1e3:.0f} kB): open it in a browser")
     return 0
 
