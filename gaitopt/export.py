@@ -63,6 +63,7 @@ import numpy as np
 from ._util.atomic import atomic_path, check_writable, write_text
 from ._util.validate import WrongType, boolean, show
 from ._version import __version__
+from .optim.gait import METRIC_UNITS
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -125,24 +126,6 @@ _SCALAR_SIGNALS = (
     "swing_distance",
     "hip_height",
 )
-#: Units of a gait's metrics (:attr:`gaitopt.optim.gait.Gait.metrics`).
-METRIC_UNITS = {
-    "speed": "m/s",
-    "step_length": "m",
-    "duration": "s",
-    "peak_torque": "N m",
-    "torque_squared_per_distance": "N^2 m s",
-    "cost_of_transport": "",
-    "min_normal_force": "N",
-    "max_friction_ratio": "",
-    "min_clearance": "m",
-    "mid_step_height": "m",
-    "impact_energy_loss": "J",
-    "periodicity_residual": "",
-    "hzd_output_error": "rad",
-    "hzd_invariance_error": "",
-    "stability_time": "s",
-}
 #: Units of a library summary's columns (the grid axes' units are added).
 _SUMMARY_UNITS = {"cost": "", "elapsed": "s", "max_abs_eigenvalue": "", **METRIC_UNITS}
 

@@ -347,11 +347,11 @@ def test_a_page_that_appears_meanwhile_is_kept(tmp_path: Path, capsys, monkeypat
         return real(lib)
 
     monkeypatch.setattr(viewer, "library_html", slow)
-    rc, stdout, _ = run_cli(capsys, str(V1), "--out", str(out))
+    rc, stdout, stderr = run_cli(capsys, str(V1), "--out", str(out))
     assert rc == 0
     assert out.read_text() == "someone else's page"
     new = tmp_path / "v.new.html"
-    assert f"wrote {new}" in stdout and "appeared meanwhile" in stdout
+    assert f"wrote {new}" in stdout and "appeared meanwhile" in stderr  # a warning
     assert page_data(new.read_text("utf-8"))["library"]["solved"] == 5
 
 

@@ -1156,6 +1156,16 @@ def _add_robot_choice(
     )
 
 
+def _add_controller_option(p: argparse.ArgumentParser) -> None:
+    """``--controller``: the controller that tracks the gait (``simulate``, ``stability``)."""
+    p.add_argument(
+        "--controller",
+        default="computed-torque",
+        choices=controller_names(),
+        help="the controller that tracks the gait (passive: none)",
+    )
+
+
 def _add_gait_options(p: argparse._ActionsContainer, ranges: bool = False) -> None:
     """The gait-problem options of ``optimize`` (``ranges``: without the grid's axes)."""
     if not ranges:
@@ -1455,12 +1465,7 @@ def build_parser() -> argparse.ArgumentParser:
         gait="gait file (HDF5)",
         problem="a preset: its default gait is optimised first (the options of optimize)",
     )
-    p.add_argument(
-        "--controller",
-        default="computed-torque",
-        choices=controller_names(),
-        help="the controller that tracks the gait (passive: none)",
-    )
+    _add_controller_option(p)
     p.add_argument(
         "--reference",
         default="auto",
@@ -1499,12 +1504,7 @@ def build_parser() -> argparse.ArgumentParser:
         problem="a preset: its passive gait (compass_gait), or its default gait optimised "
         "first and tracked by --controller",
     )
-    p.add_argument(
-        "--controller",
-        default="computed-torque",
-        choices=controller_names(),
-        help="the controller that tracks the gait (passive: none)",
-    )
+    _add_controller_option(p)
     p.add_argument(
         "--jacobian",
         default="fd",

@@ -100,6 +100,26 @@ INTERPOLATION_STATUSES: tuple[InterpolationStatus, ...] = get_args(Interpolation
 STATUSES: tuple[Status, ...] = SOLVE_STATUSES + INTERPOLATION_STATUSES
 
 
+#: SI units of a gait's metrics (:attr:`Gait.metrics`); "" where dimensionless.
+METRIC_UNITS = {
+    "speed": "m/s",
+    "step_length": "m",
+    "duration": "s",
+    "peak_torque": "N m",
+    "torque_squared_per_distance": "N^2 m s",
+    "cost_of_transport": "",
+    "min_normal_force": "N",
+    "max_friction_ratio": "",
+    "min_clearance": "m",
+    "mid_step_height": "m",
+    "impact_energy_loss": "J",
+    "periodicity_residual": "",
+    "hzd_output_error": "rad",
+    "hzd_invariance_error": "rad/s",
+    "stability_time": "s",
+}
+
+
 @dataclass(frozen=True, eq=False)
 class Gait:
     """A periodic walking gait (or a failed attempt at one).
@@ -231,23 +251,7 @@ class Gait:
             ["iterations", str(self.iterations)],
             ["constraint violation", f"{self.constraint_violation:.2e}"],
         ]
-        units = {
-            "speed": "m/s",
-            "step_length": "m",
-            "duration": "s",
-            "peak_torque": "N m",
-            "torque_squared_per_distance": "N^2 m s",
-            "cost_of_transport": "",
-            "min_normal_force": "N",
-            "max_friction_ratio": "",
-            "min_clearance": "m",
-            "mid_step_height": "m",
-            "impact_energy_loss": "J",
-            "periodicity_residual": "",
-            "hzd_output_error": "rad",
-            "hzd_invariance_error": "rad/s",
-            "stability_time": "s",
-        }
+        units = METRIC_UNITS
         for key, value in m.items():
             unit = units.get(key, "")
             rows.append([key.replace("_", " "), f"{value:.5g} {unit}".strip()])

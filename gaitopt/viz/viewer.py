@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from .._util.atomic import check_writable, write_text
+from ..optim.gait import METRIC_UNITS
 
 __all__ = [
     "ANIMATION_FPS",
@@ -99,21 +100,7 @@ _FIRST_METRICS = (
 )
 
 #: Units of the metrics the page shows.
-_UNITS = {
-    "cost_of_transport": "",
-    "speed": "m/s",
-    "step_length": "m",
-    "duration": "s",
-    "peak_torque": "N m",
-    "min_clearance": "m",
-    "mid_step_height": "m",
-    "impact_energy_loss": "J",
-    "min_normal_force": "N",
-    "max_friction_ratio": "",
-    "periodicity_residual": "",
-    "elapsed": "s",
-    "torque_squared_per_distance": "N² m",
-}
+_UNITS = {**METRIC_UNITS, "elapsed": "s"}
 
 _TEMPLATE = "viewer.html"
 _DATA_MARK = "/*GAITOPT_DATA*/"
