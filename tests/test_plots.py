@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -246,6 +247,13 @@ def test_labels_name_robot_controller_and_speed_and_are_unique(runs) -> None:
     np.testing.assert_array_equal(items[1][1].q, smc.q)
     assert [label for label, _ in plots.labelled({"b": full, "a": gait})] == ["b", "a"]
     assert plots.labelled(gait)[0][0] == g
+    # Gaits of one speed on two slopes are told apart by the slope.
+    lib = GaitLibrary(Path(__file__).parent / "data" / "library_v1.h5")
+    pair = [lib.query(speed=0.3, slope=-0.02), lib.query(speed=0.3, slope=0.0)]
+    assert [label for label, _ in plots.labelled(pair)] == [
+        "compass_gait 0.30 m/s, slope -0.02 rad",
+        "compass_gait 0.30 m/s",
+    ]
 
 
 def test_several_gaits_or_a_layout_that_is_not_one_are_refused(runs) -> None:

@@ -134,7 +134,8 @@ def walk_of(obj: Any) -> Walk:
     """A :class:`Walk` from a Gait or a SimResult.
 
     Its ``label`` names the result: a gait's robot and speed (the problem's,
-    else the achieved one), ``"five_link 0.80 m/s"``; a run's robot,
+    else the achieved one), and its slope where not level, ``"five_link 0.80
+    m/s"``, ``"five_link 0.80 m/s, slope 0.05 rad"``; a run's robot,
     controller and mean speed, ``"five_link SlidingMode 0.79 m/s"``.
     """
     if isinstance(obj, Walk):
@@ -142,6 +143,8 @@ def walk_of(obj: Any) -> Walk:
     if isinstance(obj, Gait):
         speed = obj.spec.speed if obj.spec.speed is not None else obj.metrics.get("speed")
         label = obj.robot.name + (f" {speed:.2f} m/s" if speed is not None else "")
+        if obj.robot.slope:
+            label += f", slope {obj.robot.slope:.3g} rad"
         return Walk(
             t=np.asarray(obj.t, float),
             q=obj.q,
