@@ -635,6 +635,16 @@ def _row(key: str = KEYS[0]) -> str:
             ("[0]",),
             "point_index must be a list of 2",
         ),
+        (
+            f"UPDATE entries SET point_index = ? {_row()}",
+            ("[0, 9]",),
+            "point_index[1] is 9, outside the slope axis (0 to 0)",
+        ),
+        (
+            f"UPDATE entries SET point_index = ? {_row()}",
+            ("[2, 0]",),
+            "but the grid's value at point_index[0] = 2 is 0.4",
+        ),
         (f"UPDATE entries SET entry_status = ? {_row()}", ("pwned",), "entry_status must be one"),
         (f"UPDATE entries SET cost = ? {_row()}", ("cheap",), "cost must be a number"),
         (
@@ -859,3 +869,34 @@ def test_library_fuzz_gives_errors_not_crashes(tmp_path) -> None:
         assert counts.get("error", 0) > 0 and counts.get("ok", 0) > 0, (lib, counts)
     # The mutants were read from copies: the library is as it was.
     _same_library(GaitLibrary(path), GaitLibrary(v1))
+
+
+DATA_V1 = Path(__file__).parent / "data" / "library_v1.h5"
+
+
+def test_a_v1_point_outside_its_grid_is_one_error_naming_the_entry(tmp_path) -> None:
+    path = tmp_path / "lib.h5"
+    shutil.copyfile(DATA_V1, path)
+    with h5py.File(path, "r+") as fh:
+        key = sorted(fh["gaits"])[0]
+        fh["gaits"][key].attrs["point_index"] = np.array([9, 0], np.int64)
+    with pytest.raises(ValueError, match=rf"^{path}: damaged library: entry '{key}'") as exc:
+        GaitLibrary(path)
+    assert "point_index[0] is 9, outside the speed axis (0 to 2)" in str(exc.value)
+
+
+def test_stored_eigenvalues_that_are_not_numbers_are_refused(tmp_path, capsys) -> None:
+    lib = migrate(DATA_V1, tmp_path / "lib")
+    with_stability = [k for k, row in GaitLibrary(lib).entries.items() if row.get("stability")]
+    key = with_stability[0]
+    (shard,) = (lib / "shards").iterdir()
+    with h5py.File(shard, "r+") as fh:
+        st = fh["gaits"][key]["stability"]
+        del st["eigenvalues"]
+        st["eigenvalues"] = np.array([b"x"])
+    with pytest.raises(ValueError, match=rf"^{lib}: damaged library: entry '{key}'") as exc:
+        GaitLibrary(lib).stability(key)
+    assert "stability/eigenvalues must be a vector of numbers" in str(exc.value)
+    # The other points still read.
+    other = [k for k in with_stability if k != key]
+    assert all(GaitLibrary(lib).stability(k)["eigenvalues"].dtype.kind == "c" for k in other)

@@ -143,6 +143,31 @@ def _blend_state(gaits: list[Gait], w: np.ndarray) -> dict[str, Any]:
     return out
 
 
+def _check_grid_positions(
+    path: Any, grid: Grid, keys: list[str], points: np.ndarray, idx: np.ndarray
+) -> None:
+    """Every stored point's multi-index lies inside the grid, and the grid's values at
+    it are the point's values (else a damaged library, naming the entry)."""
+    for j, name in enumerate(grid.names):
+        values = np.asarray(grid.axes[name], float)
+        col = idx[:, j] if len(keys) else np.zeros(0, np.int64)
+        bad = np.flatnonzero((col < 0) | (col >= len(values)))
+        if bad.size:
+            k = int(bad[0])
+            raise ValueError(
+                f"{path}: damaged library: entry {keys[k]!r}: point_index[{j}] is {int(col[k])}, "
+                f"outside the {name} axis (0 to {len(values) - 1})"
+            )
+        off = np.flatnonzero(values[col] != points[:, j]) if len(keys) else col
+        if off.size:
+            k = int(off[0])
+            at, want = int(col[k]), float(values[col[k]])
+            raise ValueError(
+                f"{path}: damaged library: entry {keys[k]!r}: {name} is {float(points[k, j])!r}, "
+                f"but the grid's value at point_index[{j}] = {at} is {want!r}"
+            )
+
+
 class GaitLibrary:
     """A gait library (see the module docstring).
 
@@ -182,6 +207,7 @@ class GaitLibrary:
         keys, points, idx, status = self._store.columns()
         if tuple(self._store.header["grid"]) != self.grid.names:
             raise ValueError(f"{self.path}: damaged library header: the grid's axes differ")
+        _check_grid_positions(self.path, self.grid, keys, points, idx)
         self._keys = keys
         self._pos = {k: i for i, k in enumerate(keys)}
         self._points = points
@@ -273,7 +299,14 @@ class GaitLibrary:
             return None
         with self._store.group(key, row) as (g, _):
             out = dict(row["stability"])
-            out["eigenvalues"] = np.asarray(g["stability"]["eigenvalues"])
+            ev = g["stability"]["eigenvalues"]
+            kind = getattr(getattr(ev, "dtype", None), "kind", None)  # a group has none
+            if kind is None or kind not in "iufc" or ev.ndim != 1:
+                raise ValueError(
+                    f"{self.path}: damaged library: entry {key!r}: stability/eigenvalues must "
+                    f"be a vector of numbers, got {getattr(ev, 'dtype', type(ev).__name__)}"
+                )
+            out["eigenvalues"] = np.asarray(ev[()], complex)
         return out
 
     # ------------------------------------------------------------ lookup

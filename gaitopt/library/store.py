@@ -672,7 +672,7 @@ class Store:
             for a, v in zip(self._axes, values):
                 if _float(v, a) != point[a] or not math.isfinite(point[a]):
                     raise ValueError(f"{a} is {v!r}, but point_json says {point[a]!r}")
-            index = self._point_index(d["point_index"])
+            index = self._point_index(d["point_index"], [point[a] for a in self._axes])
             status = entry_status(d["entry_status"])
             success = _int(d["success"], "success")
             if success > 1:
@@ -710,12 +710,24 @@ class Store:
             raise _damaged(self.path, f"{INDEX_NAME}: entry {key!r}", exc) from None
         return key, row
 
-    def _point_index(self, raw: Any) -> tuple[int, ...]:
-        """A row's ``point_index``: a JSON list of one integer >= 0 per axis."""
+    def _point_index(self, raw: Any, point: Sequence[float]) -> tuple[int, ...]:
+        """A row's ``point_index``: a JSON list of one integer >= 0 per axis, inside the
+        grid, where the grid's values are the row's ``point`` (in axis order)."""
         index = _json(raw, "point_index")
         if not isinstance(index, list) or len(index) != len(self._axes):
             raise ValueError(f"point_index must be a list of {len(self._axes)} integers")
-        return tuple(_int(i, "point_index[]") for i in index)
+        out = tuple(_int(i, "point_index[]") for i in index)
+        grid = self.header["grid"]
+        for j, (axis, i) in enumerate(zip(self._axes, out)):
+            n = len(grid[axis]) if isinstance(grid.get(axis), list) else 0
+            if i >= n:
+                raise ValueError(f"point_index[{j}] is {i}, outside the {axis} axis (0 to {n - 1})")
+            if grid[axis][i] != point[j]:
+                raise ValueError(
+                    f"{axis} is {point[j]!r}, but the grid's value at point_index[{j}] = {i} "
+                    f"is {grid[axis][i]!r}"
+                )
+        return out
 
     def _select(self) -> str:
         return f"SELECT {', '.join(map(_quote, (*self._axes, *_COLUMNS)))} FROM entries"
@@ -755,7 +767,7 @@ class Store:
                     p = [_float(v, a) for a, v in zip(self._axes, values[1 : 1 + d])]
                     if not all(math.isfinite(v) for v in p):
                         raise ValueError(f"the point {p} is not finite")
-                    idx.append(self._point_index(values[-2]))
+                    idx.append(self._point_index(values[-2], p))
                     entry_status(values[-1])
                 except DECODE_ERRORS as exc:
                     raise _damaged(self.path, f"{INDEX_NAME}: entry {key!r}", exc) from None
