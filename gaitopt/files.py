@@ -2,17 +2,15 @@
 
 gaitopt writes four kinds of result file:
 
-==============  ================================  =====================================
-kind            on disk                           read by
-==============  ================================  =====================================
-``gait``        HDF5, ``format = "gaitopt.gait"``  :func:`gaitopt.load_gait`
-``simulation``  HDF5, ``format = "gaitopt.sim"``   :func:`gaitopt.sim.simulation.load_sim`
-``library``     a folder with ``index.sqlite``    :class:`gaitopt.library.GaitLibrary`
-                (version 2), or HDF5 with
-                ``format = "gaitopt.library"``
-                (version 1)
-``tuning``      JSON, ``"format": "gaitopt.tuning"``  :func:`gaitopt.apps.evaluation.load_tuning`
-==============  ================================  =====================================
+- ``gait``: HDF5 with ``format = "gaitopt.gait"``, read by
+  :func:`gaitopt.load_gait`;
+- ``simulation``: HDF5 with ``format = "gaitopt.sim"``, read by
+  :func:`gaitopt.sim.simulation.load_sim`;
+- ``library``: a folder holding ``index.sqlite`` (version 2), or HDF5 with
+  ``format = "gaitopt.library"`` (version 1), read by
+  :class:`gaitopt.library.GaitLibrary`;
+- ``tuning``: JSON with ``"format": "gaitopt.tuning"``, read by
+  :func:`gaitopt.apps.evaluation.load_tuning`.
 
 :func:`kind` tells which from the file's own ``format`` field (never from its
 name), and :func:`load` reads it with its reader, so that the checks of each
