@@ -321,3 +321,27 @@ def test_the_library_does_not_print() -> None:
             ):
                 printing.add(path.relative_to(ROOT).as_posix())
     assert printing == set(PRINT_ALLOWED)
+
+
+@pytest.mark.parametrize(
+    "flags, env, bar",
+    [([], "0", False), ([], "1", True), (["-v"], "", True), (["-q"], "1", False), ([], "", False)],
+)
+def test_the_library_progress_bar_follows_the_progress_lines(
+    flags, env, bar, monkeypatch, tmp_path, capsys
+) -> None:
+    """`gaitopt library generate`'s bar is shown as the progress lines are (docs/cli.md):
+    where stderr is a terminal (not here), with -v or GAITOPT_PROGRESS=1; never with -q
+    or GAITOPT_PROGRESS=0."""
+    given = {}
+
+    def generate(*args, **kw):
+        given["progress"] = kw["progress"]
+        raise ValueError("stop here")
+
+    monkeypatch.setattr(cli, "generate", generate)
+    monkeypatch.setenv("GAITOPT_PROGRESS", env)
+    argv = [*flags, "library", "generate", "--problem", "compass_gait", "--speed", "0.4"]
+    assert main([*argv, "--out", str(tmp_path / "lib")]) == 2
+    assert given == {"progress": bar}
+    capsys.readouterr()

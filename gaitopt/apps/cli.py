@@ -898,7 +898,8 @@ def cmd_library_generate(args: argparse.Namespace) -> int:
             overwrite=args.overwrite,
             retry_failed=args.retry_failed,
             stability=args.stability,
-            progress=not args.no_progress and logger.isEnabledFor(logging.WARNING),  # -q
+            # A progress display as the progress lines: -q, GAITOPT_PROGRESS=0 hide it.
+            progress=not args.no_progress and progress_logger.isEnabledFor(logging.INFO),
         )
     except (ValueError, OSError) as exc:
         raise _library_error(exc) from None
