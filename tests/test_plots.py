@@ -504,3 +504,30 @@ def test_demo_writes_every_promised_file(tmp_path, capsys) -> None:
     with Image.open(out / "speed_change.gif") as im:
         assert im.n_frames > 10
     assert len(gaitopt.GaitLibrary(out / "speed_library")) == 5
+
+
+DATA = Path(__file__).parent / "data" / "pre_refactor"
+
+
+def _saved(name: str):
+    from gaitopt import files
+
+    return files.load(DATA / name)[1]
+
+
+def test_a_bad_event_time_or_model_is_refused_naming_it() -> None:
+    """A string ``event_time`` was drawn as a category on the time axis, a NaN not at
+    all; a ``model`` that is not one failed inside, with an AttributeError."""
+    run = _saved("sim_computed_torque.h5")
+    gait = _saved("compass_gait.h5")
+    for f in (plots.torques, plots.tracking_errors):
+        with pytest.raises(TypeError, match=r"^event_time: must be a number, got .2.5.$"):
+            f(run, event_time="2.5")
+        with pytest.raises(ValueError, match=r"^event_time: "):
+            f(run, event_time=float("nan"))
+    fig = plots.torques(run, event_time=0.25)
+    (line,) = _line(fig, "event")
+    assert list(line.get_xdata()) == [0.25, 0.25]
+    for f in (plots.energy, plots.hip_position, plots.hip_velocity):
+        with pytest.raises(TypeError, match=r"^model: expected a BipedModel .* got str"):
+            f(gait, model="five_link")

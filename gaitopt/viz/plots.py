@@ -78,7 +78,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from ..model.biped import build_model
+from .._util.validate import number
+from ..model.biped import BipedModel, build_model
 from ..model.robot import RobotSpec
 from ..optim.gait import Gait
 from ..sim.metrics import step_index, tracking_error
@@ -293,6 +294,11 @@ def _check_layout(layout: Any) -> str:
 
 def _model(walk: Walk, model: Any, label: str | None = None) -> Any:
     if model is not None:
+        if not isinstance(model, BipedModel):
+            raise TypeError(
+                f"model: expected a BipedModel (gaitopt.model.build_model) or None, got "
+                f"{type(model).__name__}"
+            )
         if model.nq != walk.nq:
             raise ValueError(
                 f"model: a model of {model.nq} coordinates, but {label or walk.label!r} has "
@@ -804,6 +810,8 @@ def _per_run(
     (``"overlay"``): ``series(label, walk) -> (t, rows, names)``, each row drawn
     with its name, gid ``symbol_j``; ``event_time`` marks the disturbance."""
     items = _runs(runs)
+    if event_time is not None:
+        event_time = number("event_time", event_time)
 
     def panels(label: str, w: Walk) -> list[_Panel]:
         t, rows, names = series(label, w)
