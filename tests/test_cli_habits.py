@@ -345,3 +345,30 @@ def test_the_library_progress_bar_follows_the_progress_lines(
     assert main([*argv, "--out", str(tmp_path / "lib")]) == 2
     assert given == {"progress": bar}
     capsys.readouterr()
+
+
+def test_a_command_s_messages_are_shown_once_under_a_root_handler(monkeypatch, capsys) -> None:
+    """A program that configured logging (a root handler) and calls ``main``: the
+    command's warning is its one ``gaitopt: warning:`` line, not a second time by the
+    root handler; after the command the ``gaitopt`` logger propagates again."""
+    import io
+
+    def command(args: argparse.Namespace) -> int:
+        logging.getLogger("gaitopt.sim").warning("a logged warning")
+        return 0
+
+    monkeypatch.setattr(cli, "cmd_problems", command)
+    stream = io.StringIO()
+    root_handler = logging.StreamHandler(stream)
+    root = logging.getLogger()
+    root.addHandler(root_handler)
+    try:
+        for _ in range(2):
+            assert main(["problems"]) == 0
+            assert capsys.readouterr().err == "gaitopt: warning: a logged warning\n"
+        assert stream.getvalue() == ""
+        assert logging.getLogger("gaitopt").propagate is True
+        logging.getLogger("gaitopt.sim").warning("outside a command")
+        assert stream.getvalue() == "outside a command\n"
+    finally:
+        root.removeHandler(root_handler)

@@ -1816,13 +1816,15 @@ def _messages(verbose: int, quiet: bool):
     shown = not quiet and env != "0" and (env == "1" or verbose >= 1 or terminal)
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(_Format())
-    before = (logger.level, progress_logger.level, codegen._progress_sink)
+    before = (logger.level, progress_logger.level, codegen._progress_sink, logger.propagate)
 
     def show(message, category, filename, lineno, file=None, line=None) -> None:
         logger.warning("%s", message)
 
     logger.addHandler(handler)
     logger.setLevel(level)
+    # Shown once: not again by a handler of the root logger (a program's basicConfig).
+    logger.propagate = False
     progress_logger.setLevel(min(level, logging.INFO) if shown else logging.ERROR)
     # The compile progress lines: the command's progress lines (-q hides them).
     codegen.set_progress(_say if shown else False)
@@ -1835,6 +1837,7 @@ def _messages(verbose: int, quiet: bool):
         logger.setLevel(before[0])
         progress_logger.setLevel(before[1])
         codegen._progress_sink = before[2]
+        logger.propagate = before[3]
 
 
 def _quiet_pipe() -> None:
