@@ -531,3 +531,23 @@ def test_a_bad_event_time_or_model_is_refused_naming_it() -> None:
     for f in (plots.energy, plots.hip_position, plots.hip_velocity):
         with pytest.raises(TypeError, match=r"^model: expected a BipedModel .* got str"):
             f(gait, model="five_link")
+
+
+def test_a_filmstrip_refuses_a_model_of_other_coordinates_or_a_bad_dpi(tmp_path) -> None:
+    """``model=`` for every result must fit each (it failed inside CasADi with the
+    compass gait's 2 coordinates against the five-link model's 5); ``dpi`` is an
+    integer >= 1 (a string failed inside matplotlib, after the figure was drawn)."""
+    from gaitopt.model.biped import build_model
+
+    compass, five = _saved("compass_gait.h5"), _saved("five_link_hzd.h5")
+    model = build_model(five.robot)
+    with pytest.raises(ValueError, match=r"^model: a model of 5 coordinates, but .*has 2"):
+        animate.filmstrip([five, compass], model=model)
+    with pytest.raises(TypeError, match=r"^model: expected a BipedModel"):
+        animate.frames(five, model="five_link")
+    for dpi, error in (("100", TypeError), (0, ValueError), (72.0, TypeError)):
+        with pytest.raises(error, match=r"^dpi: must be an integer"):
+            animate.filmstrip(compass, tmp_path / "strip.png", dpi=dpi)
+        with pytest.raises(error, match=r"^dpi: must be an integer"):
+            animate.animate(compass, tmp_path / "walk.gif", dpi=dpi)
+    assert list(tmp_path.iterdir()) == []

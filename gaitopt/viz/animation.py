@@ -29,9 +29,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .._util.atomic import write_with
-from .._util.validate import number
-from ..model.biped import build_model
-from .plots import labelled, walk_of, world_points
+from .._util.validate import integer, number
+from .plots import _model, labelled, walk_of, world_points
 
 __all__ = ["animate", "filmstrip", "frames", "poses"]
 
@@ -62,10 +61,7 @@ def frames(obj: Any, model: Any = None, fps: float = 30.0, speed: float = 1.0) -
     number("fps", fps, lo=0.0, lo_open=True)
     number("speed", speed, lo=0.0, lo_open=True)
     w = walk_of(obj)
-    if model is None:
-        if w.robot is None:
-            raise ValueError("model: this result does not carry its robot; pass model=")
-        model = build_model(w.robot)
+    model = _model(w, model)  # checked: a BipedModel of the result's coordinates
     t0, t1 = float(w.t[0]), float(w.t[-1])
     n = max(2, int(np.floor((t1 - t0) * fps / speed)) + 1)
     tf = np.linspace(t0, t1, n)
@@ -146,6 +142,7 @@ def animate(
         raise ValueError(f"path: the animation must be a .gif or .mp4 file, got {path.name!r}")
     if suffix == ".mp4" and shutil.which("ffmpeg") is None:
         raise ValueError("path: writing .mp4 needs ffmpeg on the PATH; write a .gif instead")
+    integer("dpi", dpi, lo=1)
     fr = frames(obj, model, fps=fps, speed=speed)
     segs = fr["segments"]
     fig = Figure(figsize=(6, 3.4))
@@ -212,6 +209,7 @@ def filmstrip(
     """
     if isinstance(n, bool) or not isinstance(n, int) or n < 2:
         raise ValueError(f"n: need at least 2 figures, got {n!r}")
+    integer("dpi", dpi, lo=1)
     items = labelled(obj)
     strips = []
     for _, w in items:
@@ -405,6 +403,7 @@ def poses(
 
 def _saved(fig: Any, path: Any, what: str, dpi: int) -> Any:
     """``fig``, written to the ``.png`` file ``path`` (atomically) unless ``path`` is None."""
+    integer("dpi", dpi, lo=1)
     if path is not None:
         p = Path(path)
         if p.suffix.lower() != ".png":
