@@ -551,3 +551,15 @@ def test_a_filmstrip_refuses_a_model_of_other_coordinates_or_a_bad_dpi(tmp_path)
         with pytest.raises(error, match=r"^dpi: must be an integer"):
             animate.animate(compass, tmp_path / "walk.gif", dpi=dpi)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_speed_profile_refuses_a_band_that_is_not_one() -> None:
+    """``tol`` is the band's relative half-width: a string failed formatting its
+    legend, a negative one drew the band upside down."""
+    run = _saved("sim_computed_torque.h5")
+    bad = (("5%", TypeError), (-0.05, ValueError), (0.0, ValueError), (1.5, ValueError))
+    for tol, error in bad:
+        with pytest.raises(error, match=r"^tol: must be"):
+            plots.speed_profile(run, tol=tol)
+    (line,) = _line(plots.speed_profile(run, tol=0.1), "speed")
+    assert np.allclose(line.get_ydata(), run.events["speed"])

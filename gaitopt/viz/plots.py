@@ -1073,13 +1073,14 @@ def speed_profile(
         speed line). For several runs, one report per run (a list in the
         runs' order, or a dict by the runs' keys), or None.
     tol : float
-        The band's relative width.
+        The band's relative half-width, in (0, 1): ``target (1 +- tol)``.
     layout : {"overlay", "side"}
         Several runs: on one axes (a colour per run, the gids ``"speed@k"``,
         ``"target@k"``, ``"band@k"``), or a panel each, stacked, the axes
         shared.
     """
     layout = _check_layout(layout)
+    tol = number("tol", tol, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
     items = labelled(run, "run")
     sources = _sources(run)
     keys: list[Any] = list(run) if isinstance(run, Mapping) else [lb for lb, _ in items]
