@@ -144,6 +144,7 @@ def test_verbose_and_quiet_set_what_stderr_shows(monkeypatch, capsys) -> None:
     assert shown["-v"] == [*warned, "gaitopt: an information"]
     assert shown["-vv"] == [*warned, "gaitopt: an information", "gaitopt: a detail"]
     assert shown["-q"] == []
+    assert "warnings" in cli.QUIET_HELP  # its help says what -q hides: warnings too
     assert logging.getLogger("gaitopt").handlers == handlers
     assert main(["-q", "problems", "-v"]) == 2
     assert (

@@ -1336,7 +1336,7 @@ class _VerboseCount(argparse.Action):
 
 #: The help of ``-v`` and ``-q`` (on ``gaitopt`` and after every subcommand).
 VERBOSE_HELP = "more messages on stderr: -v the steps' information, -vv debugging too"
-QUIET_HELP = "no progress nor information on stderr (results and errors are still shown)"
+QUIET_HELP = "no progress, information or warnings on stderr (results and errors still shown)"
 
 
 class _Parser(argparse.ArgumentParser):
