@@ -563,3 +563,23 @@ def test_a_speed_profile_refuses_a_band_that_is_not_one() -> None:
             plots.speed_profile(run, tol=tol)
     (line,) = _line(plots.speed_profile(run, tol=0.1), "speed")
     assert np.allclose(line.get_ydata(), run.events["speed"])
+
+
+def test_side_by_side_phase_portraits_of_two_robots_share_no_axes() -> None:
+    """Row ``i`` holds coordinate ``i`` of each robot: the compass gait's legs and the
+    five-link walker's shins and thighs, different quantities, so neither axis is
+    shared (the x axes were, so one robot's range set the other's); two gaits of one
+    robot share each row's axes."""
+    compass, five = _saved("compass_gait.h5"), _saved("five_link_hzd.h5")
+    fig = plots.phase_portraits([compass, five], layout="side")
+    grid = np.array(fig.axes).reshape(5, 2)
+    a, b = grid[0]
+    assert not a.get_shared_x_axes().joined(a, b)
+    assert not a.get_shared_y_axes().joined(a, b)
+    (orbit,) = _line(fig, "orbit0", 0)
+    assert a.get_xlim()[0] <= orbit.get_xdata().min() and orbit.get_xdata().max() <= a.get_xlim()[1]
+    assert a.get_xlim() != b.get_xlim()
+    fig = plots.phase_portraits({"a": five, "b": five}, layout="side")
+    grid = np.array(fig.axes).reshape(5, 2)
+    a, b = grid[1]
+    assert a.get_shared_x_axes().joined(a, b) and a.get_shared_y_axes().joined(a, b)

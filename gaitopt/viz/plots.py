@@ -433,14 +433,15 @@ def _draw(
                 ax.set_visible(False)
     else:
         width = w_ if n == 1 else min(16.0, max(w_, 4.2 * n))
+        # Rows of different robots' panels hold different quantities (in x and y).
+        same = len(set(counts.values())) == 1
         fig, grid = _subplots(
             p,
             n,
             figsize=(width, h_ * p),
             squeeze=False,
-            sharex=True if look.time else "row",
-            # Rows of different robots' panels hold different quantities.
-            sharey="row" if len(set(counts.values())) == 1 else False,
+            sharex=True if look.time else ("row" if same else False),
+            sharey="row" if same else False,
         )
         cells = [list(grid[: len(panels[k]), k]) for k in range(n)]
         for k in range(n):
