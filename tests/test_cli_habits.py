@@ -373,3 +373,20 @@ def test_a_command_s_messages_are_shown_once_under_a_root_handler(monkeypatch, c
         assert stream.getvalue() == "outside a command\n"
     finally:
         root.removeHandler(root_handler)
+
+
+def test_a_progress_setting_that_is_not_one_is_refused(monkeypatch, capsys) -> None:
+    """GAITOPT_PROGRESS is 1 or 0 (docs/cli.md); ``yes`` was taken as unset, silently
+    (no progress lines where stderr is not a terminal)."""
+    monkeypatch.setattr(cli, "cmd_problems", lambda args: 0)
+    for env in ("yes", "true", " 1"):
+        monkeypatch.setenv("GAITOPT_PROGRESS", env)
+        assert main(["problems"]) == 2
+        assert capsys.readouterr().err == (
+            "gaitopt: error: GAITOPT_PROGRESS: 1 (progress lines also where stderr is not a "
+            f"terminal) or 0 (never), got {env!r}\n"
+        )
+    assert logging.getLogger("gaitopt").handlers == []
+    for env in ("", "0", "1"):
+        monkeypatch.setenv("GAITOPT_PROGRESS", env)
+        assert main(["problems"]) == 0

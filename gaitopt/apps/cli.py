@@ -1812,6 +1812,11 @@ def _messages(verbose: int, quiet: bool):
     if verbose >= 2:
         level = logging.DEBUG
     env = os.environ.get("GAITOPT_PROGRESS", "")
+    if env not in ("", "0", "1"):
+        raise CLIError(
+            f"GAITOPT_PROGRESS: 1 (progress lines also where stderr is not a terminal) "
+            f"or 0 (never), got {env!r}"
+        )
     terminal = getattr(sys.stderr, "isatty", lambda: False)()
     shown = not quiet and env != "0" and (env == "1" or verbose >= 1 or terminal)
     handler = logging.StreamHandler(sys.stderr)
