@@ -390,3 +390,25 @@ def test_a_progress_setting_that_is_not_one_is_refused(monkeypatch, capsys) -> N
     for env in ("", "0", "1"):
         monkeypatch.setenv("GAITOPT_PROGRESS", env)
         assert main(["problems"]) == 0
+
+
+def test_the_command_line_page_lists_every_command() -> None:
+    """docs/cli.md's table of commands names each command and subcommand of the parser
+    (it lacked export, plot, animate and library view)."""
+    page = (ROOT / "docs" / "cli.md").read_text(encoding="utf-8")
+    table = page.split("## Commands", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in table.splitlines() if line.startswith("| `gaitopt ")]
+    listed = {m for row in rows for m in re.findall(r"`([^`]+)`", row.split(" | ")[0])}
+    missing = []
+    for path, _ in _parsers(build_parser()):
+        words = path.split()[1:]
+        if not words:
+            continue
+        # `gaitopt library generate` (and so `gaitopt library`), or `show` in its row.
+        named = any(x == path or x.startswith(path + " ") for x in listed)
+        in_row = len(words) == 2 and any(
+            f"`gaitopt {words[0]} " in r and f"`{words[1]}`" in r.split(" | ")[0] for r in rows
+        )
+        if not (named or in_row):
+            missing.append(path)
+    assert missing == []
