@@ -583,3 +583,15 @@ def test_side_by_side_phase_portraits_of_two_robots_share_no_axes() -> None:
     grid = np.array(fig.axes).reshape(5, 2)
     a, b = grid[1]
     assert a.get_shared_x_axes().joined(a, b) and a.get_shared_y_axes().joined(a, b)
+
+
+def test_a_filmstrip_takes_a_numpy_integer_count() -> None:
+    """``n`` from NumPy (``np.int64(3)``, a length or an ``argmax``) is an integer: it
+    was refused as "need at least 2 figures, got 3"."""
+    gait = _saved("compass_gait.h5")
+    fig = animate.filmstrip(gait, n=np.int64(3))
+    assert {ln.get_gid() for ln in fig.axes[0].lines} >= {"frame0", "frame1", "frame2"}
+    assert "frame3" not in {ln.get_gid() for ln in fig.axes[0].lines}
+    for bad in (np.True_, 2.0, np.int64(1)):
+        with pytest.raises(ValueError, match=r"^n: need at least 2 figures"):
+            animate.filmstrip(gait, n=bad)

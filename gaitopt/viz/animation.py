@@ -207,8 +207,9 @@ def filmstrip(
     Figure
         One axes per result; the figures' lines have the gids ``frame0``, ...
     """
-    if isinstance(n, bool) or not isinstance(n, int) or n < 2:
-        raise ValueError(f"n: need at least 2 figures, got {n!r}")
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 2:
+        raise ValueError(f"n: need at least 2 figures (an integer), got {n!r}")
+    n = int(n)
     integer("dpi", dpi, lo=1)
     items = labelled(obj)
     strips = []
