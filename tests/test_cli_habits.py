@@ -144,6 +144,7 @@ def test_verbose_and_quiet_set_what_stderr_shows(monkeypatch, capsys) -> None:
     assert shown["-v"] == [*warned, "gaitopt: an information"]
     assert shown["-vv"] == [*warned, "gaitopt: an information", "gaitopt: a detail"]
     assert shown["-q"] == []
+    assert "warnings" in cli.QUIET_HELP  # its help says what -q hides: warnings too
     assert logging.getLogger("gaitopt").handlers == handlers
     assert main(["-q", "problems", "-v"]) == 2
     assert (
@@ -321,3 +322,93 @@ def test_the_library_does_not_print() -> None:
             ):
                 printing.add(path.relative_to(ROOT).as_posix())
     assert printing == set(PRINT_ALLOWED)
+
+
+@pytest.mark.parametrize(
+    "flags, env, bar",
+    [([], "0", False), ([], "1", True), (["-v"], "", True), (["-q"], "1", False), ([], "", False)],
+)
+def test_the_library_progress_bar_follows_the_progress_lines(
+    flags, env, bar, monkeypatch, tmp_path, capsys
+) -> None:
+    """`gaitopt library generate`'s bar is shown as the progress lines are (docs/cli.md):
+    where stderr is a terminal (not here), with -v or GAITOPT_PROGRESS=1; never with -q
+    or GAITOPT_PROGRESS=0."""
+    given = {}
+
+    def generate(*args, **kw):
+        given["progress"] = kw["progress"]
+        raise ValueError("stop here")
+
+    monkeypatch.setattr(cli, "generate", generate)
+    monkeypatch.setenv("GAITOPT_PROGRESS", env)
+    argv = [*flags, "library", "generate", "--problem", "compass_gait", "--speed", "0.4"]
+    assert main([*argv, "--out", str(tmp_path / "lib")]) == 2
+    assert given == {"progress": bar}
+    capsys.readouterr()
+
+
+def test_a_command_s_messages_are_shown_once_under_a_root_handler(monkeypatch, capsys) -> None:
+    """A program that configured logging (a root handler) and calls ``main``: the
+    command's warning is its one ``gaitopt: warning:`` line, not a second time by the
+    root handler; after the command the ``gaitopt`` logger propagates again."""
+    import io
+
+    def command(args: argparse.Namespace) -> int:
+        logging.getLogger("gaitopt.sim").warning("a logged warning")
+        return 0
+
+    monkeypatch.setattr(cli, "cmd_problems", command)
+    stream = io.StringIO()
+    root_handler = logging.StreamHandler(stream)
+    root = logging.getLogger()
+    root.addHandler(root_handler)
+    try:
+        for _ in range(2):
+            assert main(["problems"]) == 0
+            assert capsys.readouterr().err == "gaitopt: warning: a logged warning\n"
+        assert stream.getvalue() == ""
+        assert logging.getLogger("gaitopt").propagate is True
+        logging.getLogger("gaitopt.sim").warning("outside a command")
+        assert stream.getvalue() == "outside a command\n"
+    finally:
+        root.removeHandler(root_handler)
+
+
+def test_a_progress_setting_that_is_not_one_is_refused(monkeypatch, capsys) -> None:
+    """GAITOPT_PROGRESS is 1 or 0 (docs/cli.md); ``yes`` was taken as unset, silently
+    (no progress lines where stderr is not a terminal)."""
+    monkeypatch.setattr(cli, "cmd_problems", lambda args: 0)
+    for env in ("yes", "true", " 1"):
+        monkeypatch.setenv("GAITOPT_PROGRESS", env)
+        assert main(["problems"]) == 2
+        assert capsys.readouterr().err == (
+            "gaitopt: error: GAITOPT_PROGRESS: 1 (progress lines also where stderr is not a "
+            f"terminal) or 0 (never), got {env!r}\n"
+        )
+    assert logging.getLogger("gaitopt").handlers == []
+    for env in ("", "0", "1"):
+        monkeypatch.setenv("GAITOPT_PROGRESS", env)
+        assert main(["problems"]) == 0
+
+
+def test_the_command_line_page_lists_every_command() -> None:
+    """docs/cli.md's table of commands names each command and subcommand of the parser
+    (it lacked export, plot, animate and library view)."""
+    page = (ROOT / "docs" / "cli.md").read_text(encoding="utf-8")
+    table = page.split("## Commands", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in table.splitlines() if line.startswith("| `gaitopt ")]
+    listed = {m for row in rows for m in re.findall(r"`([^`]+)`", row.split(" | ")[0])}
+    missing = []
+    for path, _ in _parsers(build_parser()):
+        words = path.split()[1:]
+        if not words:
+            continue
+        # `gaitopt library generate` (and so `gaitopt library`), or `show` in its row.
+        named = any(x == path or x.startswith(path + " ") for x in listed)
+        in_row = len(words) == 2 and any(
+            f"`gaitopt {words[0]} " in r and f"`{words[1]}`" in r.split(" | ")[0] for r in rows
+        )
+        if not (named or in_row):
+            missing.append(path)
+    assert missing == []

@@ -504,3 +504,94 @@ def test_demo_writes_every_promised_file(tmp_path, capsys) -> None:
     with Image.open(out / "speed_change.gif") as im:
         assert im.n_frames > 10
     assert len(gaitopt.GaitLibrary(out / "speed_library")) == 5
+
+
+DATA = Path(__file__).parent / "data" / "pre_refactor"
+
+
+def _saved(name: str):
+    from gaitopt import files
+
+    return files.load(DATA / name)[1]
+
+
+def test_a_bad_event_time_or_model_is_refused_naming_it() -> None:
+    """A string ``event_time`` was drawn as a category on the time axis, a NaN not at
+    all; a ``model`` that is not one failed inside, with an AttributeError."""
+    run = _saved("sim_computed_torque.h5")
+    gait = _saved("compass_gait.h5")
+    for f in (plots.torques, plots.tracking_errors):
+        with pytest.raises(TypeError, match=r"^event_time: must be a number, got .2.5.$"):
+            f(run, event_time="2.5")
+        with pytest.raises(ValueError, match=r"^event_time: "):
+            f(run, event_time=float("nan"))
+    fig = plots.torques(run, event_time=0.25)
+    (line,) = _line(fig, "event")
+    assert list(line.get_xdata()) == [0.25, 0.25]
+    for f in (plots.energy, plots.hip_position, plots.hip_velocity):
+        with pytest.raises(TypeError, match=r"^model: expected a BipedModel .* got str"):
+            f(gait, model="five_link")
+
+
+def test_a_filmstrip_refuses_a_model_of_other_coordinates_or_a_bad_dpi(tmp_path) -> None:
+    """``model=`` for every result must fit each (it failed inside CasADi with the
+    compass gait's 2 coordinates against the five-link model's 5); ``dpi`` is an
+    integer >= 1 (a string failed inside matplotlib, after the figure was drawn)."""
+    from gaitopt.model.biped import build_model
+
+    compass, five = _saved("compass_gait.h5"), _saved("five_link_hzd.h5")
+    model = build_model(five.robot)
+    with pytest.raises(ValueError, match=r"^model: a model of 5 coordinates, but .*has 2"):
+        animate.filmstrip([five, compass], model=model)
+    with pytest.raises(TypeError, match=r"^model: expected a BipedModel"):
+        animate.frames(five, model="five_link")
+    for dpi, error in (("100", TypeError), (0, ValueError), (72.0, TypeError)):
+        with pytest.raises(error, match=r"^dpi: must be an integer"):
+            animate.filmstrip(compass, tmp_path / "strip.png", dpi=dpi)
+        with pytest.raises(error, match=r"^dpi: must be an integer"):
+            animate.animate(compass, tmp_path / "walk.gif", dpi=dpi)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_speed_profile_refuses_a_band_that_is_not_one() -> None:
+    """``tol`` is the band's relative half-width: a string failed formatting its
+    legend, a negative one drew the band upside down."""
+    run = _saved("sim_computed_torque.h5")
+    bad = (("5%", TypeError), (-0.05, ValueError), (0.0, ValueError), (1.5, ValueError))
+    for tol, error in bad:
+        with pytest.raises(error, match=r"^tol: must be"):
+            plots.speed_profile(run, tol=tol)
+    (line,) = _line(plots.speed_profile(run, tol=0.1), "speed")
+    assert np.allclose(line.get_ydata(), run.events["speed"])
+
+
+def test_side_by_side_phase_portraits_of_two_robots_share_no_axes() -> None:
+    """Row ``i`` holds coordinate ``i`` of each robot: the compass gait's legs and the
+    five-link walker's shins and thighs, different quantities, so neither axis is
+    shared (the x axes were, so one robot's range set the other's); two gaits of one
+    robot share each row's axes."""
+    compass, five = _saved("compass_gait.h5"), _saved("five_link_hzd.h5")
+    fig = plots.phase_portraits([compass, five], layout="side")
+    grid = np.array(fig.axes).reshape(5, 2)
+    a, b = grid[0]
+    assert not a.get_shared_x_axes().joined(a, b)
+    assert not a.get_shared_y_axes().joined(a, b)
+    (orbit,) = _line(fig, "orbit0", 0)
+    assert a.get_xlim()[0] <= orbit.get_xdata().min() and orbit.get_xdata().max() <= a.get_xlim()[1]
+    assert a.get_xlim() != b.get_xlim()
+    fig = plots.phase_portraits({"a": five, "b": five}, layout="side")
+    grid = np.array(fig.axes).reshape(5, 2)
+    a, b = grid[1]
+    assert a.get_shared_x_axes().joined(a, b) and a.get_shared_y_axes().joined(a, b)
+
+
+def test_a_filmstrip_takes_a_numpy_integer_count() -> None:
+    """``n`` from NumPy (``np.int64(3)``, a length or an ``argmax``) is an integer: it
+    was refused as "need at least 2 figures, got 3"."""
+    gait = _saved("compass_gait.h5")
+    fig = animate.filmstrip(gait, n=np.int64(3))
+    assert {ln.get_gid() for ln in fig.axes[0].lines} >= {"frame0", "frame1", "frame2"}
+    assert "frame3" not in {ln.get_gid() for ln in fig.axes[0].lines}
+    for bad in (np.True_, 2.0, np.int64(1)):
+        with pytest.raises(ValueError, match=r"^n: need at least 2 figures"):
+            animate.filmstrip(gait, n=bad)

@@ -898,7 +898,8 @@ def cmd_library_generate(args: argparse.Namespace) -> int:
             overwrite=args.overwrite,
             retry_failed=args.retry_failed,
             stability=args.stability,
-            progress=not args.no_progress and logger.isEnabledFor(logging.WARNING),  # -q
+            # A progress display as the progress lines: -q, GAITOPT_PROGRESS=0 hide it.
+            progress=not args.no_progress and progress_logger.isEnabledFor(logging.INFO),
         )
     except (ValueError, OSError) as exc:
         raise _library_error(exc) from None
@@ -1335,7 +1336,7 @@ class _VerboseCount(argparse.Action):
 
 #: The help of ``-v`` and ``-q`` (on ``gaitopt`` and after every subcommand).
 VERBOSE_HELP = "more messages on stderr: -v the steps' information, -vv debugging too"
-QUIET_HELP = "no progress nor information on stderr (results and errors are still shown)"
+QUIET_HELP = "no progress, information or warnings on stderr (results and errors still shown)"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -1811,17 +1812,24 @@ def _messages(verbose: int, quiet: bool):
     if verbose >= 2:
         level = logging.DEBUG
     env = os.environ.get("GAITOPT_PROGRESS", "")
+    if env not in ("", "0", "1"):
+        raise CLIError(
+            f"GAITOPT_PROGRESS: 1 (progress lines also where stderr is not a terminal) "
+            f"or 0 (never), got {env!r}"
+        )
     terminal = getattr(sys.stderr, "isatty", lambda: False)()
     shown = not quiet and env != "0" and (env == "1" or verbose >= 1 or terminal)
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(_Format())
-    before = (logger.level, progress_logger.level, codegen._progress_sink)
+    before = (logger.level, progress_logger.level, codegen._progress_sink, logger.propagate)
 
     def show(message, category, filename, lineno, file=None, line=None) -> None:
         logger.warning("%s", message)
 
     logger.addHandler(handler)
     logger.setLevel(level)
+    # Shown once: not again by a handler of the root logger (a program's basicConfig).
+    logger.propagate = False
     progress_logger.setLevel(min(level, logging.INFO) if shown else logging.ERROR)
     # The compile progress lines: the command's progress lines (-q hides them).
     codegen.set_progress(_say if shown else False)
@@ -1834,6 +1842,7 @@ def _messages(verbose: int, quiet: bool):
         logger.setLevel(before[0])
         progress_logger.setLevel(before[1])
         codegen._progress_sink = before[2]
+        logger.propagate = before[3]
 
 
 def _quiet_pipe() -> None:

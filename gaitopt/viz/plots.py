@@ -78,7 +78,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from ..model.biped import build_model
+from .._util.validate import number
+from ..model.biped import BipedModel, build_model
 from ..model.robot import RobotSpec
 from ..optim.gait import Gait
 from ..sim.metrics import step_index, tracking_error
@@ -293,6 +294,11 @@ def _check_layout(layout: Any) -> str:
 
 def _model(walk: Walk, model: Any, label: str | None = None) -> Any:
     if model is not None:
+        if not isinstance(model, BipedModel):
+            raise TypeError(
+                f"model: expected a BipedModel (gaitopt.model.build_model) or None, got "
+                f"{type(model).__name__}"
+            )
         if model.nq != walk.nq:
             raise ValueError(
                 f"model: a model of {model.nq} coordinates, but {label or walk.label!r} has "
@@ -427,14 +433,15 @@ def _draw(
                 ax.set_visible(False)
     else:
         width = w_ if n == 1 else min(16.0, max(w_, 4.2 * n))
+        # Rows of different robots' panels hold different quantities (in x and y).
+        same = len(set(counts.values())) == 1
         fig, grid = _subplots(
             p,
             n,
             figsize=(width, h_ * p),
             squeeze=False,
-            sharex=True if look.time else "row",
-            # Rows of different robots' panels hold different quantities.
-            sharey="row" if len(set(counts.values())) == 1 else False,
+            sharex=True if look.time else ("row" if same else False),
+            sharey="row" if same else False,
         )
         cells = [list(grid[: len(panels[k]), k]) for k in range(n)]
         for k in range(n):
@@ -804,6 +811,8 @@ def _per_run(
     (``"overlay"``): ``series(label, walk) -> (t, rows, names)``, each row drawn
     with its name, gid ``symbol_j``; ``event_time`` marks the disturbance."""
     items = _runs(runs)
+    if event_time is not None:
+        event_time = number("event_time", event_time)
 
     def panels(label: str, w: Walk) -> list[_Panel]:
         t, rows, names = series(label, w)
@@ -1065,13 +1074,14 @@ def speed_profile(
         speed line). For several runs, one report per run (a list in the
         runs' order, or a dict by the runs' keys), or None.
     tol : float
-        The band's relative width.
+        The band's relative half-width, in (0, 1): ``target (1 +- tol)``.
     layout : {"overlay", "side"}
         Several runs: on one axes (a colour per run, the gids ``"speed@k"``,
         ``"target@k"``, ``"band@k"``), or a panel each, stacked, the axes
         shared.
     """
     layout = _check_layout(layout)
+    tol = number("tol", tol, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
     items = labelled(run, "run")
     sources = _sources(run)
     keys: list[Any] = list(run) if isinstance(run, Mapping) else [lb for lb, _ in items]
