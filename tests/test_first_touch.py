@@ -376,3 +376,17 @@ def test_the_first_solve_defers_the_c_and_the_second_starts_it(background, lines
     third = gaitopt.optimize_gait(model, spec)
     assert third.timing["compiled"] == 1.0
     _same_optimum(second, third)
+
+
+def test_a_compile_setting_that_is_not_one_is_named_and_ignored(monkeypatch) -> None:
+    """``GAITOPT_NLP_COMPILE=yess``: a warning naming the values, and the spec's
+    setting is used (the solve still succeeds: a solve never raises)."""
+    from gaitopt.optim.solve import _want_compiled
+
+    _, spec = problems.default_problem("compass_gait")
+    spec = spec.replace(solver=dataclasses.replace(spec.solver, compile="no"))
+    monkeypatch.setenv("GAITOPT_NLP_COMPILE", "yess")
+    with pytest.warns(UserWarning, match=r"GAITOPT_NLP_COMPILE='yess' is not one of auto, yes, no"):
+        assert _want_compiled(spec) == "no"
+    monkeypatch.setenv("GAITOPT_NLP_COMPILE", "auto")
+    assert _want_compiled(spec) == "auto"

@@ -29,6 +29,7 @@ import math
 import os
 import threading
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -155,6 +156,13 @@ def _want_compiled(spec: GaitSpec) -> str:
     if not isinstance(spec.cost, str):
         return "no"  # a callable's identity cannot key a disk cache
     env = os.environ.get("GAITOPT_NLP_COMPILE")
+    if env not in (None, "", "auto", "yes", "no"):
+        warnings.warn(
+            f"GAITOPT_NLP_COMPILE={env!r} is not one of auto, yes, no; ignored "
+            f"(solver.compile={spec.solver.compile!r} is used)",
+            UserWarning,
+            stacklevel=3,
+        )
     # Without a compiler codegen says so (one warning) and the VM is used.
     return env if env in ("auto", "yes", "no") else spec.solver.compile
 
