@@ -697,11 +697,11 @@ def _npz_put(arrays: dict[str, np.ndarray], prefix: str, t: Table) -> None:
         arrays[f"{prefix}{t.name}/{c}"] = v
 
 
-def _gaits(lib: GaitLibrary) -> list[tuple[str, Gait]]:
-    """The solved gaits of a library, in the summary's order."""
-    arr = lib.summary(as_pandas=False)
-    keys = [str(k) for k, s in zip(arr["key"], arr["entry_status"]) if s == "solved"]
-    return [(k, lib.gait(k)) for k in keys]
+def _gaits(lib: GaitLibrary, summary: Table) -> list[tuple[str, Gait]]:
+    """The solved gaits of a library, in the order of its ``summary`` table (the
+    library's index is read once per export)."""
+    pairs = zip(summary.column("key"), summary.column("entry_status"))
+    return [(str(k), lib.gait(str(k))) for k, s in pairs if s == "solved"]
 
 
 def _write(obj: Any, kind: str, fmt: str, paths: list[Path], source: str) -> None:
@@ -726,7 +726,7 @@ def _write(obj: Any, kind: str, fmt: str, paths: list[Path], source: str) -> Non
             text = json.dumps(_plain(meta), indent=1, allow_nan=False) + "\n"
             tmps[-1].write_bytes(text.encode("utf-8"))
         return
-    gaits = _gaits(obj) if kind == "library" else []
+    gaits = _gaits(obj, tabs["summary"]) if kind == "library" else []
     if fmt == "json":
         doc: dict[str, Any] = {
             "format": EXPORT_FORMAT,
