@@ -233,7 +233,7 @@ def _names(robot: RobotSpec | None, nq: int, nu: int) -> tuple[list[str], list[s
     numbered ``1 ...`` where the result carries no robot or does not fit it."""
     if robot is not None:
         links = [lk.name for lk in robot.links]
-        joints = [str(lk.joint) for lk in robot.links if lk.parent is not None and lk.actuated]
+        joints = list(robot.actuated_joints)
         if len(links) == nq and len(joints) == nu:
             return links, joints
     return [str(i + 1) for i in range(nq)], [str(i + 1) for i in range(nu)]

@@ -192,3 +192,24 @@ def test_with_link_revalidates() -> None:
         robot.with_link("torso", com=1.0)
     with pytest.raises(ValueError, match=r"unknown link 'head'"):
         robot.with_link("head", mass=1.0)
+
+
+def test_actuated_joints_are_the_inputs_in_link_order() -> None:
+    five = problems.get("five_link")
+    # The root (the torso) has no joint; the knees and hips are driven, in link order.
+    assert five.actuated_joints == ("stance_knee", "stance_hip", "swing_hip", "swing_knee")
+    passive_knee = five.with_link("swing_shin", actuated=False)
+    assert passive_knee.actuated_joints == ("stance_knee", "stance_hip", "swing_hip")
+    r = two_leg(
+        links=(Link("a", 1.0, 5.0, 0.5), Link("b", 1, 5, 0.5, parent="a", offset=0.0, joint="hip"))
+    )
+    assert r.actuated_joints == ("hip",)
+    assert (
+        two_leg(
+            links=(
+                Link("a", 1.0, 5.0, 0.5),
+                Link("b", 1, 5, 0.5, parent="a", offset=0.0, actuated=False),
+            )
+        ).actuated_joints
+        == ()
+    )

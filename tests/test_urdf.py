@@ -296,6 +296,7 @@ def test_load_robot_and_the_annotation_choose_the_contacts() -> None:
     assert foot.length == pytest.approx(math.hypot(0.216, 0.06825), rel=1e-12)
     passive = gaitopt.load_robot(FIVE_LINK, actuated=["left_hip", "right_hip"])
     assert build_model(passive).input_names == ("left_hip", "right_hip")
+    assert passive.actuated_joints == ("left_hip", "right_hip")
 
 
 def test_a_massless_base_link_takes_the_torsos_name(tmp_path: Path) -> None:

@@ -566,6 +566,12 @@ class RobotSpec:
         return {link.name: link for link in self.links}
 
     @property
+    def actuated_joints(self) -> tuple[str, ...]:
+        """Names of the actuated joints, in link order: the order of the inputs ``u``
+        (:attr:`gaitopt.BipedModel.input_names`)."""
+        return tuple(str(lk.joint) for lk in self.links if lk.parent is not None and lk.actuated)
+
+    @property
     def legs(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
         """Link names of the stance and swing legs, each ordered from foot to hip."""
         return self._legs

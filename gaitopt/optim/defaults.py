@@ -119,7 +119,7 @@ def default_spec(robot: RobotSpec, **changes: Any) -> tuple[GaitSpec, dict[str, 
     leg = float(robot.leg_length)
     weight = float(robot.total_mass) * float(robot.g)
     links_per_leg = len(robot.legs[0])  # the description's own legs, foot to hip
-    n_actuated = sum(1 for link in robot.links if link.parent is not None and link.actuated)
+    n_actuated = len(robot.actuated_joints)
     derived: dict[str, str] = {}
     values: dict[str, Any] = {}
 

@@ -474,7 +474,7 @@ def read_gait(fh: h5py.Group, path: Any = "<group>", model: Any = None) -> Gait:
         if not isinstance(fh.get(group), h5py.Group):
             raise ValueError(f"{path}: /{group}: missing group")
     nq = len(robot.links)
-    nu = sum(1 for lk in robot.links if lk.parent is not None and lk.actuated)
+    nu = len(robot.actuated_joints)
     n_pts = scheme.n_points(intervals)
     n_ctl = scheme.n_controls(intervals)
     expected = {

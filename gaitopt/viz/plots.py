@@ -345,7 +345,7 @@ def _input_names(walk: Walk, n: int, model: Any = None) -> list[str]:
     """The actuated joints' names in the order of ``u`` (the model's ``input_names``:
     the robot's actuated links' joints, in link order); ``u1``, ... without a robot."""
     if walk.robot is not None:
-        names = [str(lk.joint) for lk in walk.robot.links if lk.parent is not None and lk.actuated]
+        names = list(walk.robot.actuated_joints)
         if len(names) == n:
             return names
     if model is not None and len(model.input_names) == n:
