@@ -61,6 +61,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ._util.atomic import atomic_path, check_writable, write_text
+from ._util.text import valid_unicode as _text
 from ._util.validate import WrongType, boolean, show
 from ._version import __version__
 from .optim.gait import METRIC_UNITS
@@ -397,15 +398,9 @@ def tables(obj: Gait | SimResult | GaitLibrary) -> dict[str, Table]:
 
 
 # --------------------------------------------------------------- metadata
-def _text(s: str) -> str:
-    """``s`` as valid Unicode: a path's undecodable bytes (which Python keeps as lone
-    surrogates, and no UTF-8 file, MATLAB string or JSON reader takes) become U+FFFD."""
-    return s.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
-
-
 def _plain(obj: Any) -> Any:
     """JSON data: NaN and infinities as None, arrays as lists, tuples as lists, strings
-    valid Unicode (:func:`_text`)."""
+    valid Unicode (:func:`gaitopt._util.text.valid_unicode`)."""
     if isinstance(obj, str):
         return _text(obj)
     if isinstance(obj, Mapping):

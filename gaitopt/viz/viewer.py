@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from .._util.atomic import check_writable, write_text
+from .._util.text import valid_unicode as _text
 from ..optim.gait import METRIC_UNITS
 
 __all__ = [
@@ -136,12 +137,6 @@ def _clean(value: Any) -> Any:
     if value is None:
         return value
     return _text(value if isinstance(value, str) else str(value))
-
-
-def _text(s: str) -> str:
-    """``s`` as valid Unicode: a path's undecodable bytes (lone surrogates in Python,
-    which no UTF-8 page can hold) become U+FFFD."""
-    return s.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
 
 
 def _rounded(a: Any, decimals: int) -> list[Any]:
