@@ -158,6 +158,10 @@ def test_the_drawing_puts_every_point_where_the_model_does() -> None:
     np.testing.assert_allclose(lines["com"].get_xydata()[0], pts["com"])
     for joint in model.input_names:
         np.testing.assert_allclose(lines[f"joint:{joint}"].get_xydata()[0], pts[joint])
+    # The stance leg is drawn darker than the swing leg; the torso in the body's colour.
+    colour = {name: lines[f"link:{name}"].get_color() for name in model.coordinate_names}
+    assert [colour[n] for n in ("stance_shin", "stance_thigh", "torso")] == ["C0", "C0", "0.15"]
+    assert colour["swing_thigh"] == colour["swing_shin"] != "C0"
     texts = [t.get_text() for t in ax.texts]
     assert "stance: stance_foot" in texts and "swing: swing_foot" in texts
     assert "stance_hip, swing_hip" in texts  # the two hips coincide: one label

@@ -79,6 +79,7 @@ def test_data_equal_the_library(v1_page: str, v1: GaitLibrary) -> None:
     assert [a["name"] for a in data["axes"]] == list(v1.grid.names)
     assert [a["values"] for a in data["axes"]] == [list(v) for v in v1.grid.axes.values()]
     assert data["links"] == [lk.name for lk in v1.robot.links]
+    assert data["roles"] == ["stance", "swing"]  # stance_leg, swing_leg
     assert data["inputs"] == ["hip_joint"]
     assert data["library"]["robot"] == "compass_gait"
     assert (data["library"]["stored"], data["library"]["solved"]) == (6, 5)

@@ -50,6 +50,16 @@ def _segments_at(model: Any) -> list[tuple[str, str, int, float, float]]:
     return out
 
 
+def link_roles(robot: Any) -> list[str]:
+    """Each link's role in the drawing, in ``robot.links`` order: ``stance`` or
+    ``swing`` (a link of that leg, :attr:`gaitopt.RobotSpec.legs`) or ``body``."""
+    stance, swing = set(robot.legs[0]), set(robot.legs[1])
+    return [
+        "stance" if lk.name in stance else "swing" if lk.name in swing else "body"
+        for lk in robot.links
+    ]
+
+
 def frames(obj: Any, model: Any = None, fps: float = 30.0, speed: float = 1.0) -> dict[str, Any]:
     """The stick figure's segments at the frame times.
 
@@ -78,11 +88,7 @@ def frames(obj: Any, model: Any = None, fps: float = 30.0, speed: float = 1.0) -
         d = sign * np.vstack([np.sin(q[i]), np.cos(q[i])])
         out[:, k, 1, :] = e.T
         out[:, k, 0, :] = (e - length * d).T
-    stance_links, swing_links = set(model.robot.legs[0]), set(model.robot.legs[1])
-    role = [
-        "stance" if s[0] in stance_links else "swing" if s[0] in swing_links else "body"
-        for s in segs
-    ]
+    role = link_roles(model.robot)  # segs are in link order
     return {
         "t": tf,
         "segments": out,
@@ -307,7 +313,7 @@ def poses(
     if len(titles) != len(poses_):
         raise ValueError(f"titles: need {len(poses_)} titles, got {len(titles)}")
     robot = model.robot
-    stance_links, swing_links = set(robot.legs[0]), set(robot.legs[1])
+    roles = link_roles(robot)
     pts_f = model.functions["points"]
     names = pts_f.name_out()
     fig = Figure(figsize=(4.2 * len(poses_), 4.6))
@@ -331,8 +337,7 @@ def poses(
         half = max(0.5 * float(np.ptp(every[:, 0])) + 0.2, 0.35 * (y1 - y0))
         x0, x1 = xc - half, xc + half
         _draw_ground(ax, x0, x1, robot.slope)
-        for name, a, b in segs:
-            role = "stance" if name in stance_links else "swing" if name in swing_links else "body"
+        for (name, a, b), role in zip(segs, roles):
             ax.plot([a[0], b[0]], [a[1], b[1]], "-", gid=f"link:{name}", **_STYLE[role])
         # Labels of points that coincide (two hips, two feet at rest) are joined.
         joint_labels: dict[tuple[float, float], list[str]] = {}

@@ -231,6 +231,7 @@ def library_data(lib: Any) -> dict[str, Any]:
     from ..library import GaitLibrary
     from ..library.grid import AXES
     from ..model.biped import build_model
+    from .animation import link_roles
 
     if not isinstance(lib, GaitLibrary):
         lib = GaitLibrary(lib)
@@ -281,7 +282,6 @@ def library_data(lib: Any) -> dict[str, Any]:
         (i for i, p in enumerate(points) if p["entry_status"] == "solved"),
         next((i for i, p in enumerate(points) if p.get("gait") is not None), 0),
     )
-    stance, swing = set(robot.legs[0]), set(robot.legs[1])
     links = [lk.name for lk in robot.links]
     return _clean(
         {
@@ -303,9 +303,7 @@ def library_data(lib: Any) -> dict[str, Any]:
                 for n, v in lib.grid.axes.items()
             ],
             "links": links,
-            "roles": [
-                "stance" if n in stance else "swing" if n in swing else "body" for n in links
-            ],
+            "roles": link_roles(robot),
             "inputs": list(model.input_names),
             "first": first,
             "points": points,
