@@ -430,6 +430,18 @@ def _inspected(args: argparse.Namespace):
         raise CLIError(str(exc)) from None
 
 
+def _pick_options(p: argparse.ArgumentParser, verb: str) -> None:
+    """``--point`` and ``--at``, which pick the gait of a library to ``verb``
+    (:func:`_inspected`)."""
+    p.add_argument("--point", metavar="KEY", help=f"a library: {verb} the gait of this point")
+    p.add_argument(
+        "--at",
+        action="append",
+        metavar="AXIS=VALUE",
+        help=f"a library: {verb} the solved gait nearest to these grid values (repeatable)",
+    )
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     """Draw one figure of a saved file into a PNG, PDF or SVG file."""
     from . import inspect
@@ -1698,13 +1710,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="the figure file: .png, .pdf or .svg")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument("--dpi", type=int, default=100, help="resolution, dots per inch")
-    p.add_argument("--point", metavar="KEY", help="a library: plot the gait of this point")
-    p.add_argument(
-        "--at",
-        action="append",
-        metavar="AXIS=VALUE",
-        help="a library: plot the solved gait nearest to these grid values (repeatable)",
-    )
+    _pick_options(p, "plot")
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("animate", help="write a stick-figure animation of a saved gait or run")
@@ -1714,13 +1720,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=25.0, help="frames per second of the file")
     p.add_argument("--speed", type=float, default=1.0, help="playback speed, 1 = real time")
     p.add_argument("--dpi", type=int, default=80, help="resolution, dots per inch")
-    p.add_argument("--point", metavar="KEY", help="a library: animate the gait of this point")
-    p.add_argument(
-        "--at",
-        action="append",
-        metavar="AXIS=VALUE",
-        help="a library: animate the solved gait nearest to these grid values (repeatable)",
-    )
+    _pick_options(p, "animate")
     p.set_defaults(func=cmd_animate)
     return parser
 
