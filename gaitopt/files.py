@@ -62,9 +62,9 @@ def kind(path: str | os.PathLike[str]) -> str:
     if stat.S_ISLNK(st.st_mode):
         st = os.stat(path)  # a link given on the command line is the user's choice
     if stat.S_ISDIR(st.st_mode):
-        from .library.store import INDEX_NAME
+        from .library.store import INDEX_NAME, is_library_folder
 
-        if (path / INDEX_NAME).exists() or (path / INDEX_NAME).is_symlink():
+        if is_library_folder(path):
             return "library"
         raise ValueError(f"{path}: a folder that is not a gaitopt library (it has no {INDEX_NAME})")
     if not stat.S_ISREG(st.st_mode):

@@ -47,6 +47,17 @@ def test_a_folder_without_an_index_and_a_missing_path(tmp_path: Path) -> None:
         files.kind(tmp_path / "nope")
 
 
+def test_a_link_in_place_of_the_index_makes_a_library_folder_that_refuses_it(
+    tmp_path: Path,
+) -> None:
+    from gaitopt.library.store import open_store
+
+    (tmp_path / "index.sqlite").symlink_to(tmp_path / "elsewhere.sqlite")  # dangling
+    assert files.kind(tmp_path) == "library"  # then opening it names the link
+    with pytest.raises(ValueError, match=r"index\.sqlite: is not a regular file \(a link"):
+        open_store(tmp_path)
+
+
 def test_each_kind_is_read_from_the_file(tmp_path: Path) -> None:
     from gaitopt.apps import evaluation
 

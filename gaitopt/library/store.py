@@ -104,6 +104,7 @@ __all__ = [
     "EntryStatus",
     "LibraryWriter",
     "Store",
+    "is_library_folder",
     "migrate",
     "open_store",
     "read_header",
@@ -852,6 +853,12 @@ class StoreV1:
             yield fh["gaits"][key], f"{self.path}:/gaits/{key}"
 
 
+def is_library_folder(folder: Path) -> bool:
+    """Whether ``folder`` holds a library's index (a link in its place counts: opening
+    the library then refuses the link, naming it)."""
+    return os.path.lexists(folder / INDEX_NAME)
+
+
 def open_store(path: str | os.PathLike[str]) -> Store | StoreV1:
     """The library at ``path``: a version-2 folder or a version-1 file.
 
@@ -870,7 +877,7 @@ def open_store(path: str | os.PathLike[str]) -> Store | StoreV1:
     except OSError as exc:
         raise OSError(f"{path}: cannot read: {exc.strerror or exc}") from None
     if stat.S_ISDIR(st.st_mode):
-        if not (path / INDEX_NAME).exists() and not (path / INDEX_NAME).is_symlink():
+        if not is_library_folder(path):
             raise ValueError(f"{path}: not a gaitopt library folder (it has no {INDEX_NAME})")
         return Store(path)
     return StoreV1(path)
