@@ -144,10 +144,15 @@ def load(path: str | os.PathLike[str]) -> tuple[str, Any]:
         raise _named(p, exc) from None
 
 
+def _eigenvalues(values: Any) -> np.ndarray | None:
+    """Stored Poincaré eigenvalues as a complex vector; None when there are none."""
+    ev = np.asarray(values, complex).ravel()
+    return ev if ev.size else None
+
+
 def _gait_eigenvalues(gait: Any) -> np.ndarray | None:
     rep = getattr(gait, "stability", None)
-    ev = np.asarray(getattr(rep, "eigenvalues", np.zeros(0)), complex).ravel()
-    return ev if ev.size else None
+    return _eigenvalues(getattr(rep, "eigenvalues", np.zeros(0)))
 
 
 def parse_at(items: Sequence[str]) -> dict[str, float]:
@@ -204,10 +209,7 @@ def open_subject(
         raise _named(p, exc) from None
     except (OSError, KeyError, LookupError) as exc:
         raise _named(p, exc) from None
-    ev = None
-    if st is not None:
-        arr = np.asarray(st.get("eigenvalues", np.zeros(0)), complex).ravel()
-        ev = arr if arr.size else None
+    ev = None if st is None else _eigenvalues(st.get("eigenvalues", np.zeros(0)))
     return Subject(p, "gait", gait, point=key, eigenvalues=ev)
 
 
