@@ -357,3 +357,21 @@ def test_the_torque_and_phase_figures_hold_the_files_arrays(where) -> None:
     for i in range(g.nq):
         np.testing.assert_array_equal(lines[f"orbit{i}"].get_xdata(), g.q[i])
         np.testing.assert_array_equal(lines[f"orbit{i}"].get_ydata(), g.dq[i])
+
+
+def test_a_figure_finds_the_files_kinds_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Drawing the default figure or a named one asks which kinds apply once (for a
+    library that reads its index; for a run it computes the tracking error)."""
+    sim = insp.open_subject(SIM)
+    calls = []
+    real = insp.kinds
+    monkeypatch.setattr(insp, "kinds", lambda sub: calls.append(sub) or real(sub))
+    for kind in (None, "stride"):
+        calls.clear()
+        fig = insp.figure(sim, kind)
+        assert len(calls) == 1
+        assert len(fig.axes[0].lines) > 0
+    calls.clear()
+    with pytest.raises(ValueError, match="--kind: unknown kind 'nope'"):
+        insp.figure(sim, "nope")
+    assert calls == []  # refused before the file's kinds are worked out

@@ -278,9 +278,10 @@ def kinds(sub: Subject) -> tuple[str, ...]:
     return ()
 
 
-def default_kind(sub: Subject) -> str:
-    """The kind ``gaitopt plot`` draws without ``--kind``."""
-    allowed = kinds(sub)
+def default_kind(sub: Subject, allowed: tuple[str, ...] | None = None) -> str:
+    """The kind ``gaitopt plot`` draws without ``--kind``: the first of ``allowed``
+    (default: :func:`kinds`)."""
+    allowed = kinds(sub) if allowed is None else allowed
     if not allowed:
         raise ValueError(_refusal(sub, None))
     return allowed[0]
@@ -331,10 +332,12 @@ def _drawers() -> dict[str, Callable[[Subject], Any]]:
 
 def figure(sub: Subject, kind: str | None = None) -> Any:
     """The matplotlib Figure of ``kind`` (default: :func:`default_kind`) for ``sub``."""
-    kind = default_kind(sub) if kind is None else kind
-    if kind not in PLOT_KINDS:
+    if kind is not None and kind not in PLOT_KINDS:
         raise ValueError(f"--kind: unknown kind {kind!r}; kinds: {', '.join(PLOT_KINDS)}")
-    if kind not in kinds(sub):
+    allowed = kinds(sub)  # once: a library's index is read, a run's tracking error computed
+    if kind is None:
+        kind = default_kind(sub, allowed)
+    elif kind not in allowed:
         raise ValueError(_refusal(sub, kind))
     try:
         return _drawers()[kind](sub)
