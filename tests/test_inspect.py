@@ -375,3 +375,12 @@ def test_a_figure_finds_the_files_kinds_once(monkeypatch: pytest.MonkeyPatch) ->
     with pytest.raises(ValueError, match="--kind: unknown kind 'nope'"):
         insp.figure(sim, "nope")
     assert calls == []  # refused before the file's kinds are worked out
+
+
+@pytest.mark.parametrize(("fps", "speed"), [(25.0, 1.0), (7.3, 0.37), (1.0, 4.0)])
+def test_the_size_check_counts_the_frames_the_animation_draws(fps: float, speed: float) -> None:
+    gait = insp.open_subject(GAIT).obj
+    duration = float(gait.t[-1] - gait.t[0])
+    n = frames(gait, fps=fps, speed=speed)["t"].size
+    assert insp.animation_frames(duration, fps, speed) == n
+    assert n == max(2, math.floor(duration * fps / speed) + 1)

@@ -404,10 +404,13 @@ def check_animation(fps: Any, speed: Any, dpi: Any) -> tuple[float, float, int]:
 
 def animation_frames(duration: float, fps: float, speed: float) -> int:
     """The number of frames of an animation of a run of ``duration`` seconds
-    (:func:`gaitopt.viz.animation.frames`: ``floor(T fps / speed) + 1``, at least 2)."""
+    (:func:`gaitopt.viz.animation.frame_count`, as :func:`~gaitopt.viz.animation.frames`
+    draws them; 2 for a duration that is not a finite number >= 0)."""
+    from ..viz.animation import frame_count
+
     if not math.isfinite(duration) or duration < 0:
         return 2
-    return max(2, math.floor(duration * fps / speed) + 1)
+    return frame_count(duration, fps, speed)
 
 
 def check_animation_size(sub: Subject, fps: float, speed: float, dpi: int) -> int:

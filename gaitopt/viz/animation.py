@@ -18,6 +18,7 @@ folder, then renamed).
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 from pathlib import Path
@@ -50,6 +51,12 @@ def _segments_at(model: Any) -> list[tuple[str, str, int, float, float]]:
     return out
 
 
+def frame_count(duration: float, fps: float, speed: float) -> int:
+    """The number of frames of an animation of ``duration`` seconds of a run:
+    ``floor(duration fps / speed) + 1``, at least 2."""
+    return max(2, math.floor(duration * fps / speed) + 1)
+
+
 def link_roles(robot: Any) -> list[str]:
     """Each link's role in the drawing, in ``robot.links`` order: ``stance`` or
     ``swing`` (a link of that leg, :attr:`gaitopt.RobotSpec.legs`) or ``body``."""
@@ -73,7 +80,7 @@ def frames(obj: Any, model: Any = None, fps: float = 30.0, speed: float = 1.0) -
     w = walk_of(obj)
     model = _model(w, model)  # checked: a BipedModel of the result's coordinates
     t0, t1 = float(w.t[0]), float(w.t[-1])
-    n = max(2, int(np.floor((t1 - t0) * fps / speed)) + 1)
+    n = frame_count(t1 - t0, fps, speed)
     tf = np.linspace(t0, t1, n)
     # The sample at or just after each frame time (keeps the impacts' jumps sharp).
     idx = np.clip(np.searchsorted(w.t, tf, side="left"), 0, w.t.size - 1)
