@@ -863,17 +863,18 @@ def export(
     src_text = ""
     if isinstance(source, (str, os.PathLike)) and not isinstance(source, bool):
         from .files import kind as file_kind
-        from .files import load
+        from .files import read
 
         if not str(source).strip():
             raise ValueError("source: must name a file, got an empty path")
         src_path = Path(source)
-        if file_kind(src_path) == "tuning":
+        kind = file_kind(src_path)  # once: files.load would find it again
+        if kind == "tuning":
             raise ValueError(
                 f"{src_path}: a tuning file; export writes gaits, simulations and libraries "
                 "(files of kind gait, simulation or library)"
             )
-        kind, obj = load(src_path)
+        obj = read(src_path, kind)
         src_text = str(src_path)
         target = Path(out) if out is not None else _default_out(src_path, fmt)
     else:

@@ -27,7 +27,7 @@ from typing import Any
 
 from ._util.validate import show
 
-__all__ = ["KINDS", "kind", "load"]
+__all__ = ["KINDS", "kind", "load", "read"]
 
 #: The kinds of file :func:`kind` recognises.
 KINDS = ("gait", "simulation", "library", "tuning")
@@ -135,18 +135,26 @@ def load(path: str | os.PathLike[str]) -> tuple[str, Any]:
         Not a gaitopt file, or a damaged one, naming the file.
     """
     what = kind(path)
+    return what, read(path, what)
+
+
+def read(path: str | os.PathLike[str], what: str) -> Any:
+    """The file at ``path`` read by the reader of the kind ``what`` (:func:`kind` of
+    it, found already), as :func:`load` reads it."""
     if what == "gait":
         from .optim.gait import load_gait
 
-        return what, load_gait(path)
+        return load_gait(path)
     if what == "simulation":
         from .sim.simulation import load_sim
 
-        return what, load_sim(path)
+        return load_sim(path)
     if what == "library":
         from .library import GaitLibrary
 
-        return what, GaitLibrary(path)
-    from .apps.evaluation import load_tuning
+        return GaitLibrary(path)
+    if what == "tuning":
+        from .apps.evaluation import load_tuning
 
-    return what, load_tuning(path)
+        return load_tuning(path)
+    raise ValueError(f"what: must be one of {', '.join(KINDS)}, got {show(what)}")

@@ -648,3 +648,17 @@ def test_an_output_inside_the_source_library_folder_is_refused(tmp_path, capsys)
     assert "is inside the library folder" in capsys.readouterr().err
     assert index.read_bytes() == before
     assert len(GaitLibrary(folder)) == 5
+
+
+def test_a_files_kind_is_found_once_per_export(
+    gait_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from gaitopt import files
+
+    calls = []
+    real = files.kind
+    monkeypatch.setattr(files, "kind", lambda p: calls.append(p) or real(p))
+    out = export(gait_file, "npz", tmp_path / "g.npz")
+    assert calls == [gait_file]
+    with np.load(out) as z:
+        assert str(z["kind"]) == "gait"

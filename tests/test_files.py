@@ -88,3 +88,12 @@ def test_a_foreign_format_field_is_shown_short_and_on_one_line(tmp_path: Path, h
         files.kind(path)
     text = str(info.value)
     assert "\n" not in text and len(text) < 400, text
+
+
+def test_read_is_load_for_a_kind_found_already() -> None:
+    path = DATA / "library_v1.h5"
+    what, lib = files.load(path)
+    again = files.read(path, what)
+    assert type(again) is type(lib) and len(again) == len(lib) == 5
+    with pytest.raises(ValueError, match="what: must be one of gait, simulation, library"):
+        files.read(path, "robot")
