@@ -595,3 +595,21 @@ def test_a_filmstrip_takes_a_numpy_integer_count() -> None:
     for bad in (np.True_, 2.0, np.int64(1)):
         with pytest.raises(ValueError, match=r"^n: need at least 2 figures"):
             animate.filmstrip(gait, n=bad)
+
+
+def test_library_metrics_reads_the_summary_once() -> None:
+    lib = GaitLibrary(Path(__file__).parent / "data" / "library_v1.h5")
+    arr = lib.summary(as_pandas=False)
+    calls = []
+    real = lib.summary
+    lib.summary = lambda as_pandas=None: calls.append(as_pandas) or real(as_pandas)  # type: ignore[method-assign]
+    fig = plots.library_metrics(lib)
+    assert calls == [False]
+    solved = arr[arr["entry_status"] == "solved"]
+    for field, ax in zip(("cost_of_transport", "peak_torque"), fig.axes):
+        for s in np.unique(solved["slope"]):
+            (line,) = [ln for ln in ax.lines if ln.get_gid() == f"{field}@{s:g}"]
+            sel = solved[solved["slope"] == s]
+            order = np.argsort(sel["speed"])
+            np.testing.assert_array_equal(line.get_xdata(), sel["speed"][order])
+            np.testing.assert_array_equal(line.get_ydata(), sel[field][order])

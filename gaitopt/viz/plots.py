@@ -898,11 +898,12 @@ def eigenvalues(obj: Any) -> Figure:
 
 
 # ------------------------------------------------------------ libraries
-def _library_series(lib: Any, field: str) -> dict[float, tuple[np.ndarray, np.ndarray]]:
-    arr = lib.summary(as_pandas=False)
+def _library_series(arr: np.ndarray, field: str) -> dict[float, tuple[np.ndarray, np.ndarray]]:
+    """``field`` of the solved points against speed, per slope, from a library's
+    summary ``arr`` (:meth:`GaitLibrary.summary` as an array)."""
     ok = arr["entry_status"] == "solved"
     arr = arr[ok]
-    slopes = np.unique(arr["slope"]) if "slope" in arr.dtype.names else np.array([np.nan])
+    slopes = np.unique(arr["slope"]) if "slope" in (arr.dtype.names or ()) else np.array([np.nan])
     out = {}
     for s in slopes:
         sel = arr if np.isnan(s) else arr[arr["slope"] == s]
@@ -915,12 +916,13 @@ def library_metrics(lib: Any) -> Figure:
     """Cost of transport and peak torque against speed, one line per slope."""
     if "speed" not in lib.grid.axes:
         raise ValueError("lib: the library has no speed axis")
+    arr = lib.summary(as_pandas=False)  # read once for both panels
     fig, axes = _subplots(1, 2, figsize=(9, 3.2))
     for field, ax, ylabel in (
         (("cost_of_transport"), axes[0], "cost of transport"),
         (("peak_torque"), axes[1], "peak torque [N m]"),
     ):
-        for s, (v, y) in _library_series(lib, field).items():
+        for s, (v, y) in _library_series(arr, field).items():
             label = "" if np.isnan(s) else f"slope {s:g} rad"
             ax.plot(v, y, "o-", ms=3, label=label, gid=f"{field}@{s:g}")
         ax.set_xlabel("speed [m/s]")
@@ -937,7 +939,7 @@ def library_stability(lib: Any) -> Figure:
     ``stability=True``), one line per slope, with the stability limit 1."""
     if "speed" not in lib.grid.axes:
         raise ValueError("lib: the library has no speed axis")
-    series = _library_series(lib, "max_abs_eigenvalue")
+    series = _library_series(lib.summary(as_pandas=False), "max_abs_eigenvalue")
     if all(np.all(np.isnan(y)) for _, y in series.values()):
         raise ValueError("lib: no stability stored; generate the library with stability=True")
     fig, ax = _subplots(figsize=(6, 3.2))
