@@ -45,12 +45,14 @@ def _header(gait, axes: dict[str, list[float]]) -> dict:
 _WRITER = textwrap.dedent(
     """
     import sys
+    import time
     import numpy as np
     from gaitopt.library import store
     from gaitopt.library.entry import Entry
     from gaitopt.optim.gait import load_gait
 
     path, gait_file, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    SOLVE_TIME = 0.025  # s per point: 80 points take at least 2 s of 24 x U(0, 0.25) s
     store.SHARD_GAITS = 8  # many shards: rotations are killed too
     gait = load_gait(gait_file)
     speeds = [round(0.1 + 0.01 * i, 2) for i in range(n)]
@@ -68,6 +70,11 @@ _WRITER = textwrap.dedent(
     rng = np.random.default_rng(len(done))
     while todo:
         batch = [todo.pop(0) for _ in range(min(len(todo), int(rng.integers(1, 4))))]
+        # A solve's stand-in: each point takes SOLVE_TIME, so that the 24 kills, at
+        # most 0.25 s apart, land before the writer finishes however fast its
+        # commits are on this machine (a fast file system finished 80 points within
+        # 6 kills).
+        time.sleep(SOLVE_TIME * len(batch))
         entries = [
             Entry(key=f"speed={speeds[i]:g}", point={"speed": speeds[i]}, index=(i,),
                   gait=gait, status="solved", message=f"point {i}", elapsed=float(i))
