@@ -23,6 +23,7 @@ from . import scenarios
 from ._chain import MID_STEP_CLEARANCE_RATIO, mid_step_clearance
 
 __all__ = [
+    "INTERIM",
     "MID_STEP_CLEARANCE_RATIO",
     "default_gait",
     "default_problem",
@@ -35,10 +36,22 @@ __all__ = [
 ]
 
 _PRESETS = ("compass_gait", "five_link", "rabbit")
+#: Presets whose default gait problem is an interim one (see :func:`names`).
+INTERIM = ("seven_link", "seven_link_passive")
 
 
 def names() -> tuple[str, ...]:
-    """Names of the preset robots."""
+    """Names of the preset robots whose default gait problems are final.
+
+    Every name here has a default gait problem that is optimised, walked 20
+    steps under computed torque and found stable by the test suite. The
+    presets of :data:`INTERIM` (the seven-link bipeds with feet) are not
+    listed: their default problems pivot on the sole point under the ankle,
+    a stopgap until the multi-domain heel-toe and flat-foot gaits replace
+    them. Every function of this module (:func:`get`, :func:`module`,
+    :func:`parameters`, :func:`default_gait`, :func:`default_problem`) takes
+    those names too.
+    """
     return _PRESETS
 
 
@@ -50,9 +63,9 @@ def module(name: str) -> ModuleType:
     ValueError
         For an unknown name; the message lists the known ones.
     """
-    if not isinstance(name, str) or name not in _PRESETS:
+    if not isinstance(name, str) or name not in _PRESETS + INTERIM:
         raise ValueError(
-            f"name: unknown problem {show(name)}; known problems: {', '.join(_PRESETS)}"
+            f"name: unknown problem {show(name)}; known problems: {', '.join(_PRESETS + INTERIM)}"
         )
     return import_module(f"{__name__}.{name}")
 

@@ -201,6 +201,24 @@ CASES = [
         '<robot name="five_link">\n  <gaitopt contacts="left_foot"/>',
         ["<gaitopt contacts>", "2 frame names"],
     ),
+    (
+        "an unknown extra contact",
+        '<robot name="five_link">',
+        '<robot name="five_link">\n  <gaitopt extra_contacts="left_heel right_heel"/>',
+        ["extra_contacts[0]", "unknown link 'left_heel'"],
+    ),
+    (
+        "an extra contact without its mirror",
+        '<robot name="five_link">',
+        '<robot name="five_link">\n  <gaitopt extra_contacts="torso_top left_thigh"/>',
+        ["contacts['left_thigh_contact']", "no mirror image", "right_thigh"],
+    ),
+    (
+        "an unknown annotation",
+        '<robot name="five_link">',
+        '<robot name="five_link">\n  <gaitopt extra_contact="left_foot right_foot"/>',
+        ["<gaitopt>: unknown attributes ['extra_contact']", "'extra_contacts'"],
+    ),
 ]
 
 
@@ -224,6 +242,34 @@ def test_a_bad_urdf_gets_one_clear_error(
     err = capsys.readouterr().err
     assert code == 2
     assert "Traceback" not in err and words[0] in err
+
+
+@pytest.mark.parametrize(
+    ("extra", "words"),
+    [
+        ("left_foot", ["extra_contacts: must be a list", "'left_foot'"]),
+        ([3], ["extra_contacts[0]: must be a URDF link name or (link, (x, y, z))", "3"]),
+        ([("left_foot", (0.0, 0.0))], ["extra_contacts[0]", "(link, (x, y, z))"]),
+        ([("left_foot", (0.0, 0.0, float("nan")))], ["extra_contacts[0]", "(link, (x, y, z))"]),
+        (
+            [("left_foot", (0.0, 0.0, -0.1)), ("right_foot", (0.0, 0.0, -0.1))],
+            ["extra_contacts[0]: 'left_foot' lies 0.485 m along", "'left_shin'", "length 0.385"],
+        ),
+        (
+            [("left_foot", (0.02, 0.0, 0.0)), ("right_foot", (0.03, 0.0, 0.0))],
+            ["contacts['left_foot_contact']: has no mirror image", "normal 0.02"],
+        ),
+        (["left_foot", "left_foot"], ["extra_contacts[1]: 'left_foot' names a contact twice"]),
+    ],
+    ids=["a-string", "a-number", "two-coordinates", "nan", "beyond-the-shin", "no-mirror", "twice"],
+)
+def test_bad_extra_contacts_are_one_clear_error(extra, words: list[str]) -> None:
+    with pytest.raises(ValueError) as info:
+        import_urdf(FIVE_LINK, extra_contacts=extra)
+    message = str(info.value)
+    assert message.startswith(str(FIVE_LINK)) and "\n" not in message, message
+    for word in words:
+        assert word in message, (word, message)
 
 
 def test_an_entity_is_never_expanded(tmp_path: Path) -> None:

@@ -100,6 +100,75 @@ def test_a_mass_as_a_string_or_a_bool_is_refused_naming_the_link(tmp_path, capsy
     assert "links['torso'].mass: must be a real number >= 0 kg, got '10.0'" in _cli(capsys, quoted)
 
 
+HEELS = """
+[[contacts]]
+name = "st_heel"
+link = "stance_leg"
+normal = -0.05
+
+[[contacts]]
+name = "sw_heel"
+link = "swing_leg"
+normal = -0.05
+"""
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "want"),
+    [
+        ("", "", None),
+        ('name = "sw_heel"', 'name = "st_heel"', "contacts[1].name: duplicate contact name"),
+        ('name = "sw_heel"', 'name = "stance_hip"', "contacts[1].name: 'stance_hip' is already a"),
+        (
+            'link = "swing_leg"\nnormal',
+            'link = "shin"\nnormal',
+            "contacts['sw_heel'].link: unknown",
+        ),
+        (
+            "normal = -0.05\n",
+            "normal = -0.05\ndistance = 0.9\n",
+            "contacts['st_heel'].distance: mu",
+        ),
+        ("normal = -0.05\n", 'normal = "-0.05"\n', "contacts['st_heel'].normal: must be a real"),
+        ("normal = -0.05\n", "normal = nan\n", "contacts['st_heel'].normal: must be finite"),
+        ("normal = -0.05\n", "normal = -0.05\ncolour = 1\n", "contacts[0]: unknown keys"),
+    ],
+    ids=["valid", "duplicate", "a-joint-name", "unknown-link", "too-far", "string", "nan", "key"],
+)
+def test_a_toml_file_with_bad_contacts_is_one_line_naming_the_contact(
+    old: str, new: str, want: str | None, tmp_path, capsys
+) -> None:
+    path = tmp_path / "heels.toml"
+    path.write_text(TOML_TEXT + HEELS.replace(old, new, 1), encoding="utf-8")
+    if want is None:  # the unedited corpus loads, with its contacts
+        robot = load_robot(path)
+        assert [c.name for c in robot.contacts] == ["st_heel", "sw_heel"]
+        assert robot.contact_mirror["st_heel"] == "sw_heel"
+        return
+    assert want in _api(path)
+    assert want in _cli(capsys, path)
+
+
+def test_a_json_file_of_the_seven_link_without_a_mirror_is_one_line(tmp_path, capsys) -> None:
+    data = problems.get("seven_link").to_dict()
+    data["contacts"] = [c for c in data["contacts"] if c["name"] != "sw_toe"]
+    path = tmp_path / "seven.json"
+    path.write_text(json.dumps(data), encoding="utf-8")
+    want = "contacts['st_toe']: has no mirror image: no contact on link 'swing_foot'"
+    assert want in _api(path)
+    assert want in _cli(capsys, path)
+    # A contact's own check (a foot's wording stays the feet's).
+    data = problems.get("seven_link").to_dict()
+    data["contacts"][3]["normal"] = 1000.0
+    data["feet"][1]["normal"] = 1000.0
+    path.write_text(json.dumps(data), encoding="utf-8")
+    text = _api(path)
+    assert "feet['swing_sole'].normal: must lie in [-100, 100] m or None, got 1000.0" in text
+    data["feet"][1].pop("normal")
+    path.write_text(json.dumps(data), encoding="utf-8")
+    assert "contacts['sw_toe'].normal: must lie in [-100, 100] m or None" in _cli(capsys, path)
+
+
 def test_toml_nan_and_inf_are_refused(tmp_path, capsys) -> None:
     for value in ("nan", "inf", "-inf"):
         path = tmp_path / f"{value}.toml"

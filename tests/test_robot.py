@@ -213,3 +213,115 @@ def test_actuated_joints_are_the_inputs_in_link_order() -> None:
         ).actuated_joints
         == ()
     )
+
+
+# ------------------------------------------------- the seven-link presets (feet)
+SEVEN = ("seven_link", "seven_link_passive")
+
+
+def test_the_seven_link_presets_are_reachable_but_not_listed() -> None:
+    """Their default problems are interim (point-foot style on the sole): get, module,
+    parameters and default_problem take the names; names() does not list them."""
+    assert set(SEVEN) == set(problems.INTERIM)
+    assert not set(SEVEN) & set(problems.names())
+    for name in SEVEN:
+        robot, spec = problems.default_problem(name)
+        assert robot == problems.get(name) and robot.name == name
+        assert spec == problems.default_gait(name)
+        assert problems.parameters(name)["ankle_height"] == 0.06825
+        assert "multi-domain" in (problems.module(name).default_gait.__doc__ or "")
+    assert problems.default_gait("seven_link").hzd is not None
+    assert problems.default_gait("seven_link_passive").hzd is None
+    with pytest.raises(
+        ValueError, match=r"known problems: .*rabbit, seven_link, seven_link_passive"
+    ):
+        problems.get("eight_link")
+
+
+def test_the_seven_link_preset_is_winters_adult_with_heels_and_toes() -> None:
+    """Winter's Table 4.1 for 70 kg and 1.75 m: segment masses as fractions of the total,
+    lengths as fractions of the height; the feet's contact points under the ankle, at the
+    heel and at the toe, mirrored; the passive variant differs only in its ankles."""
+    robot = problems.get("seven_link")
+    M, H = 70.0, 1.75
+    by = robot.link_map
+    assert robot.total_mass == pytest.approx(M, rel=1e-12)
+    for part, mass, length in (
+        ("torso", 0.678, 0.288),
+        ("stance_thigh", 0.100, 0.245),
+        ("stance_shin", 0.0465, 0.246),
+        ("swing_foot", 0.0145, 0.039),
+    ):
+        assert by[part].mass == pytest.approx(mass * M, rel=1e-12), part
+        assert by[part].length == pytest.approx(length * H, rel=1e-12), part
+    assert by["stance_thigh"].com == pytest.approx(0.433 * 0.245 * H, abs=5e-5)
+    assert robot.legs == (
+        ("stance_foot", "stance_shin", "stance_thigh"),
+        ("swing_foot", "swing_shin", "swing_thigh"),
+    )
+    assert robot.leg_length == pytest.approx(0.06825 + 0.4305 + 0.42875, rel=1e-12)
+    assert problems.module("seven_link").LEG_LENGTH == pytest.approx(robot.leg_length, rel=1e-15)
+    assert robot.actuated_joints == (
+        "stance_ankle",
+        "stance_knee",
+        "stance_hip",
+        "swing_hip",
+        "swing_knee",
+        "swing_ankle",
+    )
+    assert list(robot.contact_points) == [
+        "stance_sole",
+        "swing_sole",
+        "st_heel",
+        "st_toe",
+        "sw_heel",
+        "sw_toe",
+    ]
+    assert robot.contact_mirror == {
+        "stance_sole": "swing_sole",
+        "swing_sole": "stance_sole",
+        "st_heel": "sw_heel",
+        "st_toe": "sw_toe",
+        "sw_heel": "st_heel",
+        "sw_toe": "st_toe",
+    }
+    # The foot is heel_length + toe_length long (Winter: 0.152 H), the toe ahead.
+    pts = robot.contact_points
+    assert pts["st_toe"].normal - pts["st_heel"].normal == pytest.approx(0.152 * H, abs=1e-3)
+    passive = problems.get("seven_link_passive")
+    assert passive.actuated_joints == ("stance_knee", "stance_hip", "swing_hip", "swing_knee")
+    assert passive.replace(name="seven_link", source=robot.source) == robot.replace(
+        links=passive.links
+    )
+    assert [lk.actuated for lk in passive.links if lk.name.endswith("foot")] == [False, False]
+
+
+def test_the_seven_link_parameters_move_the_contacts_and_are_checked() -> None:
+    longer = problems.get("seven_link", heel_length=0.08, toe_length=0.2, ankle_height=0.07)
+    pts = longer.contact_points
+    assert (pts["sw_heel"].normal, pts["sw_toe"].normal) == (-0.08, 0.2)
+    assert longer.link_map["swing_foot"].length == 0.07
+    with pytest.raises(ValueError, match=r"foot_com: must lie in \[0, ankle_height = 0.06825\]"):
+        problems.get("seven_link", foot_com=0.07)
+    with pytest.raises(ValueError, match=r"heel_length: must be a finite number in \(0, 100\]"):
+        problems.get("seven_link_passive", heel_length=0.0)
+    with pytest.raises(ValueError, match=r"toe_length: must be a finite number"):
+        problems.get("seven_link", toe_length="0.2")
+    with pytest.raises(ValueError, match=r"unknown parameter of problem 'seven_link'"):
+        problems.get("seven_link", foot_length=0.3)
+
+
+@pytest.mark.parametrize("suffix", [".toml", ".json"])
+@pytest.mark.parametrize("name", SEVEN)
+def test_round_trip_with_contacts(tmp_path, name: str, suffix: str) -> None:
+    robot = problems.get(name)
+    path = robot.save(tmp_path / f"robot{suffix}")
+    back = load_robot(path)
+    assert back == robot and back.contacts == robot.contacts
+    assert back.to_dict()["contacts"] == robot.to_dict()["contacts"]
+    assert [c["name"] for c in back.to_dict()["contacts"]] == [
+        "st_heel",
+        "st_toe",
+        "sw_heel",
+        "sw_toe",
+    ]

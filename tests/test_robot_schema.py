@@ -138,6 +138,8 @@ def test_the_types_are_the_dataclass_annotations(kind: type) -> None:
 def test_the_limits_are_the_modules_constants() -> None:
     props = SCHEMA["properties"]
     assert props["links"]["maxItems"] == props["point_masses"]["maxItems"] == MAX_LINKS
+    assert props["contacts"]["maxItems"] == MAX_LINKS
+    assert props["contacts"]["items"] == props["feet"]["items"]  # one item schema
     assert props["feet"]["minItems"] == props["feet"]["maxItems"] == 2
     assert props["links"]["minItems"] == 1
     assert props["slope"]["exclusiveMaximum"] == -props["slope"]["exclusiveMinimum"] == math.pi / 4
@@ -147,9 +149,17 @@ def test_the_limits_are_the_modules_constants() -> None:
 
 
 # --------------------------------------------------- (b) valid files
-@pytest.mark.parametrize("name", ["compass_gait", "five_link", "rabbit"])
+@pytest.mark.parametrize(
+    "name", ["compass_gait", "five_link", "rabbit", "seven_link", "seven_link_passive"]
+)
 def test_every_preset_validates(name: str) -> None:
-    assert set(problems.names()) >= {"compass_gait", "five_link", "rabbit"}
+    assert set(problems.names()) | set(problems.INTERIM) >= {
+        "compass_gait",
+        "five_link",
+        "rabbit",
+        "seven_link",
+        "seven_link_passive",
+    }
     VALIDATOR.validate(problems.get(name).to_dict())
 
 
@@ -173,7 +183,37 @@ def _full_doc() -> dict[str, Any]:
     data["feet"][0].update(distance=0.8, normal=None)
     data["feet"][1].update(distance=None, normal=0.0)
     data["point_masses"] = [{"name": "hip_mass", "link": "torso", "distance": 0.0, "mass": 2.0}]
+    data["contacts"] = [
+        {"name": "st_heel", "link": "stance_leg", "distance": 0.8, "normal": -0.05},
+        {"name": "sw_heel", "link": "swing_leg", "distance": None, "normal": -0.05},
+        {"name": "head", "link": "torso"},
+    ]
     return data
+
+
+def _contacts(d: dict[str, Any]) -> None:
+    """A heel on each leg (mirror images) and a head on the torso (needs no mirror)."""
+    d["contacts"] = [
+        {"name": "st_heel", "link": "stance_leg", "normal": -0.05},
+        {"name": "sw_heel", "link": "swing_leg", "normal": -0.05},
+        {"name": "head", "link": "torso"},
+    ]
+
+
+def _contact(index: int, key: str, value: Any) -> Callable[[dict[str, Any]], None]:
+    def fn(d: dict[str, Any]) -> None:
+        _contacts(d)
+        d["contacts"][index][key] = value
+
+    return fn
+
+
+def _contact_drop(index: int, key: str) -> Callable[[dict[str, Any]], None]:
+    def fn(d: dict[str, Any]) -> None:
+        _contacts(d)
+        d["contacts"][index].pop(key)
+
+    return fn
 
 
 # ------------------------------------------------ (c) bad documents
@@ -267,6 +307,18 @@ BAD: list[tuple[str, Callable[[dict[str, Any]], None], str]] = [
     ("slope-steep", _top("slope", 0.8), "slope: must lie in (-pi/4, pi/4)"),
     ("slope-bool", _top("slope", False), "slope: must be a real number"),
     ("source-number", _top("source", 1.0), "source: must be a string"),
+    # Contacts: the items are the feet's, and the messages name the contacts list.
+    ("contact-distance-str", _contact(0, "distance", "0.8"), "contacts['st_heel'].distance"),
+    ("contact-distance-neg", _contact(1, "distance", -0.1), "contacts['sw_heel'].distance"),
+    ("contact-normal-far", _contact(0, "normal", 150.0), "contacts['st_heel'].normal: must lie"),
+    ("contact-normal-bool", _contact(0, "normal", True), "contacts['st_heel'].normal"),
+    ("contact-name-space", _contact(0, "name", "st heel"), "contacts[].name"),
+    ("contact-link-int", _contact(2, "link", 0), "contacts['head'].link"),
+    ("contact-unknown-key", _contact(2, "radius", 0.1), "contacts[2]: unknown keys ['radius']"),
+    ("contact-missing-link", _contact_drop(1, "link"), "contacts[1]: missing required keys"),
+    ("contacts-a-table", _top("contacts", {"st_heel": {}}), "contacts: must be a list"),
+    ("contacts-a-string", _top("contacts", "st_heel"), "contacts: must be a list"),
+    ("contact-a-number", _top("contacts", [1.0]), "contacts[0]: expected Contact or a table"),
 ]
 
 
@@ -282,6 +334,50 @@ def test_bad_documents_are_refused_by_the_schema_and_by_robotspec(
     text = str(info.value)
     assert message in text, text
     assert "\n" not in text
+
+
+#: Contacts the schema accepts and RobotSpec refuses (checks across fields): (id, edit,
+#: what the message holds).
+CROSS: list[tuple[str, Callable[[dict[str, Any]], None], str]] = [
+    ("unknown-link", _contact(2, "link", "head_link"), "contacts['head'].link: unknown link"),
+    (
+        "missing-mirror",
+        lambda d: (_contacts(d), d["contacts"].pop(1)),
+        "contacts['st_heel']: has no mirror image: no contact on link 'swing_leg'",
+    ),
+    (
+        "mirror-elsewhere",
+        _contact(1, "normal", 0.05),
+        "contacts['st_heel']: has no mirror image",
+    ),
+    ("duplicate", _contact(2, "name", "st_heel"), "contacts[2].name: duplicate contact name"),
+    ("a-foot-name", _contact(2, "name", "swing_foot"), "contacts[2].name: duplicate contact"),
+    ("the-hip", _contact(2, "name", "hip"), "contacts[2].name: 'hip' is already a point"),
+    ("a-link-com", _contact(2, "name", "torso_com"), "contacts[2].name: 'torso_com' is already"),
+    ("a-joint", _contact(2, "name", "swing_hip"), "contacts[2].name: 'swing_hip' is already"),
+    (
+        "beyond-the-link",
+        _contact(2, "distance", 0.6),
+        "contacts['head'].distance: must lie in [0, 0.5] m, got 0.6",
+    ),
+]
+
+
+@pytest.mark.parametrize(("edit", "message"), [c[1:] for c in CROSS], ids=[c[0] for c in CROSS])
+def test_contact_checks_across_fields_are_robotspecs(
+    edit: Callable[[dict[str, Any]], None], message: str
+) -> None:
+    """The schema's documented limit: it cannot see names, links and mirrors across the
+    document, so it accepts these; RobotSpec refuses each, naming the contact."""
+    doc = _edit(edit)
+    VALIDATOR.validate(copy.deepcopy(doc))
+    with pytest.raises(ValueError) as info:
+        RobotSpec.from_dict(doc)
+    text = str(info.value)
+    assert message in text and "\n" not in text, text
+    # The corpus's base, with the contacts but without the edit, is valid.
+    ok = _edit(_contacts)
+    assert [c.name for c in RobotSpec.from_dict(ok).contacts] == ["st_heel", "sw_heel", "head"]
 
 
 def test_the_unedited_document_of_the_corpus_is_valid() -> None:

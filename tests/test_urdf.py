@@ -78,6 +78,115 @@ def test_the_imported_five_link_urdf_is_the_preset_to_1e_12() -> None:
     assert np.array_equal(Bp, preset.B)
 
 
+#: The seven_link preset's coordinates of each imported seven_link.urdf link (left stands).
+SEVEN_ROLES = {
+    "left_foot": "stance_foot",
+    "left_shank": "stance_shin",
+    "left_thigh": "stance_thigh",
+    "torso": "torso",
+    "right_thigh": "swing_thigh",
+    "right_shank": "swing_shin",
+    "right_foot": "swing_foot",
+}
+#: The preset's contact points of the URDF's sole, heel and toe frames.
+SEVEN_POINTS = {
+    "left_sole": "stance_sole",
+    "right_sole": "swing_sole",
+    "left_heel": "st_heel",
+    "left_toe": "st_toe",
+    "right_heel": "sw_heel",
+    "right_toe": "sw_toe",
+}
+HEEL_TOE = ["left_heel", "left_toe", "right_heel", "right_toe"]
+
+
+def test_the_seven_link_preset_is_the_imported_urdf_to_1e_12() -> None:
+    """The seven_link preset (hand-written from Winter's table) and the import of
+    seven_link.urdf with its heel and toe frames as extra contacts: the same M, C, G, B,
+    impact map and contact points after the coordinate map, at random states. The
+    URDF's frames differ from the model's only by name (the links are the same
+    segments, the feet's centre of mass off the line by the same com_normal)."""
+    imported = build_model(import_urdf(SEVEN_LINK, extra_contacts=HEEL_TOE).robot)
+    preset = build_model(problems.get("seven_link"))
+    P = np.zeros((7, 7))
+    for i, name in enumerate(imported.coordinate_names):
+        P[preset.coordinate_names.index(SEVEN_ROLES[name]), i] = 1.0
+    assert sorted(SEVEN_ROLES) == sorted(imported.coordinate_names)
+    assert list(imported.robot.contact_points) == list(SEVEN_POINTS)
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    for _ in range(20):
+        q = rng.uniform(-1.0, 1.0, 7)
+        dq = rng.normal(0.0, 2.0, 7)
+        qp, dqp = P @ q, P @ dq
+        pairs = [
+            (P @ np.array(imported.M(q)) @ P.T, np.array(preset.M(qp))),
+            (P @ np.array(imported.C(q, dq)) @ P.T, np.array(preset.C(qp, dqp))),
+            (P @ np.array(imported.G(q)).ravel(), np.array(preset.G(qp)).ravel()),
+        ]
+        after_p = [np.array(v).ravel() for v in preset.impact(qp, dqp)]
+        after_i = [np.array(v).ravel() for v in imported.impact(q, dq)]
+        pairs += [(P @ after_i[k], after_p[k]) for k in (0, 1)] + [
+            (after_i[k], after_p[k]) for k in (2, 3)
+        ]
+        for frame, point in SEVEN_POINTS.items():
+            pairs.append((imported.point(frame, q), preset.point(point, qp)))
+        for a, b in pairs:
+            a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+            worst = max(worst, float(np.abs(a - b).max() / max(1.0, np.abs(b).max())))
+    assert worst < 1e-12
+    Bp = P @ imported.B
+    names = [n.replace("left", "stance").replace("right", "swing") for n in imported.input_names]
+    assert names == list(preset.input_names)
+    assert np.array_equal(Bp, preset.B)
+    # At the zero pose the heel is 5 cm behind and the toe 21.6 cm ahead of the sole point,
+    # on the ground.
+    zero = np.zeros(7)
+    assert np.asarray(preset.point("st_heel", zero), dtype=float).ravel() == pytest.approx(
+        [-0.05, 0.0], abs=1e-15
+    )
+    assert np.asarray(preset.point("sw_toe", zero), dtype=float).ravel() == pytest.approx(
+        [0.216, 0.0], abs=1e-15
+    )
+
+
+def test_extra_contacts_come_from_the_option_or_the_annotation_and_change_nothing_else(
+    tmp_path: Path,
+) -> None:
+    """Without extra contacts the import is what it always was (no contacts, so the same
+    description and model hash); with them, only ``contacts`` differs, and the
+    <gaitopt extra_contacts> attribute gives the same robot as the option."""
+    plain = import_urdf(SEVEN_LINK).robot
+    assert plain.contacts == () and "contacts" not in plain.to_dict()
+    extra = import_urdf(SEVEN_LINK, extra_contacts=HEEL_TOE).robot
+    assert extra.replace(contacts=()) == plain
+    assert [(c.name, c.link, c.distance, c.normal) for c in extra.contacts] == [
+        ("left_heel", "left_foot", None, -0.05),
+        ("left_toe", "left_foot", None, 0.216),
+        ("right_heel", "right_foot", None, -0.05),
+        ("right_toe", "right_foot", None, 0.216),
+    ]
+    assert extra.contact_mirror["left_heel"] == "right_heel"
+    text = SEVEN_LINK.read_text().replace(
+        '<gaitopt contacts="left_sole right_sole"/>',
+        f'<gaitopt contacts="left_sole right_sole" extra_contacts="{" ".join(HEEL_TOE)}"/>',
+    )
+    path = tmp_path / "seven.urdf"
+    path.write_text(text)
+    assert gaitopt.load_robot(path) == extra  # the annotation
+    assert import_urdf(path, extra_contacts=()).robot == plain  # the option wins
+    assert "contact left_toe on link left_foot" in import_urdf(path).summary()
+    # A point given in a frame: 10 cm up the foot from the sole, 3 cm ahead.
+    mid = import_urdf(
+        SEVEN_LINK,
+        extra_contacts=[("left_sole", (0.03, 0.0, 0.01)), ("right_sole", (0.03, 0.0, 0.01))],
+    ).robot
+    c = mid.contacts[0]
+    assert (c.name, c.link) == ("left_sole_contact", "left_foot")
+    assert c.distance == pytest.approx(0.06825 - 0.01, abs=1e-12)
+    assert c.normal == pytest.approx(0.03, abs=1e-12)
+
+
 def test_the_seven_link_urdf_has_the_hand_computed_mass_and_centre_of_mass() -> None:
     """Total mass and the CoM at the zero pose (stance sole at the origin), by hand from the
     numbers written in the file's comment (Winter's table for a 70 kg, 1.75 m adult)."""

@@ -5,6 +5,8 @@
 :mod:`~gaitopt.model.urdf`     planar bipeds imported from URDF files
 :mod:`~gaitopt.model.biped`    :func:`build_model`: M, C, G, B, kinematics,
                                energy, the impact map; the conventions
+:mod:`~gaitopt.model.contact`  contact domains: constrained dynamics, contact
+                               wrench, centre of pressure, impact and release
 :mod:`~gaitopt.model.bezier`   Bezier polynomials of the virtual constraints
 :mod:`~gaitopt.model.codegen`  generated C, compiled and cached on disk
 =============================  ================================================

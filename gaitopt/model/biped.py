@@ -52,9 +52,9 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -62,6 +62,9 @@ import numpy as np
 from .._util.validate import WrongType
 from . import codegen
 from .robot import RobotSpec
+
+if TYPE_CHECKING:
+    from .contact import ContactDomain, ResetMap
 
 __all__ = ["MODEL_FORMAT", "BipedModel", "build_model", "model_hash"]
 
@@ -131,7 +134,11 @@ def _skew_cw(r: ca.SX, v: ca.SX) -> ca.SX:
 class _Derivation:
     """Symbolic expressions of one robot for a given parameter vector."""
 
-    def __init__(self, robot: RobotSpec, pnames: list[str], p: ca.SX) -> None:
+    def __init__(
+        self, robot: RobotSpec, pnames: list[str], p: ca.SX, anchor: str | None = None
+    ) -> None:
+        # ``anchor``: the contact point (a name in robot.contact_points) at the origin;
+        # None or feet[0] is today's model, its expressions unchanged.
         self.robot = robot
         P = {n: p[i] for i, n in enumerate(pnames)}
         self.P = P
@@ -177,6 +184,13 @@ class _Derivation:
             s = P[f"{foot.link}.length"] if foot.distance is None else foot.distance
             feet.append(along(foot.link, s, foot.normal or 0.0))
         origin = feet[0]
+        contact_at = {}
+        for point in (*robot.feet, *robot.contacts):
+            s_c = P[f"{point.link}.length"] if point.distance is None else point.distance
+            contact_at[point.name] = along(point.link, s_c, point.normal or 0.0)
+        if anchor is not None and anchor != robot.feet[0].name:
+            origin = contact_at[anchor]
+        self.anchor = robot.feet[0].name if anchor is None else anchor
 
         def world(r: ca.SX) -> ca.SX:  # relative to the stance foot
             return r - origin
@@ -187,6 +201,8 @@ class _Derivation:
         pts["hip"] = world(prox[robot.legs[0][-1]])
         for foot, r in zip(robot.feet, feet, strict=False):
             pts.setdefault(foot.name, world(r))
+        for extra in robot.contacts:
+            pts[extra.name] = world(contact_at[extra.name])
         for link in links:
             normal = P.get(f"{link.name}.com_normal", 0.0)
             pts.setdefault(
@@ -198,6 +214,8 @@ class _Derivation:
                 pts.setdefault(str(link.joint), world(prox[link.name]))
         for pm in robot.point_masses:
             pts.setdefault(pm.name, world(along(pm.link, P[f"{pm.name}.distance"])))
+        #: Every contact point relative to the origin, in robot.contact_points order.
+        self.contacts = {name: world(r) for name, r in contact_at.items()}
 
         # Mass elements: (mass, position, inertia, angle index or None).
         elements: list[tuple[Any, Any, Any, int | None]] = []
@@ -457,6 +475,7 @@ class BipedModel:
     #: The model's hash (:func:`model_hash`): its robot and the derivation's version.
     hash: str
     _compiled: FunctionSet | None
+    _contact_cache: dict[tuple[Any, ...], Any]
 
     def __init__(self, robot: RobotSpec) -> None:
         if not isinstance(robot, RobotSpec):
@@ -504,6 +523,7 @@ class BipedModel:
         mirror_idx.setflags(write=False)
         s(self, "param_mirror", mirror_idx)
         s(self, "_compiled", None)
+        s(self, "_contact_cache", {})
         s(self, "hash", model_hash(robot))
         self._check_positive_definite()
         if not self.symmetric:
@@ -789,6 +809,56 @@ class BipedModel:
             object.__setattr__(self, "_compiled", compiled)
             return compiled
         return self._compiled
+
+    # ------------------------------------------------------- contact domains
+    def domain(self, contacts: Sequence[str]) -> ContactDomain:
+        """The constrained dynamics with the contact set ``contacts`` on the ground.
+
+        Parameters
+        ----------
+        contacts : tuple of str
+            Names from ``robot.contact_points``; the first is the anchor, the
+            point pinned at the origin. ``(robot.feet[0].name,)`` is the
+            single-support model of :attr:`forward_dynamics`.
+
+        Returns
+        -------
+        ContactDomain
+            Cached per model (see :mod:`gaitopt.model.contact`).
+        """
+        from .contact import domain
+
+        return domain(self, contacts)
+
+    def impact_map(self, S_minus: Sequence[str], S_plus: Sequence[str]) -> ResetMap:
+        """The plastic impact from domain ``S_minus`` into domain ``S_plus``.
+
+        The contacts of ``S_plus`` come to rest; angles are continuous; no
+        relabelling (:attr:`relabel` and
+        :func:`~gaitopt.model.contact.relabel_contacts` do that).
+
+        Returns
+        -------
+        ResetMap
+            ``(q, dq) -> (q_plus, dq_plus, impulse, v_released, anchor_shift)``,
+            cached per model (see :mod:`gaitopt.model.contact`).
+        """
+        from .contact import reset_map
+
+        return reset_map(self, "impact", S_minus, S_plus)
+
+    def release_map(self, S_minus: Sequence[str], S_plus: Sequence[str]) -> ResetMap:
+        """The release of contacts from domain ``S_minus`` into ``S_plus``, a subset.
+
+        Returns
+        -------
+        ResetMap
+            ``(q, dq) -> (q_plus, dq_plus, anchor_shift)``: the state unchanged
+            and the new anchor's position relative to the old one.
+        """
+        from .contact import reset_map
+
+        return reset_map(self, "release", S_minus, S_plus)
 
     def state(self, q: Any, dq: Any) -> np.ndarray:
         """Stack ``q`` and ``dq`` into a state vector ``x = (q, dq)``."""

@@ -296,6 +296,15 @@ class Contact:
             object.__setattr__(self, "normal", _normal(f"feet['{name}'].normal", self.normal))
 
 
+def _in_list(exc: ValueError, field_name: str) -> ValueError:
+    """A :class:`Contact`'s own error (which names its field as ``feet[...]``) naming the
+    list the contact is an entry of instead (``contacts['st_heel'].distance: ...``)."""
+    text = str(exc)
+    if text.startswith("feet["):
+        text = field_name + text[len("feet") :]
+    return type(exc)(text)
+
+
 def _as_tuple(items: Iterable[Any], kind: type, field_name: str) -> tuple[Any, ...]:
     """``items`` (a list or tuple of ``kind`` or of tables of its fields) as a tuple.
 
@@ -334,7 +343,12 @@ def _as_tuple(items: Iterable[Any], kind: type, field_name: str) -> tuple[Any, .
                 raise ValueError(
                     f"{field_name}[{i}]: missing required keys {missing} (required: {required})"
                 )
-            out.append(kind(**item))
+            try:
+                out.append(kind(**item))
+            except ValueError as exc:
+                if kind is not Contact or field_name == "feet":
+                    raise
+                raise _in_list(exc, field_name) from None
         else:
             raise WrongType(
                 f"{field_name}[{i}]: expected {kind.__name__} or a table, got {show(item)}"
@@ -354,7 +368,14 @@ class RobotSpec:
         The links; exactly one is the root (``parent=None``).
     feet : sequence of Contact
         Exactly two feet: ``feet[0]`` is the stance foot, ``feet[1]`` the swing
-        foot, in the model's labelling.
+        foot, in the model's labelling. They are the feet's reference points:
+        the point that is pinned in single support on a point foot.
+    contacts : sequence of Contact
+        Further named contact points (for example the heel and toe of each
+        foot), which contact domains may put on the ground. Every contact on a
+        leg link needs its mirror image, a contact at the same ``distance``
+        and ``normal`` on the mirrored link of the other leg, so that the
+        relabelling maps contact sets to contact sets. Empty by default.
     point_masses : sequence of PointMass
         Extra point masses.
     g : float
@@ -379,6 +400,7 @@ class RobotSpec:
     g: float = 9.81
     slope: float = 0.0
     source: str = ""
+    contacts: tuple[Contact, ...] = ()
     _legs: tuple[tuple[str, ...], tuple[str, ...]] = field(
         default=((), ()), init=False, repr=False, compare=False
     )
@@ -389,6 +411,7 @@ class RobotSpec:
         set_(self, "links", _as_tuple(self.links, Link, "links"))
         set_(self, "feet", _as_tuple(self.feet, Contact, "feet"))
         set_(self, "point_masses", _as_tuple(self.point_masses, PointMass, "point_masses"))
+        set_(self, "contacts", _as_tuple(self.contacts, Contact, "contacts"))
         set_(self, "g", _check_number("g", self.g, "> 0 m/s^2"))
         set_(self, "slope", _check_number("slope", self.slope, "in (-pi/4, pi/4) rad"))
         if not isinstance(self.source, str):
@@ -400,6 +423,7 @@ class RobotSpec:
         self._check_tree()
         self._check_attachments()
         set_(self, "_legs", self._derive_legs())
+        self._check_contacts()
 
     # ------------------------------------------------------------------ checks
     def _check_tree(self) -> None:
@@ -490,6 +514,72 @@ class RobotSpec:
                 raise ValueError(
                     f"feet['{foot.name}'].distance: must lie in [0, {plen}] m, got {foot.distance}"
                 )
+
+    def _check_contacts(self) -> None:
+        by_name = self.link_map
+        taken = {f.name for f in self.feet}
+        reserved = {"stance_foot", "swing_foot", "hip", "com"}
+        reserved |= {f"{lk.name}_{s}" for lk in self.links for s in ("com", "end")}
+        reserved |= {str(lk.joint) for lk in self.links if lk.parent is not None}
+        reserved |= {pm.name for pm in self.point_masses}
+        for i, c in enumerate(self.contacts):
+            where = f"contacts['{c.name}']"
+            if c.name in taken:
+                raise ValueError(f"contacts[{i}].name: duplicate contact name {c.name!r}")
+            if c.name in reserved:
+                raise ValueError(
+                    f"contacts[{i}].name: {c.name!r} is already a point of the model (a foot, "
+                    f"joint, point mass, hip, com, <link>_com or <link>_end); choose another"
+                )
+            taken.add(c.name)
+            if c.link not in by_name:
+                raise ValueError(
+                    f"{where}.link: unknown link {c.link!r}; known links: {list(by_name)}"
+                )
+            plen = by_name[c.link].length
+            if c.distance is not None and not 0.0 <= c.distance <= plen:
+                raise ValueError(f"{where}.distance: must lie in [0, {plen}] m, got {c.distance}")
+        mirror = self.mirror
+        for c in self.contacts:
+            if mirror[c.link] == c.link:
+                continue
+            if self.contact_mirror_of(c) is None:
+                raise ValueError(
+                    f"contacts['{c.name}']: has no mirror image: no contact on link "
+                    f"{mirror[c.link]!r} at distance {c.distance} and normal {c.normal} (every "
+                    f"contact on a leg needs one on the other leg, for the relabelling)"
+                )
+
+    def contact_mirror_of(self, contact: Contact) -> Contact | None:
+        """The contact (among :attr:`feet` and :attr:`contacts`) that is ``contact``'s
+        mirror image: the same place on the mirrored link; ``None`` if there is none."""
+        target = self.mirror[contact.link]
+        by_name = self.link_map
+
+        def place(c: Contact) -> tuple[float, float]:
+            d = by_name[c.link].length if c.distance is None else c.distance
+            return (round(d, 12), round(c.normal or 0.0, 12))
+
+        for c in (*self.feet, *self.contacts):
+            if c.link == target and place(c) == place(contact):
+                return c
+        return None
+
+    @property
+    def contact_points(self) -> dict[str, Contact]:
+        """Every named contact point: the two feet, then :attr:`contacts`, by name."""
+        return {c.name: c for c in (*self.feet, *self.contacts)}
+
+    @property
+    def contact_mirror(self) -> dict[str, str]:
+        """The relabelling of contact points: each contact's name mapped to its mirror's."""
+        out: dict[str, str] = {}
+        for c in (*self.feet, *self.contacts):
+            m = self.contact_mirror_of(c)
+            out[c.name] = c.name if m is None else m.name
+        out[self.feet[0].name] = self.feet[1].name
+        out[self.feet[1].name] = self.feet[0].name
+        return out
 
     # --------------------------------------------------------------- topology
     def _point_key(self, link_name: str, s: float) -> tuple[str, float]:
@@ -621,6 +711,9 @@ class RobotSpec:
             "links": [clean(link) for link in self.links],
             "feet": [clean(f) for f in self.feet],
             "point_masses": [clean(p) for p in self.point_masses],
+            # Omitted when empty, so that the descriptions (and model hashes) of
+            # robots without extra contacts are unchanged.
+            **({"contacts": [clean(c) for c in self.contacts]} if self.contacts else {}),
         }
 
     @classmethod
@@ -631,7 +724,7 @@ class RobotSpec:
                 f"robot description: expected a table/object, got {type(data).__name__}"
             )
         check_depth("robot description", data, MAX_DEPTH)
-        allowed = {"name", "g", "slope", "source", "links", "feet", "point_masses"}
+        allowed = {"name", "g", "slope", "source", "links", "feet", "point_masses", "contacts"}
         bad = [k for k in data if not isinstance(k, str)]
         if bad:
             raise ValueError(f"robot description: keys must be strings, got {show(bad[0])}")
@@ -651,6 +744,7 @@ class RobotSpec:
             g=data.get("g", 9.81),
             slope=data.get("slope", 0.0),
             source=data.get("source", ""),
+            contacts=data.get("contacts", ()),
         )
 
     def replace(self, **changes: Any) -> RobotSpec:
@@ -711,7 +805,8 @@ def load_robot(path: str | os.PathLike[str], **urdf_options: Any) -> RobotSpec:
     TOML and JSON files hold the plain data of :meth:`RobotSpec.to_dict`. A
     URDF is imported as a planar biped by :func:`gaitopt.model.urdf.import_urdf`
     (the optional ``urdf`` extra), which takes ``urdf_options`` (``contacts``,
-    ``actuated``, ``lock``, ``torso``, ``asymmetric``, ``name``, ``g``).
+    ``extra_contacts``, ``actuated``, ``lock``, ``torso``, ``asymmetric``,
+    ``name``, ``g``).
     Loading never executes code.
 
     Raises

@@ -199,6 +199,12 @@ class URDFImport:
             )
         for name, value in self.locked.items():
             lines.append(f"  locked {name} at {value:g}")
+        for c in self.robot.contacts:
+            lines.append(
+                f"  contact {c.name} on link {c.link}: "
+                f"{'at its end' if c.distance is None else f'{c.distance:.6g} m along it'}"
+                f"{'' if not c.normal else f', {c.normal:+.6g} m off its line'}"
+            )
         return "\n".join(lines)
 
 
@@ -388,9 +394,53 @@ class _Body:
     inertia_yy: float = 0.0
 
 
+def _points(option: str, points: Any) -> list[tuple[str, np.ndarray]]:
+    """The contact points of option ``option``: each a frame name (its origin) or
+    ``(link, (x, y, z))``, as ``(frame, point in that frame)``."""
+    out = []
+    for i, c in enumerate(points):
+        if isinstance(c, str):
+            out.append((c, np.zeros(3)))
+        elif (
+            isinstance(c, Sequence)
+            and len(c) == 2
+            and isinstance(c[0], str)
+            and isinstance(c[1], Sequence)
+            and len(c[1]) == 3
+            and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                for v in c[1]
+            )
+        ):
+            out.append((c[0], np.asarray(c[1], dtype=float)))
+        else:
+            raise WrongType(
+                f"{option}[{i}]: must be a URDF link name or (link, (x, y, z)), got {show(c)}"
+            )
+    return out
+
+
 def _options(
-    contacts: Any, actuated: Any, lock: Any, asymmetric: Any, torso: Any, name: Any
-) -> tuple[Any, Any, dict[str, float], bool, Any, Any]:
+    contacts: Any,
+    actuated: Any,
+    lock: Any,
+    asymmetric: Any,
+    torso: Any,
+    name: Any,
+    extra_contacts: Any = None,
+) -> tuple[Any, Any, dict[str, float], bool, Any, Any, list[tuple[str, np.ndarray]]]:
+    extra: list[tuple[str, np.ndarray]] = []
+    if extra_contacts is not None:
+        if isinstance(extra_contacts, (str, bytes)) or not isinstance(extra_contacts, Sequence):
+            raise WrongType(
+                f"extra_contacts: must be a list of frame names or (link, (x, y, z)) points, "
+                f"got {show(extra_contacts)}"
+            )
+        if len(extra_contacts) > MAX_LINKS:
+            raise ValueError(
+                f"extra_contacts: at most {MAX_LINKS} entries, got {len(extra_contacts)}"
+            )
+        extra = _points("extra_contacts", extra_contacts)
     if contacts is not None:
         if isinstance(contacts, (str, bytes)) or not isinstance(contacts, Sequence):
             raise WrongType(
@@ -429,7 +479,7 @@ def _options(
         raise WrongType(f"torso: must be a URDF link name, got {show(torso)}")
     if name is not None and not isinstance(name, str):
         raise WrongType(f"name: must be a string, got {show(name)}")
-    return contacts, actuated, locked, asym, torso, name
+    return contacts, actuated, locked, asym, torso, name, extra
 
 
 def _annotations(root: Any) -> dict[str, Any]:
@@ -440,7 +490,7 @@ def _annotations(root: Any) -> dict[str, Any]:
     if len(els) > 1:
         raise _Fail("more than one <gaitopt> element")
     el = els[0]
-    allowed = {"contacts", "actuated", "lock", "torso", "asymmetric"}
+    allowed = {"contacts", "extra_contacts", "actuated", "lock", "torso", "asymmetric"}
     unknown = sorted(set(el.attrib) - allowed)
     if unknown:
         raise _Fail(f"<gaitopt>: unknown attributes {unknown}; allowed: {sorted(allowed)}")
@@ -450,7 +500,7 @@ def _annotations(root: Any) -> dict[str, Any]:
         if len(parts) != 2:
             raise _Fail(f"<gaitopt contacts>: need 2 frame names, got {show(el.get('contacts'))}")
         out["contacts"] = parts
-    for key in ("actuated", "lock"):
+    for key in ("actuated", "lock", "extra_contacts"):
         if key in el.attrib:
             out[key] = el.get(key).split()
     if "torso" in el.attrib:
@@ -474,6 +524,7 @@ def import_urdf(
     asymmetric: bool = False,
     name: str | None = None,
     g: float = 9.81,
+    extra_contacts: Sequence[Any] | None = None,
 ) -> URDFImport:
     """Import the planar biped of a URDF file.
 
@@ -507,6 +558,17 @@ def import_urdf(
         The robot's name (default: the URDF's, made an identifier).
     g : float
         Gravity, m/s^2.
+    extra_contacts : sequence, optional
+        Further contact points (a heel, a toe), which become
+        :attr:`RobotSpec.contacts <gaitopt.model.robot.RobotSpec.contacts>`
+        under their frames' names (made identifiers, like the feet's): each a
+        URDF link (frame) name or ``(link, (x, y, z))``, as in ``contacts``,
+        on any body. Each must lie within its body's segment (from its joint
+        to its far end) along it, and every one on a leg needs its mirror
+        image on the other leg (the same place on the mirrored link). Default:
+        the ``extra_contacts`` of a ``<gaitopt>`` element of the file
+        (``extra_contacts="left_heel left_toe right_heel right_toe"``), else
+        none.
 
     Returns
     -------
@@ -532,12 +594,14 @@ def import_urdf(
         notes = _annotations(xml)
         contacts = notes.get("contacts") if contacts is None else contacts
         actuated = notes.get("actuated") if actuated is None else actuated
+        if extra_contacts is None:
+            extra_contacts = notes.get("extra_contacts")
         if not lock and "lock" in notes:
             lock = notes["lock"]
         torso = notes.get("torso") if torso is None else torso
         if not asymmetric:
             asymmetric = notes.get("asymmetric", False)
-        opts = _options(contacts, actuated, lock, asymmetric, torso, name)
+        opts = _options(contacts, actuated, lock, asymmetric, torso, name, extra_contacts)
         urdf = _parse_robot(xml)
         result = _Importer(urdf, *opts, g=g).run()
     except WrongType as exc:
@@ -566,9 +630,11 @@ class _Importer:
         asymmetric: bool,
         torso: str | None,
         name: str | None,
+        extra: list[tuple[str, np.ndarray]],
         g: float,
     ) -> None:
         self.urdf = urdf
+        self.extra = extra
         self.contacts = contacts
         self.actuated = actuated
         self.locked = locked
@@ -811,26 +877,7 @@ class _Importer:
                     )
                 points.append((leaves[0], np.zeros(3)))
         else:
-            for i, c in enumerate(self.contacts):
-                if isinstance(c, str):
-                    points.append((c, np.zeros(3)))
-                elif (
-                    isinstance(c, Sequence)
-                    and len(c) == 2
-                    and isinstance(c[0], str)
-                    and isinstance(c[1], Sequence)
-                    and len(c[1]) == 3
-                    and all(
-                        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                        for v in c[1]
-                    )
-                ):
-                    points.append((c[0], np.asarray(c[1], dtype=float)))
-                else:
-                    raise WrongType(
-                        f"contacts[{i}]: must be a URDF link name or (link, (x, y, z)), "
-                        f"got {show(c)}"
-                    )
+            points = _points("contacts", self.contacts)
         out = []
         self.contact_names = [frame for frame, _ in points]
         leg_of = {b: k for k, leg in enumerate(legs) for b in leg}
@@ -935,6 +982,7 @@ class _Importer:
                 foot = f"{foot}_contact"
             taken.add(foot)
             feet.append(Contact(foot, names[leg[-1]]))
+        contacts = self.extra_contacts(links, names, prox, dist, alpha, scale, taken)
         order = [*reversed(legs[0]), root, *legs[1]]
         robot = RobotSpec(
             name=_identifier(self.name or self.urdf.name),
@@ -942,6 +990,7 @@ class _Importer:
             feet=tuple(feet),
             g=self.g,
             source=f"imported from URDF robot {self.urdf.name!r}",
+            contacts=contacts,
         )
         self.check_symmetry(robot)
         joints = []
@@ -968,6 +1017,56 @@ class _Importer:
             {names[b]: tuple(bodies[b].links) for b in order},
             dict(self.locked),
         )
+
+    def extra_contacts(
+        self,
+        links: dict[str, Link],
+        names: dict[str, str],
+        prox: dict[str, np.ndarray],
+        dist: dict[str, np.ndarray],
+        alpha: dict[str, float],
+        scale: float,
+        taken: set[str],
+    ) -> tuple[Contact, ...]:
+        """The ``extra_contacts`` as contacts on their bodies' links (names: the frames',
+        made identifiers, with ``_contact`` appended where that is another point's)."""
+        taken = set(taken)
+        for link in links.values():
+            taken |= {f"{link.name}_com", f"{link.name}_end"}
+            if link.parent is not None:
+                taken.add(str(link.joint))
+        out = []
+        for i, (frame, local) in enumerate(self.extra):
+            if frame not in self.links:
+                raise _Fail(
+                    f"extra_contacts[{i}]: unknown link {frame!r}; links: {sorted(self.links)}"
+                )
+            b = self.body_of[frame]
+            P, D = prox[b], dist[b]
+            length = float(np.hypot(*(D - P)))
+            u = (D - P) / length
+            f = np.array([math.cos(alpha[b]), -math.sin(alpha[b])])
+            r = (self.world[frame] @ np.append(local, 1.0))[[0, 2]] - P
+            s, n = float(r @ u), float(r @ f)
+            if not -TOLERANCE * scale <= s <= length + TOLERANCE * scale:
+                raise _Fail(
+                    f"extra_contacts[{i}]: {frame!r} lies {s:.6g} m along the segment of "
+                    f"{names[b]!r} (length {length:.6g} m, from its joint to its far end), "
+                    f"outside it; a contact must lie within its link's length"
+                )
+            name = _identifier(frame)
+            if name in taken:
+                name = f"{name}_contact"
+            if name in taken:
+                raise _Fail(f"extra_contacts[{i}]: {frame!r} names a contact twice")
+            taken.add(name)
+            distance = (
+                None
+                if abs(s - length) <= TOLERANCE * scale
+                else min(max(_round(s, scale), 0.0), links[b].length)
+            )
+            out.append(Contact(name, names[b], distance=distance, normal=_round(n, scale) or None))
+        return tuple(out)
 
     def body_name(self, body: _Body) -> str:
         """A body's name: its anchor link's, or, when the anchor is a massless frame (a

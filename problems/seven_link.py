@@ -1,0 +1,278 @@
+"""A seven-link planar biped with feet: a 70 kg, 1.75 m adult.
+
+A torso (head, arms and trunk) on two legs of thigh, shin and foot; hips,
+knees and ankles actuated: 7 DOF, 6 inputs. Coordinates, in order:
+``stance_foot, stance_shin, stance_thigh, torso, swing_thigh, swing_shin,
+swing_foot`` (absolute angles; see :mod:`gaitopt.model`).
+
+Numbers: the anthropometric table of D. A. Winter, *Biomechanics and Motor
+Control of Human Movement*, 4th ed., Wiley, 2009, Table 4.1 (segment mass /
+total mass, centre of mass from the proximal end / segment length, radius of
+gyration about the centre of mass / segment length; segment length / height
+from its Figure 4.1), for a total mass M = 70 kg and a height H = 1.75 m:
+
+=========  ==========================  =========  ======================  ==========
+segment    length                      mass       centre of mass          inertia
+=========  ==========================  =========  ======================  ==========
+torso      0.288 H = 0.504 m           0.678 M    0.626 of it: 0.3155 m   2.966
+           (hip to shoulder)           47.46 kg   above the hip           kg m^2
+thigh      0.245 H = 0.42875 m         0.100 M    0.433: 0.1856 m         0.1343
+                                       7.0 kg     below the hip
+shin       0.246 H = 0.4305 m          0.0465 M   0.433: 0.1864 m         0.0550
+                                       3.255 kg   below the knee
+foot       ankle height 0.039 H =      0.0145 M   0.034 m below and       0.00625
+           0.06825 m; length 0.152 H   1.015 kg   0.075 m ahead of the
+           = 0.266 m                              ankle
+=========  ==========================  =========  ======================  ==========
+
+(inertia = mass x (gyration ratio x length)^2 about the centre of mass:
+torso 0.496, thigh 0.323, shin 0.302, foot 0.475 of the distance from the
+ankle to the second metatarsal head.) These are the numbers of
+``examples/robots/seven_link.urdf``, whose import this preset equals to
+rounding.
+
+The foot link hangs from the ankle: its segment runs straight down to the
+sole (its length is the ankle height) and its centre of mass lies off that
+line (``com_normal``). Its sole carries three points, all on the ground
+line at the link's distal end: the reference point under the ankle
+(``feet``: ``stance_sole`` and ``swing_sole``), the heel 0.05 m behind it
+and the toe 0.216 m ahead of it (``contacts``: ``st_heel``, ``st_toe``,
+``sw_heel``, ``sw_toe``). The foot's length is ``heel_length +
+toe_length``.
+
+The default gait problem (:func:`default_gait`) is an interim one: it
+pivots on the sole point under the ankle, like a point foot, with the heel
+and toe free (nothing keeps them above the ground). The multi-domain
+heel-toe and flat-foot gaits replace it.
+"""
+
+from __future__ import annotations
+
+import math
+
+from gaitopt.model.robot import Contact, Link, RobotSpec
+from gaitopt.optim.spec import HZD, GaitSpec
+
+from ._chain import mid_step_clearance
+from ._params import GRAVITY, INERTIA, LENGTH, MASS, SLOPE, Param, check_parameters
+
+PARAMETERS: dict[str, object] = {
+    "torso_length": 0.504,
+    "torso_mass": 47.46,
+    "torso_com": 0.3155,
+    "torso_inertia": 2.966,
+    "thigh_length": 0.42875,
+    "thigh_mass": 7.0,
+    "thigh_com": 0.1856,
+    "thigh_inertia": 0.1343,
+    "shin_length": 0.4305,
+    "shin_mass": 3.255,
+    "shin_com": 0.1864,
+    "shin_inertia": 0.055,
+    "ankle_height": 0.06825,
+    "foot_mass": 1.015,
+    "foot_com": 0.034,
+    "foot_com_forward": 0.075,
+    "foot_inertia": 0.00625,
+    "heel_length": 0.05,
+    "toe_length": 0.216,
+    "g": 9.81,
+    "slope": 0.0,
+}
+
+_COM = Param(lo=0.0, hi=100.0, unit="m from the proximal joint, at most the link's length")
+#: A horizontal distance on the sole from the point under the ankle, m.
+_SOLE = Param(lo=0.0, hi=100.0, lo_open=True, unit="m along the sole from under the ankle")
+
+#: The allowed values of each parameter (checked by :func:`robot`).
+RANGES: dict[str, Param] = {
+    "torso_length": LENGTH,
+    "torso_mass": MASS,
+    "torso_com": _COM,
+    "torso_inertia": INERTIA,
+    "thigh_length": LENGTH,
+    "thigh_mass": MASS,
+    "thigh_com": _COM,
+    "thigh_inertia": INERTIA,
+    "shin_length": LENGTH,
+    "shin_mass": MASS,
+    "shin_com": _COM,
+    "shin_inertia": INERTIA,
+    "ankle_height": LENGTH,
+    "foot_mass": MASS,
+    "foot_com": _COM,
+    "foot_com_forward": Param(lo=-100.0, hi=100.0, unit="m ahead of the ankle"),
+    "foot_inertia": INERTIA,
+    "heel_length": _SOLE,
+    "toe_length": _SOLE,
+    "g": GRAVITY,
+    "slope": SLOPE,
+}
+
+#: The default robot's leg length (thigh + shin + ankle height), m.
+LEG_LENGTH = 0.42875 + 0.4305 + 0.06825
+
+SOURCE = (
+    "D. A. Winter, Biomechanics and Motor Control of Human Movement, 4th ed., Wiley 2009, "
+    "Table 4.1: a 70 kg, 1.75 m adult (the numbers of examples/robots/seven_link.urdf)"
+)
+
+
+def robot(
+    torso_length: float = 0.504,
+    torso_mass: float = 47.46,
+    torso_com: float = 0.3155,
+    torso_inertia: float = 2.966,
+    thigh_length: float = 0.42875,
+    thigh_mass: float = 7.0,
+    thigh_com: float = 0.1856,
+    thigh_inertia: float = 0.1343,
+    shin_length: float = 0.4305,
+    shin_mass: float = 3.255,
+    shin_com: float = 0.1864,
+    shin_inertia: float = 0.055,
+    ankle_height: float = 0.06825,
+    foot_mass: float = 1.015,
+    foot_com: float = 0.034,
+    foot_com_forward: float = 0.075,
+    foot_inertia: float = 0.00625,
+    heel_length: float = 0.05,
+    toe_length: float = 0.216,
+    g: float = 9.81,
+    slope: float = 0.0,
+) -> RobotSpec:
+    """The seven-link robot description, ankles actuated (see the module docstring).
+
+    Raises
+    ------
+    ValueError
+        For a parameter of the wrong type or out of its range (:data:`RANGES`),
+        or a centre of mass beyond its link (``foot_com`` is measured down from
+        the ankle, at most ``ankle_height``).
+    """
+    return seven_link_robot("seven_link", dict(locals()), actuated_ankles=True)
+
+
+def seven_link_robot(
+    problem: str, values: dict[str, object], *, actuated_ankles: bool
+) -> RobotSpec:
+    """The seven-link biped named ``problem`` from the parameters ``values``
+    (every key of :data:`RANGES`), ankles actuated or passive."""
+    p = check_parameters(problem, RANGES, values)
+    ends = {
+        "torso": "torso_length",
+        "thigh": "thigh_length",
+        "shin": "shin_length",
+        "foot": "ankle_height",
+    }
+    for part, end in ends.items():
+        if p[f"{part}_com"] > p[end]:
+            raise ValueError(
+                f"{part}_com: must lie in [0, {end} = {p[end]}] m, got {p[f'{part}_com']}"
+            )
+
+    def link(name: str, part: str, length: float, **kw: object) -> Link:
+        return Link(
+            name,
+            length=length,
+            mass=p[f"{part}_mass"],
+            com=p[f"{part}_com"],
+            inertia=p[f"{part}_inertia"],
+            **kw,  # type: ignore[arg-type]
+        )
+
+    foot = {"com_normal": p["foot_com_forward"] or None, "actuated": actuated_ankles}
+    links = (
+        link(
+            "stance_foot",
+            "foot",
+            p["ankle_height"],
+            parent="stance_shin",
+            joint="stance_ankle",
+            **foot,
+        ),
+        link("stance_shin", "shin", p["shin_length"], parent="stance_thigh", joint="stance_knee"),
+        link(
+            "stance_thigh",
+            "thigh",
+            p["thigh_length"],
+            parent="torso",
+            offset=0.0,
+            joint="stance_hip",
+        ),
+        link("torso", "torso", p["torso_length"], direction="up"),
+        link(
+            "swing_thigh", "thigh", p["thigh_length"], parent="torso", offset=0.0, joint="swing_hip"
+        ),
+        link("swing_shin", "shin", p["shin_length"], parent="swing_thigh", joint="swing_knee"),
+        link(
+            "swing_foot",
+            "foot",
+            p["ankle_height"],
+            parent="swing_shin",
+            joint="swing_ankle",
+            **foot,
+        ),
+    )
+    feet = (Contact("stance_sole", "stance_foot"), Contact("swing_sole", "swing_foot"))
+    heel, toe = -p["heel_length"], p["toe_length"]
+    contacts = (
+        Contact("st_heel", "stance_foot", normal=heel),
+        Contact("st_toe", "stance_foot", normal=toe),
+        Contact("sw_heel", "swing_foot", normal=heel),
+        Contact("sw_toe", "swing_foot", normal=toe),
+    )
+    return RobotSpec(
+        name=problem,
+        links=links,
+        feet=feet,
+        contacts=contacts,
+        g=p["g"],
+        slope=p["slope"],
+        source=SOURCE + ("" if actuated_ankles else "; ankles passive"),
+    )
+
+
+def default_gait(**changes: object) -> GaitSpec:
+    """The interim default gait problem of the seven-link biped: the stance foot
+    pivots on the sole point under the ankle, like a point foot.
+
+    It is the kind of problem ``examples/robots/seven_link.urdf`` gets from its
+    scaled default, and a stopgap: the heel and toe are free (nothing keeps
+    them above the ground), and the foot pivots on a point the real foot could
+    not balance on; the optimum turns the stance foot through 1 rad at the
+    10 rad/s velocity bound. It solves (optimal in about 3 s, cost 1057), but
+    today's point-foot simulation does not walk it: under computed torque the
+    stance heel touches the ground at once (the simulation counts the
+    contacts as points that must stay off the ground), and without the
+    contacts the stance foot loses contact at once. That is why the
+    seven-link presets are not in :func:`gaitopt.problems.names`. The
+    multi-domain heel-toe and flat-foot gaits replace it.
+
+    Hybrid zero dynamics with Bezier virtual constraints of degree 5 on the
+    six actuated joints (phase: the hip's position along the ground), 0.6
+    m steps at an average 1.0 m/s (0.6 s), ``|u| <= 250`` N m, every link
+    within +-pi/2 of vertical and +-10 rad/s, the torso within +-0.3 rad,
+    knees never hyperextended, friction coefficient 0.8, the swing sole above
+    the ground at every collocation point and at least
+    :func:`gaitopt.problems.mid_step_clearance` of the default legs (1/16 of
+    0.9275 m, 5.8 cm) above it at mid-step, cost
+    ``torque_squared_per_distance``, 16 Hermite-Simpson intervals.
+    ``changes`` override any GaitSpec field.
+    """
+    spec = GaitSpec(
+        step_length=0.6,
+        speed=1.0,
+        torque_limit=250.0,
+        default_angle_limits=(-math.pi / 2, math.pi / 2),
+        angle_limits={"torso": (-0.3, 0.3)},
+        velocity_limit=10.0,
+        joint_limits={"stance_knee": (0.0, 2.5), "swing_knee": (0.0, 2.5)},
+        mu=0.8,
+        mid_step_clearance=mid_step_clearance(LEG_LENGTH),
+        cost="torque_squared_per_distance",
+        transcription="hermite-simpson",
+        intervals=16,
+        hzd=HZD(bezier_degree=5, phase="hip_position"),
+    )
+    return spec.replace(**changes) if changes else spec
