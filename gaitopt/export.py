@@ -31,7 +31,13 @@ column per quantity (export format version 1, ``format = "gaitopt.export"``):
     just before (``q_minus_<link>``, ``dq_minus_<link>``) and after
     (``q_plus_<link>``, ``dq_plus_<link>``, relabelled) the impact, and for a
     simulation the controller states after it (``z_plus_<i>``). A gait has
-    one impact, at ``t = duration``.
+    one impact, at ``t = duration``. A gait of a cycle of domains: its
+    trajectory and controls tables have a ``domain`` column (each row's
+    domain; a junction's time appears twice), its one event is the cycle's
+    last reset, with ``impulse_t``, ``impulse_n`` (the total impulse on the
+    contacts struck, ground frame, N s; 0 for a release) instead of
+    ``impulse_x``, ``impulse_y``; the metadata has ``hybrid`` and
+    ``domains`` (name, contacts, start, duration, intervals).
 ``summary`` (a library)
     :meth:`GaitLibrary.summary <gaitopt.library.GaitLibrary.summary>`: one
     row per stored point (its key, the grid values, ``entry_status``,
@@ -280,12 +286,16 @@ def _gait_tables(gait: Gait) -> dict[str, Table]:
     same = np.array_equal(gait.t_u, gait.t)
     tr = _Builder("trajectory", "the gait's state points, one row per point")
     tr.add("t", "s", gait.t)
+    if gait.domains:  # a cycle of domains: each row's domain (a junction's time twice)
+        tr.add("domain", "", gait.domain_names("points"))
     tr.rows("q_", "rad", links, gait.q)
     tr.rows("dq_", "rad/s", links, gait.dq)
     tr.rows("ddq_", "rad/s^2", links, gait.ddq)
     tr.rows("u_", "N m", joints, gait.u if same else gait.input(gait.t))
     ct = _Builder("controls", "the stored torques at their own times t_u, one row per point")
     ct.add("t", "s", gait.t_u)
+    if gait.domains:
+        ct.add("domain", "", gait.domain_names("controls"))
     ct.rows("u_", "N m", joints, gait.u)
     m = gait.metrics
     ev = _Builder("events", "the impact at the end of the step")
@@ -294,8 +304,13 @@ def _gait_tables(gait: Gait) -> dict[str, Table]:
     ev.add("step_length", "m", [m.get("step_length", math.nan)])
     ev.add("speed", "m/s", [m.get("speed", math.nan)])
     ev.add("energy_lost", "J", [m.get("impact_energy_loss", math.nan)])
-    ev.add("impulse_x", "N s", gait.impulse[:1])
-    ev.add("impulse_y", "N s", gait.impulse[1:2])
+    if gait.domains:  # the cycle's last reset: the total impulse on the contacts struck
+        imp = np.asarray(gait.impulse, float).reshape(-1, 2) if gait.impulse.size else None
+        ev.add("impulse_t", "N s", [imp[:, 0].sum() if imp is not None else 0.0])
+        ev.add("impulse_n", "N s", [imp[:, 1].sum() if imp is not None else 0.0])
+    else:
+        ev.add("impulse_x", "N s", gait.impulse[:1])
+        ev.add("impulse_y", "N s", gait.impulse[1:2])
     _state_columns(ev, "_minus", links, gait.x_minus[:, None])
     _state_columns(ev, "_plus", links, gait.x_plus[:, None])
     return {"trajectory": tr.table(), "controls": ct.table(), "events": ev.table()}
@@ -480,6 +495,27 @@ def _gait_meta(gait: Gait) -> dict[str, Any]:
         "timing": dict(gait.timing),
         "hzd": hzd,
         "stability": _stability(gait.stability),
+        **_cycle_meta(gait),
+    }
+
+
+def _cycle_meta(gait: Gait) -> dict[str, Any]:
+    """A cycle gait's ``hybrid`` (its plain data) and ``domains`` (name, contacts, start,
+    duration, intervals each); nothing for the point-foot gait (its metadata as before)."""
+    if not gait.domains or gait.hybrid is None:
+        return {}
+    return {
+        "hybrid": gait.hybrid.to_dict(),
+        "domains": [
+            {
+                "name": d.name,
+                "contacts": list(d.contacts),
+                "start": d.start,
+                "duration": d.duration,
+                "intervals": d.intervals,
+            }
+            for d in gait.domains
+        ],
     }
 
 

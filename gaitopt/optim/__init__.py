@@ -22,7 +22,7 @@
 ====================================  ============================================
 """
 
-from .gait import Gait, load_gait
+from .gait import Gait, GaitDomain, load_gait
 from .solve import clear_solver_cache, optimize_gait, prepare
 from .spec import HZD, GaitSpec, SolverOptions, StabilityCheck
 from .stability import StabilityReport
@@ -32,6 +32,7 @@ __all__ = [
     "HZD",
     "Gait",
     "GaitCheck",
+    "GaitDomain",
     "GaitSpec",
     "Resimulation",
     "SolverOptions",

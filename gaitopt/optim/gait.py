@@ -26,7 +26,25 @@ h5py:
                            attribute ``structure`` (hash of the NLP structure)
 ``/stability``             (optional) the stability report of the gait:
                            :mod:`gaitopt.optim.stability`
+``/`` attribute            (a cycle of domains) ``hybrid_json``: the
+``hybrid_json``            :class:`~gaitopt.hybrid.HybridGait` (its plain
+                           data; the same as ``spec_json``'s ``hybrid``)
+``/domains``               (a cycle of domains) one group per domain, named
+                           ``0``, ``1``, ... in the cycle's order, with
+                           attributes ``name``, ``contacts_json`` (a JSON
+                           list of names), ``start``, ``duration`` (s),
+                           ``intervals``, and datasets ``t_u``
+                           ``(n_controls,)`` (cycle time, s) and ``force``
+                           ``(2 n_contacts, n_controls)`` (N)
 =========================  ===================================================
+
+A gait of a cycle of domains (:attr:`Gait.domains` not empty) stores the
+cycle's arrays concatenated in cycle time: each domain's state points in
+turn (so every junction time appears twice: the state at the end of one
+domain, then the next domain's first, after its reset), ``intervals`` the
+sum of the domains' intervals, and ``/impact`` the reset at the end of the
+cycle (``impulse``: 2 entries per contact struck, ``(t, n)`` in the ground
+frame; empty for a release).
 
 Loading (:func:`read_gait`) checks every field before trusting it: the
 format and version, the problem and the robot, that ``model_hash`` is the
@@ -64,12 +82,15 @@ from .stability import StabilityReport, read_report
 if TYPE_CHECKING:
     import h5py
 
+    from ..hybrid import HybridGait
+
 __all__ = [
     "GAIT_FORMAT_VERSION",
     "INTERPOLATION_STATUSES",
     "SOLVE_STATUSES",
     "STATUSES",
     "Gait",
+    "GaitDomain",
     "InterpolationStatus",
     "SolveStatus",
     "Status",
@@ -121,6 +142,41 @@ METRIC_UNITS = {
 
 
 @dataclass(frozen=True, eq=False)
+class GaitDomain:
+    """One contact domain of a gait of several domains (:attr:`Gait.domains`).
+
+    Attributes
+    ----------
+    name : str
+        The domain's name (``spec.hybrid.domains[i].name``).
+    contacts : tuple of str
+        Its contacts on the ground, anchor first.
+    start : float
+        Its start time from the cycle's start, s.
+    duration : float
+        Its duration, s.
+    t_u : numpy.ndarray
+        Its control points' times, in cycle time (s), ``(n_controls,)``.
+    force : numpy.ndarray
+        The full contact wrench at the control points, ``(2 len(contacts),
+        n_controls)``: per contact, in ``contacts`` order, its tangential and
+        normal force in the ground frame, N (the model's contact domain's
+        ``wrench``; for a point-foot step, the model's ``contact_force``).
+    intervals : int
+        Its mesh intervals (its state points are ``scheme.n_points(intervals)``
+        consecutive columns of the gait's ``t``, ``q``, ...).
+    """
+
+    name: str
+    contacts: tuple[str, ...]
+    start: float
+    duration: float
+    t_u: np.ndarray
+    force: np.ndarray
+    intervals: int = 0
+
+
+@dataclass(frozen=True, eq=False)
 class Gait:
     """A periodic walking gait (or a failed attempt at one).
 
@@ -166,7 +222,20 @@ class Gait:
     stability : StabilityReport, optional
         The stability check of ``spec.stability`` (:mod:`gaitopt.optim.stability`);
         its numbers are also in ``metrics`` (``stability_radius``,
-        ``stability_stable``, ...).
+        ``stability_stable``, ...). Not evaluated for a cycle of domains (``None``;
+        the message says so).
+    hybrid : HybridGait, optional
+        The cycle of contact domains (``spec.hybrid``); ``None`` for the
+        point-foot gait.
+    domains : tuple of GaitDomain
+        The cycle's domains in order (empty for the point-foot gait). Then ``t``,
+        ``q``, ``dq``, ``ddq``, ``t_u``, ``u`` are the whole cycle concatenated in
+        cycle time (0 to ``duration``, the sum of the domains' durations; at each
+        junction its time appears twice, the end of one domain and the start of the
+        next after the reset), ``intervals`` the sum of the domains' intervals,
+        ``x_minus`` the last domain's end, ``x_plus`` the first domain's start (the
+        last reset, relabelled), ``impulse`` the last reset's (2 entries per
+        contact struck, ``(t, n)`` in the ground frame; empty for a release).
     """
 
     status: Status
@@ -198,6 +267,8 @@ class Gait:
     phase: str | None = None
     solver_state: dict[str, Any] = field(default_factory=dict, repr=False)
     stability: StabilityReport | None = None
+    hybrid: HybridGait | None = None
+    domains: tuple[GaitDomain, ...] = ()
 
     # ------------------------------------------------------------ access
     @property
@@ -210,11 +281,57 @@ class Gait:
         return np.vstack([self.q, self.dq])
 
     def sample(self, t: Any) -> tuple[np.ndarray, np.ndarray]:
-        """States and torques at times ``t`` (s, in [0, duration]), as the scheme implies."""
+        """States and torques at times ``t`` (s, in [0, duration]), as the scheme implies.
+
+        For a cycle of domains, each time is sampled in the domain it falls in (a
+        junction's time in the domain that starts there: after the reset)."""
         scheme = make_scheme(self.scheme, self.degree)
-        s = np.atleast_1d(np.asarray(t, float)) / self.duration
-        F = np.vstack([self.dq, self.ddq])
-        return scheme.interpolate(s, self.x, self.u, F, self.intervals, self.duration)
+        tt = np.atleast_1d(np.asarray(t, float))
+        if not self.domains:
+            F = np.vstack([self.dq, self.ddq])
+            return scheme.interpolate(
+                tt / self.duration, self.x, self.u, F, self.intervals, self.duration
+            )
+        starts = np.array([d.start for d in self.domains])
+        which = np.clip(np.searchsorted(starts, tt, side="right") - 1, 0, len(self.domains) - 1)
+        X = np.zeros((2 * self.nq, tt.size))
+        U = np.zeros((self.u.shape[0], tt.size))
+        for i, (d, pts, ctl) in enumerate(zip(self.domains, *self.domain_slices())):
+            sel = which == i
+            if not sel.any():
+                continue
+            F = np.vstack([self.dq[:, pts], self.ddq[:, pts]])
+            X[:, sel], U[:, sel] = scheme.interpolate(
+                (tt[sel] - d.start) / d.duration,
+                self.x[:, pts],
+                self.u[:, ctl],
+                F,
+                d.intervals,
+                d.duration,
+            )
+        return X, U
+
+    def domain_slices(self) -> tuple[list[slice], list[slice]]:
+        """Per domain of a cycle, the columns of its state points (of ``t``, ``q``,
+        ``dq``, ``ddq``) and of its control points (of ``t_u``, ``u``)."""
+        scheme = make_scheme(self.scheme, self.degree)
+        pts, ctl = [], []
+        i = j = 0
+        for d in self.domains:
+            n, m = scheme.n_points(d.intervals), scheme.n_controls(d.intervals)
+            pts.append(slice(i, i + n))
+            ctl.append(slice(j, j + m))
+            i, j = i + n, j + m
+        return pts, ctl
+
+    def domain_names(self, which: str = "points") -> np.ndarray:
+        """The domain's name at each state point (``which="points"``) or control point
+        (``"controls"``) of a cycle; empty strings for the point-foot gait."""
+        n = self.t.size if which == "points" else self.t_u.size
+        out = np.full(n, "", dtype=object)
+        for d, s in zip(self.domains, self.domain_slices()[which != "points"]):
+            out[s] = d.name
+        return out.astype(str)
 
     def state(self, t: Any) -> np.ndarray:
         """States ``(2 nq, len(t))`` at times ``t``."""
@@ -257,6 +374,14 @@ class Gait:
             rows.append([key.replace("_", " "), f"{value:.5g} {unit}".strip()])
         if self.stability is not None:
             rows.append(["stability", self.stability.summary()])
+        for i, d in enumerate(self.domains):
+            rows.append(
+                [
+                    f"domain {i + 1}: {d.name}",
+                    f"contacts {', '.join(d.contacts)}; from {d.start:.4g} s for "
+                    f"{d.duration:.4g} s",
+                ]
+            )
         if self.spec.derived:
             rows.append(["derived from the robot", ", ".join(self.spec.derived)])
         for key in ("setup", "solve", "evaluation", "total"):
@@ -321,6 +446,24 @@ class Gait:
         write_attrs(sv, {"structure": self.solver_state.get("structure", "")})
         if self.stability is not None:
             self.stability.write(fh)
+        if self.hybrid is not None:
+            write_json(fh, "hybrid_json", self.hybrid.to_dict())
+        if self.domains:
+            grp = fh.create_group("domains")
+            for i, d in enumerate(self.domains):
+                g = grp.create_group(str(i))
+                write_attrs(
+                    g,
+                    {
+                        "name": d.name,
+                        "start": float(d.start),
+                        "duration": float(d.duration),
+                        "intervals": int(d.intervals),
+                    },
+                )
+                write_json(g, "contacts_json", list(d.contacts))
+                write_array(g, "t_u", d.t_u, float)
+                write_array(g, "force", d.force, float)
 
 
 def load_gait(path: str | os.PathLike[str], model: Any = None) -> Gait:
@@ -475,8 +618,13 @@ def read_gait(fh: h5py.Group, path: Any = "<group>", model: Any = None) -> Gait:
             raise ValueError(f"{path}: /{group}: missing group")
     nq = len(robot.links)
     nu = len(robot.actuated_joints)
-    n_pts = scheme.n_points(intervals)
-    n_ctl = scheme.n_controls(intervals)
+    hybrid, domain_meta = _read_cycle(fh, path, spec, robot, scheme, intervals, duration)
+    if domain_meta:
+        n_pts = sum(scheme.n_points(d["intervals"]) for d in domain_meta)
+        n_ctl = sum(scheme.n_controls(d["intervals"]) for d in domain_meta)
+    else:
+        n_pts = scheme.n_points(intervals)
+        n_ctl = scheme.n_controls(intervals)
     expected = {
         "t": (n_pts,),
         "q": (nq, n_pts),
@@ -489,7 +637,7 @@ def read_gait(fh: h5py.Group, path: Any = "<group>", model: Any = None) -> Gait:
     imp = {
         "x_minus": _array(fh["impact"], "x_minus", "/impact", path, (2 * nq,)),
         "x_plus": _array(fh["impact"], "x_plus", "/impact", path, (2 * nq,)),
-        "impulse": _array(fh["impact"], "impulse", "/impact", path, (2,)),
+        "impulse": _array(fh["impact"], "impulse", "/impact", path, (-1,) if domain_meta else (2,)),
     }
     t, t_u = tr["t"], tr["t_u"]
     tol = 1e-9 * max(duration, 1.0)
@@ -499,12 +647,26 @@ def read_gait(fh: h5py.Group, path: Any = "<group>", model: Any = None) -> Gait:
             f"runs from {t[0]} to {t[-1]}"
         )
     steps = np.diff(t)
-    if np.any(steps <= 0):
-        i = int(np.argmax(steps <= 0))
+    # A cycle's junction times appear twice (the end of a domain, the next one's start).
+    junctions = np.cumsum([scheme.n_points(d["intervals"]) for d in domain_meta[:-1]]) - 1
+    strict = np.ones(steps.size, bool)
+    strict[junctions.astype(int)] = False
+    if np.any(steps[strict] <= 0) or np.any(steps[~strict] != 0):
+        i = int(np.argmax(np.where(strict, steps <= 0, steps != 0)))
+        how = " (within each domain; at a junction of domains it repeats)" if domain_meta else ""
         raise ValueError(
-            f"{path}: /trajectory/t: must increase strictly, t[{i + 1}] = {t[i + 1]} "
+            f"{path}: /trajectory/t: must increase strictly{how}, t[{i + 1}] = {t[i + 1]} "
             f"after t[{i}] = {t[i]}"
         )
+    domains: list[GaitDomain] = []
+    for i, d in enumerate(domain_meta):
+        j = 0 if i == 0 else int(junctions[i - 1]) + 1
+        if abs(t[j] - d["start"]) > tol:
+            raise ValueError(
+                f"{path}: /domains/{i}/start: {d['start']} s, but the domain's first state "
+                f"point is at {t[j]} s"
+            )
+        domains.append(GaitDomain(**d))
     if np.any(np.diff(t_u) < 0) or t_u.min() < -tol or t_u.max() > duration + tol:
         raise ValueError(
             f"{path}: /trajectory/t_u: must be non-decreasing times in [0, {duration}] s"
@@ -562,4 +724,110 @@ def read_gait(fh: h5py.Group, path: Any = "<group>", model: Any = None) -> Gait:
         phase=a["phase"] or None,
         solver_state=solver_state,
         stability=read_report(fh["stability"], path) if "stability" in fh else None,
+        hybrid=hybrid,
+        domains=tuple(domains),
     )
+
+
+def _read_cycle(
+    fh: h5py.Group,
+    path: Any,
+    spec: GaitSpec,
+    robot: RobotSpec,
+    scheme: Any,
+    intervals: int,
+    duration: float,
+) -> tuple[HybridGait | None, list[dict[str, Any]]]:
+    """The cycle of a gait file (``hybrid_json`` and ``/domains``), checked: both or
+    neither; the cycle valid for the robot and the spec's; one group per domain with
+    its name, contacts and mesh, a duration > 0, starts adding up, the durations
+    summing to the gait's, the control times and forces of the right shapes."""
+    import h5py  # here, not at the top: solving and simulating never load h5py
+
+    from ..hybrid import HybridGait
+
+    has_json, has_groups = "hybrid_json" in fh.attrs, "domains" in fh
+    if not has_json and not has_groups:
+        return None, []
+    if has_json != has_groups:
+        there, missing = ("hybrid_json", "/domains") if has_json else ("/domains", "hybrid_json")
+        raise ValueError(f"{path}: {there} without {missing}: a cycle's file holds both")
+    try:
+        hybrid = HybridGait.from_dict(_json(fh, "hybrid_json", path)).validate_against(robot)
+    except (ValueError, TypeError, KeyError, RecursionError) as exc:
+        text = str(exc)
+        raise ValueError(
+            text if text.startswith(str(path)) else f"{path}: hybrid_json: {text}"
+        ) from None
+    if spec.hybrid != hybrid:
+        raise ValueError(f"{path}: hybrid_json: is not the cycle of spec_json's hybrid")
+    grp = fh["domains"]
+    if not isinstance(grp, h5py.Group):
+        raise ValueError(f"{path}: /domains: must be a group")
+    n = len(hybrid.domains)
+    if sorted(grp.keys()) != sorted(str(i) for i in range(n)):
+        raise ValueError(
+            f"{path}: /domains: must hold groups 0 to {n - 1} (one per domain of the "
+            f"cycle), got {', '.join(sorted(grp.keys())) or 'none'}"
+        )
+    mesh = spec.domain_mesh()
+    out: list[dict[str, Any]] = []
+    start = 0.0
+    tol = 1e-9 * max(duration, 1.0)
+    for i, dom in enumerate(hybrid.domains):
+        where = f"/domains/{i}"
+        g = grp[str(i)]
+        if not isinstance(g, h5py.Group):
+            raise ValueError(f"{path}: {where}: must be a group")
+        at = f"{path}: {where}"
+        name = scalar_attr(g, "name", "str", at)
+        if name != dom.name:
+            raise ValueError(f"{at}: name: {name!r}, but the cycle's domain {i} is {dom.name!r}")
+        try:
+            contacts = json.loads(scalar_attr(g, "contacts_json", "str", at))
+        except ValueError:
+            raise ValueError(f"{at}: contacts_json: not valid JSON") from None
+        if contacts != list(dom.contacts):
+            raise ValueError(
+                f"{at}: contacts_json: {contacts!r}, but the domain's contacts are "
+                f"{list(dom.contacts)}"
+            )
+        n_int = scalar_attr(g, "intervals", "int", at)
+        if n_int != mesh[i]:
+            raise ValueError(f"{at}: intervals: {n_int}, but the spec meshes it with {mesh[i]}")
+        d_start = scalar_attr(g, "start", "float", at)
+        d_dur = scalar_attr(g, "duration", "float", at)
+        if not (np.isfinite(d_dur) and d_dur > 0):
+            raise ValueError(f"{at}: duration: must be finite and > 0, got {d_dur}")
+        if not (np.isfinite(d_start) and abs(d_start - start) <= tol):
+            raise ValueError(
+                f"{at}: start: {d_start} s, but the domains before it end at {start} s"
+            )
+        m = scheme.n_controls(n_int)
+        t_u = _array(g, "t_u", where, path, (m,))
+        force = _array(g, "force", where, path, (2 * len(dom.contacts), m))
+        if t_u.size and (t_u.min() < d_start - tol or t_u.max() > d_start + d_dur + tol):
+            raise ValueError(f"{at}/t_u: must lie in the domain's [{d_start}, {d_start + d_dur}] s")
+        out.append(
+            {
+                "name": name,
+                "contacts": tuple(contacts),
+                "start": d_start,
+                "duration": d_dur,
+                "t_u": t_u,
+                "force": force,
+                "intervals": n_int,
+            }
+        )
+        start = d_start + d_dur
+    if abs(start - duration) > tol:
+        raise ValueError(
+            f"{path}: /domains: the durations add up to {start} s, the gait's duration is "
+            f"{duration} s"
+        )
+    if sum(d["intervals"] for d in out) != intervals:
+        raise ValueError(
+            f"{path}: intervals: {intervals}, but the domains' add up to "
+            f"{sum(d['intervals'] for d in out)}"
+        )
+    return hybrid, out

@@ -46,7 +46,13 @@ from .guess import check_guess, generic_guess, guess_from_gait
 from .ipopt import NEIGHBOUR_MAX_ITER, WARM_MAX_ITER, Mode, ipopt_options, map_status
 from .spec import HZD, GaitSpec, StabilityCheck, check_cost
 from .stability import evaluate_stability
-from .transcription import Transcription, structure_hash, structure_key
+from .transcription import (
+    Transcription,
+    friction_coefficients,
+    make_layout,
+    structure_hash,
+    structure_key,
+)
 from .warmstart import merge_stages, run, uses_multipliers, uses_solution
 
 __all__ = [
@@ -138,6 +144,46 @@ def _check_against_model(model: BipedModel, spec: GaitSpec) -> None:
             f"{spec.step_length}"
         )
     check_cost(spec.cost, model.nq, model.nu)
+
+
+def _is_cycle(model: BipedModel, spec: GaitSpec) -> bool:
+    """Whether ``spec`` poses a cycle of several domains (or of contact domains), not
+    today's one-domain point-foot gait."""
+    return spec.hybrid is not None and make_layout(model, spec).multi
+
+
+#: The message's note on ``spec.stability`` for a cycle of domains.
+CYCLE_STABILITY_NOTE = (
+    "stability not evaluated: the stability check (spec.stability) is for the "
+    "point-foot gait; a cycle of domains has none yet (gait.stability is None)"
+)
+
+
+def _optimize_cycle_gait(model: BipedModel, spec: GaitSpec, guess: Gait | None) -> Gait:
+    """``optimize_gait`` of a cycle of domains (:mod:`gaitopt.optim.cycle`)."""
+    from .cycle import cycle_gait, optimize_cycle
+
+    w0 = None
+    note = ""
+    if guess is not None:
+        key = structure_hash(model, spec)
+        state = guess.solver_state if isinstance(guess.solver_state, dict) else {}
+        w = state.get("w")
+        if guess.domains and state.get("structure") == key and w is not None:
+            n_w = _structure(model, spec, key).transcription.layout.n_w
+            if np.shape(w) == (n_w,) and np.all(np.isfinite(w)):
+                w0 = np.asarray(w, float)
+        if w0 is None:
+            note = (
+                "; the guess is not a gait of this cycle's structure: started from the "
+                "generic guess"
+            )
+        else:
+            note = "; warm-started from the guess's solution"
+    gait = cycle_gait(model, optimize_cycle(model, spec, w0))
+    if spec.stability is not None:
+        note += f"; {CYCLE_STABILITY_NOTE}"
+    return dataclasses.replace(gait, message=gait.message + note) if note else gait
 
 
 # ---------------------------------------------------------------- solvers
@@ -345,11 +391,31 @@ def optimize_gait(model: BipedModel, spec: GaitSpec, guess: Gait | None = None) 
         zero-dynamics manifold from a crude guess); the reported iterations
         and times cover both stages.
 
+        For a cycle of domains (below) a guess warm-starts only if it is a
+        previous gait of the same cycle structure (its NLP solution ``w``);
+        any other guess is not used (the message says so) and the cycle
+        starts from its generic guess.
+
     Returns
     -------
     Gait
         Check ``gait.success`` / ``gait.status``; a failed solve is returned,
         not raised.
+
+    Notes
+    -----
+    A ``spec.hybrid`` that is a cycle of several domains, or of contact
+    domains, is solved in one NLP (:func:`gaitopt.optim.cycle.optimize_cycle`,
+    one attempt) and returned as a :class:`Gait` with ``gait.hybrid`` (the
+    cycle) and ``gait.domains`` (each domain's name, contacts, start, duration,
+    control times and contact wrench); its trajectories are the whole cycle in
+    cycle time, its metrics those of :func:`gaitopt.optim.cycle.cycle_gait`
+    (the point-foot step's ``min_clearance``, ``mid_step_height``,
+    ``impact_energy_loss`` and ``periodicity_residual`` are NaN). Its
+    stability (``spec.stability``) is not evaluated yet: ``gait.stability`` is
+    ``None`` and the message says so. The point-foot gait (``hybrid=None`` or
+    :meth:`HybridGait.point_foot <gaitopt.hybrid.HybridGait.point_foot>`) is
+    solved as before, with ``gait.hybrid`` ``None`` and ``gait.domains`` empty.
 
     Raises
     ------
@@ -361,6 +427,8 @@ def optimize_gait(model: BipedModel, spec: GaitSpec, guess: Gait | None = None) 
     """
     _check_against_model(model, spec)
     check_guess(model, guess)
+    if _is_cycle(model, spec):
+        return _optimize_cycle_gait(model, spec, guess)
     sizes = None
     if guess is not None and isinstance(guess.solver_state, dict):
         key = structure_hash(model, spec)
@@ -434,7 +502,7 @@ def _attempt(model: BipedModel, spec: GaitSpec, mode: Mode, guess: Gait | None) 
     tr, solver, compiled = _solver(model, spec, mode, key)
     L = tr.layout
     p_robot = np.asarray(model.p_nominal, float)
-    p = np.concatenate([p_robot, [spec.mu if spec.mu is not None else 1.0]])
+    p = np.concatenate([p_robot, friction_coefficients(spec, L)])
     b = L.bounds(model, spec)
     args: dict[str, Any] = {"p": p, **b}
     if guess is not None and uses_solution(mode):

@@ -36,6 +36,7 @@ from .._util.validate import (
     sequence,
     show,
 )
+from ..hybrid import HybridGait
 from ..model.biped import BipedModel
 from .schemes import SCHEMES, Scheme, make_scheme
 
@@ -373,6 +374,24 @@ class GaitSpec:
         Weight of the torque-squared term in the cost of transport,
         J / (N^2 m^2 s), >= 0 (default 1e-3).
 
+    Contact phases:
+
+    hybrid : HybridGait, optional
+        The cycle of contact domains the gait steps through
+        (:class:`gaitopt.hybrid.HybridGait`: domains, guards, resets), each
+        domain with its own mesh and free duration, all in one NLP. ``None``
+        (default): today's point-foot gait, the one-domain cycle
+        ``HybridGait.point_foot(robot)`` (giving that cycle explicitly poses
+        the same NLP). With several domains, ``step_length`` is the cycle's
+        advance and ``duration`` its total duration.
+    domain_intervals : tuple of int, optional
+        Mesh intervals of each domain of ``hybrid``, 2 to 500 each, one per
+        domain; ``None`` (default): ``intervals`` for every domain.
+    domain_durations : tuple of (float, float), optional
+        Bounds of each domain's duration, s, one pair per domain of ``hybrid``
+        (a heel-toe cycle left free may shrink a phase to nothing); ``None``
+        (default): from 1 ms to ``duration_bounds[1]`` each.
+
     Result:
 
     stability : StabilityCheck, optional
@@ -406,6 +425,9 @@ class GaitSpec:
     solver: SolverOptions = field(default_factory=SolverOptions)
     cot_regularization: float = 1e-3
     stability: StabilityCheck | None = None
+    hybrid: HybridGait | None = None
+    domain_intervals: tuple[int, ...] | None = None
+    domain_durations: tuple[tuple[float, float], ...] | None = None
     derived: Mapping[str, str] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -519,7 +541,56 @@ class GaitSpec:
                 "stability",
                 _nested("stability", StabilityCheck, self.stability, optional=True),
             )
+        if self.hybrid is not None:
+            s(self, "hybrid", _hybrid(self.hybrid))
+        if self.domain_intervals is not None:
+            s(self, "domain_intervals", self._domain_intervals(self.domain_intervals))
+        if self.domain_durations is not None:
+            s(self, "domain_durations", self._domain_durations(self.domain_durations))
         s(self, "derived", self._derived(self.derived))
+
+    def _domain_intervals(self, value: Any) -> tuple[int, ...]:
+        vals = sequence(
+            "domain_intervals", value, what="a list or tuple of integers (one per domain)"
+        )
+        out = tuple(integer(f"domain_intervals[{i}]", v, lo=2, hi=500) for i, v in enumerate(vals))
+        n = 1 if self.hybrid is None else len(self.hybrid.domains)
+        if len(out) != n:
+            raise ValueError(
+                f"domain_intervals: {len(out)} values for {n} domain{'s' if n > 1 else ''} "
+                f"of hybrid; give one per domain"
+            )
+        return out
+
+    def _domain_durations(self, value: Any) -> tuple[tuple[float, float], ...]:
+        vals = sequence(
+            "domain_durations", value, what="a list or tuple of (low, high) pairs (one per domain)"
+        )
+        if self.hybrid is None:
+            raise ValueError(
+                "domain_durations: bounds each domain of a hybrid cycle; without hybrid the "
+                "step's duration is bounded by duration_bounds"
+            )
+        out = []
+        for i, v in enumerate(vals):
+            lo, hi = interval(f"domain_durations[{i}]", v, allow_inf=False)
+            if lo <= 0.0:
+                raise ValueError(f"domain_durations[{i}]: must lie in (0, inf), got {(lo, hi)}")
+            out.append((lo, hi))
+        n = 1 if self.hybrid is None else len(self.hybrid.domains)
+        if len(out) != n:
+            raise ValueError(
+                f"domain_durations: {len(out)} pairs for {n} domain{'s' if n > 1 else ''} "
+                f"of hybrid; give one per domain"
+            )
+        return tuple(out)
+
+    def domain_mesh(self) -> tuple[int, ...]:
+        """The number of intervals of each domain of the cycle."""
+        if self.domain_intervals is not None:
+            return self.domain_intervals
+        n = 1 if self.hybrid is None else len(self.hybrid.domains)
+        return (self.intervals,) * n
 
     @staticmethod
     def _derived(value: Any) -> Mapping[str, str]:
@@ -587,6 +658,15 @@ class GaitSpec:
                 if v:  # omitted when empty: the dicts of specs without it are unchanged
                     d[f.name] = dict(v)
                 continue
+            if f.name in ("hybrid", "domain_intervals", "domain_durations"):
+                if v is not None:  # omitted when None, as derived
+                    if f.name == "hybrid":
+                        d[f.name] = v.to_dict()
+                    elif f.name == "domain_durations":
+                        d[f.name] = [list(r) for r in v]
+                    else:
+                        d[f.name] = list(v)
+                continue
             if f.name == "cost" and callable(v):
                 v = "<callable>"
             elif isinstance(v, (HZD, SolverOptions, StabilityCheck)):
@@ -610,6 +690,18 @@ class GaitSpec:
         # Pairs and lists are checked (and made tuples) by the constructor; nested
         # specs by _nested (a mapping with their keys).
         return cls(**data)
+
+
+def _hybrid(value: Any) -> HybridGait:
+    """``value`` as a :class:`~gaitopt.hybrid.HybridGait` (an instance, or its plain data)."""
+    if isinstance(value, HybridGait):
+        return value
+    if isinstance(value, Mapping):
+        return HybridGait.from_dict(value)
+    raise WrongType(
+        f"hybrid: must be a gaitopt.hybrid.HybridGait, its plain data (a mapping) or None, "
+        f"got {show(value)}"
+    )
 
 
 def _nested(name: str, cls: type, value: Any, *, optional: bool = False) -> Any:
