@@ -14,12 +14,15 @@ into the closed-loop simulation.
                           sigma-modification, projection)
 ``RecurrentRBF``          eqs. 14-18 and 24: the recurrent receptive-field
                           network, as ``AdaptiveSlidingMode(compensator=...)``
+``joint_space``           the joint-space outputs ``y = S (q - q_d)`` of a
+                          fully actuated contact domain (the flat foot)
 ========================  ====================================================
 """
 
 from .adaptive_smc import AdaptiveSlidingMode
 from .base import ControlContext, ControlLaw, Controller, ReferenceOutputs
 from .computed_torque import ComputedTorque
+from .joint_space import JointSpace, joint_space
 from .pd import PD
 from .rnn import RecurrentRBF
 from .smc import SlidingMode
@@ -31,9 +34,11 @@ __all__ = [
     "ControlContext",
     "ControlLaw",
     "Controller",
+    "JointSpace",
     "RecurrentRBF",
     "ReferenceOutputs",
     "SlidingMode",
+    "joint_space",
     "paper_controllers",
 ]
 

@@ -43,6 +43,16 @@ sampled controller requires ``bound_max / phi < 2 / sample_time`` (a
 ``ValueError`` at construction names ``bound_max`` and ``phi``); the default
 ``bound_max`` = 90 with ``phi`` = 0.05 gives 1800 1/s, below the 2000 1/s of
 1 kHz.
+
+*The joint-space law.* In a fully actuated contact domain (``seven_link``'s
+flat foot), with the context's ``domain`` set and the outputs ``y = S (q -
+q_d)`` of :func:`controllers.joint_space.joint_space`, ``A = g`` and ``b = f
+- x_d''`` of the free coordinates' ``x'' = f + g u`` (see
+:mod:`controllers.smc`), and the law is eq. 23 literally::
+
+    u = g^-1 [ -f + x_d'' - alpha (x' - x_d') - delta_hat - I_hat sat(s / Phi) ],
+
+with the signs read as above. On point feet it is the output-space reading.
 """
 
 from __future__ import annotations

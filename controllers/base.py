@@ -13,9 +13,17 @@ A law receives a :class:`ControlContext` and returns a :class:`ControlLaw`:
     of the robot; under a fault the plant differs);
 ``ctx.p_model``
     the controller's model parameters (SX, ``model.param_names``); the
-    helpers ``ctx.M()``, ``ctx.h()`` (``C dq + G``) and ``ctx.solve(A, b)``
-    evaluate the model with them, so that a law and the plant share their
-    common subexpressions in the compiled loop;
+    helpers ``ctx.M()``, ``ctx.h()`` (``C dq + G``), ``ctx.acceleration()``
+    and ``ctx.solve_spd(A, b)`` evaluate the model with them, so that a law
+    and the plant share their common subexpressions in the compiled loop;
+``ctx.domain``
+    the contact domain the robot is in (a
+    :class:`~gaitopt.model.contact.ContactDomain`), or ``None`` for the
+    single-support model pinned at ``robot.feet[0]`` (the point foot). With a
+    domain, ``ctx.M()`` and ``ctx.h()`` are the domain's, about its anchor,
+    and ``ctx.acceleration()`` holds the domain's contacts on the ground
+    (the contact forces solved for); without one they are the model's own
+    expressions;
 ``ctx.x``, ``ctx.q``, ``ctx.dq``
     the measured state (SX);
 ``ctx.z``
@@ -55,12 +63,15 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
 
-from gaitopt._util.validate import number, positive_array
+from gaitopt._util.validate import number, positive_array, show
+
+if TYPE_CHECKING:
+    from gaitopt.model.contact import ContactDomain
 
 __all__ = [
     "ControlContext",
@@ -100,6 +111,23 @@ class ControlContext:
     ref: ReferenceOutputs
     params: Mapping[str, ca.SX]
     p_model: ca.SX | None = None
+    domain: ContactDomain | None = None
+
+    def __post_init__(self) -> None:
+        if self.domain is None:
+            return
+        from gaitopt.model.contact import ContactDomain
+
+        if not isinstance(self.domain, ContactDomain):
+            raise ValueError(
+                f"domain: expected a ContactDomain (model.domain(contacts)) or None, "
+                f"got {show(self.domain)}"
+            )
+        if self.domain.nq != self.model.nq:
+            raise ValueError(
+                f"domain: {self.domain.contacts} has {self.domain.nq} coordinates, the model "
+                f"{self.model.nq}"
+            )
 
     @property
     def q(self) -> ca.SX:
@@ -112,14 +140,60 @@ class ControlContext:
     def _p(self) -> ca.SX:
         return ca.SX(ca.DM(self.model.p_nominal)) if self.p_model is None else self.p_model
 
+    def _functions(self) -> Any:
+        """The parametric functions of the domain, or of the model without one."""
+        return self.model.parametric if self.domain is None else self.domain.parametric
+
     def M(self) -> ca.SX:
-        """The inertia matrix of the controller's model at ``q``."""
-        return self.model.parametric["M"](self.q, self._p())
+        """The inertia matrix of the controller's model at ``q`` (the domain's, about
+        its anchor, when :attr:`domain` is set)."""
+        return self._functions()["M"](self.q, self._p())
 
     def h(self) -> ca.SX:
-        """``C(q, dq) dq + G(q)`` of the controller's model."""
-        P = self.model.parametric
+        """``C(q, dq) dq + G(q)`` of the controller's model (the domain's, about its
+        anchor, when :attr:`domain` is set)."""
+        P = self._functions()
         return P["C"](self.q, self.dq, self._p()) @ self.dq + P["G"](self.q, self._p())
+
+    def acceleration(self) -> tuple[ca.SX, ca.SX]:
+        """``(A, b)`` with ``ddq = A u + b`` under the controller's model.
+
+        Without a domain, ``A = M^-1 B`` and ``b = M^-1 (-C dq - G)``: the
+        single-support dynamics (:attr:`BipedModel.forward_dynamics
+        <gaitopt.BipedModel.forward_dynamics>`), from one symbolic LDL^T
+        factorisation of ``M``. With a domain whose constraints have rows
+        ``J_c`` (``dJc_dq`` their ``dJ_c/dt dq``), the accelerations that keep
+        its contacts on the ground: the KKT system
+
+            M ddq = B u - C dq - G + J_c^T lam,   J_c ddq + dJc_dq = 0
+
+        solved symbolically, ``ddq = X0 + X lam`` with ``[X0, X] = M^-1 [B u -
+        C dq - G, J_c^T]`` and ``lam = (J_c X)^-1 (-dJc_dq - J_c X0)``, the
+        expressions of the domain's ``dynamics``, split into their parts in
+        ``u`` and without.
+
+        Returns
+        -------
+        A : SX, (nq, nu)
+            rad/s^2 per N m.
+        b : SX, (nq,)
+            rad/s^2.
+        """
+        B = ca.DM(self.model.B)
+        nu = self.model.nu
+        if self.domain is None or self.domain.n_rows == 0:
+            sol = self.solve_spd(self.M(), ca.horzcat(B, -self.h()))
+            return sol[:, :nu], sol[:, nu]
+        P = self.domain.parametric
+        n_rows = self.domain.n_rows
+        p = self._p()
+        Jc = P["J_c"](self.q, p)
+        dJ = P["dJc_dq"](self.q, self.dq, p)
+        W = self.solve_spd(self.M(), ca.horzcat(B, -self.h(), Jc.T))
+        X0, X = W[:, : nu + 1], W[:, nu + 1 :]
+        rhs = -(Jc @ X0) - ca.horzcat(ca.SX.zeros(n_rows, nu), dJ)
+        sol = X0 + X @ self.solve_spd(Jc @ X, rhs)
+        return sol[:, :nu], sol[:, nu]
 
     @staticmethod
     def solve_spd(A: ca.SX, b: ca.SX) -> ca.SX:

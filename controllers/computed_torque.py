@@ -11,7 +11,14 @@ so ``u = A^-1 (v - b)`` with ``v = -Kp y - Kd dy`` makes every output a
 decoupled, critically damped (by default) second-order system. For the
 underactuated point-foot bipeds ``A`` is ``nu x nu`` and invertible near the
 gait; for a fully actuated chain with ``y = q - q_d`` it is the classical
-computed-torque law. The law uses the controller's (nominal) model.
+computed-torque law. The law uses the controller's (nominal) model; when the
+context has a contact domain (:attr:`ControlContext.domain
+<controllers.base.ControlContext.domain>`), ``M^-1 (B u - C dq - G)`` is
+replaced by the domain's constrained accelerations (the contact forces solved
+for, :meth:`ControlContext.acceleration
+<controllers.base.ControlContext.acceleration>`), and in a fully actuated
+domain with the joint-space outputs of :mod:`controllers.joint_space` it is
+the classical law on the free coordinates.
 """
 
 from __future__ import annotations
@@ -80,13 +87,16 @@ class ComputedTorque(Controller):
 def decoupling(ctx: ControlContext, J: ca.SX, bias: ca.SX) -> tuple[ca.SX, ca.SX]:
     """``(A, b)`` with ``d2y/dt2 = A u + b`` under the controller's model.
 
-    ``A = J M^-1 B`` is the decoupling matrix and ``b = J M^-1 (-C dq - G) +
-    bias`` the drift, from one symbolic LDL^T factorisation of ``M``.
+    With ``ddq = A_q u + b_q`` from :meth:`ControlContext.acceleration
+    <controllers.base.ControlContext.acceleration>`, ``A = J A_q`` is the
+    decoupling matrix and ``b = J b_q + bias`` the drift: without a domain
+    ``A = J M^-1 B``, ``b = J M^-1 (-C dq - G) + bias`` (one symbolic LDL^T
+    factorisation of ``M``); in a contact domain the accelerations are the
+    constrained ones, so every law built on this (computed torque, sliding
+    mode, adaptive sliding mode) holds the domain's contacts.
     """
-    B = ca.DM(ctx.model.B)
-    sol = ctx.solve_spd(ctx.M(), ca.horzcat(B, -ctx.h()))
-    nu = ctx.model.nu
-    return J @ sol[:, :nu], J @ sol[:, nu] + bias
+    A_q, b_q = ctx.acceleration()
+    return J @ A_q, J @ b_q + bias
 
 
 def linearising_torque(ctx: ControlContext, J: ca.SX, bias: ca.SX, v: ca.SX) -> ca.SX:

@@ -44,8 +44,26 @@ layer's edge with growing amplitude. A sampled :class:`SlidingMode`
 therefore requires ``max(rho) / phi < 2 / sample_time`` (a ``ValueError``
 at construction names ``rho`` and ``phi``). A continuous-time law has the
 similar limit of the integrator (RK4: about ``2.8 / h``), which depends on
-the simulator's step and is not checked here. For a fully actuated chain
-with ``y = q - q_d`` this is the paper's joint-space law with ``g^-1``.
+the simulator's step and is not checked here.
+
+*The joint-space law (a fully actuated contact domain).* The paper writes
+eq. 9 for a fully actuated system ``x'' = f + g u`` with ``x`` the joint
+angles. On ``seven_link``'s flat foot (the contacts ``st_heel`` and
+``st_toe``: the stance foot's angle is fixed) the six other angles are free,
+``x = S q``, and six torques drive them. With the context's ``domain`` set to
+that domain and the outputs ``y = S (q - q_d)`` of
+:func:`controllers.joint_space.joint_space` (``J = S``, ``bias = -x_d''``),
+the decoupling is ``A = S A_q = g`` and ``b = S b_q - x_d'' = f - x_d''``,
+where ``ddq = A_q u + b_q`` are the domain's constrained accelerations
+(:meth:`ControlContext.acceleration
+<controllers.base.ControlContext.acceleration>`), so this law is literally::
+
+    u = g^-1 [ -f + x_d'' - alpha (x' - x_d') - rho sat(s / Phi) ],
+    s = (x' - x_d') + alpha (x - x_d),
+
+the paper's ``E = Delta q = q - q_d`` restricted to the free coordinates,
+with the signs read as above. On point feet (no domain) the same code is the
+output-space reading, ``A = J M^-1 B``.
 """
 
 from __future__ import annotations

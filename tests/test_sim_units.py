@@ -237,7 +237,7 @@ def test_settings_object_and_keywords_give_the_same_run(compass) -> None:
 
 # ------------------------------------------------------------ vocabularies
 def test_status_vocabularies() -> None:
-    assert get_args(SimStatus) == ("completed", "max_steps", "fell", "diverged")
+    assert get_args(SimStatus) == ("completed", "max_steps", "fell", "diverged", "slipped")
     assert get_args(LimitCycleStatus) == ("converged", "not_converged", "failed")
 
 

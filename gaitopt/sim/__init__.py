@@ -10,7 +10,10 @@
                                        functions, compiled per structure (cached)
 :mod:`~gaitopt.sim.settings`           a run's settings; the status vocabulary
 :mod:`~gaitopt.sim.integrators`        RK4 in compiled chunks, adaptive DOP853
-:mod:`~gaitopt.sim.events`             the impacts of a run
+:mod:`~gaitopt.sim.events`             the impacts of a run, a hybrid gait's
+                                       domain visits
+:mod:`~gaitopt.sim.domains`            the contact domains of a hybrid gait as
+                                       the simulator steps through them
 :mod:`~gaitopt.sim.simulation`         :func:`simulate`: one loop, two integrators
 :mod:`~gaitopt.sim.batch`              :func:`rollouts`: many runs, batched in
                                        compiled code
@@ -35,13 +38,19 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
         "batch": ("Rollout", "RolloutResult", "rollouts"),
         "closed_loop": ("ClosedLoop", "FallLimits", "LoopStructure"),
         "disturbances": ("Disturbance", "JointTorque", "ParameterFault", "PushForce"),
-        "events": ("Events",),
+        "events": ("DomainEvents", "Events"),
         "metrics": ("learning_metrics", "tracking_error", "tracking_metrics"),
         "plant": ("Plant",),
         "poincare": ("LimitCycle", "LimitCycleStatus", "find_limit_cycle", "return_map"),
         "stability": ("poincare_jacobian",),
         "zero_dynamics": ("RestrictedMap", "restricted_map"),
-        "reference": ("PhaseReference", "Reference", "TimeReference", "reference_from_gait"),
+        "reference": (
+            "PhaseReference",
+            "PostureReference",
+            "Reference",
+            "TimeReference",
+            "reference_from_gait",
+        ),
         "settings": ("SimSettings", "SimStatus"),
         "simulation": ("SimResult", "load_sim", "simulate"),
     }.items()
@@ -52,11 +61,17 @@ if TYPE_CHECKING:  # what static tools see; tests/test_layout.py checks it match
     from .batch import Rollout, RolloutResult, rollouts
     from .closed_loop import ClosedLoop, FallLimits, LoopStructure
     from .disturbances import Disturbance, JointTorque, ParameterFault, PushForce
-    from .events import Events
+    from .events import DomainEvents, Events
     from .metrics import learning_metrics, tracking_error, tracking_metrics
     from .plant import Plant
     from .poincare import LimitCycle, LimitCycleStatus, find_limit_cycle, return_map
-    from .reference import PhaseReference, Reference, TimeReference, reference_from_gait
+    from .reference import (
+        PhaseReference,
+        PostureReference,
+        Reference,
+        TimeReference,
+        reference_from_gait,
+    )
     from .settings import SimSettings, SimStatus
     from .simulation import SimResult, load_sim, simulate
     from .stability import poincare_jacobian
@@ -65,6 +80,7 @@ if TYPE_CHECKING:  # what static tools see; tests/test_layout.py checks it match
 __all__ = [
     "ClosedLoop",
     "Disturbance",
+    "DomainEvents",
     "Events",
     "FallLimits",
     "JointTorque",
@@ -74,6 +90,7 @@ __all__ = [
     "ParameterFault",
     "PhaseReference",
     "Plant",
+    "PostureReference",
     "PushForce",
     "Reference",
     "RestrictedMap",

@@ -72,7 +72,8 @@ from ..controllers.base import ControlContext, Controller
 from ..model import codegen
 from ..model.biped import BipedModel
 from ..optim.gait import Gait
-from .disturbances import Disturbance, ParameterFault
+from .disturbances import Disturbance, JointTorque, ParameterFault
+from .domains import Cycle, ModePhysics
 from .plant import LCG_MODULUS, LCG_MULTIPLIER, Plant, input_relabelling
 from .reference import Reference, reference_from_gait
 
@@ -184,12 +185,14 @@ def structure_key(
     *,
     n_ctrl: int | None = None,
     plant: Plant | None = None,
+    cycle: Cycle | None = None,
 ) -> str:
     """What the generated code of a closed loop depends on (not the numbers).
 
     ``n_ctrl`` is the number of controller parameters (computed when not
     given); ``plant`` adds its :meth:`~gaitopt.sim.plant.Plant.structure`
-    (an ideal plant is no plant).
+    (an ideal plant is no plant); ``cycle`` the modes of a hybrid gait (the
+    point-foot gait's is today's loop and adds nothing).
     """
     nz = 0 if controller is None else int(controller.state_size(model))
     if n_ctrl is None:
@@ -209,6 +212,8 @@ def structure_key(
     ]
     if plant is not None and not plant.is_ideal:
         parts.append(plant.structure())
+    if cycle is not None and not cycle.point_foot:
+        parts.append(cycle.key())
     return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
 
 
@@ -244,8 +249,16 @@ class LoopStructure:
         key: str,
         data_sizes: dict[str, int],
         plant: Plant | None = None,
+        cycle: Cycle | None = None,
     ) -> None:
         self.model = model
+        #: The modes of a hybrid gait with more than the point foot (None: today's loop).
+        self.cycle = None if cycle is None or cycle.point_foot else cycle
+        self.physics = (
+            []
+            if self.cycle is None
+            else [ModePhysics(model, m.contacts, self.cycle.watched) for m in self.cycle.modes]
+        )
         self.key = key
         self.data_sizes = dict(data_sizes)
         self._controller = controller
@@ -293,6 +306,9 @@ class LoopStructure:
             np.arange(o["latch"].start, o["latch"].stop),
         ].astype(int)
         self._points = _fall_points(model)
+        if self.cycle is not None:
+            # The contact points touch the ground by design.
+            self._points = [n for n in self._points if n not in model.robot.contact_points]
         self._leg_links = set(model.robot.legs[0]) | set(model.robot.legs[1])
         self._upper = [i for i, n in enumerate(model.coordinate_names) if n not in self._leg_links]
         self._lock = threading.RLock()
@@ -439,20 +455,39 @@ class LoopStructure:
             return buf[:nx], ca.vertcat(buf[nx:], m_now), rng_next
         return m_now, None, rng_next
 
+    def _domain(self, mode: int | None) -> Any:
+        """The contact domain of a hybrid gait's mode (None: today's loop, no domain)."""
+        return None if mode is None else self.physics[mode].domain
+
+    def _ref_outputs(
+        self, q: ca.SX, dq: ca.SX, stage: ca.SX, syms: dict[str, ca.SX], mode: int | None
+    ) -> Any:
+        """The reference's outputs at ``(q, dq)``: in a hybrid gait's mode those it
+        defines for the mode's domain (:meth:`Reference.domain_outputs`), else today's."""
+        assert self._reference is not None
+        rdata = {k[4:]: v for k, v in syms.items() if k.startswith("ref_")}
+        if mode is None:
+            return self._reference.outputs(self.model, q, dq, stage, rdata)
+        return self._reference.domain_outputs(self.model, self._domain(mode), q, dq, stage, rdata)
+
     def _law(
-        self, x: ca.SX, z: ca.SX, t: ca.SX, stage: ca.SX, syms: dict[str, ca.SX]
+        self,
+        x: ca.SX,
+        z: ca.SX,
+        t: ca.SX,
+        stage: ca.SX,
+        syms: dict[str, ca.SX],
+        mode: int | None = None,
     ) -> tuple[ca.SX, ca.SX, dict[str, ca.SX]]:
-        """Torques, controller-state rates and signals at one state."""
+        """Torques, controller-state rates and signals at one state (``mode``: the
+        hybrid gait's mode whose domain the law is built for; None: no domain, today's
+        point-foot law)."""
         model = self.model
         nu = model.nu
         if self._controller is None:
             return ca.SX.zeros(nu), ca.SX.zeros(0), {}
         q, dq = x[: model.nq], x[model.nq :]
-        if self._reference is not None:
-            rdata = {k[4:]: v for k, v in syms.items() if k.startswith("ref_")}
-            ref = self._reference.outputs(model, q, dq, stage, rdata)
-        else:
-            ref = None
+        ref = None if self._reference is None else self._ref_outputs(q, dq, stage, syms, mode)
         params = {}
         k = 0
         for name, v in sorted(self._controller.parameters.items()):
@@ -470,6 +505,7 @@ class LoopStructure:
             ref=ref,  # type: ignore[arg-type]
             params=params,  # type: ignore[arg-type]
             p_model=self._p_nom(),
+            domain=self._domain(mode),
         )
         law = self._controller.law(ctx)
         u = ca.vec(ca.SX(law.u))
@@ -488,6 +524,7 @@ class LoopStructure:
         ddq: ca.SX,
         stage: ca.SX,
         syms: dict[str, ca.SX],
+        mode: int | None = None,
     ) -> tuple[ca.SX, ca.SX]:
         """The true tracking error and uncertainty of the outputs at the true state.
 
@@ -497,18 +534,27 @@ class LoopStructure:
         minus what the controller's nominal model predicts for the same state
         and the same commanded torques, in the coordinates of the reference's
         outputs (``d2y/dt2 = A u + b + delta``, the paper's lumped
-        uncertainty). Both empty without a controller or a reference.
+        uncertainty). Both empty without a controller or a reference. In a hybrid
+        gait's ``mode`` the outputs are the reference's for the mode's domain and the
+        nominal accelerations the domain's constrained ones (its ``dynamics_ext``
+        with the nominal parameters): the ``delta`` of the law built for the domain.
         """
         if self._controller is None or self._reference is None:
             return ca.SX(0, 1), ca.SX(0, 1)
-        rdata = {k[4:]: v for k, v in syms.items() if k.startswith("ref_")}
-        ref = self._reference.outputs(self.model, q, dq, stage, rdata)
-        P = self.model.parametric
-        ddq_nom = P["forward_dynamics_ext"](q, dq, u, ca.SX.zeros(self.model.nq), self._p_nom())
+        ref = self._ref_outputs(q, dq, stage, syms, mode)
+        zeros = ca.SX.zeros(self.model.nq)
+        if mode is None:
+            P = self.model.parametric
+            ddq_nom = P["forward_dynamics_ext"](q, dq, u, zeros, self._p_nom())
+        else:
+            D = self.physics[mode].domain.parametric
+            ddq_nom = D["dynamics_ext"](q=q, dq=dq, u=u, tau=zeros, p=self._p_nom())["ddq"]
         return ca.vec(ref.y), ca.mtimes(ref.J, ddq - ddq_nom)
 
-    def _core(self) -> ca.Function:
-        """The RK4 step as one SX function, with the reference's per-stage data as inputs."""
+    def _core(self, mode: int | None = None) -> ca.Function:
+        """The RK4 step as one SX function, with the reference's per-stage data as inputs
+        (``mode``: the index of a hybrid gait's mode whose constrained dynamics it
+        integrates; None: the pinned model's, today's loop)."""
         model = self.model
         nq, _nu, _nx, nz = model.nq, model.nu, self.nx, self.nz
         P = model.parametric
@@ -531,6 +577,9 @@ class LoopStructure:
             tau_f = self._friction(dqq, pd)
             if tau_f is not None:
                 Q = Q + ca.mtimes(ca.DM(model.B), tau_f)
+            if mode is not None:
+                ddq = self.physics[mode].dynamics(qq, dqq, self._saturate(u, pd), Q, p_plant)[0]
+                return ddq, Q, tau_d
             ddq = P["forward_dynamics_ext"](qq, dqq, self._saturate(u, pd), Q, p_plant)
             return ddq, Q, tau_d
 
@@ -547,7 +596,7 @@ class LoopStructure:
                     plant_next.append(ca.if_else(sample, buf_next, X[o["buf"]]))
                 if rng_next is not None:
                     plant_next.append(ca.if_else(sample, rng_next, X[o["rng"]]))
-            u_new, dz0, signals = self._law(x_seen, z, t, st0, syms)
+            u_new, dz0, signals = self._law(x_seen, z, t, st0, syms, mode)
             u_use = ca.if_else(sample, u_new, X[o["u_held"]])
             z_next = ca.if_else(sample, z + Ts * dz0, z)
             s_next = ca.if_else(sample, 0, X[o["s_c"]]) + h
@@ -559,7 +608,7 @@ class LoopStructure:
         else:
 
             def f(xx: ca.SX, zz: ca.SX, tt: ca.SX, st: ca.SX) -> tuple[ca.SX, ...]:
-                u, dz, sig = self._law(xx, zz, tt, st, syms)
+                u, dz, sig = self._law(xx, zz, tt, st, syms, mode)
                 ddq, _Q, tau_d = accel(xx, u, tt)
                 return ca.vertcat(xx[nq:], ddq), dz, u, ddq, tau_d, sig
 
@@ -605,10 +654,13 @@ class LoopStructure:
         # The tracking error at the true state. The uncertainty ``delta`` (a
         # nominal forward dynamics more per step) is not a diagnostic of the
         # step: the ``delta`` function computes it on the kept samples.
-        y_true, _ = self._uncertainty(q0, dq0, u0, ddq0, st0, syms)
+        y_true, delta0 = self._uncertainty(q0, dq0, u0, ddq0, st0, syms, mode)
         diag = [
             ("u", self._saturate(u0, pd)),
             ("tau_d", tau_d0),
+            # A hybrid gait's mode records ``delta`` at every step (its domain's
+            # nominal dynamics; no separate function per mode).
+            *([] if mode is None else [("delta", delta0)]),
             ("y_true", y_true),
             ("normal_force", cf["normal"]),
             ("tangential_force", cf["tangential"]),
@@ -630,6 +682,10 @@ class LoopStructure:
             diag.append(("x_meas", x_seen))
         for name, v in sorted(sig0.items()):
             diag.append((f"signal_{name}", v))
+        if mode is not None:
+            # The torques at the step's end, for the contact forces there.
+            u_end = u_use if self.sampled else self._law(x_next, z_out, t + h, st1, syms, mode)[0]
+            diag = self._mode_diagnostics(mode, diag, x, u0, x_next, u_end, t, h, syms, pd, p_plant)
         self.diag_names = [(n, int(v.numel())) for n, v in diag]
         inputs = [X, t, h, *syms.values(), st0, sth, st1]
         names = ["X", "t", "h", *syms.keys(), "stage0", "stage_half", "stage1"]
@@ -641,6 +697,175 @@ class LoopStructure:
             ["X_next", "diag"],
             {"cse": True},
         )
+
+    def _mode_diagnostics(
+        self,
+        mode: int,
+        diag: list[tuple[str, ca.SX]],
+        x: ca.SX,
+        u0: ca.SX,
+        x_next: ca.SX,
+        u_end: ca.SX,
+        t: ca.SX,
+        h: ca.SX,
+        syms: dict[str, ca.SX],
+        pd: dict[str, ca.SX],
+        p_plant: ca.SX,
+    ) -> list[tuple[str, ca.SX]]:
+        """A mode's diagnostics: today's names with the mode's values (forces summed
+        over its contacts, heights and energy from its anchor), then per watched
+        contact its force ``(t, n)`` at the step's start and end (zeros off the
+        ground), its height at the start and end, height rate and distance along
+        the ground from the anchor at the end."""
+        model = self.model
+        nq = model.nq
+        phys = self.physics[mode]
+        assert self.cycle is not None
+
+        def forces(xx: ca.SX, u: ca.SX, tt: ca.SX) -> ca.SX:
+            qq, dqq = xx[:nq], xx[nq:]
+            Q, _ = self._external(qq, tt, p_plant, syms["dist"])
+            tau_f = self._friction(dqq, pd)
+            if tau_f is not None:
+                Q = Q + ca.mtimes(ca.DM(model.B), tau_f)
+            return phys.dynamics(qq, dqq, self._saturate(u, pd), Q, p_plant)[1]
+
+        f0 = forces(x, u0, t)
+        f1 = forces(x_next, u_end, t + h)
+        where = {c: i for i, c in enumerate(phys.contacts)}
+
+        def spread(f: ca.SX) -> ca.SX:
+            out: list[ca.SX] = []
+            for c in self.cycle.watched:  # type: ignore[union-attr]
+                i = where.get(c)
+                out += [ca.SX(0), ca.SX(0)] if i is None else [f[2 * i], f[2 * i + 1]]
+            return ca.vertcat(*out)
+
+        q0, dq0 = x[:nq], x[nq:]
+        qn, dqn = x_next[:nq], x_next[nq:]
+        nw = len(self.cycle.watched)
+        sw_i = phys.track.index(model.robot.feet[1].name)
+        h0 = phys.heights(q0, dq0, p_plant)[0]
+        h1, r1, d1 = phys.heights(qn, dqn, p_plant)
+        slope = p_plant[model.param_names.index("slope")]
+        n_g = ca.vertcat(ca.sin(slope), ca.cos(slope))
+        rel = phys.relative(qn, p_plant)
+        nc = len(phys.contacts)
+        values = {
+            "normal_force": sum((f0[2 * i + 1] for i in range(nc)), ca.SX(0)),
+            "tangential_force": sum((f0[2 * i] for i in range(nc)), ca.SX(0)),
+            "energy": phys.energy(q0, dq0, p_plant)[2],
+            "swing_height_start": h0[sw_i],
+            "swing_height": h1[sw_i],
+            "swing_height_rate": r1[sw_i],
+            "swing_distance": d1[sw_i],
+            "hip_height": ca.dot(n_g, rel["hip"]),
+            "point_heights": (
+                ca.vertcat(*[ca.dot(n_g, rel[name]) for name in self._points])
+                if self._points
+                else ca.SX(0, 1)
+            ),
+        }
+        out = [(n, values.get(n, v)) for n, v in diag]
+        out += [
+            ("contact_force", spread(f0)),
+            ("contact_force_end", spread(f1)),
+            ("contact_height_start", h0[:nw]),
+            ("contact_height", h1[:nw]),
+            ("contact_height_rate", r1[:nw]),
+            ("contact_distance", d1[:nw]),
+        ]
+        return out
+
+    def _switch_fn(self, k: int, i: int, j: int, kind: str, relabel: bool) -> ca.Function:
+        """The reset of a switch from mode ``i`` to mode ``j`` of the hybrid gait:
+        ``(X, t, faults) -> (X_plus, impulse, kinetic_minus, kinetic_plus, shift,
+        v_released)`` (``shift``: the world displacement of the anchor, m;
+        ``v_released``: the normal velocity after the reset of each contact of
+        mode ``i`` not in mode ``j``, m/s). With ``relabel`` the legs swap names,
+        the controller is reset and the phase restarts, as at today's impact."""
+        model = self.model
+        nq = model.nq
+        syms = self._symbols()
+        X = ca.SX.sym("X", self.n_X)
+        t = ca.SX.sym("t")
+        o = self.offsets
+        x, z = X[o["x"]], X[o["z"]]
+        parity = X[o["parity"]]
+        p_plant = self._plant_params(self._p_nom(), syms["faults"], parity, X[o["latch"]], t)
+        q, dq = x[:nq], x[nq:]
+        src, dst = self.physics[i], self.physics[j]
+        # The reset acts on the contacts as named before the relabelling.
+        mirror = self.cycle.mirror  # type: ignore[union-attr]
+        target = tuple(mirror[c] for c in dst.contacts) if relabel else dst.contacts
+        dq_plus, impulse, shift, v_rel = src.reset(target, kind, q, dq, p_plant)
+        kin_minus = src.energy(q, dq, p_plant)[0]
+        kin_plus = model.domain(target).parametric["energy"](q=q, dq=dq_plus, p=p_plant)["kinetic"]
+        if not relabel:
+            X_plus = ca.vertcat(x[:nq], dq_plus, X[o["x"].stop :])
+        else:
+            R = ca.DM(model.R)
+            z_plus = (
+                z
+                if self._controller is None or self.nz == 0
+                else ca.vec(ca.SX(self._controller.reset(z, model)))
+            )
+            parts = [
+                ca.vertcat(R @ q, R @ dq_plus),
+                z_plus,
+                ca.SX(0),
+                1 - parity,
+                X[o["latch"]],
+            ]
+            if self.sampled:
+                late = 0 if self.plant is None else self.plant.late_impact
+                if late:
+                    Pu = ca.DM(input_relabelling(model))
+                    Ts = float(self.sample_time)  # type: ignore[arg-type]
+                    parts += [ca.mtimes(Pu, X[o["u_held"]]), ca.SX((1 - late) * Ts)]
+                else:
+                    parts += [X[o["u_held"]], ca.SX(1e9)]
+                for name in ("x_meas", "buf"):
+                    if name in o:
+                        block = X[o[name]]
+                        out = []
+                        for b in range(block.numel() // self.nx):
+                            bb = block[b * self.nx : (b + 1) * self.nx]
+                            out += [ca.mtimes(R, bb[:nq]), ca.mtimes(R, bb[nq:])]
+                        parts.append(ca.vertcat(*out))
+                if "rng" in o:
+                    parts.append(X[o["rng"]])
+            X_plus = ca.vertcat(*parts)
+        return ca.Function(
+            f"closed_loop_switch_{k}",
+            [X, t, syms["faults"]],
+            [X_plus, impulse, kin_minus, kin_plus, shift, v_rel],
+            ["X", "t", "faults"],
+            ["X_plus", "impulse", "kinetic_minus", "kinetic_plus", "shift", "v_released"],
+        )
+
+    def switches(self) -> list[tuple[int, int, str, bool]]:
+        """The resets of the hybrid gait's switches, ``(from, to, kind, relabel)``, in
+        the order of the ``switch_<k>`` functions: the planned ones, then every
+        roll of the stance foot between its modes (a liftoff: release; a
+        touchdown: impact)."""
+        cycle = self.cycle
+        if cycle is None:
+            return []
+        out: list[tuple[int, int, str, bool]] = []
+        for i in range(len(cycle.modes)):
+            for kind in ("touchdown", "liftoff"):
+                for c in cycle.watched:
+                    s = cycle.resolve(i, kind, c)
+                    if s is None:
+                        continue
+                    for x in (s, cycle.alone(i, s)):
+                        if x is None:
+                            continue
+                        key = (i, x.target, x.reset, x.relabel)
+                        if key not in out:
+                            out.append(key)
+        return out
 
     def _impact_fn(self) -> ca.Function:
         model = self.model
@@ -731,6 +956,8 @@ class LoopStructure:
             return self._functions
 
     def _build_functions(self) -> dict[str, ca.Function]:
+        if self.cycle is not None:
+            return self._build_mode_functions()
         core = self._core()
         impact = self._impact_fn()
         X = ca.MX.sym("X", self.n_X)
@@ -750,6 +977,37 @@ class LoopStructure:
         out = {"step": step, "impact": impact, "delta": self._delta_block(dmx)}
         if not self.sampled:
             out["rhs"] = self._rhs(dmx)
+        return out
+
+    def _build_mode_functions(self) -> dict[str, ca.Function]:
+        """A hybrid gait's functions: ``step_m<i>`` per mode and ``switch_<k>`` per
+        reset (see :meth:`switches`); no ``delta`` function (each mode's step records the
+        diagnostic ``delta``) and no ``rhs``. Each mode's law is built for the mode's
+        contact domain (``ControlContext.domain``, the reference's
+        :meth:`~gaitopt.sim.reference.Reference.domain_outputs`)."""
+        assert self.cycle is not None
+        dmx = {k: ca.MX.sym(k, n) for k, n in self.data_sizes.items()}
+        out: dict[str, ca.Function] = {}
+        names: list[tuple[str, int]] | None = None
+        for i in range(len(self.cycle.modes)):
+            core = self._core(i)
+            if names is not None and self.diag_names != names:  # pragma: no cover
+                raise AssertionError("the modes' diagnostics differ in their layout")
+            names = self.diag_names
+            X = ca.MX.sym("X", self.n_X)
+            t = ca.MX.sym("t")
+            h = ca.MX.sym("h")
+            stages = self._lookup_inputs(dmx, X[self.offsets["tau"].start], h)
+            X_next, diag = core(X, t, h, *dmx.values(), *stages)
+            out[f"step_m{i}"] = ca.Function(
+                f"closed_loop_step_m{i}",
+                [X, t, h, *dmx.values()],
+                [X_next, diag],
+                ["X", "t", "h", *dmx.keys()],
+                ["X_next", "diag"],
+            )
+        for k, (i, j, kind, relabel) in enumerate(self.switches()):
+            out[f"switch_{k}"] = self._switch_fn(k, i, j, kind, relabel)
         return out
 
     def _delta_block(self, dmx: dict[str, ca.MX]) -> ca.Function:
@@ -870,6 +1128,8 @@ class LoopStructure:
             cached = self._compiled.get(chunk)
             if cached is not None:
                 return cached
+            if self.cycle is not None:
+                return self._compile_modes(fns, plant, chunk)
             acc = fns["step"].mapaccum("closed_loop_chunk_acc", chunk)
             # Wrap so that the constant inputs have their own sizes (broadcast
             # inside), for zero-copy calls with FastFunction.
@@ -884,6 +1144,30 @@ class LoopStructure:
             compiled = codegen.compile_functions(todo, name=f"closed_loop_{self.key}_{chunk}")
             self._compiled[chunk] = dict(zip(names, compiled))
             return self._compiled[chunk]
+
+    def _compile_modes(
+        self, fns: dict[str, ca.Function], plant: ca.Function, chunk: int
+    ) -> dict[str, ca.Function]:
+        """:meth:`compiled` of a hybrid gait: ``chunk_m<i>`` per mode too."""
+        todo = dict(fns)
+        for name, step in fns.items():
+            if not name.startswith("step_m"):
+                continue
+            i = name[len("step_m") :]
+            acc = step.mapaccum(f"closed_loop_chunk_acc_m{i}", chunk)
+            ins = [
+                ca.MX.sym(step.name_in(k), step.sparsity_in(k).shape) for k in range(step.n_in())
+            ]
+            ins[1] = ca.MX.sym("t", 1, chunk)
+            todo[f"chunk_m{i}"] = ca.Function(
+                f"closed_loop_chunk_m{i}", ins, acc(*ins), step.name_in(), step.name_out()
+            )
+        todo["plant"] = plant
+        compiled = codegen.compile_functions(
+            list(todo.values()), name=f"closed_loop_{self.key}_{chunk}"
+        )
+        self._compiled[chunk] = dict(zip(todo, compiled))
+        return self._compiled[chunk]
 
     def mapped_chunk(self, chunk: int, n: int, threads: int = 1) -> ca.Function:
         """The compiled ``chunk`` function mapped over ``n`` runs (``threads``
@@ -902,7 +1186,10 @@ class LoopStructure:
     def is_compiled(self) -> bool:
         """Whether the loop runs as generated C (False: not yet built, or the VM)."""
         with self._lock:
-            return any(c["step"].class_name() == "External" for c in self._compiled.values())
+            return any(
+                c["step" if "step" in c else "step_m0"].class_name() == "External"
+                for c in self._compiled.values()
+            )
 
     def diag_slices(self) -> dict[str, slice]:
         """Where each diagnostic lives in the ``diag`` output."""
@@ -949,6 +1236,9 @@ class ClosedLoop:
         (:meth:`~gaitopt.controllers.base.Controller.bind`; default). False:
         ``controller`` is the result of such a call already (the batched
         runner binds a controller shared by many runs once).
+    cycle : Cycle, optional
+        The modes of a hybrid gait (:func:`gaitopt.sim.domains.cycle_for`);
+        None or the point-foot gait's: today's loop.
     """
 
     def __init__(
@@ -961,6 +1251,7 @@ class ClosedLoop:
         plant: Plant | None = None,
         *,
         bind: bool = True,
+        cycle: Cycle | None = None,
     ) -> None:
         if not isinstance(model, BipedModel):
             raise WrongType(f"model: expected a BipedModel, got {type(model).__name__}")
@@ -980,6 +1271,13 @@ class ClosedLoop:
             if not isinstance(d, Disturbance):
                 raise WrongType(f"disturbances: unknown disturbance {d!r}")
             d.check(model)
+            if cycle is not None and not cycle.point_foot and not isinstance(d, JointTorque):
+                # A force at a point acts through the point's Jacobian from feet[0],
+                # which moves in the domains of other anchors.
+                raise ValueError(
+                    f"disturbances: {type(d).__name__} is not supported with a hybrid gait of "
+                    "several domains (JointTorque is)"
+                )
         for f in self.faults:
             if not isinstance(f, ParameterFault):
                 raise WrongType(f"faults: expected ParameterFault, got {show(f)}")
@@ -1003,11 +1301,20 @@ class ClosedLoop:
             self.faults,
             n_ctrl=sizes["ctrl"],
             plant=active,
+            cycle=cycle,
         )
         self.loop = LOOP_CACHE.get_or_build(
             key,
             lambda: LoopStructure(
-                model, controller, reference, self.disturbances, self.faults, key, sizes, active
+                model,
+                controller,
+                reference,
+                self.disturbances,
+                self.faults,
+                key,
+                sizes,
+                active,
+                cycle,
             ),
         )
         if self.loop.data_sizes != sizes:
@@ -1092,6 +1399,11 @@ class ClosedLoop:
         return self.loop.fall_points
 
     @property
+    def cycle(self) -> Cycle | None:
+        """The modes of the hybrid gait (None: today's point-foot loop)."""
+        return self.loop.cycle
+
+    @property
     def is_compiled(self) -> bool:
         """Whether the loop runs as generated C (False: not yet built, or the VM)."""
         return self.loop.is_compiled
@@ -1121,6 +1433,7 @@ def closed_loop(
     disturbances: tuple[Disturbance, ...] | list = (),
     faults: tuple[ParameterFault, ...] | list = (),
     plant: Plant | None = None,
+    cycle: Cycle | None = None,
 ) -> ClosedLoop:
     """The closed loop of one run, on a cached compiled structure.
 
@@ -1130,7 +1443,7 @@ def closed_loop(
     """
     if isinstance(reference, Gait):
         reference = reference_from_gait(model, reference)
-    return ClosedLoop(model, controller, reference, disturbances, faults, plant)
+    return ClosedLoop(model, controller, reference, disturbances, faults, plant, cycle=cycle)
 
 
 def _fall_points(model: BipedModel) -> list[str]:

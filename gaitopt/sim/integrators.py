@@ -39,11 +39,15 @@ from scipy.optimize import brentq
 from .._util.validate import WrongType
 from ..model.codegen import FastFunction
 from .closed_loop import ClosedLoop
+from .domains import Switch
 from .settings import SimSettings
 
 __all__ = ["AdaptiveDOP853", "FixedStepRK4", "Integrator", "RunContext", "Segment", "make"]
 
-SegmentEnd = Literal["continue", "impact", "fell", "diverged"]
+#: A touchdown's other new contacts count as on the ground within this height, m.
+STRIKE_TOL = 1e-4
+
+SegmentEnd = Literal["continue", "impact", "switch", "fell", "diverged", "slipped"]
 
 
 @dataclass
@@ -62,6 +66,8 @@ class Segment:
     D: list[np.ndarray] = field(default_factory=list)
     message: str = ""
     n_rhs: int = 0
+    #: For ``end == "switch"`` (a hybrid gait): the switch out of the current mode.
+    switch: Switch | None = None
 
 
 class RunContext:
@@ -84,13 +90,32 @@ class RunContext:
         # The run's numbers (the inputs after X, t, h) are copied into the input
         # buffers once; later calls pass only the arguments that change
         # (FastFunction copies the arguments it is given).
-        self._step = FastFunction(fns["step"])
-        self._step(np.zeros(cl.n_X), 0.0, 0.0, *self.data)
-        self._impact = FastFunction(fns["impact"])
-        self._impact(np.zeros(cl.n_X), 0.0, self.faults)
+        #: A hybrid gait's modes (None: today's point-foot loop), the current one.
+        self.cycle = cl.cycle
+        self.mode = 0
+        #: The friction coefficient of the current mode's cone check (None: none);
+        #: set by the loop from the hybrid gait.
+        self.friction: float | None = None
+        if self.cycle is None:
+            self._step = FastFunction(fns["step"])
+            self._step(np.zeros(cl.n_X), 0.0, 0.0, *self.data)
+            self._impact = FastFunction(fns["impact"])
+            self._impact(np.zeros(cl.n_X), 0.0, self.faults)
+            self.n_delta = int(fns["delta"].size1_out(0))
+        else:
+            self._steps = [FastFunction(fns[f"step_m{i}"]) for i in range(len(self.cycle.modes))]
+            for f in self._steps:
+                f(np.zeros(cl.n_X), 0.0, 0.0, *self.data)
+            self._step = self._steps[0]
+            self.switch_keys = {k: i for i, k in enumerate(cl.loop.switches())}
+            self._switches = [
+                FastFunction(fns[f"switch_{i}"]) for i in range(len(self.switch_keys))
+            ]
+            for f in self._switches:
+                f(np.zeros(cl.n_X), 0.0, self.faults)
+            self.n_delta = 0
         self.ds = cl.diag_slices()
         self.n_d = sum(n for _, n in cl.diag_names)
-        self.n_delta = int(fns["delta"].size1_out(0))
         self._delta_fn: FastFunction | None = None  # made on the first use
         self._delta_data: list[np.ndarray] | None = None  # the numbers in its buffers
         self.guard = settings.guard_for(cl.model)
@@ -125,11 +150,23 @@ class RunContext:
             data[f"ref_{k}"] = np.asarray(a, float).ravel(order="F")
         self.data_dict = data
         self.data = list(data.values())
-        self._step(np.zeros(self.cl.n_X), 0.0, 0.0, *self.data)
+        for f in [self._step] if self.cycle is None else self._steps:
+            f(np.zeros(self.cl.n_X), 0.0, 0.0, *self.data)
         if self.history[-1][0] == first_sample:
             self.history[-1] = (first_sample, self.data)
         else:
             self.history.append((first_sample, self.data))
+
+    def set_mode(self, mode: int) -> None:
+        """Integrate the hybrid gait's mode ``mode`` from now on."""
+        self.mode = mode
+        self._step = self._steps[mode]
+
+    def switch(self, X_minus: np.ndarray, t: float, mode: int, s: Switch) -> list[np.ndarray]:
+        """The compiled reset of switch ``s`` out of mode ``mode``: ``(X_plus, impulse,
+        kinetic_minus, kinetic_plus, shift, v_released)`` (views of buffers)."""
+        k = self.switch_keys[(mode, s.target, s.reset, s.relabel)]
+        return self._switches[k](X_minus, t)
 
     def step(self, X: np.ndarray, t: float, h: float) -> list[np.ndarray]:
         """One compiled RK4 step ``(X_next, diag)`` (views of buffers: copy to keep)."""
@@ -212,6 +249,9 @@ class RunContext:
         ds, fall = self.ds, self.fall
         with np.errstate(invalid="ignore"):
             lost = D[ds["normal_force"].start] < 0
+            if self.cycle is not None and len(self.cycle.modes[self.mode].contacts) > 1:
+                # A contact of several lifts off (a switch), not the foot.
+                lost = np.zeros_like(lost)
             falls = D[ds["hip_height"].start] < self.hip_min
             hts = D[ds["point_heights"]]
             if hts.size:
@@ -227,11 +267,15 @@ class RunContext:
         """The first sample (column) with an event, and its kind, or None.
 
         At one sample the order is: non-finite (``"diverged"``), contact lost
-        (``"fell"``), touchdown (``"impact"``, when ``guard`` is given: the
-        impact comes before the end-of-step fall check), fall (``"fell"``).
+        (``"fell"``), outside the friction cone (``"slipped"``, with a
+        friction coefficient), touchdown (``"impact"``, when ``guard`` is
+        given: the impact comes before the end-of-step fall check), fall
+        (``"fell"``).
         """
         bad, lost, falls = self.event_flags(X, D)
         any_event = bad | lost | falls
+        slip = self.slip_flags(D)
+        any_event |= slip
         if guard is not None:
             any_event = any_event | guard
         if not np.any(any_event):
@@ -241,9 +285,89 @@ class RunContext:
             return k, "diverged"
         if lost[k]:
             return k, "fell"
+        if slip[k]:
+            return k, "slipped"
         if guard is not None and guard[k]:
             return k, "impact"
         return k, "fell"
+
+    def slip_flags(self, D: np.ndarray) -> np.ndarray:
+        """Per sample: the contact wrench outside the friction cone ``|t| <= mu n`` of
+        the current mode (on some link: its contacts' forces summed)."""
+        friction = self.friction
+        if friction is None:
+            return np.zeros(D.shape[1:], bool)
+        ds = self.ds
+        with np.errstate(invalid="ignore"):
+            if self.cycle is None:
+                t, n = D[ds["tangential_force"].start], D[ds["normal_force"].start]
+                return np.abs(t) > friction * n
+            out = np.zeros(D.shape[1:], bool)
+            for rows in self._link_rows():
+                t = sum(D[ds["contact_force"].start + 2 * i] for i in rows)
+                n = sum(D[ds["contact_force"].start + 2 * i + 1] for i in rows)
+                out |= np.abs(t) > friction * n
+        return out
+
+    def _link_rows(self) -> list[list[int]]:
+        """The current mode's contacts grouped by link, as indices into the watched."""
+        assert self.cycle is not None
+        cyc = self.cycle
+        groups: dict[str, list[int]] = {}
+        for c in cyc.modes[self.mode].contacts:
+            groups.setdefault(cyc.links[c], []).append(cyc.watched.index(c))
+        return list(groups.values())
+
+    def slip_reason(self, D: np.ndarray, k: int) -> str:
+        """How sample ``k`` leaves the friction cone."""
+        ds = self.ds
+        if self.cycle is None:
+            t = float(D[ds["tangential_force"], k][0])
+            n = float(D[ds["normal_force"], k][0])
+            return f"the stance foot slipped (|t| = {abs(t):.4g} N > mu n, n = {n:.4g} N)"
+        cf = D[ds["contact_force"], k]
+        names = self.cycle.watched
+        for rows in self._link_rows():
+            t = float(sum(cf[2 * i] for i in rows))
+            n = float(sum(cf[2 * i + 1] for i in rows))
+            where = "+".join(names[i] for i in rows)
+            return f"{where} slipped (|t| = {abs(t):.4g} N, n = {n:.4g} N)"
+        return "slipped"  # pragma: no cover
+
+    def switch_flags(
+        self, D: np.ndarray
+    ) -> tuple[np.ndarray, list[tuple[str, str, np.ndarray, np.ndarray]]]:
+        """Per sample, whether a contact of the hybrid gait's current mode lifts off or
+        a watched contact touches down in the step from it; and the candidates
+        ``(kind, contact, in_step, at_start)`` (masks per sample: the crossing is
+        inside the step, or is already there at the sample: a normal force below
+        the minimum at the start of the mode)."""
+        assert self.cycle is not None
+        cyc, ds = self.cycle, self.ds
+        mode = cyc.modes[self.mode]
+        fmin = mode.min_normal_force
+        links = {cyc.links[c] for c in mode.contacts}
+        out: list[tuple[str, str, np.ndarray, np.ndarray]] = []
+        none = np.zeros(D.shape[1:], bool)
+        f0, f1 = ds["contact_force"].start, ds["contact_force_end"].start
+        h0, h1 = ds["contact_height_start"].start, ds["contact_height"].start
+        rate, dist = ds["contact_height_rate"].start, ds["contact_distance"].start
+        with np.errstate(invalid="ignore"):
+            for i, c in enumerate(cyc.watched):
+                if c in mode.contacts:
+                    if len(mode.contacts) < 2:
+                        continue
+                    n0, n1 = D[f0 + 2 * i + 1], D[f1 + 2 * i + 1]
+                    out.append(("liftoff", c, (n0 > fmin) & (n1 <= fmin), n0 <= fmin))
+                else:
+                    td = (D[h0 + i] > 0) & (D[h1 + i] <= 0) & (D[rate + i] < 0)
+                    if cyc.links[c] not in links:
+                        td &= D[dist + i] > self.guard
+                    out.append(("touchdown", c, td, none))
+        any_event = none.copy()
+        for _, _, a, b in out:
+            any_event |= a | b
+        return any_event, out
 
     def fall_reason(self, D: np.ndarray, k: int) -> str:
         """Why sample ``k`` (a column of ``D``) is a fall."""
@@ -284,6 +408,9 @@ class FixedStepRK4:
         self.t_margin = 0.5 * self.h
         self._chunk: FastFunction | None = None  # made on the first advance
         self._bound = False  # the run's numbers in the chunk's input buffers yet
+        #: A hybrid gait's chunk functions by mode, and whether each has the numbers.
+        self._chunks: dict[int, FastFunction] = {}
+        self._bound_modes: set[int] = set()
         ds = ctx.ds
         self._rows = (
             ds["swing_height_start"].start,
@@ -295,6 +422,7 @@ class FixedStepRK4:
     def rebind(self) -> None:
         """Pass the context's numbers (changed at an impact) with the next chunk."""
         self._bound = False
+        self._bound_modes.clear()
 
     def times(self, t: float) -> np.ndarray:
         """The start times of the steps of the chunk from ``t``."""
@@ -315,10 +443,19 @@ class FixedStepRK4:
     def advance(self, X: np.ndarray, t: float) -> Segment:
         ctx, chunk = self.ctx, self.chunk
         tk = self.times(t)
-        if self._chunk is None:
-            self._chunk = FastFunction(ctx.fns["chunk"])
-        Xflat, Dflat = self._chunk(X, tk, self.h, *(() if self._bound else ctx.data))
-        self._bound = True
+        if ctx.cycle is not None:
+            mode = ctx.mode
+            f = self._chunks.get(mode)
+            if f is None:
+                f = self._chunks[mode] = FastFunction(ctx.fns[f"chunk_m{mode}"])
+            bound = mode in self._bound_modes
+            Xflat, Dflat = f(X, tk, self.h, *(() if bound else ctx.data))
+            self._bound_modes.add(mode)
+        else:
+            if self._chunk is None:
+                self._chunk = FastFunction(ctx.fns["chunk"])
+            Xflat, Dflat = self._chunk(X, tk, self.h, *(() if self._bound else ctx.data))
+            self._bound = True
         # Views of the output buffers: the loop copies the samples it keeps
         # before the next call.
         Xn = Xflat.reshape(ctx.cl.n_X, chunk, order="F")
@@ -351,11 +488,19 @@ class FixedStepRK4:
         ctx, h, chunk = self.ctx, self.h, self.chunk
         n_rhs = 4 * chunk
         m = self.n_valid(tk)
-        event = ctx.first_event(Xn[:, :m], D[:, :m], self.guard(D[:, :m]))
+        candidates: list[tuple[str, str, np.ndarray, np.ndarray]] = []
+        if ctx.cycle is not None:
+            guard, candidates = ctx.switch_flags(D[:, :m])
+        else:
+            guard = self.guard(D[:, :m])
+        event = ctx.first_event(Xn[:, :m], D[:, :m], guard)
         if event is None:
             return self.continued(X, tk, Xn, D, m)
         k, kind = event
-        n_keep = k + (kind == "impact")
+        at_start: list[tuple[str, str]] = []
+        if kind == "impact" and ctx.cycle is not None:
+            at_start = [(a, c) for a, c, _, now in candidates if now[k]]
+        n_keep = k + (kind == "impact" and not at_start)
         seg = Segment(
             "continue",
             X,
@@ -372,6 +517,12 @@ class FixedStepRK4:
             reason = ctx.fall_reason(D, k)
             seg.end, seg.message = "fell", f"fell at t = {tk[k] + h:.4f} s: {reason}"
             return seg
+        if kind == "slipped":
+            reason = ctx.slip_reason(D, k)
+            seg.end, seg.message = "slipped", f"slipped at t = {tk[k]:.4f} s: {reason}"
+            return seg
+        if ctx.cycle is not None:
+            return self._locate_switch(seg, X, tk, Xn, k, candidates, at_start)
         # Locate the touchdown within step k.
         Xk = X if k == 0 else Xn[:, k - 1]
         tkk = float(tk[k])
@@ -389,6 +540,93 @@ class FixedStepRK4:
         seg.X_end = step(Xk, tkk, delta)[0].copy()
         seg.t_end = float(tk[k] + delta)
         return seg
+
+    def _locate_switch(
+        self,
+        seg: Segment,
+        X: np.ndarray,
+        tk: np.ndarray,
+        Xn: np.ndarray,
+        k: int,
+        candidates: list[tuple[str, str, np.ndarray, np.ndarray]],
+        at_start: list[tuple[str, str]],
+    ) -> Segment:
+        """The earliest switch of a hybrid gait's mode in step ``k``: a normal force
+        already below the minimum at the step's start (a switch there), else the
+        first crossing inside the step, located by Brent's method."""
+        ctx, h = self.ctx, self.h
+        assert ctx.cycle is not None
+        Xk = X if k == 0 else Xn[:, k - 1]
+        tkk = float(tk[k])
+        ds = ctx.ds
+        step = ctx.step
+        calls = [0]
+        best: tuple[float, str, str] | None = None
+        if at_start:
+            best = (0.0, *at_start[0])
+        else:
+            for kind, c, inside, _ in candidates:
+                if not inside[k]:
+                    continue
+                i = ctx.cycle.watched.index(c)
+                if kind == "touchdown":
+                    row = ds["contact_height"].start + i
+                    level = 0.0
+                else:
+                    row = ds["contact_force_end"].start + 2 * i + 1
+                    level = ctx.cycle.modes[ctx.mode].min_normal_force
+
+                def g(delta: float, row: int = row, level: float = level) -> float:
+                    calls[0] += 1
+                    return float(step(Xk, tkk, delta)[1][row]) - level
+
+                delta = brentq(
+                    g, 1e-15, h, xtol=ctx.settings.event_tol, rtol=4 * np.finfo(float).eps
+                )
+                if best is None or delta < best[0]:
+                    best = (delta, kind, c)
+        assert best is not None
+        delta, kind, c = best
+        seg.n_rhs += 4 * calls[0]
+        sw = ctx.cycle.resolve(ctx.mode, kind, c)
+        t_end = float(tk[k] + delta)
+        X_end = Xk.copy() if delta == 0.0 else step(Xk, tkk, delta)[0].copy()
+        if sw is not None and sw.kind == "touchdown" and sw.reset == "impact":
+            sw = self._strike(sw, X_end, t_end)
+        if sw is None:
+            seg.end = "fell"
+            seg.X_end, seg.t_end = X_end, t_end
+            seg.message = (
+                f"fell at t = {t_end:.4f} s: {c} lost contact (its normal force reached the "
+                f"minimum) and no contact is left on the ground"
+                if kind == "liftoff"
+                else f"fell at t = {t_end:.4f} s: {c} touched the ground, and the hybrid gait "
+                f"has no domain for it"
+            )
+            return seg
+        seg.end = "switch"
+        seg.switch = sw
+        seg.X_end, seg.t_end = X_end, t_end
+        return seg
+
+    def _strike(self, sw: Switch, X: np.ndarray, t: float) -> Switch:
+        """A touchdown's switch, checked: an impact into contacts that are not all on
+        the ground (a sole that strikes tilted: the heel first, the toe above
+        the ground) is an impact into the touching contact alone, with the
+        switch's relabelling, where the gait has that domain (the foot then
+        rolls down); the planned switch otherwise."""
+        ctx = self.ctx
+        cyc = ctx.cycle
+        assert cyc is not None
+        alone = cyc.alone(ctx.mode, sw)
+        if alone is None:
+            return sw
+        hts = ctx.diagnostics_at(X, t)[ctx.ds["contact_height"]]
+        if all(
+            abs(hts[cyc.watched.index(c)]) <= STRIKE_TOL for c in cyc.new_contacts(ctx.mode, sw)
+        ):
+            return sw
+        return alone
 
 
 class AdaptiveDOP853:

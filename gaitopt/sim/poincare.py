@@ -39,9 +39,10 @@ from ..model.biped import BipedModel
 from ..model.codegen import FastFunction
 from ..optim.gait import Gait
 from .closed_loop import closed_loop
+from .domains import cycle_for
 from .reference import Reference, reference_from_gait
 from .settings import SimSettings
-from .simulation import simulate, state_vector
+from .simulation import gait_hybrid, simulate, state_vector
 from .zero_dynamics import RestrictedMap, restricted_map
 
 __all__ = [
@@ -160,6 +161,27 @@ class LimitCycle:
         return "\n\n".join([format_table(["quantity", "value"], rows), point, eigen])
 
 
+def _central_differences(
+    step: Callable[[np.ndarray], tuple[np.ndarray, Any]],
+    x: np.ndarray,
+    eps: float,
+    column: Callable[[int], None] | None,
+) -> np.ndarray:
+    """The Jacobian of ``step(x)[0]`` by central differences, a column per entry of
+    ``x`` (relative steps ``eps * max(1, |x_j|)``; ``column(j)`` before each)."""
+    n = x.size
+    J = np.zeros((n, n))
+    for j in range(n):
+        if column is not None:
+            column(j)
+        e = np.zeros(n)
+        e[j] = eps * max(1.0, abs(x[j]))
+        fp, _ = step(x + e)
+        fm, _ = step(x - e)
+        J[:, j] = (fp - fm) / (2 * e[j])
+    return J
+
+
 class _Map:
     """The return map of one closed loop, evaluated by the adaptive integrator."""
 
@@ -228,16 +250,7 @@ class _Map:
         column: Callable[[int], None] | None = None,
     ) -> np.ndarray:
         """Central differences, a column per state entry (``column(j)`` before each)."""
-        J = np.zeros((self.n, self.n))
-        for j in range(self.n):
-            if column is not None:
-                column(j)
-            e = np.zeros(self.n)
-            e[j] = eps * max(1.0, abs(state[j]))
-            fp, _ = self(state + e)
-            fm, _ = self(state - e)
-            J[:, j] = (fp - fm) / (2 * e[j])
-        return J
+        return _central_differences(self, state, eps, column)
 
     def jacobian_sensitivity(self, state: np.ndarray) -> np.ndarray:
         """``D Delta * saltation * Phi``: variational equations along the step."""
@@ -392,6 +405,9 @@ def find_limit_cycle(
     rtol: float = 1e-12,
     atol: float = 1e-12,
     progress: Progress | None = None,
+    hybrid: Any = None,
+    h: float = 1e-3,
+    eps: float = 1e-6,
 ) -> LimitCycle:
     """A period-one limit cycle near ``guess`` by Newton's method on the return map.
 
@@ -420,18 +436,60 @@ def find_limit_cycle(
         far; see :mod:`gaitopt._util.progress`); default none. The Jacobian's
         columns are logged at DEBUG level on this module's logger.
 
+    hybrid : HybridGait, optional
+        A gait of several contact domains (default: the reference gait's
+        ``hybrid`` when it has domains). Then the section is the post-impact
+        state after the relabelling, in the domain it enters; the map's
+        coordinates are that domain's free ones (the coordinates its contact
+        constraints fix, a flat foot's angle, and their rates left out: they
+        are the gait's), ``state`` and ``state_names`` the full state, and
+        ``info`` says which (``free``, ``fixed``, ``section_domain``,
+        ``ground``: the contacts on the ground on the section, ``off_section``:
+        how far the map's image is from the fixed coordinates). The map runs
+        with fixed-step RK4 of step ``h`` (s); the Jacobian by central
+        differences of relative step ``eps`` (``jacobian="fd"`` only).
+    h, eps : float
+        See ``hybrid``.
+
     Returns
     -------
     LimitCycle
         With ``status`` ``"converged"``, ``"not_converged"`` or ``"failed"``;
         a failed search is returned, not raised.
     """
+    if hybrid is None:
+        hybrid = gait_hybrid(reference)
     reference, guess = _loop_and_start(model, controller, reference, guess, "guess")
     if not isinstance(jacobian, str) or jacobian not in ("fd", "sensitivity"):
         raise ValueError(f"jacobian: must be 'fd' or 'sensitivity', got {show(jacobian)}")
     tol = positive("tol", tol)
     max_iter = integer("max_iter", max_iter, lo=1, hi=1000)
     say = line_sink(progress)
+    if hybrid is not None and not cycle_for(model, hybrid).point_foot:
+        if jacobian != "fd":
+            raise ValueError("jacobian: a hybrid gait of several domains needs 'fd'")
+        t1 = time.perf_counter()
+
+        def note(line: str) -> None:
+            line = f"limit cycle: {line} ({time.perf_counter() - t1:.1f} s)"
+            if say is not None:
+                say(line)
+            else:
+                logger.debug(line)
+
+        g = state_vector("guess", guess, model.nx, f"q, dq: 2 x nq = 2 x {model.nq}")
+        return _hybrid_limit_cycle(
+            model,
+            controller,
+            reference,
+            hybrid,
+            g,
+            tol=tol,
+            max_iter=max_iter,
+            h=h,
+            eps=positive("eps", eps, hi=0.1),
+            report=note,
+        )
     pm = _Map(model, controller, reference, rtol, atol)
     x = _start_state(pm, guess, "guess")
     t0 = time.perf_counter()
@@ -517,4 +575,207 @@ def find_limit_cycle(
         iterations=it,
         method=jacobian,
         state_names=names,
+    )
+
+
+# ------------------------------------------------------------ hybrid gaits
+class _HybridMap:
+    """The return map of a hybrid gait of several domains on its section's free
+    coordinates (see :func:`find_limit_cycle`).
+
+    The section is the post-impact state at the start of the step, in the domain
+    ``section`` that the relabelling reset enters. Its states live on that
+    domain's contact manifold: the coordinates the constraint rows involve (the
+    stance foot's angle of a flat foot) are fixed there, their rates zero; the
+    map's coordinates are the others (``free``). The map runs the closed loop
+    (fixed-step RK4, step ``h``) from the section through one relabelling.
+    """
+
+    def __init__(
+        self,
+        model: BipedModel,
+        controller: Controller | None,
+        reference: Reference | None,
+        hybrid: Any,
+        x_ref: np.ndarray,
+        h: float,
+    ) -> None:
+
+        self.model, self.controller, self.reference, self.hybrid = (
+            model,
+            controller,
+            reference,
+            hybrid,
+        )
+        self.h = positive("h", h, hi=0.1)
+        cycle = cycle_for(model, hybrid)
+        n = len(hybrid.domains)
+        enter = [i for i in range(n) if hybrid.resets[i].relabel]
+        if not enter:
+            raise ValueError("hybrid: the gait has no relabelling reset (no step ends)")
+        last = enter[-1]
+        self.section = (last + 1) % n
+        self.domain_name = cycle.modes[self.section].name
+        contacts = cycle.modes[self.section].contacts
+        dom = model.domain(contacts)
+        nq = model.nq
+        Jc = np.asarray(dom.functions["J_c"](x_ref[:nq]), float).reshape(-1, nq)
+        fixed = [j for j in range(nq) if np.any(np.abs(Jc[:, j]) > 1e-12)]
+        if len(fixed) != Jc.shape[0]:
+            raise ValueError(
+                f"hybrid: the section's domain {self.domain_name!r} constrains {len(fixed)} "
+                f"coordinates by {Jc.shape[0]} rows; the section's free coordinates need as "
+                "many coordinates as rows (a foot held flat)"
+            )
+        self.fixed_q = fixed
+        self.free = [j for j in range(2 * nq) if j % nq not in fixed]
+        self.x_fixed = np.asarray(x_ref, float).copy()
+        self.x_fixed[[nq + j for j in fixed]] = 0.0
+        self.n = len(self.free)
+        # The section's surface: the contacts left at the relabelling (the previous
+        # domain's, mirrored) are on the ground in the post-impact state.
+        mirror = model.robot.contact_mirror
+        self.ground = tuple(mirror[c] for c in hybrid.domains[last].contacts)
+        self.contacts = contacts
+
+    def embed(self, xi: np.ndarray) -> np.ndarray:
+        x = self.x_fixed.copy()
+        x[self.free] = xi
+        return x
+
+    def __call__(self, xi: np.ndarray) -> tuple[np.ndarray, dict[str, float]]:
+        sim = simulate(
+            self.model,
+            self.controller,
+            self.reference,
+            x0=self.embed(xi),
+            t_final=50.0,
+            max_steps=1,
+            h=self.h,
+            hybrid=self.hybrid,
+            start_domain=self.domain_name,
+        )
+        if sim.status != "max_steps":
+            raise RuntimeError(f"the return map failed: {sim.message}")
+        x_plus = sim.events["x_plus"][:, 0]
+        fixed = [j for j in range(x_plus.size) if j not in self.free]
+        off = x_plus[fixed] - self.x_fixed[fixed]
+        return x_plus[self.free], {
+            "period": float(sim.events["t"][0]),
+            "step_length": float(sim.events["step_length"][0]),
+            "off_section": float(np.abs(off).max()) if off.size else 0.0,
+        }
+
+    def section_basis(self, xi: np.ndarray) -> np.ndarray:
+        """Orthonormal basis of the section's tangent space in the free coordinates:
+        the directions that keep the contacts left at the relabelling on the ground."""
+        nq = self.model.nq
+        q = ca.SX.sym("q", nq)
+        dom = self.model.domain(self.contacts)
+        hts = dom.functions["heights"](q, ca.DM.zeros(nq))[0]
+        names = list(self.model.robot.contact_points)
+        rows = ca.vertcat(*[hts[names.index(c)] for c in self.ground])
+        G = np.asarray(
+            ca.Function("g", [q], [ca.jacobian(rows, q)])(self.embed(xi)[:nq]), float
+        ).reshape(len(self.ground), nq)
+        normal = np.zeros((len(self.ground), self.n))
+        for k, j in enumerate(self.free):
+            if j < nq:
+                normal[:, k] = G[:, j]
+        _, s, vt = np.linalg.svd(normal)
+        rank = int(np.sum(s > 1e-12 * max(s.max(), 1.0)))
+        return vt[rank:].T
+
+    def jacobian_fd(
+        self, xi: np.ndarray, eps: float = 1e-6, column: Callable[[int], None] | None = None
+    ) -> np.ndarray:
+        """Central differences of the map, a column per free coordinate."""
+        return _central_differences(self, xi, eps, column)
+
+
+def _hybrid_limit_cycle(
+    model: BipedModel,
+    controller: Controller | None,
+    reference: Reference | None,
+    hybrid: Any,
+    guess: np.ndarray,
+    *,
+    tol: float,
+    max_iter: int,
+    h: float,
+    eps: float,
+    report: Callable[[str], None],
+) -> LimitCycle:
+    """Newton's method on a hybrid gait's return map in the section's free coordinates."""
+    if guess.size != model.nx:
+        raise ValueError(
+            f"guess: a hybrid gait's section state is (q, dq): {model.nx} numbers, got "
+            f"{guess.size} (controllers with states are not supported here)"
+        )
+    pm = _HybridMap(model, controller, reference, hybrid, guess, h)
+    all_names = (*model.coordinate_names, *(f"d{n}" for n in model.coordinate_names))
+    names = tuple(all_names[j] for j in pm.free)
+    xi = guess[pm.free].copy()
+    status: LimitCycleStatus = "not_converged"
+    message = f"no convergence in {max_iter} Newton iterations"
+    res, it = np.inf, 0
+    info: dict[str, float] = {}
+    J = np.full((pm.n, pm.n), np.nan)
+
+    def jac(x: np.ndarray, where: str = "") -> np.ndarray:
+        report(f"Jacobian{where} by finite differences, {pm.n} columns ...")
+        return pm.jacobian_fd(x, eps)
+
+    try:
+        for it in range(1, max_iter + 1):
+            Px, info = pm(xi)
+            r = Px - xi
+            res = float(np.abs(r).max())
+            report(f"iteration {it}: residual {res:.2e} (tol {tol:.0e})")
+            if res <= tol:
+                status, message = "converged", f"residual {res:.2e} after {it - 1} Newton steps"
+                break
+            J = jac(xi)
+            xi = xi + np.linalg.solve(J - np.eye(pm.n), -r)
+        J = jac(xi, " at the fixed point" if status == "converged" else " at the last iterate")
+    except (RuntimeError, np.linalg.LinAlgError) as exc:
+        return LimitCycle(
+            pm.embed(xi),
+            np.nan,
+            np.nan,
+            np.zeros(0),
+            False,
+            res,
+            J,
+            "failed",
+            str(exc),
+            it,
+            "fd",
+            state_names=all_names,
+        )
+    V = pm.section_basis(xi)
+    eig = np.linalg.eigvals(V.T @ J @ V)
+    eig = eig[np.argsort(-np.abs(eig))]
+    return LimitCycle(
+        state=pm.embed(xi),
+        period=info.get("period", np.nan),
+        step_length=info.get("step_length", np.nan),
+        eigenvalues=eig,
+        stable=bool(np.abs(eig).max() < 1.0),
+        residual=res,
+        jacobian=J,
+        status=status,
+        message=message,
+        iterations=it,
+        method="fd",
+        info={
+            "section_domain": pm.domain_name,
+            "free": names,
+            "fixed": tuple(all_names[j] for j in range(model.nx) if j not in pm.free),
+            "ground": pm.ground,
+            "off_section": info.get("off_section", np.nan),
+            "eps": eps,
+            "h": h,
+        },
+        state_names=all_names,
     )

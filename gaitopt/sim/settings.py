@@ -14,10 +14,15 @@ A run ends with one :data:`SimStatus`:
 ``"fell"``
     the hip below ``fall.hip_height``, a point other than the feet touching
     the ground, a link outside the legs beyond ``fall.torso_angle``, the
-    stance foot pulled (negative normal force), or two touchdowns less than
+    stance foot pulled (negative normal force; with a hybrid gait: the last
+    contact on the ground lifting off), or two touchdowns less than
     ``fall.min_step_duration`` apart;
 ``"diverged"``
-    a non-finite state, or the adaptive integrator failed.
+    a non-finite state, or the adaptive integrator failed (with a hybrid
+    gait also: its contact domains chatter, many switches at one instant);
+``"slipped"``
+    a hybrid gait's contact wrench outside its domain's friction cone
+    ``|t| <= mu n`` (on some link, its contacts' forces summed).
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from .closed_loop import FallLimits
 __all__ = ["INTEGRATORS", "SIM_STATUSES", "SimSettings", "SimStatus"]
 
 #: The outcome of a run (see the module docstring).
-SimStatus = Literal["completed", "max_steps", "fell", "diverged"]
+SimStatus = Literal["completed", "max_steps", "fell", "diverged", "slipped"]
 SIM_STATUSES: tuple[str, ...] = get_args(SimStatus)
 
 #: The integrators: fixed-step RK4 in compiled chunks, or SciPy's DOP853.

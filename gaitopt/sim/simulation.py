@@ -24,13 +24,14 @@ No NaN data is returned: a run that diverges keeps the samples before.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -50,10 +51,14 @@ from .._version import __version__
 from ..controllers.base import Controller
 from ..model.biped import BipedModel
 from ..optim.gait import Gait
+
+if TYPE_CHECKING:
+    from ..hybrid import HybridGait
 from . import integrators
 from .closed_loop import ClosedLoop, FallLimits, closed_loop
 from .disturbances import Disturbance, ParameterFault
-from .events import Events, ImpactRecord
+from .domains import Cycle, Switch, cycle_for
+from .events import DomainEvents, DomainRecord, Events, ImpactRecord
 from .metrics import tracking_error
 from .plant import Plant
 from .reference import Reference, reference_from_gait
@@ -124,6 +129,11 @@ class SimResult:
         how many times the reference changed its numbers at an impact
         (``reference_updates``; see
         :meth:`~gaitopt.sim.reference.Reference.at_impact`).
+    domains : DomainEvents or None
+        With a hybrid gait (``simulate(..., hybrid=...)``): every visit of a
+        contact domain, when it began, how long it lasted, the reset's
+        impulses and the contact wrench at its end, and what ended it
+        (:class:`~gaitopt.sim.events.DomainEvents`); None without one.
     """
 
     status: SimStatus
@@ -136,6 +146,7 @@ class SimResult:
     signals: dict[str, np.ndarray]
     events: Events
     info: dict[str, Any] = field(default_factory=dict)
+    domains: DomainEvents | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.events, Events) and isinstance(self.events, Mapping):
@@ -185,6 +196,12 @@ class SimResult:
                 ["mean speed", f"{np.mean(ev['speed']):.4f} m/s"],
                 ["mean energy lost per impact", f"{np.mean(ev['energy_lost']):.4f} J"],
             ]
+        if self.domains is not None and self.domains.n:
+            d = self.domains
+            counts = {name: d.name.count(name) for name in dict.fromkeys(d.name)}
+            visits = ", ".join(f"{name} x{k}" for name, k in counts.items())
+            unplanned = int(np.sum(~d.planned[:-1])) if d.n > 1 else 0
+            rows.append(["domain visits", f"{visits} ({unplanned} unplanned switches)"])
         y = tracking_error(self)
         if y is not None and y.size:
             rows.append(["RMS tracking error", f"{np.sqrt(np.mean(y**2)):.3e} rad"])
@@ -202,8 +219,10 @@ class SimResult:
         """Write to HDF5 atomically (``format = "gaitopt.sim"``, ``version = 1``).
 
         Schema: root attributes ``status``, ``message``, ``model_hash``,
-        ``info_json``; datasets ``t``, ``x``, ``u``, ``z``, ``energy``;
-        groups ``signals`` and ``events`` with one dataset per entry.
+        ``info_json`` (and, for a hybrid gait's run, ``domains_json``: the
+        :class:`~gaitopt.sim.events.DomainEvents` as JSON); datasets ``t``,
+        ``x``, ``u``, ``z``, ``energy``; groups ``signals`` and ``events``
+        with one dataset per entry.
         """
         path = Path(path)
         with atomic_h5(path) as fh:
@@ -219,6 +238,8 @@ class SimResult:
                 },
             )
             write_json(fh, "info_json", _plain(self.info))
+            if self.domains is not None:
+                write_json(fh, "domains_json", self.domains.to_dict())
             for key in ("t", "x", "u", "z", "energy"):
                 write_array(fh, key, getattr(self, key), float)
             g = fh.create_group("signals")
@@ -262,6 +283,16 @@ def load_sim(path: str | os.PathLike[str]) -> SimResult:
             raise ValueError(f"{path}: info_json: not valid JSON ({type(exc).__name__})") from None
         if not isinstance(info, dict):
             raise ValueError(f"{path}: info_json: must hold a JSON object, got {describe(info)}")
+        domains = None
+        if "domains_json" in fh.attrs:
+            dtext = scalar_attr(fh, "domains_json", "str", path)
+            try:
+                ddata = json.loads(dtext)
+            except (ValueError, RecursionError) as exc:
+                raise ValueError(
+                    f"{path}: domains_json: not valid JSON ({type(exc).__name__})"
+                ) from None
+            domains = DomainEvents.from_dict(ddata, f"{path}: domains_json")
         arrays = {k: array(fh, k, "/") for k in ("t", "x", "u", "z", "energy")}
         for group in ("signals", "events"):
             if not isinstance(fh.get(group), h5py.Group):
@@ -287,6 +318,7 @@ def load_sim(path: str | os.PathLike[str]) -> SimResult:
         signals=signals,
         events=events,
         info=info,
+        domains=domains,
         **arrays,
     )
 
@@ -339,6 +371,8 @@ def simulate(
     scenario: Any = None,
     z0: Any = None,
     plant: Plant | None = None,
+    hybrid: HybridGait | None = None,
+    start_domain: str | None = None,
 ) -> SimResult:
     """Simulate walking in closed loop (see the module docstring).
 
@@ -378,12 +412,28 @@ def simulate(
         ``signals["u_command"]`` the commanded one; with measurement options
         ``signals["x_meas"]`` is what the controller saw; with friction
         ``signals["tau_f"]`` the friction torques.
+    hybrid : HybridGait, optional
+        The cycle of contact domains to step through
+        (:class:`gaitopt.hybrid.HybridGait`; see :mod:`gaitopt.sim.domains`);
+        default: the reference gait's ``hybrid`` when it has ``domains`` (a
+        gait of several domains walks them, from its first state in its first
+        domain). None, or the point-foot gait (``HybridGait.point_foot(robot)``): the
+        point foot, today's loop, whose results are the same number for number
+        (with the gait, ``domains`` records its domain per step, and a
+        friction coefficient of its domain is checked). With several domains:
+        fixed-step RK4 only, ``JointTorque`` disturbances only, the signal
+        ``domain`` (each sample's mode, an index into ``domains.names``), the
+        per-contact signals ``contact_force`` (``(t, n)`` per watched contact,
+        N), ``contact_height`` (m) and no signal ``delta``.
+    start_domain : str, optional
+        The name of the hybrid gait's domain ``x0`` is in (default its
+        first); ``x0`` should satisfy its contacts (on the ground, at rest).
 
     Returns
     -------
     SimResult
         With ``status`` one of ``"completed"``, ``"max_steps"``, ``"fell"``,
-        ``"diverged"``.
+        ``"diverged"``, ``"slipped"``.
     """
     t_start = time.perf_counter()
     given: dict[str, Any] = {
@@ -425,11 +475,24 @@ def simulate(
                     "give plant= or a scenario with a plant, not both"
                 )
             plant = scenario_plant
+    if hybrid is None:
+        hybrid = gait_hybrid(reference)
+        if hybrid is not None and start_domain is None and x0 is None:
+            start_domain = _step_start(reference)
     reference, t_final, x0 = _check_run(model, controller, reference, x0, t_final, settings)
-    cl = closed_loop(model, controller, reference, disturbances, faults, plant)
+    cycle = None if hybrid is None else cycle_for(model, hybrid)
+    if cycle is not None and not cycle.point_foot and settings.integrator != "rk4":
+        raise ValueError(
+            f"integrator: a hybrid gait of several domains runs with 'rk4' only, got "
+            f"{settings.integrator!r}"
+        )
+    start = _start(cycle, start_domain)
+    if cycle is not None and not cycle.point_foot:
+        _check_in_domain(model, cycle.modes[start], x0)
+    cl = closed_loop(model, controller, reference, disturbances, faults, plant, cycle=cycle)
     t_build = time.perf_counter()
     z0 = _check_z0(cl, z0)
-    out = _run(cl, settings, x0, z0, t_final)
+    out = _run(cl, settings, x0, z0, t_final, cycle, start)
     t_end = time.perf_counter()
     info = _info(
         model,
@@ -447,7 +510,76 @@ def simulate(
         compiled=cl.is_compiled,
         cl_key=cl.structure(),
     )
+    if cycle is not None:
+        info["hybrid"] = [
+            {
+                "name": m.name,
+                "contacts": list(m.contacts),
+                "planned": m.planned,
+                "friction": m.friction,
+                "min_normal_force": m.min_normal_force,
+            }
+            for m in cycle.modes
+        ]
     return SimResult(info=info, **out)
+
+
+def gait_hybrid(reference: Any) -> HybridGait | None:
+    """The hybrid gait of a reference gait of several domains (``gait.hybrid`` of a
+    Gait, or of a reference's ``gait``, whose ``domains`` are not empty), else None."""
+    gait = reference if isinstance(reference, Gait) else getattr(reference, "gait", None)
+    if not isinstance(gait, Gait) or not getattr(gait, "domains", ()):
+        return None
+    return getattr(gait, "hybrid", None)
+
+
+def _step_start(reference: Any) -> str:
+    """The domain a gait of several domains' step starts in: the one its relabelling
+    enters (where its reference's first state is)."""
+    from .reference import step_domains
+
+    gait = reference if isinstance(reference, Gait) else reference.gait
+    return str(gait.domains[step_domains(gait)[0]].name)
+
+
+def _start(cycle: Cycle | None, name: Any) -> int:
+    """The index of the mode named ``name`` among the cycle's planned ones (0 for None)."""
+    if name is None:
+        return 0
+    planned = [] if cycle is None else [m.name for m in cycle.modes if m.planned]
+    if cycle is None:
+        raise ValueError("start_domain: needs a hybrid gait (hybrid=...)")
+    if not isinstance(name, str) or name not in planned:
+        raise ValueError(
+            f"start_domain: must be one of the hybrid gait's domains ({', '.join(planned)}), "
+            f"got {show(name)}"
+        )
+    return planned.index(name)
+
+
+#: How far ``x0`` may be off its domain's contacts: m for heights, m/s for velocities.
+X0_CONTACT_TOL = 1e-6
+
+
+def _check_in_domain(model: BipedModel, mode: Any, x0: np.ndarray) -> None:
+    """Raise unless ``x0`` has the mode's contacts on the ground and at rest."""
+    dom = model.domain(mode.contacts)
+    q, dq = x0[: model.nq], x0[model.nq :]
+    value = np.asarray(dom.functions["constraints"](q), float).ravel()
+    for (c, axis), v in zip(dom.rows, value, strict=True):
+        if axis == "n" and abs(v) > X0_CONTACT_TOL:
+            raise ValueError(
+                f"x0: not in the domain {mode.name!r}: {c} is {v:.3g} m from the ground "
+                f"(its contacts {list(mode.contacts)} must be on it within {X0_CONTACT_TOL} m)"
+            )
+    rate = np.asarray(dom.functions["J_c"](q), float) @ dq
+    for (c, axis), v in zip(dom.rows, rate, strict=True):
+        if abs(v) > X0_CONTACT_TOL:
+            raise ValueError(
+                f"x0: not at rest in the domain {mode.name!r}: {c} moves at {v:.3g} m/s "
+                f"({'along' if axis == 't' else 'off'} the ground; its contacts must be at rest "
+                f"within {X0_CONTACT_TOL} m/s)"
+            )
 
 
 _DISTURBANCE_KINDS = "JointTorque, PushForce or an object of the Disturbance protocol"
@@ -785,6 +917,8 @@ class RunLoop:
         *,
         metrics_only: bool = False,
         buffers: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        cycle: Cycle | None = None,
+        start: int = 0,
     ) -> None:
         self.cl = cl
         self.t_final = t_final
@@ -812,17 +946,46 @@ class RunLoop:
         #: How many times the reference changed its numbers (at impacts).
         self.updates = 0
         self.done = not self.t < t_final - self.integ.t_margin
+        #: The hybrid gait's modes (None: no domain records), the current mode, the
+        #: anchor's world position now and at the step's start, the visits, and the
+        #: first sample of each mode's stretch of samples.
+        self.cycle = cycle
+        self.mode = 0
+        self.anchor = np.zeros(2)
+        self.step_anchor = np.zeros(2)
+        self.visits: list[DomainRecord] = []
+        self.mode_starts: list[tuple[int, int]] = [(0, 0)]
+        self._instant: list[float] = []
+        if cycle is not None:
+            if self.ctx.cycle is not None:
+                # The run's numbers (friction, least normal forces) with the loop's modes.
+                self.ctx.cycle = cycle
+            self.mode = start
+            self.mode_starts = [(0, start)]
+            if start:
+                self.ctx.set_mode(start)
+            self.ctx.friction = cycle.modes[start].friction
+            self.visits.append(
+                DomainRecord(start, 0.0, np.zeros(2), np.zeros(2 * len(cycle.watched)))
+            )
+            slope = float(cl.model.p_nominal[cl.model.param_names.index("slope")])
+            self.t_ground = np.array([np.cos(slope), -np.sin(slope)])
 
     def feed(self, seg: integrators.Segment) -> None:
         """Record a segment from the current state and move on (or end the run)."""
         self.book.add(seg)
         self.n_rhs += seg.n_rhs
-        if seg.end == "fell" or seg.end == "diverged":
+        if seg.end == "fell" or seg.end == "diverged" or seg.end == "slipped":
             self.status, self.message = seg.end, seg.message
             self.done = True
             return
+        if seg.end == "switch":
+            self._switch(seg)
+            return
         if seg.end == "impact":
             X_plus, ended = self.book.impact(seg.X_end, seg.t_end)
+            if self.cycle is not None:
+                self._point_visit(seg.t_end)
             if ended is not None:
                 self.status, self.message = ended
                 self.done = True
@@ -841,28 +1004,180 @@ class RunLoop:
             self.X, self.t = seg.X_end, seg.t_end
         self.done = not self.t < self.t_final - self.integ.t_margin
 
+    def _point_visit(self, t: float) -> None:
+        """Record the point-foot gait's domain visit that the touchdown at ``t`` ended
+        (from the impact the book has just recorded)."""
+        book = self.book
+        ev = book.events[-1]
+        v = self.visits[-1]
+        v.duration = t - v.t
+        if book.rows is None:
+            # The pre-impact sample, with its own diagnostics, is the book's last.
+            ds = self.ctx.ds
+            D = book.D[:, book.n - 1]
+            v.force = np.array([D[ds["tangential_force"]][0], D[ds["normal_force"]][0], 0.0, 0.0])
+        sw = self.cycle.planned[0][0]  # type: ignore[union-attr]
+        v.exit = f"touchdown {sw.contact}"
+        self.anchor = self.anchor + ev.step_length * self.t_ground
+        impulse = np.asarray(ev.impulse, float).ravel()
+        self.visits.append(DomainRecord(0, t, self.anchor.copy(), np.r_[0.0, 0.0, impulse]))
+
+    def _switch(self, seg: integrators.Segment) -> None:
+        """Apply a hybrid gait's switch: the reset, the records, the next mode."""
+        ctx, book, cycle = self.ctx, self.book, self.cycle
+        assert cycle is not None and seg.switch is not None
+        sw: Switch = seg.switch
+        X_minus, t = seg.X_end, seg.t_end
+        ds = ctx.ds
+        D_minus = ctx.diagnostics_at(X_minus, t)
+        res = ctx.switch(X_minus, t, self.mode, sw)
+        X_plus = res[0].copy()
+        impulse = np.asarray(res[1], float).ravel().copy()
+        kin_minus, kin_plus = float(res[2][0]), float(res[3][0])
+        shift = np.asarray(res[4], float).ravel().copy()
+        # The pre-switch state is a sample too, with its own diagnostics.
+        book._block(np.array([t]), [X_minus[:, None]], D_minus[:, None])
+        v = self.visits[-1]
+        v.duration = t - v.t
+        v.force = D_minus[ds["contact_force"]].copy()
+        v.exit = f"{sw.kind} {sw.contact}"
+        v.planned = sw.planned
+        target = cycle.modes[sw.target]
+        names = [cycle.mirror[c] for c in target.contacts] if sw.relabel else target.contacts
+        imp = np.zeros(2 * len(cycle.watched))
+        for i, c in enumerate(names):
+            j = cycle.watched.index(c)
+            imp[2 * j : 2 * j + 2] = impulse[2 * i : 2 * i + 2]
+        self.anchor = self.anchor + shift
+        ended: tuple[SimStatus, str] | None = None
+        if not np.all(np.isfinite(X_plus)):
+            ended = (
+                "diverged",
+                f"the {sw.kind} of {sw.contact} at t = {t:.4f} s gave non-finite state",
+            )
+        # Many switches at one instant: the contacts chatter.
+        self._instant = [x for x in self._instant if t - x < 1e-9] + [t]
+        if ended is None and len(self._instant) > 8:
+            ended = (
+                "diverged",
+                f"the contact domains chatter at t = {t:.4f} s ({len(self._instant)} switches "
+                f"at one instant, the last the {sw.kind} of {sw.contact})",
+            )
+        if ended is None and sw.relabel:
+            o = self.cl.offsets
+            since = t - book.last_impact
+            book.events.append(
+                ImpactRecord(
+                    t=t,
+                    x_minus=X_minus[o["x"]].copy(),
+                    x_plus=X_plus[o["x"]].copy(),
+                    z_plus=X_plus[o["z"]].copy(),
+                    impulse=impulse.reshape(-1, 2).sum(axis=0),
+                    step_length=float(self.t_ground @ (self.anchor - self.step_anchor)),
+                    duration=since,
+                    energy_lost=kin_minus - kin_plus,
+                )
+            )
+            self.step_anchor = self.anchor.copy()
+            if since < ctx.fall.min_step_duration:
+                ended = (
+                    "fell",
+                    f"fell at t = {t:.4f} s: touchdown {since:.4f} s after the previous one "
+                    "(the feet shuffle on the spot)",
+                )
+            else:
+                book.last_impact = t
+                max_steps = ctx.settings.max_steps
+                if max_steps is not None and len(book.events) >= max_steps:
+                    ended = ("max_steps", f"completed {max_steps} steps at t = {t:.4f} s")
+        self.mode = sw.target
+        ctx.set_mode(sw.target)
+        ctx.friction = target.friction
+        self.mode_starts.append((book.n, sw.target))
+        self.visits.append(DomainRecord(sw.target, t, self.anchor.copy(), imp))
+        if ended is not None:
+            self.status, self.message = ended
+            self.done = True
+            return
+        self.X, self.t = X_plus, t
+        ref = self.cl.reference
+        if sw.relabel and ref is not None and ref.switching:
+            x = X_plus[self.cl.offsets["x"]].copy()
+            new = ref.at_impact(len(book.events), t, x)
+            if new is not None:
+                ctx.set_reference_data(new, book.n)
+                self.integ.rebind()
+                self.updates += 1
+        self.done = not self.t < self.t_final - self.integ.t_margin
+
+    def _domains(self, out: dict[str, Any]) -> None:
+        """Add the domain records (and a hybrid gait's signal ``domain``) to ``out``."""
+        cycle = self.cycle
+        if cycle is None:
+            return
+        t = out["t"]
+        v = self.visits[-1]
+        v.duration = (float(t[-1]) if t.size else 0.0) - v.t
+        ds = self.ctx.ds
+        if v.force is None and t.size:
+            D = self.book.arrays()[2]
+            if "contact_force" in ds and self.ctx.cycle is not None:
+                v.force = D[ds["contact_force"], -1].copy()
+            elif self.book.rows is None:
+                tf, nf = D[ds["tangential_force"], -1][0], D[ds["normal_force"], -1][0]
+                v.force = np.array([tf, nf, 0.0, 0.0])
+        out["domains"] = DomainEvents.from_records(
+            self.visits, tuple(m.name for m in cycle.modes), cycle.watched
+        )
+        if self.ctx.cycle is not None and not self.metrics_only:
+            dom = np.zeros(t.size)
+            anchor = np.zeros((2, t.size))
+            starts = [*self.mode_starts, (t.size, -1)]
+            for k, ((i0, m), (i1, _)) in enumerate(itertools.pairwise(starts)):
+                dom[i0:i1] = m
+                anchor[:, i0:i1] = self.visits[k].anchor[:, None]
+            out["signals"]["domain"] = dom
+            out["signals"]["anchor"] = anchor
+
     def collect(self, build: float, run: float, delta: bool = True) -> dict[str, Any]:
         """The run's arrays (see :func:`_collect`; ``delta=False``: without the
         signal ``delta``, for metrics that do not use it). With
         ``metrics_only``: only the times, ``x``, ``u``, the events and the
         signals ``y_true`` (and ``signal_y``); ``z`` and ``energy`` empty."""
         if self.metrics_only:
-            return _collect_for_metrics(
+            out = _collect_for_metrics(
                 self.cl, self.book, self.status, self.message, build, self.n_rhs, run
             )
-        return _collect(
-            self.cl, self.book, self.status, self.message, build, self.n_rhs, run, delta
-        )
+        else:
+            out = _collect(
+                self.cl,
+                self.book,
+                self.status,
+                self.message,
+                build,
+                self.n_rhs,
+                run,
+                delta and self.ctx.cycle is None,
+            )
+        self._domains(out)
+        return out
 
 
 def _run(
-    cl: ClosedLoop, settings: SimSettings, x0: np.ndarray, z0: np.ndarray | None, t_final: float
+    cl: ClosedLoop,
+    settings: SimSettings,
+    x0: np.ndarray,
+    z0: np.ndarray | None,
+    t_final: float,
+    cycle: Cycle | None = None,
+    start: int = 0,
 ) -> dict[str, Any]:
-    """The simulation loop: one for every integrator."""
+    """The simulation loop: one for every integrator (``cycle``: a hybrid gait's modes,
+    ``start`` the index of the one ``x0`` is in)."""
     t0 = time.perf_counter()
     fns = cl.compiled(settings.chunk)
     build = time.perf_counter() - t0
-    loop = RunLoop(cl, settings, fns, x0, z0, t_final)
+    loop = RunLoop(cl, settings, fns, x0, z0, t_final, cycle=cycle, start=start)
     while not loop.done:
         loop.feed(loop.integ.advance(loop.X, loop.t))
     out = loop.collect(build, time.perf_counter() - t0)

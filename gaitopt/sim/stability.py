@@ -88,6 +88,12 @@ def poincare_jacobian(
     steps move the point from the gait's post-impact state towards the closed
     loop's own fixed point while its return residual exceeds ``tol``.
 
+    For a gait of several contact domains (``gait.hybrid``) the map is the one
+    :func:`gaitopt.sim.poincare.find_limit_cycle` uses there: on the section
+    after the relabelling, in its domain's free coordinates (``jacobian`` is
+    theirs), RK4 with 1 ms steps (``integrator`` ``"auto"`` or ``"rk4"``), a
+    controller without states.
+
     Returns
     -------
     eigenvalues : numpy.ndarray
@@ -106,10 +112,16 @@ def poincare_jacobian(
     RuntimeError
         When a one-step run does not end in a touchdown (a fall).
     """
+    from .domains import cycle_for
     from .poincare import _Map
-    from .simulation import simulate
+    from .simulation import gait_hybrid, simulate
 
     reference = gait_reference(model, gait)
+    hybrid = gait_hybrid(gait)
+    if hybrid is not None and not cycle_for(model, hybrid).point_foot:
+        return _hybrid_jacobian(
+            model, controller, reference, gait, hybrid, eps, newton, tol, integrator
+        )
     ref_map = _Map(model, controller, reference, 1e-10, 1e-10)
     nx = model.nx
     n = ref_map.n
@@ -176,6 +188,51 @@ def poincare_jacobian(
     eig = np.linalg.eigvals(V.T @ J @ V)
     eig = eig[np.argsort(-np.abs(eig))]
     return eig, J, float(np.abs(P - x).max()), period, taken
+
+
+def _hybrid_jacobian(
+    model: BipedModel,
+    controller: Any,
+    reference: Any,
+    gait: Gait,
+    hybrid: Any,
+    eps: float | None,
+    newton: int,
+    tol: float,
+    integrator: str,
+) -> tuple[np.ndarray, np.ndarray, float, float, int]:
+    """:func:`poincare_jacobian` for a gait of several domains: the map on the
+    section's free coordinates (:func:`gaitopt.sim.poincare.find_limit_cycle`),
+    RK4 with 1 ms steps; ``jacobian`` is the free coordinates' Jacobian."""
+    from .poincare import _HybridMap
+
+    if integrator not in ("auto", "rk4"):
+        raise ValueError(
+            f"integrator: a gait of several domains runs with 'rk4' (or 'auto'), got {integrator!r}"
+        )
+    if controller is not None and controller.initial_state(model).size:
+        raise ValueError("controller: a gait of several domains needs a controller without states")
+    pm = _HybridMap(model, controller, reference, hybrid, np.asarray(gait.x_plus, float), 1e-3)
+    eps = FD_STEP if eps is None else eps
+    x = np.asarray(gait.x_plus, float)[pm.free]
+    P, info = pm(x)
+    J = pm.jacobian_fd(x, eps)
+    taken = 0
+    while taken < newton and np.abs(P - x).max() > tol:
+        trial = x + np.linalg.solve(J - np.eye(pm.n), -(P - x))
+        try:
+            P_trial, info_trial = pm(trial)
+        except RuntimeError:
+            break
+        if np.abs(P_trial - trial).max() >= np.abs(P - x).max():
+            break
+        x, P, info = trial, P_trial, info_trial
+        J = pm.jacobian_fd(x, eps)
+        taken += 1
+    V = pm.section_basis(x)
+    eig = np.linalg.eigvals(V.T @ J @ V)
+    eig = eig[np.argsort(-np.abs(eig))]
+    return eig, J, float(np.abs(P - x).max()), float(info["period"]), taken
 
 
 def gait_reference(model: BipedModel, gait: Gait) -> Any:

@@ -1,0 +1,291 @@
+"""simulate(..., hybrid=...): stepping through the contact domains of a hybrid gait.
+
+The point-foot gait is today's loop number for number; on the seven-link robot (feet
+with heel and toe contacts, actuated ankles) every domain conserves energy with zero
+torque, an impact brings the new contacts to rest without adding kinetic energy, a
+release keeps the velocities, an ankle torque that takes the centre of pressure past
+the toe or the heel rolls the foot (planned or not), and a contact wrench outside its
+friction cone is the status "slipped".
+
+All the seven-link runs share one compiled loop (one hybrid gait's modes, a
+JointTorque on the stance ankle: its amplitude and the gait's friction are numbers).
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+import gaitopt
+from gaitopt import problems
+from gaitopt.controllers import ComputedTorque
+from gaitopt.hybrid import HybridGait
+from gaitopt.sim.disturbances import JointTorque, PushForce
+from gaitopt.sim.simulation import load_sim, simulate
+
+
+@pytest.fixture(scope="module")
+def seven() -> gaitopt.BipedModel:
+    return gaitopt.build_model(problems.get("seven_link"))
+
+
+def _lean(model: gaitopt.BipedModel, foot: float, anchor: str) -> np.ndarray:
+    """A posture with the stance foot at angle ``foot`` and the centre of mass above
+    ``anchor`` (the whole body leaned by one angle), the swing leg forward."""
+    points = model.domain((anchor,)).functions["points"]
+
+    def com_x(a: float) -> float:
+        q = np.array([foot, a, a, a, 0.4 + a, 0.1 + a, foot])
+        return float(np.asarray(points(q=q)["com"]).ravel()[0])
+
+    a = brentq(com_x, -0.6, 0.6)
+    return np.array([foot, a, a, a, 0.4 + a, 0.1 + a, foot])
+
+
+#: Flat on the ground, upright, the swing leg forward (its foot off the ground).
+FLAT = np.array([0.0, 0.0, 0.0, 0.0, 0.4, 0.1, 0.0])
+
+
+def _run(model, q0, amplitude=0.0, start=None, t_final=0.08, **gait):
+    dq0 = np.zeros(model.nq)
+    dq0[4] = 0.5  # the swing thigh moving
+    return simulate(
+        model,
+        x0=np.r_[q0, dq0],
+        t_final=t_final,
+        hybrid=HybridGait.heel_toe(model, **gait),
+        start_domain=start,
+        disturbances=[JointTorque(amplitude=amplitude, joints=("stance_ankle",))],
+    )
+
+
+def _switch_samples(res, t: float) -> tuple[int, int]:
+    """The pre- and post-switch samples at time ``t`` (the switch time appears twice)."""
+    k = np.flatnonzero(res.t == t)
+    assert k.size == 2, (t, k)
+    return int(k[0]), int(k[1])
+
+
+def _cop(model, contacts, q, force_watched, watched) -> tuple[float, float, float]:
+    """The centre of pressure and the support interval of a domain's foot, from the
+    recorded wrench of the watched contacts."""
+    dom = model.domain(contacts)
+    f = np.concatenate(
+        [force_watched[2 * watched.index(c) : 2 * watched.index(c) + 2] for c in contacts]
+    )
+    out = dom.functions["cop"](q=q, force=f)
+    return float(out["cop"]), float(out["lower"]), float(out["upper"])
+
+
+# ------------------------------------------------------------------ point foot
+def test_point_foot_gait_reproduces_todays_simulate_number_for_number(five_link_hzd) -> None:
+    model, gait = five_link_hzd
+    today = simulate(model, ComputedTorque(), gait, t_final=1.3)
+    hyb = simulate(model, ComputedTorque(), gait, t_final=1.3, hybrid=HybridGait.point_foot(model))
+    assert today.status == hyb.status == "completed"
+    assert today.message == hyb.message
+    assert today.n_steps == hyb.n_steps == 2
+    for key in ("t", "x", "u", "z", "energy"):
+        np.testing.assert_array_equal(getattr(hyb, key), getattr(today, key))
+    assert list(hyb.signals) == list(today.signals)
+    for key, value in today.signals.items():
+        np.testing.assert_array_equal(hyb.signals[key], value)
+    for key in today.events:
+        np.testing.assert_array_equal(hyb.events[key], today.events[key])
+    assert hyb.info["loop"] == today.info["loop"]  # the same compiled loop
+    # The domain records: one visit per step, each ended by the swing foot's touchdown.
+    d = hyb.domains
+    assert today.domains is None and d is not None
+    assert d.name == ("single_support",) * 3
+    assert d.exit == ("touchdown swing_foot",) * 2 + ("",)
+    np.testing.assert_array_equal(d.t[1:], today.events.t)
+    np.testing.assert_allclose(d.duration[:2], today.events.duration, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(d.impulse[2:, 1:], today.events.impulse, rtol=0, atol=0)
+    # The anchor walks forward by the step lengths (flat ground).
+    np.testing.assert_allclose(np.diff(d.anchor[0]), today.events.step_length, atol=1e-12)
+
+
+# -------------------------------------------------------------------- physics
+@pytest.mark.parametrize("start", ["flat", "toe", "heel"])
+def test_zero_torque_conserves_energy_within_each_domain(seven, start) -> None:
+    q0 = {"flat": FLAT, "toe": _lean(seven, 0.2, "st_toe"), "heel": _lean(seven, -0.2, "st_heel")}
+    res = _run(seven, q0[start], start=start, friction=10.0)
+    d = res.domains
+    assert d.name[0] == start
+    end = d.t[1] if d.n > 1 else np.inf
+    inside = res.t < end
+    assert inside.sum() >= 40, res.message
+    E = res.energy[inside]
+    # RK4 at h = 1 ms: the energy's spread is rounding and the method's error.
+    assert np.ptp(E) < 1e-9 * np.abs(E).max()
+    # Not a frozen robot: the kinetic energy changes by orders of magnitude more.
+    contacts = {"flat": ("st_heel", "st_toe"), "toe": ("st_toe",), "heel": ("st_heel",)}
+    energy = seven.domain(contacts[start]).functions["energy"]
+    last = int(inside.sum()) - 1
+    ke = [float(energy(q=res.q[:, i], dq=res.dq[:, i])["kinetic"]) for i in (0, last)]
+    assert abs(ke[1] - ke[0]) > 1e3 * np.ptp(E)
+
+
+def test_toe_strike_is_a_plastic_impact_into_the_flat_foot(seven) -> None:
+    res = _run(seven, _lean(seven, -0.2, "st_heel"), start="heel", friction=10.0)
+    d = res.domains
+    assert d.name[:2] == ("heel", "flat")
+    assert d.exit[0] == "touchdown st_toe" and d.planned[0]
+    i, j = _switch_samples(res, d.t[1])
+    np.testing.assert_array_equal(res.q[:, i], res.q[:, j])  # angles continuous
+    flat = seven.domain(("st_heel", "st_toe"))
+    # The new contacts at rest: every constraint row's velocity is zero after.
+    Jc = np.asarray(flat.functions["J_c"](res.q[:, j]))
+    np.testing.assert_allclose(Jc @ res.dq[:, j], 0.0, atol=1e-10)
+    assert np.abs(Jc @ res.dq[:, i]).max() > 1e-2  # and were not before
+    # Kinetic energy lost, not gained.
+    heel = seven.domain(("st_heel",))
+    ke_minus = float(heel.functions["energy"](q=res.q[:, i], dq=res.dq[:, i])["kinetic"])
+    ke_plus = float(flat.functions["energy"](q=res.q[:, j], dq=res.dq[:, j])["kinetic"])
+    assert ke_plus < ke_minus
+    # The impulse on the toe pushes (normal entry > 0), recorded in the flat visit.
+    toe = d.contacts.index("st_toe")
+    assert d.impulse[2 * toe + 1, 1] > 0
+
+
+def test_ankle_torque_rolls_the_foot_onto_the_toe_at_the_edge_and_the_release_keeps_velocity(
+    seven,
+) -> None:
+    res = _run(seven, FLAT, amplitude=60.0)
+    d = res.domains
+    assert d.name[:2] == ("flat", "toe"), res.message
+    assert d.exit[0] == "liftoff st_heel" and d.planned[0]  # the heel-toe cycle plans it
+    assert 0.0 < d.t[1] < 0.05
+    i, j = _switch_samples(res, d.t[1])
+    # The release changes nothing of the state.
+    np.testing.assert_array_equal(res.x[:, j], res.x[:, i])
+    np.testing.assert_array_equal(d.impulse[:, 1], 0.0)
+    # The heel's normal force fell to the domain's minimum: the centre of pressure at
+    # the toe's edge of the support, having moved there from inside it.
+    heel = d.contacts.index("st_heel")
+    assert d.force[2 * heel + 1, 0] == pytest.approx(1.0, abs=1e-6)
+    contacts = ("st_heel", "st_toe")
+    cop, lo, hi = _cop(seven, contacts, res.q[:, i], d.force[:, 0], d.contacts)
+    assert hi - 2e-3 < cop <= hi
+    cf = res.signals["contact_force"]
+    cop0, _, _ = _cop(seven, contacts, res.q[:, 0], cf[:, 0], d.contacts)
+    assert lo < cop0 < hi - 0.02
+    # The toe domain's anchor is the toe: the world anchor moved by the foot's length.
+    assert d.anchor[0, 1] - d.anchor[0, 0] == pytest.approx(hi - lo, abs=1e-9)
+    assert d.n == 2  # the run ends in the toe domain
+    anchor = res.signals["anchor"]
+    assert np.all(anchor[:, j:] == d.anchor[:, 1:2]) and np.all(anchor[:, : i + 1] == 0.0)
+
+
+def test_reverse_ankle_torque_rolls_the_foot_onto_the_heel_though_the_cycle_did_not_plan_it(
+    seven,
+) -> None:
+    res = _run(seven, FLAT, amplitude=-60.0)
+    d = res.domains
+    assert d.name[:2] == ("flat", "heel"), res.message
+    assert d.exit[0] == "liftoff st_toe" and not d.planned[0]
+    # At once: the torque puts the centre of pressure behind the heel at t = 0.
+    assert d.t[1] == 0.0
+    cop, lo, _ = _cop(seven, ("st_heel", "st_toe"), FLAT, d.force[:, 0], d.contacts)
+    assert cop < lo
+    toe = d.contacts.index("st_toe")
+    assert d.force[2 * toe + 1, 0] < 0
+    assert res.signals["domain"][-1] == d.names.index("heel")
+    assert re.search(r"domain visits\s*\|\s*flat x1, heel x1 \(1 unplanned", res.summary())
+
+
+def test_a_wrench_outside_the_friction_cone_is_the_status_slipped(seven) -> None:
+    # The flat foot's wrench at the start, from the domain's own dynamics.
+    flat = seven.domain(("st_heel", "st_toe"))
+    dq0 = np.zeros(seven.nq)
+    dq0[4] = 0.5
+    f = np.asarray(flat.functions["dynamics"](FLAT, dq0, np.zeros(seven.nu))[1]).ravel()
+    ratio = abs(f[0] + f[2]) / (f[1] + f[3])
+    assert 1e-5 < ratio < 0.1
+    slips = _run(seven, FLAT, friction=0.5 * ratio, t_final=0.03)
+    assert slips.status == "slipped"
+    assert "st_heel+st_toe slipped" in slips.message and "t = 0.0000 s" in slips.message
+    assert not slips.success
+    holds = _run(seven, FLAT, friction=0.8, t_final=0.03)
+    assert holds.status == "completed", holds.message
+    cf = holds.signals["contact_force"]
+    demand = np.abs(cf[0] + cf[2]) / (cf[1] + cf[3])
+    assert demand[0] == pytest.approx(ratio, rel=1e-9)
+    assert demand.max() <= 0.8
+
+
+def test_domain_records_are_saved_and_loaded(seven, tmp_path) -> None:
+    res = _run(seven, FLAT, amplitude=60.0, t_final=0.03)
+    back = load_sim(res.save(tmp_path / "run.h5"))
+    assert back.domains is not None
+    assert back.domains.name == res.domains.name
+    assert back.domains.exit == res.domains.exit
+    for key in ("t", "duration", "anchor", "impulse", "force", "planned", "domain"):
+        np.testing.assert_array_equal(getattr(back.domains, key), getattr(res.domains, key))
+
+
+def test_bad_hybrid_arguments_are_refused_with_the_field_named(seven) -> None:
+    x0 = np.r_[FLAT, np.zeros(seven.nq)]
+    gait = HybridGait.heel_toe(seven)
+    with pytest.raises(TypeError, match="hybrid: expected a HybridGait"):
+        simulate(seven, x0=x0, t_final=0.01, hybrid="heel_toe")
+    with pytest.raises(ValueError, match=r"start_domain: must be one of .*flat, toe, heel"):
+        simulate(seven, x0=x0, t_final=0.01, hybrid=gait, start_domain="toes")
+    with pytest.raises(ValueError, match="start_domain: needs a hybrid gait"):
+        simulate(seven, x0=x0, t_final=0.01, start_domain="flat")
+    with pytest.raises(ValueError, match="integrator: a hybrid gait of several domains"):
+        simulate(seven, x0=x0, t_final=0.01, hybrid=gait, integrator="adaptive")
+    tilted = x0.copy()
+    tilted[0] = 0.1
+    with pytest.raises(ValueError, match=r"x0: not in the domain 'flat': st_toe is .* m from"):
+        simulate(seven, x0=tilted, t_final=0.01, hybrid=gait)
+    rolling = x0.copy()
+    rolling[seven.nq] = 0.3  # the stance foot turning
+    with pytest.raises(ValueError, match="x0: not at rest in the domain 'flat': st_"):
+        simulate(seven, x0=rolling, t_final=0.01, hybrid=gait)
+    with pytest.raises(ValueError, match="disturbances: PushForce is not supported"):
+        simulate(seven, x0=x0, t_final=0.01, hybrid=gait, disturbances=[PushForce()])
+
+
+def test_a_swing_toe_strike_ends_the_step_relabelled_at_the_struck_toe(seven) -> None:
+    # On the stance toe, leaning and moving forward, the swing foot below and ahead:
+    # its toe strikes first (the cycle plans a heel strike: the foot lands on the toe).
+    a = 0.25
+    q0 = np.array([0.25, a, a, a, a - 0.3, a - 0.25, 0.0])
+    dq0 = np.r_[0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0]
+    res = simulate(
+        seven,
+        x0=np.r_[q0, dq0],
+        t_final=0.15,
+        hybrid=HybridGait.heel_toe(seven, friction=10.0),
+        start_domain="toe",
+        disturbances=[JointTorque(amplitude=0.0, joints=("stance_ankle",))],
+    )
+    d, ev = res.domains, res.events
+    assert d.name[:3] == ("toe", "toe", "flat"), res.message
+    assert d.exit[:2] == ("touchdown sw_toe", "touchdown st_heel")
+    assert not d.planned[0] and not d.planned[1]  # the heel strike and heel phase skipped
+    assert res.n_steps == 1 and ev.t[0] == d.t[1] and ev.duration[0] == d.t[1]
+    i, j = _switch_samples(res, d.t[1])
+    np.testing.assert_array_equal(ev.x_minus[:, 0], res.x[:, i])
+    np.testing.assert_array_equal(ev.x_plus[:, 0], res.x[:, j])
+    # The legs swapped names: the post-impact angles are the pre-impact ones relabelled.
+    np.testing.assert_array_equal(res.q[:, j], seven.R @ res.q[:, i])
+    # The anchor moved to where the swing toe struck, and the step is that travel.
+    toe = seven.domain(("st_toe",))
+    struck = np.asarray(toe.functions["points"](q=res.q[:, i])["sw_toe"]).ravel()
+    np.testing.assert_allclose(d.anchor[:, 1], d.anchor[:, 0] + struck, atol=1e-12)
+    assert abs(struck[1]) < 1e-8  # on the ground
+    assert ev.step_length[0] == pytest.approx(struck[0], abs=1e-12)
+    # The plastic impact lost kinetic energy: the energy of the run's own records.
+    qm, dqm = res.q[:, i], res.dq[:, i]
+    ke_minus = float(toe.functions["energy"](q=qm, dq=dqm)["kinetic"])
+    ke_plus = float(toe.functions["energy"](q=res.q[:, j], dq=res.dq[:, j])["kinetic"])
+    assert ev.energy_lost[0] == pytest.approx(ke_minus - ke_plus, rel=1e-9)
+    assert 0 < ev.energy_lost[0] < ke_minus
+    # The impulse pushes the struck toe up (named before the relabelling).
+    k = d.contacts.index("sw_toe")
+    assert d.impulse[2 * k + 1, 1] > 0
