@@ -13,6 +13,8 @@ gaits
     :class:`GaitSpec` (:class:`HZD`, :class:`SolverOptions`, :class:`StabilityCheck`),
     :func:`optimize_gait` -> :class:`Gait` (with a :class:`StabilityReport`),
     :func:`load_gait`,
+    :class:`HybridGait` (:class:`Domain`, :class:`Guard`, :class:`Reset`): the cycle of
+    contact domains of a gait with feet,
     :func:`check_gait`, :func:`resimulate`
 closed loop
     :func:`simulate` -> :class:`SimResult`, :func:`load_sim`,
@@ -59,6 +61,10 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
     "URDFImport": ("gaitopt.model.urdf", "URDFImport"),
     "import_urdf": ("gaitopt.model.urdf", "import_urdf"),
     # gaits
+    "Domain": ("gaitopt.hybrid", "Domain"),
+    "Guard": ("gaitopt.hybrid", "Guard"),
+    "HybridGait": ("gaitopt.hybrid", "HybridGait"),
+    "Reset": ("gaitopt.hybrid", "Reset"),
     "HZD": ("gaitopt.optim", "HZD"),
     "Gait": ("gaitopt.optim", "Gait"),
     "GaitCheck": ("gaitopt.optim", "GaitCheck"),
@@ -109,6 +115,7 @@ _EXPORTS: dict[str, tuple[str, str | None]] = {
 if TYPE_CHECKING:  # what static tools see; tests/test_layout.py checks it matches _EXPORTS
     from . import controllers, problems
     from .apps import experiments
+    from .hybrid import Domain, Guard, HybridGait, Reset
     from .library import GaitLibrary, Grid, LibraryReference, LibraryReport, TransitionReport
     from .library import generate as generate_library
     from .model import (
@@ -162,6 +169,7 @@ __all__ = [
     "HZD",
     "BipedModel",
     "Contact",
+    "Domain",
     "Events",
     "FallLimits",
     "Gait",
@@ -169,6 +177,8 @@ __all__ = [
     "GaitLibrary",
     "GaitSpec",
     "Grid",
+    "Guard",
+    "HybridGait",
     "JointTorque",
     "LibraryReference",
     "LibraryReport",
@@ -178,6 +188,7 @@ __all__ = [
     "Plant",
     "PointMass",
     "PushForce",
+    "Reset",
     "Resimulation",
     "RestrictedMap",
     "RobotSpec",

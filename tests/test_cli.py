@@ -53,6 +53,9 @@ def test_problems_lists_presets(capsys) -> None:
     assert main(["problems"]) == 0
     out = capsys.readouterr().out
     assert "five_link: torso_length=0.204" in out
+    # The presets with feet are listed, marked as having an interim default problem.
+    assert "seven_link (interim default problem): " in out
+    assert "seven_link_passive (interim default problem): " in out
 
 
 def test_module_entry_point() -> None:

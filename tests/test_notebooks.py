@@ -26,6 +26,7 @@ def test_the_notebooks_exist() -> None:
         "06_schemes_and_meshes",
         "07_robots",
         "08_controllers",
+        "09_feet",
     ]
 
 
@@ -214,6 +215,42 @@ def _check_08(text: str, images: int, saved: list[str]) -> None:
         assert re.search(rf"\| {re.escape(c)}\s+\| \d+%\s+\| \d+%\s+\| \d+%\s+\|", text), c
 
 
+def _check_09(text: str, images: int, saved: list[str]) -> None:
+    assert saved == ["rolled_foot.png"] and images == 8
+    m = re.search(r"on the flat foot: (\d+) degrees of freedom, (\d+) torques", text)
+    assert m and m.group(1) == m.group(2) == "6"  # fully actuated
+    # controller (two words) status domains margin heel toe friction end_fn/mg end_y
+    rows = _rows(text, "controller", "CoP margin")
+    assert [" ".join(r[:2]) for r in rows] == ["computed torque", "sliding mode"]
+    for r in rows:
+        assert r[2:4] == ["completed", "flat"], r
+        margin, heel, toe, use, weight, y = (float(v) for v in r[4:])
+        assert margin > 0.01 and heel > 50 and toe > 50 and use < 0.5, r
+        assert weight == pytest.approx(1.0, abs=1e-3) and y < 1e-3, r
+    assert "both laws stand on the flat foot, the CoP inside the sole: True" in text
+    # The lean beyond the toe rolls the foot: an unplanned liftoff of the heel ...
+    assert "domains: ('flat', 'st_toe')" in text
+    assert "exits: ('liftoff st_heel', '') | planned: [False, True]" in text
+    # ... with the centre of pressure at the toe's edge and the heel at its least force.
+    m = re.search(r"([0-9.]+) mm short of the toe edge", text)
+    assert m and 0.0 <= float(m.group(1)) < 2.0
+    m = re.search(r"heel normal force ([0-9.]+) N \(the domain's least: ([0-9.]+) N\)", text)
+    assert m and float(m.group(1)) == pytest.approx(float(m.group(2)), abs=1e-3)
+    heel = re.search(r"heel height \[mm\]:\s+\[(.*)\]", text)
+    toe = re.search(r"toe height \[mm\]:\s+\[(.*)\]", text)
+    assert heel and toe
+    hs = [float(v) for v in heel.group(1).split(",")]
+    assert hs[0] == 0.0 and all(b > a for a, b in itertools.pairwise(hs[1:])) and hs[-1] > 5
+    assert all(float(v) == 0.0 for v in toe.group(1).split(","))
+    # The optimised flat-foot step keeps to its path constraints.
+    (r,) = _rows(text, "solve [s]", "max friction use")
+    assert r[0] == "optimal"
+    heel_n, toe_n, cop_lo, cop_hi, sole, use = (float(v) for v in r[4:])
+    assert heel_n > 0 and toe_n > 0 and use < 1.0
+    assert sole == pytest.approx(0.266) and 0.0 <= cop_lo <= cop_hi <= sole
+    assert "notebook ran in" in text
+
+
 CHECKS = {
     "01": _check_01,
     "02": _check_02,
@@ -223,6 +260,7 @@ CHECKS = {
     "06": _check_06,
     "07": _check_07,
     "08": _check_08,
+    "09": _check_09,
 }
 
 

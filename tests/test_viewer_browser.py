@@ -218,3 +218,82 @@ def test_viewer_in_chromium(tmp_path: Path) -> None:
     assert not dialogs, dialogs
     assert not errors, errors
     assert not [m for m in console if m[0] in ("error", "warning")], console
+
+
+def test_the_soles_of_a_robot_with_feet_are_drawn(tmp_path: Path) -> None:
+    """A seven-link gait (made-up angles) in the page: each sole is a polygon of the
+    exported frames' points, in its leg's colour, with a dot per contact."""
+    from test_viz_feet import fake_seven_gait
+
+    from gaitopt import problems
+    from gaitopt.model.biped import build_model
+    from gaitopt.viz.animation import link_roles
+
+    model = build_model(problems.get("seven_link"))
+    gait = fake_seven_gait(model)
+    data = viewer.library_data(V1)
+    point = data["points"][data["first"]]
+    point["animation"] = viewer._animation(gait, model)
+    point["gait"] = viewer._trajectories(gait)
+    data.update(
+        links=[lk.name for lk in model.robot.links],
+        roles=link_roles(model.robot),
+        inputs=list(model.input_names),
+    )
+    out = tmp_path / "feet.html"
+    out.write_text(viewer.render(data), "utf-8")
+    anim = point["animation"]
+    errors: list[str] = []
+    with sync_playwright() as pw:
+        ctx = pw.chromium.launch_persistent_context(
+            str(tmp_path / "profile"), executable_path=CHROMIUM, headless=True, args=ARGS
+        )
+        try:
+            page = ctx.pages[0] if ctx.pages else ctx.new_page()
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(out.as_uri())
+            page.wait_for_selector("#walk polygon.sole")
+            seen = []
+            for _ in range(2):  # twice: the figure walks
+                page.wait_for_timeout(300)
+                # One script reads everything: no animation frame runs in between.
+                shown, lines, dots = page.evaluate(
+                    """() => [
+                      [...document.querySelectorAll('#walk polygon.sole')].map(p =>
+                        [p.getAttribute('data-link'), p.getAttribute('points'),
+                         p.getAttribute('fill')]),
+                      [...document.querySelectorAll('#walk line.link')].map(l =>
+                        [l.getAttribute('data-link'), l.getAttribute('stroke')]),
+                      [...document.querySelectorAll('#walk circle.contact')].map(c =>
+                        [c.getAttribute('data-contact'), Number(c.getAttribute('cx')),
+                         -Number(c.getAttribute('cy'))])]"""
+                )
+                strokes = dict(lines)
+                assert [s[0] for s in shown] == ["stance_foot", "swing_foot"]
+                assert [d[0] for d in dots] == ["st_heel", "st_toe", "sw_heel", "sw_toe"]
+                xy = [
+                    np.array([[float(v) for v in p.split(",")] for p in s[1].split()]) * [1, -1]
+                    for s in shown
+                ]
+                # One frame f of one step k: every polygon (and its dots) is that frame's
+                # points shifted by k advances.
+                found = False
+                for k in range(4):
+                    for f in range(len(anim["segments"])):
+                        want = [
+                            np.asarray(s["points"][f], float).reshape(-1, 2)
+                            + k * np.asarray(anim["advance"], float)
+                            for s in anim["soles"]
+                        ]
+                        if all(np.array_equal(a, b) for a, b in zip(xy, want)):
+                            found = True
+                            got = np.array([d[1:] for d in dots])
+                            assert np.array_equal(got, np.vstack([w[1:] for w in want]))
+                assert found
+                for link, _, fill in shown:
+                    assert fill == strokes[link]
+                seen.append([s[1] for s in shown])
+            assert seen[0] != seen[1]
+        finally:
+            ctx.close()
+    assert not errors, errors

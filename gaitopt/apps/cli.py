@@ -1144,9 +1144,10 @@ def cmd_robot_import(args: argparse.Namespace) -> int:
 
 def cmd_problems(args: argparse.Namespace) -> int:
     """List the presets and their parameters."""
-    for name in problems.names():
+    for name in (*problems.names(), *problems.INTERIM):
         params = ", ".join(f"{k}={v}" for k, v in problems.parameters(name).items())
-        print(f"{name}: {params}")
+        note = " (interim default problem)" if name in problems.INTERIM else ""
+        print(f"{name}{note}: {params}")
     return 0
 
 

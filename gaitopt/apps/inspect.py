@@ -11,10 +11,13 @@ gait            angles, phase, torques, energy,     yes
                 hip, eigenvalues (when the gait
                 stores its stability check's
                 Poincaré eigenvalues)
-simulation      angles, phase, torques, energy,     yes
-                hip, stride, tracking and errors
-                (when the run records its tracking
-                error)
+simulation      angles, phase, torques, energy,     yes (a hybrid
+                hip, stride, tracking and errors    run's stance
+                (when the run records its tracking  foot where its
+                error), contact_forces (a run of a  anchors put it)
+                hybrid gait of several domains),
+                cop (such a run with a flat stance
+                foot)
 library         library, stability (when generated  with a point
                 with ``--stability``); one point's
                 gait (``point=`` or ``at=``): the
@@ -67,6 +70,8 @@ PLOT_KINDS: dict[str, str] = {
     "tracking": "desired and actual actuated angles (a simulation with a controller)",
     "errors": "tracking errors against time (a simulation with a controller)",
     "eigenvalues": "Poincaré eigenvalues in the unit circle (where stored)",
+    "contact_forces": "normal forces and friction use per contact (a hybrid gait's simulation)",
+    "cop": "the stance foot's centre of pressure where it is flat (a hybrid gait's simulation)",
     "library": "a library's cost of transport and peak torque against speed",
     "stability": "a library's max |eigenvalue| against speed (generated with --stability)",
 }
@@ -265,12 +270,28 @@ def _tracked(obj: Any) -> bool:
     return tracking_error(walk_of(obj)) is not None
 
 
+def _contact_kinds(run: Any) -> tuple[str, ...]:
+    """``contact_forces`` for a run that records its contact forces (a hybrid gait of
+    several domains), and ``cop`` if the stance foot is flat in one of its domains."""
+    from ..viz.plots import run_contacts, walk_of
+
+    try:
+        c = run_contacts(run)
+    except ValueError:
+        return ()
+    foot = walk_of(run).robot.feet[0].link
+    links = dict(zip(c.names, c.links))
+    flat = any(sum(links.get(x) == foot for x in c.modes[i]) >= 2 for i in np.unique(c.domain))
+    return ("contact_forces", *(("cop",) if flat else ()))
+
+
 def kinds(sub: Subject) -> tuple[str, ...]:
     """The plot kinds that apply to ``sub`` (its data in the file), the default first."""
     if sub.what == "gait":
         return (*_ONE_GAIT, *(("eigenvalues",) if sub.eigenvalues is not None else ()))
     if sub.what == "simulation":
-        return (*_ONE_GAIT, "stride", *(("tracking", "errors") if _tracked(sub.obj) else ()))
+        tracked = ("tracking", "errors") if _tracked(sub.obj) else ()
+        return (*_ONE_GAIT, "stride", *tracked, *_contact_kinds(sub.obj))
     if sub.what == "library":
         arr = sub.obj.summary(as_pandas=False)
         stored = bool(np.isfinite(arr["max_abs_eigenvalue"]).any())
@@ -307,6 +328,16 @@ def _refusal(sub: Subject, kind: str | None) -> str:
         why = (
             f"{kind}: plots one gait; select one of {sub.name} with --point KEY or --at AXIS=VALUE"
         )
+    elif kind in ("contact_forces", "cop") and sub.what == "simulation":
+        if "contact_forces" in allowed:
+            why = f"cop: {sub.name} has no domain with the stance foot flat"
+        else:
+            why = (
+                f"{kind}: {sub.name} records no contact forces (a simulation of a hybrid "
+                "gait of several domains does)"
+            )
+    elif kind in ("contact_forces", "cop") and sub.what == "gait":
+        why = f"{kind}: {sub.name} is a gait (a simulation of a hybrid gait has contact forces)"
     elif kind == "stride" and sub.what == "gait":
         why = f"stride: {sub.name} is one step (stride plots a simulation's steps)"
     return f"{why}; kinds for this file: {', '.join(allowed)}"
@@ -327,6 +358,8 @@ def _drawers() -> dict[str, Callable[[Subject], Any]]:
         "eigenvalues": lambda s: plots.eigenvalues(s.eigenvalues),
         "library": lambda s: plots.library_metrics(s.obj),
         "stability": lambda s: plots.library_stability(s.obj),
+        "contact_forces": lambda s: plots.run_contact_forces(s.obj),
+        "cop": lambda s: plots.run_centre_of_pressure(s.obj),
     }
 
 

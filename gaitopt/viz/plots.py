@@ -23,37 +23,46 @@ angles, its actuated joints' names (the model's ``input_names``) for the
 torques and the tracking errors (whose outputs are the actuated joints'
 angles); ``q1``, ... and ``u1``, ... only for a result without its robot.
 
-=========================  ========  =========================================
-function                   several   what
-=========================  ========  =========================================
-:func:`joint_angles`       overlay   absolute link angles over time, impacts
-                                     marked (fig. 4)
-:func:`phase_portraits`    overlay   ``q_i`` against ``dq_i``: the limit
-                                     cycles, with the impacts' velocity jumps
-                                     as straight lines (fig. 5)
-:func:`energy`             side      total, kinetic and potential energy
-                                     (fig. 6)
-:func:`stride_length`      overlay   step length per step (fig. 7)
-:func:`hip_position`       overlay   hip position in the world frame, along
-                                     and above the ground (fig. 8)
-:func:`hip_velocity`       overlay   hip velocity (fig. 9)
-:func:`tracking`           overlay   desired and actual actuated angles
-                                     (fig. 10)
-:func:`torques`            side      input torques, e.g. with and without
-                                     adaptive SMC (fig. 11)
-:func:`tracking_errors`    side      tracking errors (fig. 12)
-:func:`speed_profile`      overlay   speed per step against time, with the
-                                     target of a gait transition
-                                     (:class:`~gaitopt.library.LibraryReference`)
-:func:`eigenvalues`                  Poincaré eigenvalues in the unit circle
-:func:`library_metrics`              cost of transport and peak torque
-                                     against speed, one line per slope
-:func:`library_stability`            the largest Poincaré eigenvalue modulus
-                                     against speed
-:func:`survival_maps`                robustness maps: which runs of a
-                                     two-parameter sweep walked, one panel
-                                     per controller
-=========================  ========  =========================================
+================================  ========  =========================================
+function                          several   what
+================================  ========  =========================================
+:func:`joint_angles`              overlay   absolute link angles over time, impacts
+                                            marked (fig. 4)
+:func:`phase_portraits`           overlay   ``q_i`` against ``dq_i``: the limit
+                                            cycles, with the impacts' velocity jumps
+                                            as straight lines (fig. 5)
+:func:`energy`                    side      total, kinetic and potential energy
+                                            (fig. 6)
+:func:`stride_length`             overlay   step length per step (fig. 7)
+:func:`hip_position`              overlay   hip position in the world frame, along
+                                            and above the ground (fig. 8)
+:func:`hip_velocity`              overlay   hip velocity (fig. 9)
+:func:`tracking`                  overlay   desired and actual actuated angles
+                                            (fig. 10)
+:func:`torques`                   side      input torques, e.g. with and without
+                                            adaptive SMC (fig. 11)
+:func:`tracking_errors`           side      tracking errors (fig. 12)
+:func:`speed_profile`             overlay   speed per step against time, with the
+                                            target of a gait transition
+                                            (:class:`~gaitopt.library.LibraryReference`)
+:func:`eigenvalues`                         Poincaré eigenvalues in the unit circle
+:func:`library_metrics`                     cost of transport and peak torque
+                                            against speed, one line per slope
+:func:`library_stability`                   the largest Poincaré eigenvalue modulus
+                                            against speed
+:func:`survival_maps`                       robustness maps: which runs of a
+                                            two-parameter sweep walked, one panel
+                                            per controller
+:func:`contact_forces`                      the contacts' normal forces and
+                                            friction use against time, the domain
+                                            switches marked (plain arrays)
+:func:`centre_of_pressure`                  a foot's centre of pressure along the
+                                            sole, its support shaded (plain arrays)
+:func:`run_contact_forces`                  :func:`contact_forces` of a hybrid
+                                            run (its domains' friction, switches)
+:func:`run_centre_of_pressure`              :func:`centre_of_pressure` of a hybrid
+                                            run, in each domain with a flat foot
+================================  ========  =========================================
 
 ("several": the default layout for several results.)
 
@@ -78,7 +87,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from .._util.validate import number
+from .._util.validate import WrongType, number, show
 from ..model.biped import BipedModel, build_model
 from ..model.robot import RobotSpec
 from ..optim.gait import Gait
@@ -86,6 +95,10 @@ from ..sim.metrics import step_index, tracking_error
 
 __all__ = [
     "LAYOUTS",
+    "RunContacts",
+    "base_positions",
+    "centre_of_pressure",
+    "contact_forces",
     "eigenvalues",
     "energy",
     "hip_position",
@@ -95,6 +108,10 @@ __all__ = [
     "library_metrics",
     "library_stability",
     "phase_portraits",
+    "run_centre_of_pressure",
+    "run_contact_forces",
+    "run_contacts",
+    "run_cop",
     "speed_profile",
     "stride_length",
     "torques",
@@ -119,6 +136,9 @@ class Walk:
     robot: Any
     signals: dict[str, np.ndarray]
     label: str
+    #: A hybrid run's modes (``info["hybrid"]``): the contacts of each, anchor first,
+    #: indexed by its signal ``domain``; empty otherwise.
+    modes: tuple[tuple[str, ...], ...] = ()
 
     @property
     def nq(self) -> int:
@@ -184,8 +204,40 @@ def walk_of(obj: Any) -> Walk:
             robot=robot,
             signals=obj.signals,
             label=" ".join(parts),
+            modes=tuple(m["contacts"] for m in _hybrid_modes(obj.info)),
         )
     raise TypeError(f"expected a Gait or a SimResult, got {type(obj).__name__}")
+
+
+def _hybrid_modes(info: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """A hybrid run's modes from its ``info["hybrid"]`` (none without one), checked:
+    per mode its ``name``, ``contacts`` (a tuple, the anchor first) and ``friction``
+    (a number or None)."""
+    raw = info.get("hybrid")
+    if raw is None:
+        return []
+    if not isinstance(raw, list):
+        raise ValueError(f"info['hybrid']: expected a list of modes, got {type(raw).__name__}")
+    out = []
+    for i, m in enumerate(raw):
+        contacts = m.get("contacts") if isinstance(m, Mapping) else None
+        if (
+            not isinstance(contacts, list)
+            or not contacts
+            or not all(isinstance(c, str) for c in contacts)
+        ):
+            raise ValueError(f"info['hybrid'][{i}]: expected a mode with a list of contacts")
+        fr = m.get("friction")
+        if fr is not None and (isinstance(fr, bool) or not isinstance(fr, (int, float))):
+            raise ValueError(f"info['hybrid'][{i}].friction: expected a number or null")
+        out.append(
+            {
+                "name": str(m.get("name", i)),
+                "contacts": tuple(contacts),
+                "friction": None if fr is None else float(fr),
+            }
+        )
+    return out
 
 
 def _is_run(obj: Any) -> bool:
@@ -646,10 +698,20 @@ def stride_length(obj: Any, layout: str = "overlay") -> Figure:
 
 # ----------------------------------------------------------- figs. 8, 9
 def world_points(
-    walk: Walk, model: Any, names: Sequence[str], frame: str = "world"
+    walk: Walk,
+    model: Any,
+    names: Sequence[str],
+    frame: str = "world",
+    base: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Positions ``(2, n)`` of the named points at every sample, in the world frame
-    (stance feet accumulating over steps) or relative to the stance foot."""
+    (stance feet accumulating over steps) or relative to the stance foot.
+
+    ``base`` (``(n, 2)``, checked by the caller), when given, is the world
+    position of the stance foot ``feet[0]`` at every sample, used instead of
+    the accumulated landing points (``frame="world"`` only). A hybrid run that
+    records its anchors (the signals ``anchor`` and ``domain``) places ``feet[0]``
+    by them unless ``base`` is given (:func:`base_positions`)."""
     if frame not in ("world", "stance"):
         raise ValueError(f"frame: 'world' or 'stance', got {frame!r}")
     P = model.functions["points"].map(walk.t.size)(walk.q)
@@ -657,6 +719,10 @@ def world_points(
     pos = {n: np.asarray(outs[n]).reshape(2, -1) for n in names}
     if frame == "stance":
         return pos
+    if base is None:
+        base = _anchored_base(walk, outs)
+    if base is not None:
+        return {n: v + base.T for n, v in pos.items()}
     # Stance-foot positions: each impact moves it to where the swing foot landed.
     step = step_index(walk.t, walk.impacts)
     pts = model.functions["points"]
@@ -668,6 +734,77 @@ def world_points(
     for n in pos:
         pos[n] = pos[n] + origin
     return pos
+
+
+def _run_domains(walk: Walk) -> tuple[np.ndarray, np.ndarray] | None:
+    """A hybrid run's per-sample mode index and anchor world position ``(2, n)``
+    (the signals ``domain`` and ``anchor``), checked; None when it records none."""
+    sig = walk.signals
+    if not walk.modes or "domain" not in sig or "anchor" not in sig:
+        return None
+    n = walk.t.size
+    dom = np.asarray(sig["domain"], float).ravel()
+    anchor = np.asarray(sig["anchor"], float)
+    if dom.shape != (n,) or not np.all(np.isfinite(dom)) or np.any(dom != np.round(dom)):
+        raise ValueError(f"signals['domain']: expected {n} mode indices, got shape {dom.shape}")
+    if dom.size and (dom.min() < 0 or dom.max() >= len(walk.modes)):
+        raise ValueError(
+            f"signals['domain']: mode indices must lie in [0, {len(walk.modes) - 1}] "
+            "(the run's info['hybrid'])"
+        )
+    if anchor.shape != (2, n) or not np.all(np.isfinite(anchor)):
+        raise ValueError(
+            f"signals['anchor']: expected a finite (2, {n}) array, got shape {anchor.shape}"
+        )
+    return dom.astype(int), anchor
+
+
+def _anchored_base(walk: Walk, outs: Mapping[str, Any]) -> np.ndarray | None:
+    """``feet[0]``'s world position ``(n, 2)`` per sample of a hybrid run: the anchor's
+    world position minus the anchor relative to ``feet[0]`` (the model's points ``outs``);
+    None for a run without anchors."""
+    rec = _run_domains(walk)
+    if rec is None:
+        return None
+    dom, anchor = rec
+    base = anchor.copy()
+    for m in np.unique(dom):
+        name = walk.modes[m][0]
+        if name not in outs:
+            raise ValueError(f"info['hybrid'][{m}]: the anchor {name!r} is not a model point")
+        k = dom == m
+        base[:, k] -= np.asarray(outs[name]).reshape(2, -1)[:, k]
+    return base.T
+
+
+def base_positions(run: Any, model: Any = None) -> np.ndarray | None:
+    """The world position of ``feet[0]`` at every sample of a hybrid run, ``(n, 2)``, m.
+
+    From the signal ``anchor`` (the world position of the anchor of the domain each
+    sample is in, ``simulate(..., hybrid=...)``) minus the anchor's position relative
+    to ``feet[0]`` (the model's ``points(q)``): a foot that rolls from the heel onto
+    the toe keeps its toe where it was. This is the ``base`` that
+    :func:`~gaitopt.viz.animation.frames` and :func:`world_points` use by default for
+    such a run.
+
+    Parameters
+    ----------
+    run : SimResult
+    model : BipedModel, optional
+        Built from the run's robot when omitted.
+
+    Returns
+    -------
+    numpy.ndarray or None
+        None for a run that records no anchors (no hybrid gait, or the point foot).
+    """
+    w = walk_of(run)
+    if _run_domains(w) is None:
+        return None
+    m = _model(w, model)
+    f = m.functions["points"]
+    outs = dict(zip(f.name_out(), f.map(w.t.size)(w.q)))
+    return _anchored_base(w, outs)
 
 
 def hip_position(
@@ -1143,4 +1280,550 @@ def speed_profile(
             axes[0].set_title("Speed per step", fontsize=9)
             axes[0].legend(fontsize=7, loc="best")
     fig.tight_layout()
+    return fig
+
+
+# ------------------------------------------------------------ contacts
+def _samples(name: str, value: Any, shape: tuple[int, ...], nan: bool = False) -> np.ndarray:
+    """``value`` as a float array of ``shape``, finite (NaN allowed where ``nan``)."""
+    if not isinstance(value, (np.ndarray, list, tuple)):
+        raise WrongType(f"{name}: expected an array of shape {shape}, got {type(value).__name__}")
+    try:
+        arr = np.asarray(value)
+    except ValueError:  # ragged
+        raise ValueError(
+            f"{name}: expected an array of shape {shape}, got a ragged sequence"
+        ) from None
+    if arr.dtype.kind not in "iuf":
+        raise WrongType(f"{name}: expected an array of numbers, got dtype {arr.dtype}")
+    if arr.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, got {arr.shape}")
+    arr = arr.astype(float)
+    bad = np.isinf(arr) if nan else ~np.isfinite(arr)
+    if bad.any():
+        what = "infinite" if nan else "not finite (NaN or infinite)"
+        raise ValueError(f"{name}: {int(bad.sum())} values are {what}")
+    return arr
+
+
+def _times(t: Any) -> np.ndarray:
+    """``t`` checked: a 1-D array of finite, non-decreasing times (s), at least 2."""
+    if not isinstance(t, (np.ndarray, list, tuple)):
+        raise WrongType(f"t: expected a 1-D array of times (s), got {type(t).__name__}")
+    arr = np.asarray(t) if not isinstance(t, np.ndarray) else t
+    if arr.ndim != 1 or arr.size < 2:
+        raise ValueError(f"t: expected a 1-D array of at least 2 times (s), got shape {arr.shape}")
+    arr = _samples("t", arr, arr.shape)
+    if np.any(np.diff(arr) < 0):
+        raise ValueError("t: the times must be non-decreasing")
+    return arr
+
+
+def _switch_times(switches: Any, t: np.ndarray) -> np.ndarray:
+    """``switches`` checked: times (s) within ``t``'s span; none for None."""
+    if switches is None:
+        return np.zeros(0)
+    if not isinstance(switches, (np.ndarray, list, tuple)):
+        raise WrongType(
+            f"switches: expected a sequence of times (s) or None, got {type(switches).__name__}"
+        )
+    arr = np.asarray(switches)
+    if arr.ndim != 1:
+        raise ValueError(f"switches: expected a 1-D sequence of times (s), got shape {arr.shape}")
+    arr = _samples("switches", arr, arr.shape)
+    if arr.size and (arr.min() < t[0] or arr.max() > t[-1]):
+        raise ValueError(
+            f"switches: the domain switches must lie within t's span [{t[0]:g}, {t[-1]:g}] s"
+        )
+    return arr
+
+
+def _mark_switches(ax: Any, switches: np.ndarray) -> None:
+    for k, ts in enumerate(switches):
+        ax.axvline(
+            ts,
+            color="0.5",
+            lw=0.8,
+            ls="--",
+            gid="switch",
+            label="domain switch" if k == 0 else None,
+        )
+
+
+def _contact_names(names: Any, m2: int) -> list[str]:
+    """The contacts' names from ``names``: ``m2 / 2`` contact names, or the ``m2`` force
+    names ``"<contact>.t"``, ``"<contact>.n"`` of a domain (``force_names``)."""
+    if isinstance(names, str) or not isinstance(names, (list, tuple)):
+        raise WrongType(
+            f"names: expected a list or tuple of contact names (str), got {type(names).__name__}"
+        )
+    for i, v in enumerate(names):
+        if not isinstance(v, str):
+            raise WrongType(f"names[{i}]: expected a contact name (str), got {type(v).__name__}")
+    if len(names) == m2 // 2:
+        out = list(names)
+    elif len(names) == m2 and all(
+        a.endswith(".t") and b == a[:-2] + ".n" for a, b in zip(names[0::2], names[1::2])
+    ):
+        out = [a[:-2] for a in names[0::2]]
+    else:
+        raise ValueError(
+            f"names: force has {m2} rows (tangential and normal per contact), so give "
+            f"{m2 // 2} contact names or the {m2} force names '<contact>.t', '<contact>.n'; "
+            f"got {len(names)} names"
+        )
+    if len(set(out)) != len(out):
+        raise ValueError(f"names: the contact names repeat: {out}")
+    return out
+
+
+def contact_forces(
+    t: Any,
+    force: Any,
+    names: Any,
+    mu: float | None = None,
+    switches: Any = None,
+    links: Any = None,
+) -> Figure:
+    """The contacts' normal forces against time and, given ``mu``, their friction use.
+
+    Parameters
+    ----------
+    t : array_like
+        ``(n,)`` sample times, s (finite, non-decreasing: a run's impacts
+        repeat their time).
+    force : array_like
+        ``(2 m, n)``: per contact its tangential and normal force in the
+        ground frame, N, in ``names`` order (the layout of
+        :attr:`ContactDomain.force_names <gaitopt.model.contact.ContactDomain.force_names>`).
+        NaN where the contact carries no force (not in contact at that
+        sample: the curve breaks there); infinities are refused.
+    names : list or tuple of str
+        The ``m`` contact names, or the ``2 m`` force names ``"<contact>.t"``,
+        ``"<contact>.n"`` (a domain's ``force_names``).
+    mu : float or array_like, optional
+        The friction coefficient (> 0), one or ``(n,)`` per sample (NaN where
+        none is checked, e.g. a domain without one): adds a panel of the
+        friction use ``|f_t| / (mu f_n)`` of each contact (1: on the cone's
+        edge; NaN where ``f_n <= 0``). A non-first contact on a link carries no tangential
+        force by the domains' convention (the link's whole tangential force
+        sits at its first contact), so its use is 0; give ``links`` for the
+        use of each foot instead.
+    switches : sequence of float, optional
+        Times of the domain switches, s (within ``t``): dashed vertical lines.
+    links : list or tuple of str, optional
+        The link that carries each of the ``m`` contacts. The friction use is
+        then that of each link, ``|sum f_t| / (mu sum f_n)`` over its contacts
+        on the ground: the cone a foot on heel and toe must stay in.
+
+    Returns
+    -------
+    Figure
+        The normal forces (gids ``normal:<contact>``, legend: the contact
+        names), the friction use (``friction:<contact>``, or
+        ``friction:<link>`` with ``links``; the limit 1 ``friction_limit``),
+        the switches (``switch``).
+    """
+    tt = _times(t)
+    if not isinstance(force, (np.ndarray, list, tuple)):
+        raise WrongType(f"force: expected a (2 m, n) array (N), got {type(force).__name__}")
+    try:
+        arr = np.asarray(force)
+    except ValueError:  # ragged
+        raise ValueError("force: expected a (2 m, n) array (N), got a ragged sequence") from None
+    rows = arr.shape
+    if len(rows) != 2 or rows[0] < 2 or rows[0] % 2:
+        raise ValueError(
+            f"force: expected a (2 m, {tt.size}) array (tangential and normal force per contact, "
+            f"N), got shape {rows}"
+        )
+    f = _samples("force", arr, (rows[0], tt.size), nan=True)
+    contacts = _contact_names(names, rows[0])
+    mus: np.ndarray | None = None
+    if isinstance(mu, (np.ndarray, list, tuple)):
+        mus = _samples("mu", mu, (tt.size,), nan=True)
+        if np.any(mus <= 0):
+            raise ValueError("mu: the friction coefficients must be > 0 (NaN: none)")
+    elif mu is not None:
+        mus = np.full(tt.size, number("mu", mu, lo=0.0, lo_open=True))
+    groups: dict[str, list[int]] = {c: [j] for j, c in enumerate(contacts)}
+    if links is not None:
+        if not isinstance(links, (list, tuple)) or not all(isinstance(x, str) for x in links):
+            raise WrongType(f"links: expected a list of link names, got {show(links)}")
+        if len(links) != len(contacts):
+            raise ValueError(
+                f"links: expected one link per contact ({len(contacts)}), got {len(links)}"
+            )
+        groups = {}
+        for j, link in enumerate(links):
+            groups.setdefault(link, []).append(j)
+    sw = _switch_times(switches, tt)
+    fig, axes = _subplots(
+        2 if mus is not None else 1,
+        1,
+        figsize=(7, 5.6 if mus is not None else 3.2),
+        squeeze=False,
+        sharex=True,
+    )
+    ax = axes[0, 0]
+    ax.axhline(0.0, color="0.8", lw=0.6)
+    for j, c in enumerate(contacts):
+        ax.plot(tt, f[2 * j + 1], color=f"C{j % 10}", lw=1.2, label=c, gid=f"normal:{c}")
+    _mark_switches(ax, sw)
+    ax.set_ylabel("normal force [N]")
+    ax.set_title("Contact forces", fontsize=9)
+    ax.legend(fontsize=7, loc="best")
+    if mus is not None:
+        ax2 = axes[1, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for j, (label, members) in enumerate(groups.items()):
+                # Contacts off the ground (NaN) carry nothing.
+                ft = np.nansum([f[2 * i] for i in members], axis=0)
+                fn = np.nansum([f[2 * i + 1] for i in members], axis=0)
+                fn[np.all(np.isnan([f[2 * i + 1] for i in members]), axis=0)] = np.nan
+                use = np.where(fn > 0, np.abs(ft) / (mus * fn), np.nan)
+                ax2.plot(tt, use, color=f"C{j % 10}", lw=1.2, label=label, gid=f"friction:{label}")
+        ax2.axhline(1.0, color="C3", ls="--", lw=0.8, gid="friction_limit", label="cone edge")
+        _mark_switches(ax2, sw)
+        ax2.set_ylabel("friction use $|f_t|/(\\mu f_n)$ [-]")
+        given = np.unique(mus[np.isfinite(mus)])
+        what = f"μ = {given[0]:g}" if given.size == 1 else "μ of each domain"
+        ax2.set_title(f"Friction use ({what})", fontsize=9)
+        ax2.legend(fontsize=7, loc="best")
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.tight_layout()
+    return fig
+
+
+def centre_of_pressure(
+    t: Any,
+    cop: Any,
+    lower: Any,
+    upper: Any,
+    contacts: Any = None,
+    switches: Any = None,
+) -> Figure:
+    """A foot's centre of pressure along its sole against time, with the support shaded.
+
+    Parameters
+    ----------
+    t : array_like
+        ``(n,)`` sample times, s (finite, non-decreasing).
+    cop : array_like
+        ``(n,)`` the centre of pressure's distance along the ground from the
+        link's first contact, m (:meth:`ContactDomain.cop
+        <gaitopt.model.contact.ContactDomain>`'s ``cop``); NaN where the foot
+        has no centre of pressure (fewer than two of its contacts on the
+        ground: the curve breaks there).
+    lower, upper : float or array_like
+        The support interval ``[lower, upper]`` (m): one each, or ``(n,)``
+        (NaN where ``cop`` is NaN); ``lower <= upper``.
+    contacts : list or tuple of str, optional
+        The names of the support's ends ``(first, last)``, e.g. ``("st_heel",
+        "st_toe")``, for the labels.
+    switches : sequence of float, optional
+        Times of the domain switches, s (within ``t``): dashed vertical lines.
+
+    Returns
+    -------
+    Figure
+        The centre of pressure (gid ``cop``), the support (``support``, a
+        filled band), samples outside the support marked (``outside``), the
+        switches (``switch``).
+    """
+    tt = _times(t)
+    n = tt.size
+    c = _samples("cop", cop, (n,), nan=True)
+    bounds = []
+    for name, v in (("lower", lower), ("upper", upper)):
+        if isinstance(v, (bool, np.bool_)):
+            raise WrongType(f"{name}: expected a number or an ({n},) array (m), got bool")
+        if isinstance(v, (int, float, np.integer, np.floating)):
+            bounds.append(np.full(n, number(name, v)))
+        else:
+            bounds.append(_samples(name, v, (n,), nan=True))
+    lo, hi = bounds
+    on = np.isfinite(c)
+    for name, b in (("lower", lo), ("upper", hi)):
+        if np.any(on & np.isnan(b)):
+            raise ValueError(f"{name}: NaN at samples where cop is given")
+    with np.errstate(invalid="ignore"):
+        if np.any(lo > hi):
+            raise ValueError("lower, upper: lower must be <= upper at every sample")
+    ends: tuple[str, str] | None = None
+    if contacts is not None:
+        if (
+            not isinstance(contacts, (list, tuple))
+            or len(contacts) != 2
+            or not all(isinstance(x, str) for x in contacts)
+        ):
+            raise WrongType(
+                f"contacts: expected the support's two end contacts' names (str, str), got "
+                f"{show(contacts)}"
+            )
+        ends = (contacts[0], contacts[1])
+    sw = _switch_times(switches, tt)
+    fig, ax = _subplots(figsize=(7, 3.2))
+    support = "support" if ends is None else f"support ({ends[0]} to {ends[1]})"
+    ax.fill_between(tt, lo, hi, color="0.85", lw=0, label=support, gid="support")
+    ax.plot(tt, c, color="C0", lw=1.4, label="centre of pressure", gid="cop")
+    with np.errstate(invalid="ignore"):
+        out = on & ((c < lo) | (c > hi))
+    if out.any():
+        ax.plot(tt[out], c[out], "x", color="C3", ms=5, label="outside the support", gid="outside")
+    _mark_switches(ax, sw)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("CoP from " + (ends[0] if ends else "the first contact") + " [m]")
+    ax.set_title("Centre of pressure along the sole", fontsize=9)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    return fig
+
+
+# ------------------------------------------------------- contacts of a run
+@dataclass(frozen=True)
+class RunContacts:
+    """A hybrid run's contacts per sample, as the contact figures draw them
+    (:func:`run_contacts`).
+
+    Attributes
+    ----------
+    t : (n,) array
+        Sample times, s.
+    names : tuple of str
+        The watched contact points (``run.domains.contacts``).
+    links : tuple of str
+        The link that carries each of them.
+    force : (2 m, n) array
+        Per contact its tangential and normal force in the ground frame, N
+        (the signal ``contact_force``); NaN where the contact is not one of the
+        sample's domain's.
+    domain : (n,) int array
+        Each sample's mode, an index into ``modes``.
+    modes : tuple of tuple of str
+        The contacts of each mode, the anchor first (``run.info["hybrid"]``).
+    mode_names : tuple of str
+        The modes' names.
+    friction : (n,) array
+        The friction coefficient of each sample's domain (NaN: none checked).
+    switches : array
+        The domain switch times, s (``run.domains.t[1:]``).
+    """
+
+    t: np.ndarray
+    names: tuple[str, ...]
+    links: tuple[str, ...]
+    force: np.ndarray
+    domain: np.ndarray
+    modes: tuple[tuple[str, ...], ...]
+    mode_names: tuple[str, ...]
+    friction: np.ndarray
+    switches: np.ndarray
+
+
+def _not_hybrid(run: Any) -> ValueError:
+    return ValueError(
+        "run: records no contact forces; a run of a hybrid gait of several domains "
+        "(simulate(..., hybrid=...)) does"
+    )
+
+
+def run_contacts(run: Any) -> RunContacts:
+    """The contact forces, domains and friction coefficients of a hybrid run per sample.
+
+    Parameters
+    ----------
+    run : SimResult
+        A run of a hybrid gait of several domains (``simulate(..., hybrid=...)``):
+        it has ``domains`` and the signals ``contact_force``, ``domain`` and
+        ``anchor``.
+
+    Raises
+    ------
+    TypeError
+        If ``run`` is not a SimResult.
+    ValueError
+        If it records no contact forces (naming what does), or its records
+        disagree in shape.
+    """
+    if not _is_run(run) or isinstance(run, Walk):
+        raise TypeError(f"run: expected a SimResult, got {type(run).__name__}")
+    d = getattr(run, "domains", None)
+    if d is None or "contact_force" not in run.signals:
+        raise _not_hybrid(run)
+    w = walk_of(run)
+    rec = _run_domains(w)
+    if rec is None:
+        raise _not_hybrid(run)
+    dom, _ = rec
+    names = tuple(d.contacts)
+    n = w.t.size
+    force = np.array(run.signals["contact_force"], float)
+    if force.shape != (2 * len(names), n):
+        raise ValueError(
+            f"signals['contact_force']: expected shape ({2 * len(names)}, {n}) (t, n of each "
+            f"of {list(names)}), got {force.shape}"
+        )
+    if w.robot is None:
+        raise ValueError("run: does not carry its robot (info['robot_spec'])")
+    known = w.robot.contact_points
+    missing = [c for c in names if c not in known]
+    if missing:
+        raise ValueError(f"run.domains.contacts: not contacts of {w.robot.name}: {missing}")
+    modes = _hybrid_modes(run.info)
+    for m in np.unique(dom):
+        off = [j for j, c in enumerate(names) if c not in modes[m]["contacts"]]
+        k = dom == m
+        for j in off:
+            force[2 * j : 2 * j + 2, k] = np.nan
+    fr = np.array([np.nan if m["friction"] is None else m["friction"] for m in modes])
+    t = np.asarray(run.t, float)
+    return RunContacts(
+        t=t,
+        names=names,
+        links=tuple(known[c].link for c in names),
+        force=force,
+        domain=dom,
+        modes=tuple(m["contacts"] for m in modes),
+        mode_names=tuple(m["name"] for m in modes),
+        friction=fr[dom] if fr.size else np.full(n, np.nan),
+        switches=np.asarray(d.t, float)[1:],
+    )
+
+
+def run_contact_forces(run: Any, mu: float | None = None, per_link: bool = True) -> Figure:
+    """:func:`contact_forces` of a hybrid run: each contact's normal force, the friction
+    use, the domain switches marked.
+
+    Parameters
+    ----------
+    run : SimResult
+        A run of a hybrid gait of several domains (:func:`run_contacts`).
+    mu : float, optional
+        The friction coefficient of the friction-use panel; by default each
+        domain's own (``Domain.friction``; no panel if no domain has one).
+    per_link : bool
+        The friction use of each foot, ``|sum f_t| / (mu sum f_n)`` over its
+        contacts on the ground (the cone the simulation checks), rather than of
+        each contact.
+
+    Returns
+    -------
+    Figure
+        As :func:`contact_forces`'s, of the contacts that touch the ground at
+        some sample (the curves break where a contact is off the ground).
+    """
+    c = run_contacts(run)
+    if mu is None and np.isfinite(c.friction).any():
+        mus: Any = c.friction
+    else:
+        mus = mu
+    # The contacts that touch the ground at some sample of the run.
+    on = [j for j in range(len(c.names)) if np.isfinite(c.force[2 * j + 1]).any()]
+    rows = [r for j in on for r in (2 * j, 2 * j + 1)]
+    fig = contact_forces(
+        c.t,
+        c.force[rows],
+        [c.names[j] for j in on],
+        mu=mus,
+        switches=c.switches,
+        links=[c.links[j] for j in on] if per_link else None,
+    )
+    fig.axes[0].set_xlim(c.t[0], c.t[-1])
+    return fig
+
+
+def run_cop(run: Any, model: Any = None, link: str | None = None) -> dict[str, Any]:
+    """A foot's centre of pressure along its sole at every sample of a hybrid run.
+
+    In every domain with two or more contacts on ``link`` (a flat foot), the
+    domain's ``cop`` (:class:`~gaitopt.model.contact.ContactDomain`) of the
+    sample's angles and contact forces; NaN in the others.
+
+    Parameters
+    ----------
+    run : SimResult
+        A run of a hybrid gait of several domains (:func:`run_contacts`).
+    model : BipedModel, optional
+        Built from the run's robot when omitted.
+    link : str, optional
+        The foot's link (default: the stance foot's, ``feet[0]``'s link).
+
+    Returns
+    -------
+    dict
+        ``t`` (s), ``cop``, ``lower``, ``upper`` (``(n,)``, m: the distance along
+        the ground from the foot's first contact in the domain, and the
+        support), ``contacts`` (the support's ends, ``(first, last)``, of the
+        first such domain) and ``switches`` (s).
+
+    Raises
+    ------
+    ValueError
+        If the run has no domain with two or more contacts on ``link``.
+    """
+    c = run_contacts(run)
+    w = walk_of(run)
+    m = _model(w, model)
+    robot = m.robot
+    if link is None:
+        link = robot.feet[0].link
+    links = {lk.name for lk in robot.links}
+    if not isinstance(link, str) or link not in links:
+        raise ValueError(f"link: expected one of {sorted(links)}, got {show(link)}")
+    known = robot.contact_points
+    n = c.t.size
+    cop, lower, upper = (np.full(n, np.nan) for _ in range(3))
+    ends: tuple[str, str] | None = None
+    where = {name: j for j, name in enumerate(c.names)}
+    for i in np.unique(c.domain):
+        contacts = c.modes[i]
+        on = [x for x in contacts if known[x].link == link]
+        if len(on) < 2:
+            continue
+        missing = [x for x in contacts if x not in where]
+        if missing:
+            raise ValueError(f"run.domains.contacts: the mode {contacts} has unwatched {missing}")
+        dom = m.domain(contacts)
+        k = np.flatnonzero(c.domain == i)
+        rows = [r for x in contacts for r in (2 * where[x], 2 * where[x] + 1)]
+        out = dom.functions["cop"].map(k.size)(w.q[:, k], c.force[rows][:, k])
+        j = dom.cop_links.index(link)
+        for arr, v in zip((cop, lower, upper), out):
+            arr[k] = np.asarray(v, float).reshape(len(dom.cop_links), -1)[j]
+        if ends is None:
+            ends = (on[0], on[-1])
+    if ends is None:
+        raise ValueError(
+            f"run: no domain of the run has two or more contacts on {link} (a flat foot); "
+            f"its domains: {', '.join(dict.fromkeys(c.mode_names[i] for i in c.domain))}"
+        )
+    return {
+        "t": c.t,
+        "cop": cop,
+        "lower": lower,
+        "upper": upper,
+        "contacts": ends,
+        "switches": c.switches,
+    }
+
+
+def run_centre_of_pressure(run: Any, model: Any = None, link: str | None = None) -> Figure:
+    """:func:`centre_of_pressure` of a hybrid run: the foot's centre of pressure in every
+    domain where it is flat (:func:`run_cop`), NaN elsewhere, the switches marked.
+
+    Parameters
+    ----------
+    run : SimResult
+        A run of a hybrid gait of several domains.
+    model : BipedModel, optional
+        Built from the run's robot when omitted.
+    link : str, optional
+        The foot's link (default: the stance foot's).
+    """
+    r = run_cop(run, model, link)
+    fig = centre_of_pressure(
+        r["t"], r["cop"], r["lower"], r["upper"], contacts=r["contacts"], switches=r["switches"]
+    )
+    fig.axes[0].set_xlim(r["t"][0], r["t"][-1])  # the whole run, the flat foot's part drawn
     return fig

@@ -15,7 +15,10 @@ inlined, the figures are SVG drawn by a few hundred lines of plain JavaScript
 * the stick figure walking the selected gait: the link end points of one step,
   computed here by :func:`gaitopt.viz.animation.frames`, repeated with the
   stance foot advanced by the step (the swing foot's landing point), so the
-  page only draws lines;
+  page only draws lines; a robot with contact points (heel, toe) also has its
+  soles' polygons (the link's proximal joint, then its contacts heel to toe:
+  ``animation.soles``, one ``{link, contacts, points}`` per link, ``link`` the
+  index in ``links``, ``points`` per frame in figure units), drawn filled;
 * the gait's joint angles (absolute link angles, by link name) and torques (by
   actuated joint name) against time, with a cursor at the animation's time;
 * the gait's metrics (cost, cost of transport, speed, step length, peak
@@ -201,13 +204,23 @@ def _animation(gait: Any, model: Any) -> dict[str, Any] | None:
     nq = np.asarray(gait.q).shape[0]
     landed = np.asarray(model.functions["points"](np.asarray(gait.x_minus)[:nq])[1]).ravel()
     t = np.asarray(f["t"], float)
-    return {
+    out = {
         "dt": float(t[1] - t[0]) if t.size > 1 else 0.0,
         "unit": FIGURE_UNIT,
         "segments": _figure_units(segs.reshape(segs.shape[0], -1)),
         "advance": _figure_units(landed[:2]),
         "slope": _clean(float(gait.robot.slope)),
     }
+    if f["soles"]:  # a robot with contact points (point feet: no key, the page unchanged)
+        out["soles"] = [
+            {
+                "link": f["names"].index(sole["link"]),
+                "contacts": list(sole["contacts"]),
+                "points": _figure_units(sole["points"].reshape(t.size, -1)),
+            }
+            for sole in f["soles"]
+        ]
+    return out
 
 
 def _figure_units(a: np.ndarray) -> list[Any]:
