@@ -70,6 +70,11 @@ napoleon_use_rtype = False
 napoleon_use_ivar = True
 napoleon_preprocess_types = False
 add_module_names = False
+# The words of a shape in a numpy type field (``array, shape (n, nq)``) are looked up
+# as Python names; where several classes have an attribute of that name (``n``,
+# ``nq``) Sphinx warns that the target is ambiguous. Those words are not references:
+# the ambiguity warnings alone are silenced (a missing reference still warns).
+suppress_warnings = ["ref.python"]
 
 # -- HTML --------------------------------------------------------------------
 html_theme = "furo"

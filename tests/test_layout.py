@@ -2,8 +2,9 @@
 
 Layer order (an import may only point to the same or an earlier layer, function-level
 imports included): ``_util < model < optim < controllers < sim < library < viz <
-problems < apps``; the top-level namespace (``gaitopt/__init__.py``, ``__main__.py``)
-comes after all of them. ``controllers/`` and ``problems/`` are installed as
+problems < apps`` (``gaitopt.hybrid``, the gait's hybrid description, is at the model's
+layer); the top-level namespace (``gaitopt/__init__.py``, ``__main__.py``) comes after
+all of them. ``controllers/`` and ``problems/`` are installed as
 ``gaitopt.controllers`` and ``gaitopt.problems``; nothing may import them by their
 old top-level names.
 """
@@ -79,6 +80,8 @@ def layer(module: str) -> int | None:
         return TOP
     if parts[1] == "_version":
         return 0  # a leaf: the version string
+    if parts[1] == "hybrid":
+        return LAYERS.index("model")  # the hybrid description: data beside the robot's
     if parts[1] in READERS:
         return LAYERS.index("apps")
     return LAYERS.index(parts[1]) if parts[1] in LAYERS else TOP

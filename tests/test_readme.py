@@ -74,6 +74,7 @@ GROUPS: tuple[tuple[str, ...], ...] = (
     ("Gait optimisation",),
     ("Closed-loop simulation and stability", "The paper's controllers and experiments"),
     ("Gait transitions",),
+    ("Feet and gaits of several contact domains",),
 )
 
 #: Sections whose code needs names an earlier section defines (section -> names).
@@ -138,6 +139,15 @@ CHECKS: dict[str, str] = {
         assert list(settle["target_speed"]) == [0.4, 0.9, 0.5]
         assert np.all(settle["steps_to_target"] >= 0) and np.all(settle["steps_to_target"] <= 12)
         assert run.info["reference_updates"] == 29
+    """,
+    "Feet and gaits of several contact domains": """
+        import numpy as np
+        assert flat.force_names == ("st_heel.t", "st_heel.n", "st_toe.t", "st_toe.n")
+        assert np.abs(J @ ddq + dJdq).max() < 1e-10  # the contacts do not accelerate
+        # The flat foot is fully actuated (six free angles, six torques); on the toe
+        # or the heel the foot pivots, unactuated about the ground.
+        assert [d.name for d in cycle.domains] == ["flat", "toe", "heel"]
+        assert [d.fully_actuated(robot) for d in cycle.domains] == [True, False, False]
     """,
     "Gait libraries": """
         import math, os
