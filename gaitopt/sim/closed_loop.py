@@ -777,6 +777,69 @@ class LoopStructure:
         ]
         return out
 
+    def _reset_inputs(self) -> tuple[dict[str, ca.SX], ca.SX, ca.SX, ca.SX]:
+        """The inputs of a reset function, ``(syms, X, t, p_plant)``: the run's
+        symbols, the loop's state and time, and the plant's parameters at them."""
+        syms = self._symbols()
+        X = ca.SX.sym("X", self.n_X)
+        t = ca.SX.sym("t")
+        o = self.offsets
+        p_plant = self._plant_params(
+            self._p_nom(), syms["faults"], X[o["parity"]], X[o["latch"]], t
+        )
+        return syms, X, t, p_plant
+
+    def _relabelled_state(self, X: ca.SX, q_plus: ca.SX, dq_plus: ca.SX) -> ca.SX:
+        """The loop's state after an impact that relabels the legs: the plant's state
+        ``(q_plus, dq_plus)`` (already relabelled), the controller reset, the phase
+        restarted, the parity flipped; with a sampled controller the held torques
+        (mapped to the same physical motors when it learns of the impact late) and
+        the measured states relabelled. ``X`` is the state before the impact."""
+        model = self.model
+        nq = model.nq
+        o = self.offsets
+        z, parity = X[o["z"]], X[o["parity"]]
+        z_plus = (
+            z
+            if self._controller is None or self.nz == 0
+            else ca.vec(ca.SX(self._controller.reset(z, model)))
+        )
+        parts = [
+            ca.vertcat(q_plus, dq_plus),
+            z_plus,
+            ca.SX(0),
+            1 - parity,
+            X[o["latch"]],
+        ]
+        if self.sampled:
+            late = 0 if self.plant is None else self.plant.late_impact
+            if late:
+                # The controller learns of the impact ``late`` samples late: until
+                # then it holds its torques on the same physical motors.
+                Pu = ca.DM(input_relabelling(model))
+                Ts = float(self.sample_time)  # type: ignore[arg-type]
+                parts += [ca.mtimes(Pu, X[o["u_held"]]), ca.SX((1 - late) * Ts)]
+            else:
+                # The impact is an event the controller sees: it samples at once.
+                parts += [X[o["u_held"]], ca.SX(1e9)]
+            R = ca.DM(model.R)
+
+            def relabel(block: ca.SX) -> ca.SX:
+                """Measured states relabelled: the software knows the legs swapped."""
+                n = block.numel() // self.nx
+                out = []
+                for i in range(n):
+                    b = block[i * self.nx : (i + 1) * self.nx]
+                    out += [ca.mtimes(R, b[:nq]), ca.mtimes(R, b[nq:])]
+                return ca.vertcat(*out)
+
+            for name in ("x_meas", "buf"):
+                if name in o:
+                    parts.append(relabel(X[o[name]]))
+            if "rng" in o:
+                parts.append(X[o["rng"]])
+        return ca.vertcat(*parts)
+
     def _switch_fn(self, k: int, i: int, j: int, kind: str, relabel: bool) -> ca.Function:
         """The reset of a switch from mode ``i`` to mode ``j`` of the hybrid gait:
         ``(X, t, faults) -> (X_plus, impulse, kinetic_minus, kinetic_plus, shift,
@@ -786,14 +849,8 @@ class LoopStructure:
         the controller is reset and the phase restarts, as at today's impact."""
         model = self.model
         nq = model.nq
-        syms = self._symbols()
-        X = ca.SX.sym("X", self.n_X)
-        t = ca.SX.sym("t")
-        o = self.offsets
-        x, z = X[o["x"]], X[o["z"]]
-        parity = X[o["parity"]]
-        p_plant = self._plant_params(self._p_nom(), syms["faults"], parity, X[o["latch"]], t)
-        q, dq = x[:nq], x[nq:]
+        syms, X, t, p_plant = self._reset_inputs()
+        q, dq = X[:nq], X[nq : 2 * nq]
         src, dst = self.physics[i], self.physics[j]
         # The reset acts on the contacts as named before the relabelling.
         mirror = self.cycle.mirror  # type: ignore[union-attr]
@@ -802,40 +859,10 @@ class LoopStructure:
         kin_minus = src.energy(q, dq, p_plant)[0]
         kin_plus = model.domain(target).parametric["energy"](q=q, dq=dq_plus, p=p_plant)["kinetic"]
         if not relabel:
-            X_plus = ca.vertcat(x[:nq], dq_plus, X[o["x"].stop :])
+            X_plus = ca.vertcat(q, dq_plus, X[self.offsets["x"].stop :])
         else:
             R = ca.DM(model.R)
-            z_plus = (
-                z
-                if self._controller is None or self.nz == 0
-                else ca.vec(ca.SX(self._controller.reset(z, model)))
-            )
-            parts = [
-                ca.vertcat(R @ q, R @ dq_plus),
-                z_plus,
-                ca.SX(0),
-                1 - parity,
-                X[o["latch"]],
-            ]
-            if self.sampled:
-                late = 0 if self.plant is None else self.plant.late_impact
-                if late:
-                    Pu = ca.DM(input_relabelling(model))
-                    Ts = float(self.sample_time)  # type: ignore[arg-type]
-                    parts += [ca.mtimes(Pu, X[o["u_held"]]), ca.SX((1 - late) * Ts)]
-                else:
-                    parts += [X[o["u_held"]], ca.SX(1e9)]
-                for name in ("x_meas", "buf"):
-                    if name in o:
-                        block = X[o[name]]
-                        out = []
-                        for b in range(block.numel() // self.nx):
-                            bb = block[b * self.nx : (b + 1) * self.nx]
-                            out += [ca.mtimes(R, bb[:nq]), ca.mtimes(R, bb[nq:])]
-                        parts.append(ca.vertcat(*out))
-                if "rng" in o:
-                    parts.append(X[o["rng"]])
-            X_plus = ca.vertcat(*parts)
+            X_plus = self._relabelled_state(X, R @ q, R @ dq_plus)
         return ca.Function(
             f"closed_loop_switch_{k}",
             [X, t, syms["faults"]],
@@ -871,60 +898,15 @@ class LoopStructure:
         model = self.model
         nq = model.nq
         P = model.parametric
-        syms = self._symbols()
-        X = ca.SX.sym("X", self.n_X)
-        t = ca.SX.sym("t")
-        o = self.offsets
-        x, z = X[o["x"]], X[o["z"]]
-        parity = X[o["parity"]]
-        p_plant = self._plant_params(self._p_nom(), syms["faults"], parity, X[o["latch"]], t)
-        q, dq = x[:nq], x[nq:]
+        syms, X, t, p_plant = self._reset_inputs()
+        q, dq = X[:nq], X[nq : 2 * nq]
         imp = P["impact"](q=q, dq=dq, p=p_plant)
         en_minus = P["energy"](q=q, dq=dq, p=p_plant)["kinetic"]
         # After the impact the legs have swapped: the parameters are mirrored.
         p_after = p_plant[[int(k) for k in model.param_mirror]]
         en_plus = P["energy"](q=imp["q_plus"], dq=imp["dq_plus"], p=p_after)["kinetic"]
         sw = P["swing_foot"](q=q, dq=dq, p=p_plant)
-        z_plus = (
-            z
-            if self._controller is None or self.nz == 0
-            else ca.vec(ca.SX(self._controller.reset(z, model)))
-        )
-        parts = [
-            ca.vertcat(imp["q_plus"], imp["dq_plus"]),
-            z_plus,
-            ca.SX(0),
-            1 - parity,
-            X[o["latch"]],
-        ]
-        if self.sampled:
-            late = 0 if self.plant is None else self.plant.late_impact
-            if late:
-                # The controller learns of the impact ``late`` samples late: until
-                # then it holds its torques on the same physical motors.
-                Pu = ca.DM(input_relabelling(model))
-                Ts = float(self.sample_time)  # type: ignore[arg-type]
-                parts += [ca.mtimes(Pu, X[o["u_held"]]), ca.SX((1 - late) * Ts)]
-            else:
-                # The impact is an event the controller sees: it samples at once.
-                parts += [X[o["u_held"]], ca.SX(1e9)]
-            R = ca.DM(model.R)
-
-            def relabel(block: ca.SX) -> ca.SX:
-                """Measured states relabelled: the software knows the legs swapped."""
-                n = block.numel() // self.nx
-                out = []
-                for i in range(n):
-                    b = block[i * self.nx : (i + 1) * self.nx]
-                    out += [ca.mtimes(R, b[:nq]), ca.mtimes(R, b[nq:])]
-                return ca.vertcat(*out)
-
-            for name in ("x_meas", "buf"):
-                if name in o:
-                    parts.append(relabel(X[o[name]]))
-            if "rng" in o:
-                parts.append(X[o["rng"]])
-        X_plus = ca.vertcat(*parts)
+        X_plus = self._relabelled_state(X, imp["q_plus"], imp["dq_plus"])
         ins = [X, t, syms["faults"]]
         return ca.Function(
             "closed_loop_impact",
