@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 
 import pytest
+from helpers import seven_link_cycle
 
 import gaitopt
 from gaitopt import problems
@@ -76,28 +77,9 @@ def flat_foot_cycle() -> tuple[gaitopt.BipedModel, gaitopt.GaitSpec, object]:
     intervals, 0.4 m/s, the duration free in [0.6, 1.2] s, rates within 3 rad/s, ankles
     within 0.4 rad), solved once per session in the virtual machine: ``(model, spec,
     CycleResult)`` (the Gait is ``gaitopt.optim.cycle.cycle_gait(model, result)``)."""
-    from gaitopt.hybrid import HybridGait
     from gaitopt.optim.cycle import optimize_cycle
 
-    robot = problems.get("seven_link")
-    model = gaitopt.build_model(robot)
-    spec = problems.default_gait(
-        "seven_link",
-        hzd=None,
-        mid_step_clearance=None,
-        hybrid=HybridGait.flat_foot(robot),
-        intervals=24,
-        step_length=None,
-        speed=0.4,
-        duration_bounds=(0.6, 1.2),
-        velocity_limit=3.0,
-        joint_limits={
-            "stance_knee": (0.0, 2.5),
-            "swing_knee": (0.0, 2.5),
-            "stance_ankle": (-0.4, 0.4),
-            "swing_ankle": (-0.4, 0.4),
-        },
-    )
+    model, spec = seven_link_cycle("flat_foot", intervals=24)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("GAITOPT_NLP_COMPILE", "no")  # one solve: the virtual machine
         res = optimize_cycle(model, spec)
@@ -110,27 +92,7 @@ def walk_flat_gait() -> tuple[gaitopt.BipedModel, gaitopt.Gait]:
     """seven_link's flat-foot cycle as ``flat_foot_cycle`` poses it but with 1 cm of
     swing clearance (walkable: the swing toe does not scuff the ground), solved by
     ``optimize_gait`` into a Gait with domains: ``(model, gait)``."""
-    from gaitopt.hybrid import HybridGait
-
-    robot = problems.get("seven_link")
-    model = gaitopt.build_model(robot)
-    spec = problems.default_gait(
-        "seven_link",
-        hzd=None,
-        mid_step_clearance=None,
-        hybrid=HybridGait.flat_foot(robot, clearance=0.01),
-        intervals=24,
-        step_length=None,
-        speed=0.4,
-        duration_bounds=(0.6, 1.2),
-        velocity_limit=3.0,
-        joint_limits={
-            "stance_knee": (0.0, 2.5),
-            "swing_knee": (0.0, 2.5),
-            "stance_ankle": (-0.4, 0.4),
-            "swing_ankle": (-0.4, 0.4),
-        },
-    )
+    model, spec = seven_link_cycle("flat_foot", hybrid_options={"clearance": 0.01}, intervals=24)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("GAITOPT_NLP_COMPILE", "no")  # one solve: the virtual machine
         gait = gaitopt.optimize_gait(model, spec)

@@ -12,7 +12,6 @@ trip, old point-foot files unchanged, hostile files refused) and the exports.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import shutil
@@ -22,11 +21,9 @@ from typing import Any
 import h5py
 import numpy as np
 import pytest
-from helpers import flat_compass_gait
+from helpers import flat_compass_gait, made_up_heel_toe, seven_link_heel_toe, two_point_foot_steps
 
 import gaitopt
-from gaitopt import problems
-from gaitopt.hybrid import Domain, Guard, HybridGait, Reset
 from gaitopt.optim.cycle import CYCLE_NAN_METRICS, cycle_gait
 
 OLD = Path(__file__).resolve().parent / "data" / "pre_refactor" / "compass_gait.h5"
@@ -52,21 +49,7 @@ def flat_file(flat: Any, tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _two_steps() -> tuple[gaitopt.BipedModel, gaitopt.GaitSpec]:
     """Two point-foot steps of the compass gait as one cycle, meshes of 8 and 6."""
     robot, spec = flat_compass_gait(intervals=8)
-    steps = tuple(Domain(n, (robot.feet[0].name,), clearance=spec.min_clearance) for n in "ab")
-    cycle = HybridGait(
-        steps,
-        (Guard.touchdown(robot.feet[1].name),) * 2,
-        (Reset("impact", relabel=True),) * 2,
-    )
-    lo, hi = spec.duration_bounds
-    assert spec.step_length is not None
-    spec = spec.replace(
-        hybrid=cycle,
-        domain_intervals=(8, 6),
-        step_length=2 * spec.step_length,
-        duration_bounds=(2 * lo, 2 * hi),
-    )
-    return gaitopt.build_model(robot), spec
+    return gaitopt.build_model(robot), two_point_foot_steps(spec, (8, 6), robot)
 
 
 @pytest.fixture(scope="module")
@@ -361,28 +344,7 @@ def test_heel_toe_gait_from_the_generic_guess() -> None:
     generic guess: a Gait of three domains whose durations add up to the cycle's, each
     within its bounds, every contact force at least its least and inside its cone.
     (About 30 s in the virtual machine.)"""
-    robot = problems.get("seven_link")
-    model = gaitopt.build_model(robot)
-    spec = problems.default_gait(
-        "seven_link",
-        hzd=None,
-        mid_step_clearance=None,
-        step_length=None,
-        speed=0.4,
-        duration_bounds=(0.6, 1.2),
-        velocity_limit=3.0,
-        intervals=12,
-        domain_intervals=(12, 8, 6),
-        domain_durations=((0.2, 1.0), (0.1, 1.0), (0.05, 0.5)),
-        joint_limits={
-            "stance_knee": (0.0, 2.5),
-            "swing_knee": (0.0, 2.5),
-            "stance_ankle": (-0.4, 0.4),
-            "swing_ankle": (-0.4, 0.4),
-        },
-        hybrid=HybridGait.heel_toe(robot),
-    )
-    spec = spec.replace(solver=dataclasses.replace(spec.solver, max_iter=1000))
+    model, spec = seven_link_heel_toe()
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("GAITOPT_NLP_COMPILE", "no")
         gait = gaitopt.optimize_gait(model, spec)
@@ -403,29 +365,9 @@ def test_heel_toe_gait_assembled(tmp_path: Path) -> None:
     (4, 2 and 2 rows), the durations add up, the junction times repeat, the last
     impulse is the toe strike's into the heel and toe, and the file round trip is
     exact."""
-    from gaitopt.optim.cycle import CycleResult, Segment
+    from gaitopt.optim.cycle import CycleResult
 
-    robot = problems.get("seven_link")
-    model = gaitopt.build_model(robot)
-    hybrid = HybridGait.heel_toe(robot)
-    spec = problems.default_gait(
-        "seven_link",
-        hzd=None,
-        mid_step_clearance=None,
-        step_length=None,
-        intervals=4,
-        domain_intervals=(4, 3, 2),
-        hybrid=hybrid,
-    )
-    rng = np.random.default_rng(1)
-    segments = []
-    for dom, N, T in zip(hybrid.domains, (4, 3, 2), (0.3, 0.5, 0.1)):
-        n = 2 * N + 1
-        q, dq, ddq = (0.1 * rng.standard_normal((model.nq, n)) for _ in range(3))
-        lam = rng.standard_normal((model.domain(dom.contacts).n_rows, n))
-        t = np.linspace(0.0, T, n)
-        u = rng.standard_normal((model.nu, n))
-        segments.append(Segment(dom.name, dom.contacts, T, t, q, dq, ddq, t, u, lam, ddq, N))
+    model, spec, segments = made_up_heel_toe(1)
     res = CycleResult(
         status="max_iterations",
         success=False,

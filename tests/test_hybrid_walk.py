@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from helpers import made_up_heel_toe
 
 from gaitopt.controllers import ComputedTorque, SlidingMode
 from gaitopt.sim.poincare import find_limit_cycle
@@ -178,33 +179,10 @@ def test_the_time_reference_of_a_heel_toe_gait_replays_its_step_from_the_heel_st
     (heel, flat, toe), and each interval's cubic runs from its domain's state at its
     start to its domain's state at its end, the state before a reset at a domain's
     last knot (not the next domain's after it)."""
-    import gaitopt
-    from gaitopt import problems
-    from gaitopt.hybrid import HybridGait
-    from gaitopt.optim.cycle import CycleResult, Segment, cycle_gait
+    from gaitopt.optim.cycle import CycleResult, cycle_gait
     from gaitopt.sim.simulation import _step_start
 
-    robot = problems.get("seven_link")
-    model = gaitopt.build_model(robot)
-    hybrid = HybridGait.heel_toe(robot)
-    spec = problems.default_gait(
-        "seven_link",
-        hzd=None,
-        mid_step_clearance=None,
-        step_length=None,
-        intervals=4,
-        domain_intervals=(4, 3, 2),
-        hybrid=hybrid,
-    )
-    rng = np.random.default_rng(2)
-    segments = []
-    for dom, N, T in zip(hybrid.domains, (4, 3, 2), (0.3, 0.5, 0.1), strict=True):
-        n = 2 * N + 1
-        q, dq, ddq = (0.1 * rng.standard_normal((model.nq, n)) for _ in range(3))
-        lam = rng.standard_normal((model.domain(dom.contacts).n_rows, n))
-        t = np.linspace(0.0, T, n)
-        u = rng.standard_normal((model.nu, n))
-        segments.append(Segment(dom.name, dom.contacts, T, t, q, dq, ddq, t, u, lam, ddq, N))
+    model, spec, segments = made_up_heel_toe(2)
     res = CycleResult(
         "max_iterations", False, "made up", 1.0, 1, {}, spec, tuple(segments), 0.4, 0.9, 0.5
     )

@@ -29,14 +29,14 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import gaitopt
-from gaitopt.hybrid import Domain, Guard, HybridGait, Reset
+from gaitopt.hybrid import HybridGait
 from gaitopt.optim.cycle import CycleResult, optimize_cycle
 from gaitopt.optim.guess import generic_guess
 from gaitopt.optim.transcription import Transcription
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from helpers import flat_compass_gait, free_five_link  # noqa: E402
+from helpers import flat_compass_gait, free_five_link, two_point_foot_steps  # noqa: E402
 
 SNAPSHOT = HERE / "data" / "nlp_point_foot.json"
 
@@ -153,27 +153,6 @@ def test_point_foot_solution_is_todays(golden: dict[str, Any]) -> None:
 
 
 # ------------------------------------------------------------ several domains
-def _two_steps(spec: gaitopt.GaitSpec, intervals: tuple[int, int], robot: Any) -> gaitopt.GaitSpec:
-    """Two point-foot steps ``a``, ``b`` as one cycle (each ended by the swing foot's
-    touch-down, an impact and the relabelling), of twice the step and the duration."""
-    steps = tuple(
-        Domain(name, (robot.feet[0].name,), clearance=spec.min_clearance) for name in "ab"
-    )
-    cycle = HybridGait(
-        steps,
-        (Guard.touchdown(robot.feet[1].name),) * 2,
-        (Reset("impact", relabel=True),) * 2,
-    )
-    lo, hi = spec.duration_bounds
-    assert spec.step_length is not None
-    return spec.replace(
-        hybrid=cycle,
-        domain_intervals=intervals,
-        step_length=2 * spec.step_length,
-        duration_bounds=(2 * lo, 2 * hi),
-    )
-
-
 @pytest.fixture(scope="module")
 def compass() -> tuple[Any, gaitopt.BipedModel, gaitopt.GaitSpec, gaitopt.Gait]:
     robot, spec = _cases()["compass-hs"]
@@ -187,7 +166,7 @@ def compass() -> tuple[Any, gaitopt.BipedModel, gaitopt.GaitSpec, gaitopt.Gait]:
 def uneven(compass: Any) -> CycleResult:
     """The two-step cycle with meshes of 8 and 6 intervals."""
     robot, model, spec, _ = compass
-    res = optimize_cycle(model, _two_steps(spec, (8, 6), robot))
+    res = optimize_cycle(model, two_point_foot_steps(spec, (8, 6), robot))
     assert res.success, res.message
     return res
 
@@ -205,7 +184,7 @@ def test_two_equal_steps_are_todays_step(compass: Any) -> None:
     """On equal meshes the two-step cycle's optimum is today's gait twice: each domain's
     duration, states and torques, and the cost per distance."""
     robot, model, spec, gait = compass
-    res = optimize_cycle(model, _two_steps(spec, (8, 8), robot))
+    res = optimize_cycle(model, two_point_foot_steps(spec, (8, 8), robot))
     assert res.success, res.message
     assert res.cost == pytest.approx(gait.cost, rel=1e-9)
     assert res.step == pytest.approx(2 * spec.step_length, rel=1e-12)
@@ -267,7 +246,7 @@ def test_cycle_resimulates(compass: Any) -> None:
     are 1.1e-4 and 6.0e-4 of the states' ranges; at 8 and 6, 9e-3 and 8e-2)."""
     robot, model, spec, _ = compass
     meshes = (16, 12)
-    res = optimize_cycle(model, _two_steps(spec, meshes, robot))
+    res = optimize_cycle(model, two_point_foot_steps(spec, meshes, robot))
     assert res.success, res.message
     nq = model.nq
     sch = spec.scheme
@@ -334,7 +313,7 @@ def test_optimize_gait_solves_a_cycle(compass: Any, uneven: CycleResult) -> None
     NLP from the same start: the same iterations, cost and solution), returned as a
     Gait with each domain's duration and the cycle's advance."""
     robot, model, spec, _ = compass
-    gait = gaitopt.optimize_gait(model, _two_steps(spec, (8, 6), robot))
+    gait = gaitopt.optimize_gait(model, two_point_foot_steps(spec, (8, 6), robot))
     assert gait.success, gait.message
     assert gait.iterations == uneven.iterations and gait.cost == uneven.cost
     np.testing.assert_array_equal(gait.solver_state["w"], uneven.solver_state["w"])
@@ -356,7 +335,7 @@ def test_cycle_fields_are_checked(two_steps: bool, changes: dict[str, Any], mess
     """Bad cycle fields: one line naming the field."""
     robot, spec = _cases()["compass-hs"]
     if two_steps:
-        spec = _two_steps(spec, (8, 8), robot)
+        spec = two_point_foot_steps(spec, (8, 8), robot)
     with pytest.raises(ValueError, match=message):
         spec.replace(**changes)
 
@@ -365,7 +344,9 @@ def test_cycle_fields_round_trip(compass: Any) -> None:
     """A spec with a cycle, meshes and durations: plain data and back, equal; a spec
     without them writes none of the new keys."""
     robot, _, spec, _ = compass
-    two = _two_steps(spec, (8, 6), robot).replace(domain_durations=((0.3, 2.0), (0.4, 2.0)))
+    two = two_point_foot_steps(spec, (8, 6), robot).replace(
+        domain_durations=((0.3, 2.0), (0.4, 2.0))
+    )
     assert gaitopt.GaitSpec.from_dict(two.to_dict()) == two
     assert not {"hybrid", "domain_intervals", "domain_durations"} & set(spec.to_dict())
 

@@ -11,16 +11,14 @@ re-simulation of the constrained dynamics under the optimised torques.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
 import pytest
+from helpers import seven_link_heel_toe
 from scipy.integrate import solve_ivp
 
 import gaitopt
-from gaitopt import problems
-from gaitopt.hybrid import HybridGait
 from gaitopt.optim.cycle import CycleResult, optimize_cycle
 
 
@@ -193,28 +191,7 @@ def test_heel_toe_cycle() -> None:
     each guard at its domain's end (the heel's force at its least at lift-off; the
     strikes on the ground moving down), each reset into the next domain's first
     state, the cycle's advance the anchors' advances. (About 35 s.)"""
-    robot = problems.get("seven_link")
-    model = gaitopt.build_model(robot)
-    spec = problems.default_gait(
-        "seven_link",
-        hzd=None,
-        mid_step_clearance=None,
-        step_length=None,
-        speed=0.4,
-        duration_bounds=(0.6, 1.2),
-        velocity_limit=3.0,
-        intervals=12,
-        domain_intervals=(12, 8, 6),
-        domain_durations=((0.2, 1.0), (0.1, 1.0), (0.05, 0.5)),
-        joint_limits={
-            "stance_knee": (0.0, 2.5),
-            "swing_knee": (0.0, 2.5),
-            "stance_ankle": (-0.4, 0.4),
-            "swing_ankle": (-0.4, 0.4),
-        },
-        hybrid=HybridGait.heel_toe(robot),
-    )
-    spec = spec.replace(solver=dataclasses.replace(spec.solver, max_iter=1000))
+    model, spec = seven_link_heel_toe()
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("GAITOPT_NLP_COMPILE", "no")
         res = optimize_cycle(model, spec)
