@@ -6,7 +6,8 @@
 >>> export("lib", "npz")                                    # lib.npz: the summary and the gaits
 
 Every export holds *tables*: time-major, one row per sample, one named
-column per quantity (export format version 1, ``format = "gaitopt.export"``):
+column per quantity (``format = "gaitopt.export"``, version 1; version 2 for a
+gait of a cycle of domains, whose tables add what is said of it below):
 
 ``trajectory`` (a gait) / ``samples`` (a simulation)
     ``t`` (s), then ``q_<link>`` (absolute angle of each link, rad, in the
@@ -86,6 +87,7 @@ __all__ = [
     "FORMATS",
     "Table",
     "export",
+    "export_version",
     "matlab_name",
     "metadata",
     "outputs",
@@ -98,8 +100,11 @@ __all__ = [
 FORMATS = ("csv", "mat", "npz", "json")
 #: The ``format`` field of every export.
 EXPORT_FORMAT = "gaitopt.export"
-#: The version of the export layout (docs/schemas.md, "Export formats").
-EXPORT_VERSION = 1
+#: The newest version of the export layout (docs/schemas.md, "Export formats"): 2 adds
+#: a gait of a cycle of domains (its ``domain`` text column after ``t``, its events'
+#: ``impulse_t``, ``impulse_n``); what version 1 holds (point-foot gaits, simulations,
+#: libraries) is still written as version 1, unchanged (:func:`export_version`).
+EXPORT_VERSION = 2
 #: MATLAB's longest name (``namelengthmax``).
 MATLAB_NAME_LENGTH = 63
 
@@ -388,6 +393,14 @@ _CLASSES = {
 }
 
 
+def export_version(obj: Gait | SimResult | GaitLibrary) -> int:
+    """The layout version of an export of ``obj``: :data:`EXPORT_VERSION` (2) for a gait
+    of a cycle of domains (``gait.domains``, whose tables version 1 did not have), 1
+    for everything else (point-foot gaits, simulations, libraries: version 1's
+    layout, unchanged)."""
+    return EXPORT_VERSION if _kind(obj) == "gait" and getattr(obj, "domains", ()) else 1
+
+
 def _kind(obj: Any) -> str:
     # An object of a class whose module is not loaded is not of that class: a gait's
     # export does not import the simulator (and SciPy's integrators).
@@ -578,7 +591,7 @@ def metadata(obj: Gait | SimResult | GaitLibrary, source: str = "") -> dict[str,
     kind = _kind(obj)
     head = {
         "format": EXPORT_FORMAT,
-        "version": EXPORT_VERSION,
+        "version": export_version(obj),
         "kind": kind,
         "gaitopt_version": __version__,
         "source": source,
@@ -761,7 +774,7 @@ def _write(obj: Any, kind: str, fmt: str, paths: list[Path], source: str) -> Non
     if fmt == "json":
         doc: dict[str, Any] = {
             "format": EXPORT_FORMAT,
-            "version": EXPORT_VERSION,
+            "version": meta["version"],
             "kind": kind,
             "meta": _plain(meta),
             "tables": {n: _json_table(t) for n, t in tabs.items()},
@@ -778,7 +791,7 @@ def _write(obj: Any, kind: str, fmt: str, paths: list[Path], source: str) -> Non
     elif fmt == "npz":
         arrays: dict[str, np.ndarray] = {
             "format": np.array(EXPORT_FORMAT),
-            "version": np.array(EXPORT_VERSION),
+            "version": np.array(meta["version"]),
             "kind": np.array(kind),
             "meta_json": np.array(json.dumps(_plain(meta), allow_nan=False)),
         }
@@ -852,7 +865,8 @@ def export(
     pathlib.Path
         ``out`` (for CSV, the main table's file).
 
-    Layout (version :data:`EXPORT_VERSION`; the tables are in the module docstring):
+    Layout (version :func:`export_version`: 1, or 2 for a gait of a cycle of
+    domains; the tables are in the module docstring):
 
     * ``csv``: one file per table, a header row of column names then one row
       per sample (floats as Python writes them: the shortest text that reads

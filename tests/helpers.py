@@ -19,6 +19,8 @@ from gaitopt import problems
 __all__ = [
     "SEVEN_LINK_JOINT_LIMITS",
     "arr",
+    "cli_ok",
+    "cli_refused",
     "flat_compass_gait",
     "free_five_link",
     "made_up_heel_toe",
@@ -45,6 +47,31 @@ def random_states(
 def arr(x: Any) -> np.ndarray:
     """A CasADi DM (or anything array-like) as a squeezed float array."""
     return np.asarray(x, dtype=float).squeeze()
+
+
+def cli_ok(capsys: Any, argv: list[str]) -> str:
+    """Run the command line ``gaitopt <argv>`` (``capsys``: pytest's fixture), assert it
+    exits 0 and return its standard output."""
+    from gaitopt.apps.cli import main
+
+    assert main(argv) == 0, capsys.readouterr().err
+    return capsys.readouterr().out
+
+
+def cli_refused(capsys: Any, argv: list[str], *needles: str) -> str:
+    """Run ``gaitopt <argv>``, assert it is refused as a user error (exit 2, one line
+    ``gaitopt: error: ...`` on standard error holding each of ``needles``, no
+    traceback, nothing on standard output) and return that line."""
+    from gaitopt.apps.cli import main
+
+    assert main(argv) == 2
+    cap = capsys.readouterr()
+    lines = cap.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("gaitopt: error: "), cap.err
+    assert "Traceback" not in cap.err and cap.out == ""
+    for n in needles:
+        assert n in lines[0], lines[0]
+    return lines[0]
 
 
 def process_group(pgid: int) -> list[int]:

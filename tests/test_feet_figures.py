@@ -18,13 +18,13 @@ from typing import Any
 import matplotlib
 import numpy as np
 import pytest
+from helpers import cli_ok, cli_refused
 from PIL import Image
 from scipy.optimize import brentq
 from test_hybrid_control import FLAT, MU, _posture, _run
 
 import gaitopt
 from gaitopt import files, problems
-from gaitopt.apps.cli import main
 from gaitopt.controllers import SlidingMode
 from gaitopt.viz import animation, plots
 
@@ -187,54 +187,39 @@ def test_the_stance_foot_is_drawn_where_the_anchors_put_it(rolled, seven) -> Non
 
 
 # --------------------------------------------------------------------- CLI
-def _ok(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
-    assert main(argv) == 0, capsys.readouterr().err
-    return capsys.readouterr().out
-
-
-def _refused(capsys: pytest.CaptureFixture[str], argv: list[str], *needles: str) -> str:
-    assert main(argv) == 2
-    cap = capsys.readouterr()
-    lines = cap.err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("gaitopt: error: "), cap.err
-    for n in needles:
-        assert n in lines[0], lines[0]
-    return lines[0]
-
-
 def test_plot_and_animate_a_hybrid_run_file(rolled, tmp_path, capsys) -> None:
     path = rolled.save(tmp_path / "rolled.h5")
     for kind in ("contact_forces", "cop"):
         out = tmp_path / f"{kind}.png"
-        assert _ok(capsys, ["plot", str(path), "--kind", kind, "--out", str(out)]).startswith(
+        assert cli_ok(capsys, ["plot", str(path), "--kind", kind, "--out", str(out)]).startswith(
             "saved"
         )
         with Image.open(out) as im:
             assert im.format == "PNG" and im.size == (700, 560 if kind == "contact_forces" else 320)
     png = str(tmp_path / "x.png")
     every = "kinds for this file: angles, phase, torques, energy, hip, stride, tracking, errors"
-    _refused(
+    cli_refused(
         capsys,
         ["plot", str(path), "--kind", "eigenvalues", "--out", png],
         f"{every}, contact_forces, cop",
     )
-    line = _refused(
+    line = cli_refused(
         capsys, ["plot", str(SIM), "--kind", "cop", "--out", png], "records no contact forces"
     )
     assert line.endswith(every)
-    _refused(capsys, ["plot", str(GAIT), "--kind", "contact_forces", "--out", png], "is a gait")
+    cli_refused(capsys, ["plot", str(GAIT), "--kind", "contact_forces", "--out", png], "is a gait")
     # A run all on the toe: contact forces, but no flat stance foot.
     toe = dataclasses.replace(
         rolled, signals={**rolled.signals, "domain": np.ones(rolled.t.size)}
     ).save(tmp_path / "toe.h5")
-    line = _refused(
+    line = cli_refused(
         capsys,
         ["plot", str(toe), "--kind", "cop", "--out", png],
         "has no domain with the stance foot flat",
     )
     assert line.endswith(f"{every}, contact_forces")
     gif = tmp_path / "roll.gif"
-    _ok(capsys, ["animate", str(path), "--out", str(gif), "--fps", "5", "--dpi", "30"])
+    cli_ok(capsys, ["animate", str(path), "--out", str(gif), "--fps", "5", "--dpi", "30"])
     with Image.open(gif) as im:
         assert im.n_frames == animation.frames(rolled, fps=5.0)["t"].size
     assert not (tmp_path / "x.png").exists()

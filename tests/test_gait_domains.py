@@ -315,9 +315,10 @@ def test_hostile_cycle_files_refused(
 
 
 def test_cycle_gait_exports(flat: Any, tmp_path: Path) -> None:
-    """A cycle gait exports (csv, json): a domain column in its trajectory and
-    controls, the cycle and its domains in the metadata, the last reset's impulse."""
-    from gaitopt.export import export, tables
+    """A cycle gait exports (csv, json, npz) as version 2 of the layout: a domain column
+    in its trajectory and controls, the cycle and its domains in the metadata, the last
+    reset's impulse; a point-foot gait's export stays version 1."""
+    from gaitopt.export import EXPORT_VERSION, export, export_version, tables
 
     _, _, gait = flat
     tabs = tables(gait)
@@ -335,6 +336,15 @@ def test_cycle_gait_exports(flat: Any, tmp_path: Path) -> None:
     export(gait, "csv", tmp_path / "flat.csv")
     header = (tmp_path / "flat.csv").read_text().splitlines()[:2]
     assert header[0].startswith("t,domain,q_") and header[1].split(",")[1] == "flat"
+    # The layout's version: 2 for the cycle, in every format; 1 for a point-foot gait.
+    assert EXPORT_VERSION == 2 and export_version(gait) == 2
+    assert doc["version"] == doc["meta"]["version"] == 2
+    assert json.loads((tmp_path / "flat.meta.json").read_text())["version"] == 2
+    with np.load(export(gait, "npz", tmp_path / "flat.npz")) as z:
+        assert int(z["version"]) == 2
+    old = gaitopt.load_gait(OLD)
+    assert not old.domains and export_version(old) == 1
+    assert json.loads(export(old, "json", tmp_path / "old.json").read_text())["version"] == 1
 
 
 # ----------------------------------------------------------- heel and toe

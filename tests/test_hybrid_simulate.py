@@ -17,6 +17,7 @@ import re
 
 import numpy as np
 import pytest
+from helpers import made_up_heel_toe
 from scipy.optimize import brentq
 
 import gaitopt
@@ -180,6 +181,28 @@ def test_ankle_torque_rolls_the_foot_onto_the_toe_at_the_edge_and_the_release_ke
     assert np.all(anchor[:, j:] == d.anchor[:, 1:2]) and np.all(anchor[:, : i + 1] == 0.0)
 
 
+def test_contact_heights_are_those_of_each_samples_own_state(seven) -> None:
+    """The signal contact_height at sample k is the heights of the watched contacts in
+    the domain of sample k at the state of sample k (not of the next sample), through
+    the roll from the flat foot onto the toe."""
+    res = _run(seven, FLAT, amplitude=60.0)
+    d = res.domains
+    assert d.name[:2] == ("flat", "toe"), res.message
+    rows = [list(seven.robot.contact_points).index(c) for c in d.contacts]
+    modes = res.info["hybrid"]
+    domain = res.signals["domain"].astype(int)
+    heights = res.signals["contact_height"]
+    assert "contact_height_start" not in res.signals
+    assert heights.shape == (len(d.contacts), res.t.size)
+    for k in range(res.t.size):
+        fn = seven.domain(tuple(modes[domain[k]]["contacts"])).functions["heights"]
+        want = np.asarray(fn(q=res.q[:, k], dq=res.dq[:, k])["height"]).ravel()[rows]
+        np.testing.assert_allclose(heights[:, k], want, rtol=0, atol=1e-12)
+    # The swing foot moves: the next sample's heights are not these.
+    sw = d.contacts.index("sw_toe")
+    assert np.abs(np.diff(heights[sw])).max() > 1e-4
+
+
 def test_reverse_ankle_torque_rolls_the_foot_onto_the_heel_though_the_cycle_did_not_plan_it(
     seven,
 ) -> None:
@@ -248,6 +271,32 @@ def test_bad_hybrid_arguments_are_refused_with_the_field_named(seven) -> None:
         simulate(seven, x0=rolling, t_final=0.01, hybrid=gait)
     with pytest.raises(ValueError, match="disturbances: PushForce is not supported"):
         simulate(seven, x0=x0, t_final=0.01, hybrid=gait, disturbances=[PushForce()])
+
+
+def test_rollouts_refuse_a_gait_of_several_domains_naming_the_option() -> None:
+    """The batched runs walk the point foot only: a gait of several domains (or its
+    reference) and the hybrid options of a run are refused before any run, naming the
+    argument and pointing to simulate (not run as a point foot)."""
+    from gaitopt.optim.cycle import CycleResult, cycle_gait
+    from gaitopt.sim.batch import Rollout, rollouts
+    from gaitopt.sim.reference import TimeReference
+
+    model, spec, segments = made_up_heel_toe(3)
+    res = CycleResult(
+        "max_iterations", False, "made up", 1.0, 1, {}, spec, tuple(segments), 0.4, 0.9, 0.5
+    )
+    gait = cycle_gait(model, res)
+    runs = [Rollout(ComputedTorque(), t_final=0.01)]
+    note = r"not supported by rollouts .* run each with gaitopt.simulate"
+    for ref in (gait, TimeReference(model, gait, outputs="joint")):
+        with pytest.raises(
+            ValueError, match=rf"^reference: a gait of the domains flat, toe, heel: .*{note}"
+        ):
+            rollouts(model, ref, runs)
+    for option in ("hybrid", "cycle"):
+        run = Rollout(None, t_final=0.01, **{option: HybridGait.heel_toe(model)})
+        with pytest.raises(ValueError, match=rf"^runs\[0\]\.{option}: .*{note}"):
+            rollouts(model, None, [run])
 
 
 def test_a_swing_toe_strike_ends_the_step_relabelled_at_the_struck_toe(seven) -> None:

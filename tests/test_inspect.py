@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import cli_ok, cli_refused
 from PIL import Image
 
 from gaitopt import files
 from gaitopt.apps import evaluation
 from gaitopt.apps import inspect as insp
-from gaitopt.apps.cli import main
 from gaitopt.library.store import migrate
 from gaitopt.model.biped import build_model
 from gaitopt.optim.stability import StabilityReport
@@ -31,22 +31,6 @@ GAIT = DATA / "pre_refactor" / "five_link_hzd.h5"
 SIM = DATA / "pre_refactor" / "sim_computed_torque.h5"
 LIB_V1 = DATA / "library_v1.h5"
 LIB_NO_STABILITY = DATA / "pre_refactor" / "library.h5"
-
-
-def _ok(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
-    assert main(argv) == 0, capsys.readouterr().err
-    return capsys.readouterr().out
-
-
-def _refused(capsys: pytest.CaptureFixture[str], argv: list[str], *needles: str) -> str:
-    assert main(argv) == 2
-    cap = capsys.readouterr()
-    lines = cap.err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("gaitopt: error: "), cap.err
-    assert "Traceback" not in cap.err and cap.out == ""
-    for n in needles:
-        assert n in lines[0], lines[0]
-    return lines[0]
 
 
 def _table(text: str) -> tuple[list[str], list[list[str]]]:
@@ -61,14 +45,14 @@ def _table(text: str) -> tuple[list[str], list[list[str]]]:
 # -------------------------------------------------------------------- show
 def test_show_prints_the_summary_of_a_gait_a_simulation_and_a_tuning(capsys) -> None:
     _, gait = files.load(GAIT)
-    out = _ok(capsys, ["show", str(GAIT)])
+    out = cli_ok(capsys, ["show", str(GAIT)])
     assert out == gait.summary() + "\n"
     assert "| cost" in out and "2031.92" in out and "optimal" in out
     _, sim = files.load(SIM)
-    out = _ok(capsys, ["show", str(SIM)])
+    out = cli_ok(capsys, ["show", str(SIM)])
     assert out == sim.summary() + "\n" and "completed" in out and "0.8292 m/s" in out
     tuning = evaluation.load_tuning(evaluation.SHIPPED)
-    out = _ok(capsys, ["show", str(evaluation.SHIPPED)])
+    out = cli_ok(capsys, ["show", str(evaluation.SHIPPED)])
     assert out == tuning.table() + "\n"
     for name, r in tuning.results.items():
         assert name in out and f"{r.cost:.4g}" in out
@@ -79,8 +63,8 @@ def test_show_and_library_show_print_the_stored_stability(tmp_path, capsys, vers
     path = LIB_V1 if version == 1 else migrate(LIB_V1, tmp_path / "lib")
     _, lib = files.load(path)
     arr = lib.summary(as_pandas=False)
-    out = _ok(capsys, ["show", str(path)])
-    assert _ok(capsys, ["library", "show", str(path)]) == out  # one table
+    out = cli_ok(capsys, ["show", str(path)])
+    assert cli_ok(capsys, ["library", "show", str(path)]) == out  # one table
     assert "stability under computed-torque" in out.splitlines()[0]
     heads, rows = _table(out)
     assert heads[-3:] == ["stability", "stable", "max_abs_eigenvalue"]
@@ -108,7 +92,7 @@ def test_show_and_library_show_print_the_stored_stability(tmp_path, capsys, vers
 
 
 def test_a_library_without_stability_shows_no_stability_columns(capsys) -> None:
-    out = _ok(capsys, ["show", str(LIB_NO_STABILITY)])
+    out = cli_ok(capsys, ["show", str(LIB_NO_STABILITY)])
     heads, rows = _table(out)
     assert "stable" not in heads and "max_abs_eigenvalue" not in heads
     assert [r[0] for r in rows] == ["0.7", "0.8"]
@@ -150,12 +134,12 @@ def test_the_figures_hold_the_files_arrays() -> None:
 
 def test_plot_writes_a_png_pdf_and_svg_of_the_figure(tmp_path, capsys) -> None:
     out = tmp_path / "angles.png"
-    assert _ok(capsys, ["plot", str(GAIT), "--out", str(out), "--dpi", "50"]) == f"saved {out}\n"
+    assert cli_ok(capsys, ["plot", str(GAIT), "--out", str(out), "--dpi", "50"]) == f"saved {out}\n"
     with Image.open(out) as im:
         assert im.format == "PNG" and im.size == (350, 180)  # 7 x 3.6 in at 50 dpi
-    _ok(capsys, ["plot", str(SIM), "--kind", "torques", "--out", str(tmp_path / "u.pdf")])
+    cli_ok(capsys, ["plot", str(SIM), "--kind", "torques", "--out", str(tmp_path / "u.pdf")])
     assert (tmp_path / "u.pdf").read_bytes()[:5] == b"%PDF-"
-    _ok(capsys, ["plot", str(LIB_V1), "--kind", "stability", "--out", str(tmp_path / "s.svg")])
+    cli_ok(capsys, ["plot", str(LIB_V1), "--kind", "stability", "--out", str(tmp_path / "s.svg")])
     assert "<svg" in (tmp_path / "s.svg").read_text()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["angles.png", "s.svg", "u.pdf"]
 
@@ -187,22 +171,22 @@ def test_eigenvalues_of_a_library_point_and_of_a_gait(tmp_path) -> None:
 def test_kinds_that_do_not_apply_are_refused_naming_those_that_do(tmp_path, capsys) -> None:
     png = str(tmp_path / "x.png")
     gait_kinds = "kinds for this file: angles, phase, torques, energy, hip"
-    _refused(capsys, ["plot", str(GAIT), "--kind", "stride", "--out", png], "stride", gait_kinds)
-    _refused(capsys, ["plot", str(GAIT), "--kind", "eigenvalues", "--out", png], gait_kinds)
-    _refused(capsys, ["plot", str(GAIT), "--kind", "library", "--out", png], gait_kinds)
-    _refused(
+    cli_refused(capsys, ["plot", str(GAIT), "--kind", "stride", "--out", png], "stride", gait_kinds)
+    cli_refused(capsys, ["plot", str(GAIT), "--kind", "eigenvalues", "--out", png], gait_kinds)
+    cli_refused(capsys, ["plot", str(GAIT), "--kind", "library", "--out", png], gait_kinds)
+    cli_refused(
         capsys,
         ["plot", str(LIB_V1), "--kind", "angles", "--out", png],
         "--point KEY or --at AXIS=VALUE",
         "kinds for this file: library, stability",
     )
-    _refused(
+    cli_refused(
         capsys,
         ["plot", str(LIB_NO_STABILITY), "--kind", "stability", "--out", png],
         "gaitopt library generate --stability",
         "kinds for this file: library",
     )
-    _refused(
+    cli_refused(
         capsys,
         [
             "plot",
@@ -219,26 +203,26 @@ def test_kinds_that_do_not_apply_are_refused_naming_those_that_do(tmp_path, caps
     _, sim = files.load(SIM)
     quiet = {k: v for k, v in sim.signals.items() if k not in ("y_true", "signal_y")}
     path = dataclasses.replace(sim, signals=quiet).save(tmp_path / "passive.h5")
-    _refused(
+    cli_refused(
         capsys,
         ["plot", str(path), "--kind", "tracking", "--out", png],
         "records no tracking error",
         "kinds for this file: angles, phase, torques, energy, hip, stride",
     )
-    _refused(capsys, ["plot", str(evaluation.SHIPPED), "--out", png], "nothing to plot")
-    _refused(
+    cli_refused(capsys, ["plot", str(evaluation.SHIPPED), "--out", png], "nothing to plot")
+    cli_refused(
         capsys, ["plot", str(LIB_V1), "--point", "nope", "--out", png], "no point 'nope'", "speed="
     )
-    _refused(capsys, ["plot", str(GAIT), "--point", "k", "--out", png], "is a gait file")
-    _refused(capsys, ["plot", str(LIB_V1), "--at", "speed", "--out", png], "AXIS=NUMBER")
-    _refused(
+    cli_refused(capsys, ["plot", str(GAIT), "--point", "k", "--out", png], "is a gait file")
+    cli_refused(capsys, ["plot", str(LIB_V1), "--at", "speed", "--out", png], "AXIS=NUMBER")
+    cli_refused(
         capsys, ["plot", str(LIB_V1), "--at", "mass=1", "--out", png], "mass: not an axis", "slope"
     )
-    _refused(capsys, ["plot", str(GAIT), "--out", str(tmp_path / "x.jpg")], ".png, .pdf, .svg")
-    _refused(capsys, ["plot", str(GAIT), "--out", png, "--dpi", "0"], "--dpi")
-    _refused(capsys, ["animate", str(LIB_V1), "--out", str(tmp_path / "w.gif")], "--point KEY")
-    _refused(capsys, ["animate", str(GAIT), "--out", str(tmp_path / "w.avi")], ".gif or .mp4")
-    _refused(capsys, ["animate", str(GAIT), "--out", str(tmp_path / "w.gif"), "--fps", "0"])
+    cli_refused(capsys, ["plot", str(GAIT), "--out", str(tmp_path / "x.jpg")], ".png, .pdf, .svg")
+    cli_refused(capsys, ["plot", str(GAIT), "--out", png, "--dpi", "0"], "--dpi")
+    cli_refused(capsys, ["animate", str(LIB_V1), "--out", str(tmp_path / "w.gif")], "--point KEY")
+    cli_refused(capsys, ["animate", str(GAIT), "--out", str(tmp_path / "w.avi")], ".gif or .mp4")
+    cli_refused(capsys, ["animate", str(GAIT), "--out", str(tmp_path / "w.gif"), "--fps", "0"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["passive.h5"]
 
 
@@ -247,7 +231,7 @@ def test_kinds_that_do_not_apply_are_refused_naming_those_that_do(tmp_path, caps
 def test_animate_writes_a_gif_of_the_frames(tmp_path, capsys, fps, speed) -> None:
     out = tmp_path / "walk.gif"
     argv = ["animate", str(SIM), "--out", str(out), "--fps", str(fps), "--speed", str(speed)]
-    _ok(capsys, [*argv, "--dpi", "30"])
+    cli_ok(capsys, [*argv, "--dpi", "30"])
     _, sim = files.load(SIM)
     n = frames(sim, fps=fps, speed=speed)["t"].size
     assert n == math.floor((sim.t[-1] - sim.t[0]) * fps / speed) + 1
@@ -259,7 +243,7 @@ def test_mp4_without_ffmpeg_suggests_a_gif(tmp_path, capsys, monkeypatch) -> Non
     from matplotlib import animation
 
     monkeypatch.setattr(animation.writers, "is_available", lambda name: False)
-    _refused(capsys, ["animate", str(GAIT), "--out", str(tmp_path / "w.mp4")], "ffmpeg", ".gif")
+    cli_refused(capsys, ["animate", str(GAIT), "--out", str(tmp_path / "w.mp4")], "ffmpeg", ".gif")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -274,17 +258,17 @@ def test_bad_files_and_outputs_are_one_line_errors(tmp_path, capsys, command) ->
     cut = tmp_path / "cut.h5"
     cut.write_bytes(GAIT.read_bytes()[:2000])
     before = sorted(os.listdir(tmp_path))
-    _refused(capsys, [command, str(text), *out], "notes.h5: not a gaitopt file")
-    _refused(capsys, [command, str(cut), *out], "cut.h5")
-    _refused(capsys, [command, str(tmp_path / "none.h5"), *out], "none.h5: no such file")
+    cli_refused(capsys, [command, str(text), *out], "notes.h5: not a gaitopt file")
+    cli_refused(capsys, [command, str(cut), *out], "cut.h5")
+    cli_refused(capsys, [command, str(tmp_path / "none.h5"), *out], "none.h5: no such file")
     if command != "show":
         kept = tmp_path / f"kept{Path(out[1]).suffix}"
         kept.write_bytes(b"keep me")
-        _refused(capsys, [command, str(GAIT), "--out", str(kept)], "exists", "--overwrite")
+        cli_refused(capsys, [command, str(GAIT), "--out", str(kept)], "exists", "--overwrite")
         assert kept.read_bytes() == b"keep me"
         kept.unlink()
         under_a_file = text / f"x{Path(out[1]).suffix}"
-        _refused(capsys, [command, str(GAIT), "--out", str(under_a_file)], "cannot write")
+        cli_refused(capsys, [command, str(GAIT), "--out", str(under_a_file)], "cannot write")
     assert sorted(os.listdir(tmp_path)) == before
 
 
@@ -303,7 +287,7 @@ def test_animation_options_out_of_range_are_refused(tmp_path, capsys, option, va
     # Before: --fps 1e9 or --speed 1e-9 made ~1e10 frames (MemoryError, or the
     # process killed by the kernel).
     out = tmp_path / "w.gif"
-    _refused(capsys, ["animate", str(GAIT), "--out", str(out), option, value], needle)
+    cli_refused(capsys, ["animate", str(GAIT), "--out", str(out), option, value], needle)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -313,9 +297,9 @@ def test_an_animation_over_the_memory_budget_is_refused_before_drawing(tmp_path,
     n = math.floor((gait.t[-1] - gait.t[0]) * 100 / 0.01) + 1
     assert n > insp.MAX_ANIMATION_FRAMES
     argv = ["animate", str(GAIT), "--out", str(tmp_path / "w.gif"), "--fps", "100"]
-    line = _refused(capsys, [*argv, "--speed", "0.01"], f"{n} frames", "lower --fps")
+    line = cli_refused(capsys, [*argv, "--speed", "0.01"], f"{n} frames", "lower --fps")
     assert "480 x 272 pixels" in line  # the default 80 dpi of a 6 x 3.4 in figure
-    _refused(capsys, [*argv, "--dpi", "1200"], "7200 x 4080 pixels", "Mpixel")
+    cli_refused(capsys, [*argv, "--dpi", "1200"], "7200 x 4080 pixels", "Mpixel")
     assert list(tmp_path.iterdir()) == []
     sub = insp.open_subject(GAIT)
     with pytest.raises(ValueError, match="frames"):
@@ -337,11 +321,11 @@ def test_an_output_that_is_the_source_is_refused_even_with_overwrite(
     src.write_bytes(LIB_V1.read_bytes())
     point = [] if command == "library view" else ["--point", "speed=0.4,slope=0"]
     argv = [*command.split(), str(src), *point, "--out", str(src), "--overwrite"]
-    _refused(capsys, argv, f"--out: {src} is {src} itself")
+    cli_refused(capsys, argv, f"--out: {src} is {src} itself")
     assert src.read_bytes() == LIB_V1.read_bytes()
     link = tmp_path / f"link{src.suffix}"
     link.symlink_to(src)
-    _refused(capsys, [*argv[:-2], str(link), "--overwrite"], "itself")
+    cli_refused(capsys, [*argv[:-2], str(link), "--overwrite"], "itself")
     assert src.read_bytes() == LIB_V1.read_bytes()
 
 

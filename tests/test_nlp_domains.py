@@ -32,11 +32,16 @@ import gaitopt
 from gaitopt.hybrid import HybridGait
 from gaitopt.optim.cycle import CycleResult, optimize_cycle
 from gaitopt.optim.guess import generic_guess
-from gaitopt.optim.transcription import Transcription
+from gaitopt.optim.transcription import Transcription, make_layout
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from helpers import flat_compass_gait, free_five_link, two_point_foot_steps  # noqa: E402
+from helpers import (  # noqa: E402
+    flat_compass_gait,
+    free_five_link,
+    seven_link_cycle,
+    two_point_foot_steps,
+)
 
 SNAPSHOT = HERE / "data" / "nlp_point_foot.json"
 
@@ -338,6 +343,32 @@ def test_cycle_fields_are_checked(two_steps: bool, changes: dict[str, Any], mess
         spec = two_point_foot_steps(spec, (8, 8), robot)
     with pytest.raises(ValueError, match=message):
         spec.replace(**changes)
+
+
+def test_fields_a_cycle_does_not_use_are_refused_naming_them() -> None:
+    """domain_durations on the explicit one-domain point-foot cycle (today's step, whose
+    duration duration_bounds bounds) and mid_step_clearance on a cycle of contact
+    domains alone (it bounds a point-foot step's swing foot) are refused by
+    optimize_gait, the field named, before any solve; a cycle of point-foot steps
+    keeps mid_step_clearance."""
+    robot, spec = free_five_link(intervals=8)
+    model = gaitopt.build_model(robot)
+    one = spec.replace(
+        hybrid=HybridGait.point_foot(robot, clearance=spec.min_clearance),
+        domain_durations=((0.3, 0.9),),
+    )
+    with pytest.raises(
+        ValueError,
+        match=r"^domain_durations: the one-domain point-foot cycle .*duration_bounds=\(0.3, 0.9\)$",
+    ):
+        gaitopt.optimize_gait(model, one)
+    # Without domain_durations the same cycle is today's layout.
+    assert make_layout(model, one.replace(domain_durations=None)).domains == ()
+    seven, flat = seven_link_cycle("flat_foot", walkable=False, mid_step_clearance=0.05)
+    with pytest.raises(ValueError, match=r"^mid_step_clearance: .*\(flat\) are contact domains"):
+        gaitopt.optimize_gait(seven, flat)
+    two = two_point_foot_steps(spec.replace(mid_step_clearance=0.05), (8, 8), robot)
+    assert [m.kind for m in make_layout(model, two).domains] == ["pinned", "pinned"]
 
 
 def test_cycle_fields_round_trip(compass: Any) -> None:

@@ -247,7 +247,7 @@ def optimize_cycle(model: BipedModel, spec: GaitSpec, w0: np.ndarray | None = No
         A starting point of the NLP (a previous result's ``solver_state["w"]``);
         default: :func:`cycle_guess`.
     """
-    from .solve import _check_against_model, _solver, _violation
+    from .solve import _check_against_model, _solver, _violation, call_solver
 
     _check_against_model(model, spec)
     t0 = time.perf_counter()
@@ -259,19 +259,8 @@ def optimize_cycle(model: BipedModel, spec: GaitSpec, w0: np.ndarray | None = No
     b = L.bounds(model, spec)
     x0 = np.clip(cycle_guess(tr, spec, p_robot, w0), b["lbx"], b["ubx"])
     t_setup = time.perf_counter() - t0
-    try:
-        sol = solver(x0=x0, p=p, **b)
-        stats = solver.stats()
-        w = np.asarray(sol["x"], float).ravel()
-        g = np.asarray(sol["g"], float).ravel()
-        cost = float(sol["f"])
-        lam_x = np.asarray(sol["lam_x"], float).ravel()
-        lam_g = np.asarray(sol["lam_g"], float).ravel()
-        raw = str(stats.get("return_status", "unknown"))
-    except RuntimeError as exc:  # evaluation errors inside the solver
-        stats, w, g, cost = {}, x0, np.full(L.n_g, np.nan), math.nan
-        lam_x, lam_g = np.zeros(L.n_w), np.zeros(L.n_g)
-        raw = f"exception: {exc}"
+    args = {"x0": x0, "p": p, **b}
+    stats, w, g, cost, lam_x, lam_g, raw = call_solver(solver, args, L.n_w, L.n_g)
     cv = _violation(w, g, b)
     status, meaning = map_status(raw)
     success = status in ("optimal", "acceptable") and cv <= 1e-6

@@ -346,6 +346,33 @@ def _solver(
     return entry.transcription, solver, compiled
 
 
+def call_solver(
+    solver: ca.Function, args: dict[str, Any], n_w: int, n_g: int
+) -> tuple[dict[str, Any], np.ndarray, np.ndarray, float, np.ndarray, np.ndarray, str]:
+    """One Ipopt solve from ``args`` (``x0``, ``p``, the bounds, optionally the
+    multipliers): ``(stats, w, g, cost, lam_x, lam_g, raw)``, ``raw`` Ipopt's return
+    status. An evaluation error inside the solver is ``raw = "exception: ..."``,
+    with the start point, NaN constraints and cost and zero multipliers."""
+    try:
+        sol = solver(**args)
+        stats = solver.stats()
+        w = np.asarray(sol["x"], float).ravel()
+        g = np.asarray(sol["g"], float).ravel()
+        cost = float(sol["f"])
+        lam_x = np.asarray(sol["lam_x"], float).ravel()
+        lam_g = np.asarray(sol["lam_g"], float).ravel()
+        raw = str(stats.get("return_status", "unknown"))
+    except RuntimeError as exc:  # evaluation errors inside the solver
+        stats = {}
+        w = args["x0"]
+        g = np.full(n_g, np.nan)
+        cost = math.nan
+        lam_x = np.zeros(n_w)
+        lam_g = np.zeros(n_g)
+        raw = f"exception: {exc}"
+    return stats, w, g, cost, lam_x, lam_g, raw
+
+
 def _violation(x: np.ndarray, g: np.ndarray, b: dict[str, np.ndarray]) -> float:
     with np.errstate(invalid="ignore"):
         parts = [
@@ -519,23 +546,7 @@ def _attempt(model: BipedModel, spec: GaitSpec, mode: Mode, guess: Gait | None) 
         )
         args["x0"] = np.clip(L.pack(blocks), b["lbx"], b["ubx"])
     t_setup = time.perf_counter() - t0
-    try:
-        sol = solver(**args)
-        stats = solver.stats()
-        w = np.asarray(sol["x"], float).ravel()
-        g = np.asarray(sol["g"], float).ravel()
-        cost = float(sol["f"])
-        lam_x = np.asarray(sol["lam_x"], float).ravel()
-        lam_g = np.asarray(sol["lam_g"], float).ravel()
-        raw = str(stats.get("return_status", "unknown"))
-    except RuntimeError as exc:  # evaluation errors inside the solver
-        stats = {}
-        w = args["x0"]
-        g = np.full(L.n_g, np.nan)
-        cost = math.nan
-        lam_x = np.zeros(L.n_w)
-        lam_g = np.zeros(L.n_g)
-        raw = f"exception: {exc}"
+    stats, w, g, cost, lam_x, lam_g, raw = call_solver(solver, args, L.n_w, L.n_g)
     t_solve = float(stats.get("t_wall_total", time.perf_counter() - t0 - t_setup))
     t_eval = float(sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_")))
     cv = _violation(w, g, b)

@@ -348,7 +348,11 @@ class GaitSpec:
         usual idealisation for walkers without knees, whose swing foot
         touches the ground as the legs pass each other).
     mid_step_clearance : float, optional
-        Minimum swing-foot height at mid-step, m.
+        Minimum swing-foot height at mid-step, m. It bounds point-foot steps
+        only (the gait of ``hybrid=None``, the steps of ``hybrid`` pinned on
+        ``feet[0]``); a ``hybrid`` cycle of contact domains alone refuses it
+        (their free points keep each :class:`~gaitopt.hybrid.Domain`'s
+        ``clearance``).
     mu : float, optional
         Friction coefficient of the stance foot's cone and of the impact
         impulse (default 0.8; ``None`` for no friction constraint).
@@ -391,6 +395,8 @@ class GaitSpec:
         Bounds of each domain's duration, s, one pair per domain of ``hybrid``
         (a heel-toe cycle left free may shrink a phase to nothing); ``None``
         (default): from 1 ms to ``duration_bounds[1]`` each.
+        The one-domain point-foot cycle (``HybridGait.point_foot``), which is
+        today's step, refuses it: ``duration_bounds`` bounds its duration.
 
     Result:
 

@@ -1006,6 +1006,12 @@ def cycle_mesh(model: BipedModel, spec: GaitSpec, *, pinned: bool = True) -> tup
     Ns = spec.domain_mesh()
     n = len(hybrid.domains)
     if pinned and n == 1 and _is_point_foot_step(model, hybrid, 0):
+        if spec.domain_durations is not None:
+            raise ValueError(
+                "domain_durations: the one-domain point-foot cycle (HybridGait.point_foot) "
+                "is today's step, whose duration duration_bounds (or duration) bounds; set "
+                f"domain_durations=None and duration_bounds={spec.domain_durations[0]}"
+            )
         return ()  # today's layout (of spec.domain_mesh()[0] intervals)
     if spec.hzd is not None:
         raise ValueError(
@@ -1064,6 +1070,13 @@ def cycle_mesh(model: BipedModel, spec: GaitSpec, *, pinned: bool = True) -> tup
                 released=tuple(released[i]),
                 n_cop=len(dom.cop_links),
             )
+        )
+    if spec.mid_step_clearance is not None and all(m.kind == "contact" for m in out):
+        names = ", ".join(d.name for d in hybrid.domains)
+        raise ValueError(
+            "mid_step_clearance: the mid-step height bounds a point-foot step's swing foot; "
+            f"this cycle's domains ({names}) are contact domains, whose free points keep "
+            "their Domain's clearance; set mid_step_clearance=None"
         )
     return tuple(out)
 

@@ -29,6 +29,9 @@ A reference whose numbers change at impacts
 :class:`ValueError`: a window writes its runs' numbers into the mapped
 chunk's inputs when the window changes, not at a run's impacts; run such
 references with :func:`~gaitopt.sim.simulate`.
+The runs walk the point foot only: a gait of several contact domains (or its
+reference) and a run's ``hybrid`` or ``cycle`` option are refused with a
+:class:`ValueError` naming it; run those with :func:`~gaitopt.sim.simulate`.
 
 Memory
 ------
@@ -76,7 +79,7 @@ from .integrators import FixedStepRK4
 from .metrics import tracking_metrics
 from .reference import Reference, reference_from_gait
 from .settings import SimSettings
-from .simulation import RunLoop, SimResult, _check_run, _check_z0, _info
+from .simulation import RunLoop, SimResult, _check_run, _check_z0, _info, gait_hybrid
 
 __all__ = ["Rollout", "RolloutResult", "rollouts"]
 
@@ -598,12 +601,22 @@ def _can_fork() -> bool:
     return "fork" in multiprocessing.get_all_start_methods()
 
 
+#: The options of a hybrid run, which the batched runs do not take (they walk the
+#: point foot only).
+_HYBRID = ("cycle", "hybrid")
+_HYBRID_NOTE = (
+    "gaits of several contact domains are not supported by rollouts (the batched runs "
+    "walk the point foot only); run each with gaitopt.simulate, which steps through "
+    "the domains"
+)
+
+
 def _closed_loop_options() -> set[str] | None:
     """The keyword options of closed_loop beyond the parts (None: any keyword)."""
     params = inspect.signature(closed_loop).parameters
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
         return None
-    return set(params) - {"model", "controller", "reference", "disturbances", "faults"}
+    return set(params) - {"model", "controller", "reference", "disturbances", "faults", *_HYBRID}
 
 
 class _Job:
@@ -823,6 +836,10 @@ def rollouts(
     t_start = time.perf_counter()
     if not isinstance(model, BipedModel):
         raise WrongType(f"model: expected a BipedModel, got {type(model).__name__}")
+    hybrid = gait_hybrid(reference)
+    if hybrid is not None:
+        names = ", ".join(d.name for d in hybrid.domains)
+        raise ValueError(f"reference: a gait of the domains {names}: {_HYBRID_NOTE}")
     if isinstance(reference, Gait):
         reference = reference_from_gait(model, reference)
     if reference is not None and not isinstance(reference, Reference):
@@ -880,6 +897,9 @@ def rollouts(
     # a network's centres to the gait takes milliseconds).
     bound: dict[tuple[int, int], Controller] = {}
     for i, r in enumerate(runs):
+        hybrid_options = [k for k in _HYBRID if k in r.extra]
+        if hybrid_options:
+            raise ValueError(f"runs[{i}].{hybrid_options[0]}: {_HYBRID_NOTE}")
         if options is not None:
             unknown = sorted(set(r.extra) - options)
             if unknown:

@@ -421,10 +421,13 @@ def simulate(
         point foot, today's loop, whose results are the same number for number
         (with the gait, ``domains`` records its domain per step, and a
         friction coefficient of its domain is checked). With several domains:
-        fixed-step RK4 only, ``JointTorque`` disturbances only, the signal
+        fixed-step RK4 only, ``JointTorque`` disturbances only (another
+        integrator or a ``PushForce`` is refused, naming it; so is such a gait
+        in :func:`~gaitopt.sim.batch.rollouts`), the signal
         ``domain`` (each sample's mode, an index into ``domains.names``), the
         per-contact signals ``contact_force`` (``(t, n)`` per watched contact,
-        N), ``contact_height`` (m) and no signal ``delta``.
+        N), ``contact_height`` (m; both at each sample's own state) and no
+        signal ``delta``.
     start_domain : str, optional
         The name of the hybrid gait's domain ``x0`` is in (default its
         first); ``x0`` should satisfy its contacts (on the ground, at rest).
@@ -1209,6 +1212,10 @@ def _collect(
     for name in ("normal_force", "tangential_force", "swing_height", "hip_height", "energy"):
         if name in signals:
             signals[name] = signals[name].ravel()
+    if "contact_height_start" in signals:
+        # A hybrid run's contact heights at each sample's own state (the step's start;
+        # the diagnostic ``contact_height`` is at the step's end, for the guards).
+        signals["contact_height"] = signals.pop("contact_height_start")
     return {
         "status": status,
         "message": message,
