@@ -35,12 +35,61 @@ ROLES = {
 }
 
 
-def _permutation(imported: gaitopt.BipedModel, preset: gaitopt.BipedModel) -> np.ndarray:
-    """P with q_preset = P q_imported."""
+def _permutation(
+    imported: gaitopt.BipedModel, preset: gaitopt.BipedModel, roles: dict[str, str] = ROLES
+) -> np.ndarray:
+    """P with q_preset = P q_imported (``roles``: the preset's coordinate of each imported
+    link)."""
     P = np.zeros((preset.nq, imported.nq))
     for i, name in enumerate(imported.coordinate_names):
-        P[preset.coordinate_names.index(ROLES[name]), i] = 1.0
+        P[preset.coordinate_names.index(roles[name]), i] = 1.0
     return P
+
+
+def _worst_mismatch(
+    imported: gaitopt.BipedModel,
+    preset: gaitopt.BipedModel,
+    P: np.ndarray,
+    *,
+    seed: int,
+    n: int,
+    q_span: float,
+    points: dict[str, str] | None = None,
+) -> float:
+    """The largest difference, relative to max(1, |preset's|), of M, C, G, the impact
+    map (q+ and dq+ through P, the impulse and the lift-off velocity as they are) and
+    the ``points`` (imported frame -> preset point) of the two models at ``n`` random
+    states (angles uniform in +-``q_span`` rad, rates normal of 2 rad/s; ``seed``)."""
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    for _ in range(n):
+        q = rng.uniform(-q_span, q_span, imported.nq)
+        dq = rng.normal(0.0, 2.0, imported.nq)
+        qp, dqp = P @ q, P @ dq
+        pairs = [
+            (P @ np.array(imported.M(q)) @ P.T, np.array(preset.M(qp))),
+            (P @ np.array(imported.C(q, dq)) @ P.T, np.array(preset.C(qp, dqp))),
+            (P @ np.array(imported.G(q)).ravel(), np.array(preset.G(qp)).ravel()),
+        ]
+        after_p = [np.array(v).ravel() for v in preset.impact(qp, dqp)]
+        after_i = [np.array(v).ravel() for v in imported.impact(q, dq)]
+        pairs += [(P @ after_i[k], after_p[k]) for k in (0, 1)]  # q+, dq+
+        pairs += [(after_i[k], after_p[k]) for k in (2, 3)]  # impulse (world), lift-off
+        for frame, point in (points or {}).items():
+            pairs.append((imported.point(frame, q), preset.point(point, qp)))
+        for a, b in pairs:
+            a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+            worst = max(worst, float(np.abs(a - b).max() / max(1.0, np.abs(b).max())))
+    return worst
+
+
+def _assert_same_actuators(
+    imported: gaitopt.BipedModel, preset: gaitopt.BipedModel, P: np.ndarray
+) -> None:
+    """The same actuated joints by role (left stands), with the same signs."""
+    names = [n.replace("left", "stance").replace("right", "swing") for n in imported.input_names]
+    assert names == list(preset.input_names)
+    assert np.array_equal(P @ imported.B, preset.B)
 
 
 def test_the_imported_five_link_urdf_is_the_preset_to_1e_12() -> None:
@@ -51,31 +100,9 @@ def test_the_imported_five_link_urdf_is_the_preset_to_1e_12() -> None:
     P = _permutation(imported, preset)
     assert sorted(ROLES) == sorted(imported.coordinate_names)
     assert imported.symmetric
-    rng = np.random.default_rng(7)
-    worst = 0.0
-    for _ in range(25):
-        q = rng.uniform(-1.2, 1.2, 5)
-        dq = rng.normal(0.0, 2.0, 5)
-        qp, dqp = P @ q, P @ dq
-        pairs = [
-            (P @ np.array(imported.M(q)) @ P.T, np.array(preset.M(qp))),
-            (P @ np.array(imported.C(q, dq)) @ P.T, np.array(preset.C(qp, dqp))),
-            (P @ np.array(imported.G(q)).ravel(), np.array(preset.G(qp)).ravel()),
-        ]
-        after_p = [np.array(v).ravel() for v in preset.impact(qp, dqp)]
-        after_i = [np.array(v).ravel() for v in imported.impact(q, dq)]
-        pairs.append((P @ after_i[0], after_p[0]))  # q+
-        pairs.append((P @ after_i[1], after_p[1]))  # dq+
-        pairs.append((after_i[2], after_p[2]))  # the impulse, world frame
-        pairs.append((after_i[3], after_p[3]))  # the lift-off velocity
-        for a, b in pairs:
-            worst = max(worst, float(np.abs(a - b).max() / max(1.0, np.abs(b).max())))
-    assert worst < 1e-12
+    assert _worst_mismatch(imported, preset, P, seed=7, n=25, q_span=1.2) < 1e-12
     # The actuators: the same joints by role, the same signs.
-    Bp = P @ imported.B
-    names = [n.replace("left", "stance").replace("right", "swing") for n in imported.input_names]
-    assert names == list(preset.input_names)
-    assert np.array_equal(Bp, preset.B)
+    _assert_same_actuators(imported, preset, P)
 
 
 #: The seven_link preset's coordinates of each imported seven_link.urdf link (left stands).
@@ -108,37 +135,12 @@ def test_the_seven_link_preset_is_the_imported_urdf_to_1e_12() -> None:
     segments, the feet's centre of mass off the line by the same com_normal)."""
     imported = build_model(import_urdf(SEVEN_LINK, extra_contacts=HEEL_TOE).robot)
     preset = build_model(problems.get("seven_link"))
-    P = np.zeros((7, 7))
-    for i, name in enumerate(imported.coordinate_names):
-        P[preset.coordinate_names.index(SEVEN_ROLES[name]), i] = 1.0
+    P = _permutation(imported, preset, SEVEN_ROLES)
     assert sorted(SEVEN_ROLES) == sorted(imported.coordinate_names)
     assert list(imported.robot.contact_points) == list(SEVEN_POINTS)
-    rng = np.random.default_rng(11)
-    worst = 0.0
-    for _ in range(20):
-        q = rng.uniform(-1.0, 1.0, 7)
-        dq = rng.normal(0.0, 2.0, 7)
-        qp, dqp = P @ q, P @ dq
-        pairs = [
-            (P @ np.array(imported.M(q)) @ P.T, np.array(preset.M(qp))),
-            (P @ np.array(imported.C(q, dq)) @ P.T, np.array(preset.C(qp, dqp))),
-            (P @ np.array(imported.G(q)).ravel(), np.array(preset.G(qp)).ravel()),
-        ]
-        after_p = [np.array(v).ravel() for v in preset.impact(qp, dqp)]
-        after_i = [np.array(v).ravel() for v in imported.impact(q, dq)]
-        pairs += [(P @ after_i[k], after_p[k]) for k in (0, 1)] + [
-            (after_i[k], after_p[k]) for k in (2, 3)
-        ]
-        for frame, point in SEVEN_POINTS.items():
-            pairs.append((imported.point(frame, q), preset.point(point, qp)))
-        for a, b in pairs:
-            a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-            worst = max(worst, float(np.abs(a - b).max() / max(1.0, np.abs(b).max())))
+    worst = _worst_mismatch(imported, preset, P, seed=11, n=20, q_span=1.0, points=SEVEN_POINTS)
     assert worst < 1e-12
-    Bp = P @ imported.B
-    names = [n.replace("left", "stance").replace("right", "swing") for n in imported.input_names]
-    assert names == list(preset.input_names)
-    assert np.array_equal(Bp, preset.B)
+    _assert_same_actuators(imported, preset, P)
     # At the zero pose the heel is 5 cm behind and the toe 21.6 cm ahead of the sole point,
     # on the ground.
     zero = np.zeros(7)

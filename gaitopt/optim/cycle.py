@@ -63,7 +63,6 @@ import numpy as np
 from ..model.biped import BipedModel
 from .gait import Gait, GaitDomain
 from .guess import generic_guess
-from .ipopt import map_status
 from .spec import GaitSpec
 from .transcription import DomainMesh, Transcription, friction_coefficients, structure_hash
 
@@ -247,7 +246,7 @@ def optimize_cycle(model: BipedModel, spec: GaitSpec, w0: np.ndarray | None = No
         A starting point of the NLP (a previous result's ``solver_state["w"]``);
         default: :func:`cycle_guess`.
     """
-    from .solve import _check_against_model, _solver, _violation, call_solver
+    from .solve import _check_against_model, _solver, _violation, call_solver, solve_outcome
 
     _check_against_model(model, spec)
     t0 = time.perf_counter()
@@ -262,11 +261,7 @@ def optimize_cycle(model: BipedModel, spec: GaitSpec, w0: np.ndarray | None = No
     args = {"x0": x0, "p": p, **b}
     stats, w, g, cost, lam_x, lam_g, raw = call_solver(solver, args, L.n_w, L.n_g)
     cv = _violation(w, g, b)
-    status, meaning = map_status(raw)
-    success = status in ("optimal", "acceptable") and cv <= 1e-6
-    message = f"{raw}: {meaning}" if not raw.startswith("exception") else raw
-    if status in ("optimal", "acceptable") and not success:
-        message += f"; but the constraint violation is {cv:.2e} > 1e-6"
+    status, success, message = solve_outcome(raw, cv)
     timing = {
         "setup": t_setup,
         "solve": float(stats.get("t_wall_total", time.perf_counter() - t0 - t_setup)),

@@ -373,6 +373,18 @@ def call_solver(
     return stats, w, g, cost, lam_x, lam_g, raw
 
 
+def solve_outcome(raw: str, cv: float) -> tuple[str, bool, str]:
+    """``(status, success, message)`` of a solve whose Ipopt return status is ``raw``
+    (:func:`call_solver`) and largest constraint violation ``cv``: a success is an
+    optimal or acceptable point within 1e-6 of the constraints."""
+    status, meaning = map_status(raw)
+    success = status in ("optimal", "acceptable") and cv <= 1e-6
+    message = f"{raw}: {meaning}" if not raw.startswith("exception") else raw
+    if status in ("optimal", "acceptable") and not success:
+        message += f"; but the constraint violation is {cv:.2e} > 1e-6"
+    return status, success, message
+
+
 def _violation(x: np.ndarray, g: np.ndarray, b: dict[str, np.ndarray]) -> float:
     with np.errstate(invalid="ignore"):
         parts = [
@@ -550,11 +562,7 @@ def _attempt(model: BipedModel, spec: GaitSpec, mode: Mode, guess: Gait | None) 
     t_solve = float(stats.get("t_wall_total", time.perf_counter() - t0 - t_setup))
     t_eval = float(sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_")))
     cv = _violation(w, g, b)
-    status, meaning = map_status(raw)
-    success = status in ("optimal", "acceptable") and cv <= 1e-6
-    message = f"{raw}: {meaning}" if not raw.startswith("exception") else raw
-    if status in ("optimal", "acceptable") and not success:
-        message += f"; but the constraint violation is {cv:.2e} > 1e-6"
+    status, success, message = solve_outcome(raw, cv)
     timing = {
         "setup": t_setup,
         "solve": t_solve,

@@ -515,49 +515,10 @@ def find_limit_cycle(
             x, column=lambda j: logger.debug("limit cycle: Jacobian column %d/%d", j + 1, pm.n)
         )
 
-    status: LimitCycleStatus = "not_converged"
-    message = f"no convergence in {max_iter} Newton iterations"
-    res = np.inf
-    it = 0
-    info: dict[str, float] = {}
-    J = np.full((pm.n, pm.n), np.nan)
-    try:
-        for it in range(1, max_iter + 1):
-            Px, info = pm(x)
-            r = Px - x
-            res = float(np.abs(r).max())
-            report(f"iteration {it}: residual {res:.2e} (tol {tol:.0e})")
-            if res <= tol:
-                status, message = "converged", f"residual {res:.2e} after {it - 1} Newton steps"
-                break
-            J = jac(x)
-            dx = np.linalg.solve(J - np.eye(pm.n), -r)
-            # Damped Newton: do not let a step more than double the residual.
-            lam = 1.0
-            for _ in range(8):
-                try:
-                    trial, _ = pm(x + lam * dx)
-                    if np.abs(trial - (x + lam * dx)).max() < 2 * res:
-                        break
-                except RuntimeError:
-                    pass
-                lam /= 2
-            x = x + lam * dx
-    except (RuntimeError, np.linalg.LinAlgError) as exc:
-        return LimitCycle(
-            x,
-            np.nan,
-            np.nan,
-            np.zeros(0),
-            False,
-            res,
-            J,
-            "failed",
-            str(exc),
-            it,
-            jacobian,
-            state_names=names,
-        )
+    nt = _newton(pm, pm.n, x, jac, tol=tol, max_iter=max_iter, report=report, damped=True)
+    x, status, message, res, it, info, J = nt
+    if status == "failed":
+        return _failed(x, res, J, message, it, jacobian, names)
     J = jac(x, " at the fixed point" if status == "converged" else " at the last iterate")
     V = pm.section_basis(x)
     eig = np.linalg.eigvals(V.T @ J @ V)
@@ -576,6 +537,86 @@ def find_limit_cycle(
         method=jacobian,
         state_names=names,
     )
+
+
+def _failed(
+    state: np.ndarray,
+    res: float,
+    J: np.ndarray,
+    message: str,
+    it: int,
+    method: str,
+    names: tuple[str, ...],
+) -> LimitCycle:
+    """The LimitCycle of a failed search (``message``: why), at its last state."""
+    return LimitCycle(
+        state,
+        np.nan,
+        np.nan,
+        np.zeros(0),
+        False,
+        res,
+        J,
+        "failed",
+        message,
+        it,
+        method,
+        state_names=names,
+    )
+
+
+def _newton(
+    pm: Callable[[np.ndarray], tuple[np.ndarray, dict[str, float]]],
+    n: int,
+    x: np.ndarray,
+    jac: Callable[[np.ndarray], np.ndarray],
+    *,
+    tol: float,
+    max_iter: int,
+    report: Callable[[str], None],
+    damped: bool = False,
+) -> tuple[np.ndarray, LimitCycleStatus, str, float, int, dict[str, float], np.ndarray]:
+    """Newton's method on the fixed point of the return map ``pm`` (``x -> (P(x),
+    info)``, ``n`` coordinates) from ``x``, the Jacobian of ``P`` by ``jac``; with
+    ``damped``, no step more than doubles the residual (halved up to 8 times).
+    Returns ``(x, status, message, residual, iterations, info, J)``: ``status``
+    ``"converged"`` (``|P(x) - x| <= tol``), ``"not_converged"`` or ``"failed"`` (a
+    failed map or singular system: ``message`` says why, ``x`` and ``J`` the last
+    ones); ``J`` is the last Jacobian computed (NaN before the first)."""
+    status: LimitCycleStatus = "not_converged"
+    message = f"no convergence in {max_iter} Newton iterations"
+    res = np.inf
+    it = 0
+    info: dict[str, float] = {}
+    J = np.full((n, n), np.nan)
+    try:
+        for it in range(1, max_iter + 1):
+            Px, info = pm(x)
+            r = Px - x
+            res = float(np.abs(r).max())
+            report(f"iteration {it}: residual {res:.2e} (tol {tol:.0e})")
+            if res <= tol:
+                status, message = "converged", f"residual {res:.2e} after {it - 1} Newton steps"
+                break
+            J = jac(x)
+            dx = np.linalg.solve(J - np.eye(n), -r)
+            if not damped:
+                x = x + dx
+                continue
+            # Damped Newton: do not let a step more than double the residual.
+            lam = 1.0
+            for _ in range(8):
+                try:
+                    trial, _ = pm(x + lam * dx)
+                    if np.abs(trial - (x + lam * dx)).max() < 2 * res:
+                        break
+                except RuntimeError:
+                    pass
+                lam /= 2
+            x = x + lam * dx
+    except (RuntimeError, np.linalg.LinAlgError) as exc:
+        return x, "failed", str(exc), res, it, info, J
+    return x, status, message, res, it, info, J
 
 
 # ------------------------------------------------------------ hybrid gaits
@@ -715,44 +756,20 @@ def _hybrid_limit_cycle(
     pm = _HybridMap(model, controller, reference, hybrid, guess, h)
     all_names = (*model.coordinate_names, *(f"d{n}" for n in model.coordinate_names))
     names = tuple(all_names[j] for j in pm.free)
-    xi = guess[pm.free].copy()
-    status: LimitCycleStatus = "not_converged"
-    message = f"no convergence in {max_iter} Newton iterations"
-    res, it = np.inf, 0
-    info: dict[str, float] = {}
-    J = np.full((pm.n, pm.n), np.nan)
 
     def jac(x: np.ndarray, where: str = "") -> np.ndarray:
         report(f"Jacobian{where} by finite differences, {pm.n} columns ...")
         return pm.jacobian_fd(x, eps)
 
-    try:
-        for it in range(1, max_iter + 1):
-            Px, info = pm(xi)
-            r = Px - xi
-            res = float(np.abs(r).max())
-            report(f"iteration {it}: residual {res:.2e} (tol {tol:.0e})")
-            if res <= tol:
-                status, message = "converged", f"residual {res:.2e} after {it - 1} Newton steps"
-                break
-            J = jac(xi)
-            xi = xi + np.linalg.solve(J - np.eye(pm.n), -r)
-        J = jac(xi, " at the fixed point" if status == "converged" else " at the last iterate")
-    except (RuntimeError, np.linalg.LinAlgError) as exc:
-        return LimitCycle(
-            pm.embed(xi),
-            np.nan,
-            np.nan,
-            np.zeros(0),
-            False,
-            res,
-            J,
-            "failed",
-            str(exc),
-            it,
-            "fd",
-            state_names=all_names,
-        )
+    nt = _newton(pm, pm.n, guess[pm.free].copy(), jac, tol=tol, max_iter=max_iter, report=report)
+    xi, status, message, res, it, info, J = nt
+    if status != "failed":
+        try:
+            J = jac(xi, " at the fixed point" if status == "converged" else " at the last iterate")
+        except (RuntimeError, np.linalg.LinAlgError) as exc:
+            status, message = "failed", str(exc)
+    if status == "failed":
+        return _failed(pm.embed(xi), res, J, message, it, "fd", all_names)
     V = pm.section_basis(xi)
     eig = np.linalg.eigvals(V.T @ J @ V)
     eig = eig[np.argsort(-np.abs(eig))]
