@@ -398,7 +398,9 @@ def export_version(obj: Gait | SimResult | GaitLibrary) -> int:
     of a cycle of domains (``gait.domains``, whose tables version 1 did not have), 1
     for everything else (point-foot gaits, simulations, libraries: version 1's
     layout, unchanged)."""
-    return EXPORT_VERSION if _kind(obj) == "gait" and getattr(obj, "domains", ()) else 1
+    if _kind(obj) != "gait":
+        return 1
+    return EXPORT_VERSION if len(getattr(obj, "domains", ())) else 1
 
 
 def _kind(obj: Any) -> str:

@@ -41,7 +41,7 @@ from .._util.validate import WrongType
 from ..model import codegen
 from ..model.biped import BipedModel
 from .assemble import Solution, gait_from_solution
-from .gait import Gait
+from .gait import Gait, SolveStatus
 from .guess import check_guess, generic_guess, guess_from_gait
 from .ipopt import NEIGHBOUR_MAX_ITER, WARM_MAX_ITER, Mode, ipopt_options, map_status
 from .spec import HZD, GaitSpec, StabilityCheck, check_cost
@@ -373,7 +373,7 @@ def call_solver(
     return stats, w, g, cost, lam_x, lam_g, raw
 
 
-def solve_outcome(raw: str, cv: float) -> tuple[str, bool, str]:
+def solve_outcome(raw: str, cv: float) -> tuple[SolveStatus, bool, str]:
     """``(status, success, message)`` of a solve whose Ipopt return status is ``raw``
     (:func:`call_solver`) and largest constraint violation ``cv``: a success is an
     optimal or acceptable point within 1e-6 of the constraints."""

@@ -838,8 +838,8 @@ def rollouts(
         raise WrongType(f"model: expected a BipedModel, got {type(model).__name__}")
     hybrid = gait_hybrid(reference)
     if hybrid is not None:
-        names = ", ".join(d.name for d in hybrid.domains)
-        raise ValueError(f"reference: a gait of the domains {names}: {_HYBRID_NOTE}")
+        domains = ", ".join(d.name for d in hybrid.domains)
+        raise ValueError(f"reference: a gait of the domains {domains}: {_HYBRID_NOTE}")
     if isinstance(reference, Gait):
         reference = reference_from_gait(model, reference)
     if reference is not None and not isinstance(reference, Reference):
