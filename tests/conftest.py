@@ -45,6 +45,13 @@ def model(request: pytest.FixtureRequest, models: dict[str, gaitopt.BipedModel])
 
 
 @pytest.fixture(scope="session")
+def seven() -> gaitopt.BipedModel:
+    """seven_link's model (feet with heel and toe contacts, hips, knees and ankles
+    actuated), built once per test session."""
+    return gaitopt.build_model(problems.get("seven_link"))
+
+
+@pytest.fixture(scope="session")
 def five_link_hzd() -> tuple[gaitopt.BipedModel, gaitopt.Gait]:
     """five_link and the paper experiments' HZD gait (5 cm of clearance)."""
     from gaitopt.apps.experiments import paper_gait

@@ -24,7 +24,7 @@ from scipy.optimize import brentq
 from test_hybrid_control import FLAT, MU, _posture, _run
 
 import gaitopt
-from gaitopt import files, problems
+from gaitopt import files
 from gaitopt.controllers import SlidingMode
 from gaitopt.viz import animation, plots
 
@@ -32,11 +32,6 @@ matplotlib.use("Agg")
 
 SIM = Path(__file__).parent / "data" / "pre_refactor" / "sim_computed_torque.h5"
 GAIT = Path(__file__).parent / "data" / "pre_refactor" / "five_link_hzd.h5"
-
-
-@pytest.fixture(scope="module")
-def seven() -> gaitopt.BipedModel:
-    return gaitopt.build_model(problems.get("seven_link"))
 
 
 @pytest.fixture(scope="module")

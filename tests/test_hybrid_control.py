@@ -19,8 +19,6 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-import gaitopt
-from gaitopt import problems
 from gaitopt.controllers import ComputedTorque, SlidingMode
 from gaitopt.controllers.base import ControlContext
 from gaitopt.hybrid import HybridGait
@@ -30,11 +28,6 @@ from gaitopt.sim.simulation import simulate
 
 FLAT = ("st_heel", "st_toe")
 MU = 1.0
-
-
-@pytest.fixture(scope="module")
-def seven() -> gaitopt.BipedModel:
-    return gaitopt.build_model(problems.get("seven_link"))
 
 
 def _posture(lean: float) -> np.ndarray:

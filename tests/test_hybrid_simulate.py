@@ -21,16 +21,10 @@ from helpers import made_up_heel_toe
 from scipy.optimize import brentq
 
 import gaitopt
-from gaitopt import problems
 from gaitopt.controllers import ComputedTorque
 from gaitopt.hybrid import HybridGait
 from gaitopt.sim.disturbances import JointTorque, PushForce
 from gaitopt.sim.simulation import load_sim, simulate
-
-
-@pytest.fixture(scope="module")
-def seven() -> gaitopt.BipedModel:
-    return gaitopt.build_model(problems.get("seven_link"))
 
 
 def _lean(model: gaitopt.BipedModel, foot: float, anchor: str) -> np.ndarray:

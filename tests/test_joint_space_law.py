@@ -22,11 +22,6 @@ PHASE = np.array([0.0, 0.0, 0.5, 1.0, 3.1, 2.0, 1.5])
 PERIOD = 1.1
 
 
-@pytest.fixture(scope="module")
-def seven() -> gaitopt.BipedModel:
-    return gaitopt.build_model(problems.get("seven_link"))
-
-
 def _params(ctrl: controllers.Controller) -> dict[str, ca.SX]:
     return {k: ca.SX(ca.DM(np.atleast_1d(v))) for k, v in ctrl.parameters.items()}
 

@@ -28,11 +28,6 @@ TOL = 1e-12
 
 
 @pytest.fixture(scope="module")
-def seven() -> gaitopt.BipedModel:
-    return gaitopt.build_model(problems.get("seven_link"))
-
-
-@pytest.fixture(scope="module")
 def five() -> gaitopt.BipedModel:
     return gaitopt.build_model(problems.get("five_link"))
 

@@ -520,9 +520,7 @@ def find_limit_cycle(
     if status == "failed":
         return _failed(x, res, J, message, it, jacobian, names)
     J = jac(x, " at the fixed point" if status == "converged" else " at the last iterate")
-    V = pm.section_basis(x)
-    eig = np.linalg.eigvals(V.T @ J @ V)
-    eig = eig[np.argsort(-np.abs(eig))]
+    eig = _section_eigenvalues(pm.section_basis(x), J)
     return LimitCycle(
         state=x,
         period=info.get("period", np.nan),
@@ -537,6 +535,14 @@ def find_limit_cycle(
         method=jacobian,
         state_names=names,
     )
+
+
+def _section_eigenvalues(V: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """The eigenvalues of the return map's Jacobian ``J`` restricted to the section
+    (``V``: an orthonormal basis of its tangent space, one column a direction), by
+    decreasing modulus."""
+    eig = np.linalg.eigvals(V.T @ J @ V)
+    return eig[np.argsort(-np.abs(eig))]
 
 
 def _failed(
@@ -770,9 +776,7 @@ def _hybrid_limit_cycle(
             status, message = "failed", str(exc)
     if status == "failed":
         return _failed(pm.embed(xi), res, J, message, it, "fd", all_names)
-    V = pm.section_basis(xi)
-    eig = np.linalg.eigvals(V.T @ J @ V)
-    eig = eig[np.argsort(-np.abs(eig))]
+    eig = _section_eigenvalues(pm.section_basis(xi), J)
     return LimitCycle(
         state=pm.embed(xi),
         period=info.get("period", np.nan),
