@@ -1,10 +1,10 @@
 """The point-foot gait through the multi-domain transcription, side by side with before.
 
-Run: ``python benchmarks/bench_nlp_domains.py [--repeats 5] [--base main] [--new HEAD]``
+Run: ``python benchmarks/bench_nlp_domains.py [--repeats 5] [--base fa491ef] [--new HEAD]``
 
-The package of ``--base`` (a git revision, default ``main``: the transcription before
-it went multi-domain) and of ``--new`` (default ``HEAD``) are exported to temporary
-folders; every measurement runs in a fresh child process, alternating between the two
+The package of ``--base`` (a git revision, default ``fa491ef``: the last commit before
+the multi-domain transcription, so the point-foot code as it was) and of ``--new``
+(default ``HEAD``) are exported to temporary folders; every measurement runs in a fresh child process, alternating between the two
 codes ("old" and "new"),
 with a warm compile cache (each code has its own compiled NLPs, built by one warm-up
 child each). Per problem (the presets' default gaits: the five_link free trajectory
@@ -33,6 +33,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from gaitopt._util.tables import format_table  # noqa: E402
+
+BASE = "fa491ef"
+"""The default ``--base``: the commit before the multi-domain transcription."""
 
 PROBLEMS = {
     "five_link free (a)": ("five_link", {"hzd": None, "mid_step_clearance": None}),
@@ -84,18 +87,28 @@ def child(tree: Path, name: str, changes: dict, repeats: int, cache: str) -> dic
     return got
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
+    """The command line (``--base`` defaults to :data:`BASE`)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="child processes of each code")
     parser.add_argument("--inner", type=int, default=10, help="solves timed in each child")
-    parser.add_argument("--base", default="main", help="git revision of the old code")
+    parser.add_argument(
+        "--base",
+        default=BASE,
+        help="git revision of the old code (default: the commit before the multi-domain "
+        "transcription)",
+    )
     parser.add_argument("--new", default="HEAD", help="git revision of the new code")
     parser.add_argument(
         "--only",
         choices=sorted({name for name, _ in PROBLEMS.values()}),
         help="time this preset's problem alone",
     )
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = parser().parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         trees = {}
         for key, rev in (("old", args.base), ("new", args.new)):

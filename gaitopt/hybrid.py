@@ -87,6 +87,10 @@ MAX_FRICTION = 10.0
 DEFAULT_FRICTION = 0.8
 DEFAULT_MIN_NORMAL_FORCE = 1.0
 DEFAULT_CLEARANCE = 0.0
+#: Largest :attr:`Domain.min_normal_force`, N (a hundred tonnes' weight).
+MAX_MIN_NORMAL_FORCE = 1e5
+#: Largest :attr:`Domain.clearance`, m.
+MAX_CLEARANCE = 1.0
 #: The JSON Schema of the plain data, package data beside this module.
 SCHEMA_FILE = "hybrid.schema.json"
 
@@ -235,9 +239,13 @@ class Domain:
             "friction",
             number("friction", self.friction, lo=0.0, hi=MAX_FRICTION, lo_open=True),
         )
-        s(self, "min_normal_force", number("min_normal_force", self.min_normal_force, lo=0.0))
+        s(
+            self,
+            "min_normal_force",
+            number("min_normal_force", self.min_normal_force, lo=0.0, hi=MAX_MIN_NORMAL_FORCE),
+        )
         if self.clearance is not None:
-            s(self, "clearance", number("clearance", self.clearance, lo=0.0))
+            s(self, "clearance", number("clearance", self.clearance, lo=0.0, hi=MAX_CLEARANCE))
 
     @property
     def anchor(self) -> str:
@@ -501,13 +509,13 @@ class HybridGait:
                     raise ValueError(
                         f"domains[{i}].name: duplicate domain name {d.name!r} (domains[{j}])"
                     )
-        for i in range(n):
-            self._check_transition(i, None)
-        if not any(r.relabel for r in self.resets):
+        if not any(r.relabel for r in self.resets):  # first: the transitions assume one
             raise ValueError(
                 "resets: no reset relabels; a cycle is one step, after which the legs have "
                 "swapped: set relabel=True on the reset that puts the swing leg on the ground"
             )
+        for i in range(n):
+            self._check_transition(i, None)
 
     def __len__(self) -> int:
         """The number of domains."""
@@ -600,8 +608,9 @@ class HybridGait:
     def validate_against(self, robot: RobotSpec | BipedModel) -> HybridGait:
         """Check the cycle against a robot; returns the cycle itself.
 
-        Every contact of every domain and guard is one of ``robot.contact_points``,
-        no two contacts of a domain are the same point of a link, and every
+        Every contact of every domain and guard is one of ``robot.contact_points``
+        (distinct points: a robot has no two contact points at one place of a
+        link), and every
         transition keeps the rules of :class:`HybridGait` with the next domain's
         contacts mapped through ``robot.contact_mirror`` where a reset relabels:
         the cycle closes.
@@ -620,22 +629,6 @@ class HybridGait:
         points = spec.contact_points
         for i, d in enumerate(self.domains):
             d._check_known(spec, f"domains[{i}].contacts")
-            by_place: dict[tuple[str, float, float], str] = {}
-            links = spec.link_map
-            for j, c in enumerate(d.contacts):
-                p = points[c]
-                place = (
-                    p.link,
-                    round(links[p.link].length if p.distance is None else p.distance, 12),
-                    round(p.normal or 0.0, 12),
-                )
-                if place in by_place:
-                    raise ValueError(
-                        f"domains[{i}].contacts[{j}]: {c!r} is the same point of link "
-                        f"{p.link!r} as {by_place[place]!r}; a domain's contacts are "
-                        f"distinct points"
-                    )
-                by_place[place] = c
         for i, g in enumerate(self.guards):
             for j, c in enumerate(g.contacts):
                 if c not in points:
@@ -736,8 +729,11 @@ class HybridGait:
         ----------
         robot : RobotSpec or BipedModel
         heel, toe : str
-            The stance foot's heel and toe, two contact points of one link; the
-            swing foot's are their mirror images (``robot.contact_mirror``).
+            The stance foot's heel and toe, two contact points of one link of the
+            stance leg, the toe ahead of the heel (a larger ``normal``); the swing
+            foot's are their mirror images (``robot.contact_mirror``). A heel and
+            toe of the swing leg, or a toe not ahead of the heel, raise a
+            ``ValueError`` naming them.
         friction, min_normal_force, clearance
             Every domain's (:class:`Domain`).
         """
@@ -777,8 +773,11 @@ class HybridGait:
         ----------
         robot : RobotSpec or BipedModel
         heel, toe : str
-            The stance foot's heel and toe, two contact points of one link; the
-            swing foot's are their mirror images (``robot.contact_mirror``).
+            The stance foot's heel and toe, two contact points of one link of the
+            stance leg, the toe ahead of the heel (a larger ``normal``); the swing
+            foot's are their mirror images (``robot.contact_mirror``). A heel and
+            toe of the swing leg, or a toe not ahead of the heel, raise a
+            ``ValueError`` naming them.
         friction, min_normal_force, clearance
             The domain's (:class:`Domain`).
         """
@@ -862,6 +861,20 @@ def _foot(spec: RobotSpec, heel: Any, toe: Any) -> tuple[str, str]:
         raise ValueError(
             f"heel: {heel!r} is on link {points[heel].link!r}, which is not on a leg (it is "
             f"its own mirror image); give the stance foot's heel and toe"
+        )
+    link = points[heel].link
+    if link not in spec.legs[0]:
+        raise ValueError(
+            f"heel: {heel!r} and toe {toe!r} are on link {link!r} of the swing leg; give the "
+            f"stance foot's heel and toe (on {spec.legs[0][0]!r}: "
+            f"{mirror[heel]!r}, {mirror[toe]!r})"
+        )
+    ahead = (points[heel].normal or 0.0, points[toe].normal or 0.0)
+    if not ahead[1] > ahead[0]:
+        raise ValueError(
+            f"toe: {toe!r} (normal {ahead[1]:g} m) is not ahead of the heel {heel!r} (normal "
+            f"{ahead[0]:g} m): the toe must be ahead of the heel along the foot's forward "
+            f"normal (a toe-first cycle is not a heel-toe or flat-foot cycle)"
         )
     return mirror[heel], mirror[toe]
 

@@ -284,6 +284,17 @@ def _attr(where: str, key: str, value: Any) -> Any:
     return edit
 
 
+def _retime(change: Any) -> Any:
+    """Replace /domains/0/t_u by ``change`` of it."""
+
+    def edit(fh: h5py.File) -> None:
+        t_u = change(fh["domains/0/t_u"][()])
+        del fh["domains/0/t_u"]
+        fh["domains/0/t_u"] = t_u
+
+    return edit
+
+
 def _delete(where: str) -> Any:
     def edit(fh: h5py.File) -> None:
         if where in fh.attrs:
@@ -315,6 +326,13 @@ def _delete(where: str) -> Any:
         (_attr("domains/0", "duration", -1.0), "/domains/0: duration: must be finite and > 0"),
         (_attr("domains/0", "intervals", 12), "/domains/0: intervals: 12"),
         (_attr("domains/0", "start", 0.1), "/domains/0: start: 0.1 s"),
+        (_retime(lambda t: t[::-1].copy()), r"/domains/0/t_u: must increase strictly, t_u\[1\]"),
+        (_retime(lambda t: np.full_like(t, 0.5)), r"/domains/0/t_u: must increase strictly"),
+        (
+            _retime(lambda t: 0.99 * t),
+            r"/domains/0/t_u: must equal /trajectory/t_u\[0:49\] \(the domain's control times\), "
+            r"t_u\[1\] = ",
+        ),
     ],
 )
 def test_hostile_cycle_files_refused(

@@ -24,9 +24,11 @@ from gaitopt.hybrid import (
     GUARD_KINDS,
     HYBRID_FORMAT,
     HYBRID_FORMAT_VERSION,
+    MAX_CLEARANCE,
     MAX_CONTACTS,
     MAX_DOMAINS,
     MAX_FRICTION,
+    MAX_MIN_NORMAL_FORCE,
     RESET_KINDS,
     Domain,
     Guard,
@@ -213,6 +215,35 @@ def test_constructor_errors_name_the_parameter(kwargs: dict[str, Any], message: 
             make(feet_robot(), **kwargs)
 
 
+@pytest.mark.parametrize("make", [HybridGait.heel_toe, HybridGait.flat_foot])
+def test_the_heel_and_toe_are_the_stance_foots_with_the_toe_ahead(make: Any) -> None:
+    robot = feet_robot()
+    with pytest.raises(
+        ValueError,
+        match=r"^heel: 'sw_heel' and toe 'sw_toe' are on link 'swing_shin' of the swing leg; "
+        r"give the stance foot's heel and toe \(on 'stance_shin': 'st_heel', 'st_toe'\)$",
+    ):
+        make(robot, heel="sw_heel", toe="sw_toe")
+    with pytest.raises(
+        ValueError,
+        match=r"^toe: 'st_heel' \(normal -0\.05 m\) is not ahead of the heel 'st_toe' "
+        r"\(normal 0\.15 m\)",
+    ):
+        make(robot, heel="st_toe", toe="st_heel")
+    # Level with the heel (2 cm above it) is not ahead either.
+    level = robot.replace(
+        contacts=tuple(
+            dataclasses.replace(c, distance=c.distance - 0.02, normal=-HEEL_BACK)
+            if c.name.endswith("_toe")
+            else c
+            for c in robot.contacts
+        )
+    )
+    with pytest.raises(ValueError, match=r"^toe: 'st_toe' \(normal -0\.05 m\) is not ahead"):
+        make(level)
+    assert make(robot).domains[0].contacts[:1] in (("st_heel",), ("st_toe",))
+
+
 def test_a_heel_off_the_legs_is_refused() -> None:
     base = feet_robot()
     robot = base.replace(
@@ -381,7 +412,11 @@ FIELD_ERRORS = [
     ("domains.2.min_normal_force", -1.0, r"^domains\[2\]\.min_normal_force: must be >= 0"),
     ("domains.2.min_normal_force", math.inf, r"^domains\[2\]\.min_normal_force: must be finite"),
     ("domains.2.min_normal_force", False, r"^domains\[2\]\.min_normal_force: must be a number"),
+    ("domains.2.min_normal_force", 1e5, None),
+    ("domains.2.min_normal_force", 1.5e5, r"^domains\[2\]\.min_normal_force: must be <= 100000"),
     ("domains.2.clearance", -0.01, r"^domains\[2\]\.clearance: must be >= 0"),
+    ("domains.2.clearance", 1.0, None),
+    ("domains.2.clearance", 1e9, r"^domains\[2\]\.clearance: must be <= 1, got 1000000000\.0$"),
     ("domains.2.clearance", math.nan, r"^domains\[2\]\.clearance: must be finite"),
     ("domains.2.clearance", [0.1], r"^domains\[2\]\.clearance: must be a number"),
     ("guards.0", ["liftoff"], r"^guards\[0\]: must be a Guard\(\.\.\.\) or a mapping"),
@@ -547,6 +582,12 @@ DATA_ERRORS = [
         [("release", False), ("impact", False), ("impact", False)],
         r"^resets: no reset relabels; a cycle is one step",
     ),
+    (  # no relabelling, in a cycle whose touchdown needs one to close
+        [("a", ("stance_foot",))],
+        [("touchdown", ("swing_foot",))],
+        [("impact", False)],
+        r"^resets: no reset relabels; a cycle is one step",
+    ),
     (  # names
         [FLAT, ("flat", ("st_toe",))],
         [("liftoff", ("st_heel",)), ("touchdown", ("sw_heel",))],
@@ -658,23 +699,19 @@ def test_robot_errors_name_the_field_and_list_the_contacts() -> None:
         ValueError, match=r"^guards\[0\]\.contacts\[1\]: unknown contact 'sw_tow'; " + known
     ):
         gait.validate_against(robot)
-    # Two names for one point of a link.
-    same = robot.replace(
-        contacts=(
-            *robot.contacts,
-            Contact("st_end", "stance_shin", None, 0.0),
-            Contact("sw_end", "swing_shin", None, 0.0),
-        )
-    )
-    gait = _cycle(
-        [("flat", ("stance_foot", "st_end"))], [("touchdown", ("swing_foot",))], [("impact", True)]
-    )
+    # Two names for one point of a link: the robot itself refuses them.
     with pytest.raises(
         ValueError,
-        match=r"^domains\[0\]\.contacts\[1\]: 'st_end' is the same point of link 'stance_shin' "
-        r"as 'stance_foot'",
+        match=r"^contacts\['st_end'\]: at the same place as the foot 'stance_foot' on link "
+        r"'stance_shin' \(distance 0\.\d+ m, normal 0 m\)",
     ):
-        gait.validate_against(same)
+        robot.replace(
+            contacts=(
+                *robot.contacts,
+                Contact("st_end", "stance_shin", None, 0.0),
+                Contact("sw_end", "swing_shin", None, 0.0),
+            )
+        )
     with pytest.raises(ValueError, match=r"^contacts\[0\]: unknown contact 'st_hel'"):
         Domain("d", ("st_hel",)).degrees_of_freedom(robot)
 
@@ -774,6 +811,17 @@ def test_the_schema_is_valid_shipped_and_matches_the_classes() -> None:
     assert defs["guard"]["properties"]["kind"]["enum"] == list(GUARD_KINDS)
     assert defs["reset"]["properties"]["kind"]["enum"] == list(RESET_KINDS)
     assert defs["domain"]["properties"]["friction"]["maximum"] == MAX_FRICTION
+    assert defs["domain"]["properties"]["min_normal_force"]["maximum"] == MAX_MIN_NORMAL_FORCE
+    assert defs["domain"]["properties"]["clearance"]["maximum"] == MAX_CLEARANCE
+    # The schema cannot refuse 1.0 (the integer 1 to JSON Schema); it and the schemas
+    # page say that the reader does.
+    assert props["version"]["type"] == "integer"
+    assert VALIDATOR.is_valid({**heel_toe_data(), "version": 1.0})
+    with pytest.raises(ValueError, match=r"^version: must be an integer, got 1\.0$"):
+        HybridGait.from_dict({**heel_toe_data(), "version": 1.0})
+    assert "also refuses 1.0" in props["version"]["description"]
+    page = (ROOT / "docs" / "schemas.md").read_text(encoding="utf-8")
+    assert "`1.0` is valid against the schema but refused" in page
     for kind, obj in ((Domain, defs["domain"]), (Guard, defs["guard"]), (Reset, defs["reset"])):
         assert obj["additionalProperties"] is False
         fields = dataclasses.fields(kind)

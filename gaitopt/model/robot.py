@@ -375,7 +375,8 @@ class RobotSpec:
         foot), which contact domains may put on the ground. Every contact on a
         leg link needs its mirror image, a contact at the same ``distance``
         and ``normal`` on the mirrored link of the other leg, so that the
-        relabelling maps contact sets to contact sets. Empty by default.
+        relabelling maps contact sets to contact sets. No two contact points
+        (the feet included) may be at one place on one link. Empty by default.
     point_masses : sequence of PointMass
         Extra point masses.
     g : float
@@ -539,6 +540,17 @@ class RobotSpec:
             plen = by_name[c.link].length
             if c.distance is not None and not 0.0 <= c.distance <= plen:
                 raise ValueError(f"{where}.distance: must lie in [0, {plen}] m, got {c.distance}")
+        seen: dict[tuple[str, float, float], Contact] = {}
+        for c in (*self.feet, *self.contacts):
+            at = self._place(c)
+            other = seen.setdefault((c.link, *at), c)
+            if other is not c:
+                kind = "foot" if any(other is f for f in self.feet) else "contact"
+                raise ValueError(
+                    f"contacts['{c.name}']: at the same place as the {kind} {other.name!r} on "
+                    f"link {c.link!r} (distance {at[0]:g} m, normal {at[1]:g} m); two contact "
+                    f"points at one place would be one point with two names"
+                )
         mirror = self.mirror
         for c in self.contacts:
             if mirror[c.link] == c.link:
@@ -554,16 +566,15 @@ class RobotSpec:
         """The contact (among :attr:`feet` and :attr:`contacts`) that is ``contact``'s
         mirror image: the same place on the mirrored link; ``None`` if there is none."""
         target = self.mirror[contact.link]
-        by_name = self.link_map
-
-        def place(c: Contact) -> tuple[float, float]:
-            d = by_name[c.link].length if c.distance is None else c.distance
-            return (round(d, 12), round(c.normal or 0.0, 12))
-
         for c in (*self.feet, *self.contacts):
-            if c.link == target and place(c) == place(contact):
+            if c.link == target and self._place(c) == self._place(contact):
                 return c
         return None
+
+    def _place(self, c: Contact) -> tuple[float, float]:
+        """A contact's place on its link, (distance, normal), rounded to 1e-12 m."""
+        d = self.link_map[c.link].length if c.distance is None else c.distance
+        return (round(d, 12), round(c.normal or 0.0, 12))
 
     @property
     def contact_points(self) -> dict[str, Contact]:

@@ -1036,6 +1036,8 @@ class _Importer:
             if link.parent is not None:
                 taken.add(str(link.joint))
         out = []
+        feet = {names[self.body_of[f]]: f for f in self.contact_names}
+        placed: dict[tuple[str, float | None, float | None], tuple[int, str]] = {}
         for i, (frame, local) in enumerate(self.extra):
             if frame not in self.links:
                 raise _Fail(
@@ -1046,6 +1048,14 @@ class _Importer:
             length = float(np.hypot(*(D - P)))
             u = (D - P) / length
             f = np.array([math.cos(alpha[b]), -math.sin(alpha[b])])
+            off = self.world[frame][:3, :3] @ local
+            if abs(off[1]) > TOLERANCE * scale:
+                raise _Fail(
+                    f"extra_contacts[{i}]: the point {tuple(local.tolist())} of {frame!r} is "
+                    f"{off[1]:.6g} m off its frame along y, out of the sagittal plane (x-z); a "
+                    f"contact point's offset must lie in the plane (|y| <= "
+                    f"{TOLERANCE * scale:.3g} m)"
+                )
             r = (self.world[frame] @ np.append(local, 1.0))[[0, 2]] - P
             s, n = float(r @ u), float(r @ f)
             if not -TOLERANCE * scale <= s <= length + TOLERANCE * scale:
@@ -1054,18 +1064,31 @@ class _Importer:
                     f"{names[b]!r} (length {length:.6g} m, from its joint to its far end), "
                     f"outside it; a contact must lie within its link's length"
                 )
+            distance = (
+                None
+                if abs(s - length) <= TOLERANCE * scale
+                else min(max(_round(s, scale), 0.0), links[b].length)
+            )
+            normal = _round(n, scale) or None
+            if distance is None and normal is None and names[b] in feet:
+                raise _Fail(
+                    f"extra_contacts[{i}]: {frame!r} is at the foot point "
+                    f"{feet[names[b]]!r} of link {names[b]!r}, which is a contact already "
+                    f"(the feet are contacts); leave it out"
+                )
+            j, first = placed.setdefault((names[b], distance, normal), (i, frame))
+            if j != i:
+                raise _Fail(
+                    f"extra_contacts[{i}]: {frame!r} is at the place of extra_contacts[{j}] "
+                    f"{first!r} on link {names[b]!r}; give each contact point once"
+                )
             name = _identifier(frame)
             if name in taken:
                 name = f"{name}_contact"
             if name in taken:
                 raise _Fail(f"extra_contacts[{i}]: {frame!r} names a contact twice")
             taken.add(name)
-            distance = (
-                None
-                if abs(s - length) <= TOLERANCE * scale
-                else min(max(_round(s, scale), 0.0), links[b].length)
-            )
-            out.append(Contact(name, names[b], distance=distance, normal=_round(n, scale) or None))
+            out.append(Contact(name, names[b], distance=distance, normal=normal))
         return tuple(out)
 
     def body_name(self, body: _Body) -> str:

@@ -34,7 +34,8 @@ h5py:
                            attributes ``name``, ``contacts_json`` (a JSON
                            list of names), ``start``, ``duration`` (s),
                            ``intervals``, and datasets ``t_u``
-                           ``(n_controls,)`` (cycle time, s) and ``force``
+                           ``(n_controls,)`` (cycle time, s, increasing: the
+                           domain's part of ``/trajectory/t_u``) and ``force``
                            ``(2 n_contacts, n_controls)`` (N)
 =========================  ===================================================
 
@@ -659,6 +660,7 @@ def read_gait(fh: h5py.Group, path: Any = "<group>", model: Any = None) -> Gait:
             f"after t[{i}] = {t[i]}"
         )
     domains: list[GaitDomain] = []
+    k = 0  # the domain's first control point in /trajectory/t_u
     for i, d in enumerate(domain_meta):
         j = 0 if i == 0 else int(junctions[i - 1]) + 1
         if abs(t[j] - d["start"]) > tol:
@@ -666,6 +668,21 @@ def read_gait(fh: h5py.Group, path: Any = "<group>", model: Any = None) -> Gait:
                 f"{path}: /domains/{i}/start: {d['start']} s, but the domain's first state "
                 f"point is at {t[j]} s"
             )
+        own, m = d["t_u"], d["t_u"].size
+        if np.any(np.diff(own) <= 0):
+            b = int(np.argmax(np.diff(own) <= 0))
+            raise ValueError(
+                f"{path}: /domains/{i}/t_u: must increase strictly, t_u[{b + 1}] = "
+                f"{own[b + 1]} after t_u[{b}] = {own[b]}"
+            )
+        if np.any(np.abs(own - t_u[k : k + m]) > tol):
+            b = int(np.argmax(np.abs(own - t_u[k : k + m]) > tol))
+            raise ValueError(
+                f"{path}: /domains/{i}/t_u: must equal /trajectory/t_u[{k}:{k + m}] (the "
+                f"domain's control times), t_u[{b}] = {own[b]} but /trajectory/t_u[{k + b}] "
+                f"= {t_u[k + b]}"
+            )
+        k += m
         domains.append(GaitDomain(**d))
     if np.any(np.diff(t_u) < 0) or t_u.min() < -tol or t_u.max() > duration + tol:
         raise ValueError(
@@ -741,7 +758,8 @@ def _read_cycle(
     """The cycle of a gait file (``hybrid_json`` and ``/domains``), checked: both or
     neither; the cycle valid for the robot and the spec's; one group per domain with
     its name, contacts and mesh, a duration > 0, starts adding up, the durations
-    summing to the gait's, the control times and forces of the right shapes."""
+    summing to the gait's, the control times and forces of the right shapes (the
+    control times' order and their match with ``/trajectory/t_u``: the caller's)."""
     import h5py  # here, not at the top: solving and simulating never load h5py
 
     from ..hybrid import HybridGait

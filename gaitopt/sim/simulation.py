@@ -427,7 +427,9 @@ def simulate(
         N), ``contact_height`` (m) and no signal ``delta``.
     start_domain : str, optional
         The name of the hybrid gait's domain ``x0`` is in (default its
-        first); ``x0`` should satisfy its contacts (on the ground, at rest).
+        first); ``x0`` must satisfy its contacts (on the ground, at rest,
+        within ``X0_CONTACT_TOL``) and have no other contact point below the
+        ground (a ``ValueError`` names the contact and its height).
 
     Returns
     -------
@@ -557,12 +559,45 @@ def _start(cycle: Cycle | None, name: Any) -> int:
     return planned.index(name)
 
 
+#: How far a hybrid gait's impact may be off physical: N s for a normal impulse (the
+#: ground only pushes), m/s for a released contact's normal velocity after it (into the
+#: ground is refused).
+IMPACT_TOL = 1e-6
+
+
+def _unphysical_impact(
+    before: tuple[str, ...], after: list[str], impulse: np.ndarray, v_released: np.ndarray
+) -> str | None:
+    """Why an impact from the contacts ``before`` into ``after`` (names before any
+    relabelling; ``impulse`` ``(t, n)`` per contact of ``after``, N s; ``v_released``
+    the normal velocity after it of each contact of ``before`` not in ``after``, m/s)
+    is not physical: a normal impulse that pulls, or a released contact that moves
+    into the ground; None if it is (a release has no impulse and no ``v_released``)."""
+    for c, n in zip(after, impulse[1::2]):
+        if n < -IMPACT_TOL:
+            return (
+                f"needs a pulling ground: a normal impulse of {n:.3g} N s at {c} (a plastic "
+                f"impact's normal impulses are >= 0)"
+            )
+    if v_released.size == 0:  # a release
+        return None
+    released = [c for c in before if c not in after]
+    for c, v in zip(released, v_released.ravel(), strict=True):
+        if v < -IMPACT_TOL:
+            return (
+                f"leaves the released {c} moving into the ground at {v:.3g} m/s (a contact "
+                f"the impact releases must not move into the ground)"
+            )
+    return None
+
+
 #: How far ``x0`` may be off its domain's contacts: m for heights, m/s for velocities.
 X0_CONTACT_TOL = 1e-6
 
 
 def _check_in_domain(model: BipedModel, mode: Any, x0: np.ndarray) -> None:
-    """Raise unless ``x0`` has the mode's contacts on the ground and at rest."""
+    """Raise unless ``x0`` has the mode's contacts on the ground and at rest, and no
+    other contact point below the ground."""
     dom = model.domain(mode.contacts)
     q, dq = x0[: model.nq], x0[model.nq :]
     value = np.asarray(dom.functions["constraints"](q), float).ravel()
@@ -571,6 +606,14 @@ def _check_in_domain(model: BipedModel, mode: Any, x0: np.ndarray) -> None:
             raise ValueError(
                 f"x0: not in the domain {mode.name!r}: {c} is {v:.3g} m from the ground "
                 f"(its contacts {list(mode.contacts)} must be on it within {X0_CONTACT_TOL} m)"
+            )
+    heights = np.asarray(dom.functions["heights"](q=q, dq=dq)["height"], float).ravel()
+    for c, h in zip(model.robot.contact_points, heights, strict=True):
+        if c not in mode.contacts and h < -X0_CONTACT_TOL:
+            raise ValueError(
+                f"x0: {c} is {-h:.3g} m below the ground in the domain {mode.name!r} (a "
+                f"contact point off the domain's contacts {list(mode.contacts)} must be at or "
+                f"above the ground, within {X0_CONTACT_TOL} m)"
             )
     rate = np.asarray(dom.functions["J_c"](q), float) @ dq
     for (c, axis), v in zip(dom.rows, rate, strict=True):
@@ -1055,6 +1098,15 @@ class RunLoop:
                 "diverged",
                 f"the {sw.kind} of {sw.contact} at t = {t:.4f} s gave non-finite state",
             )
+        else:
+            unphysical = _unphysical_impact(
+                cycle.modes[self.mode].contacts, names, impulse, np.asarray(res[5], float)
+            )
+            if unphysical is not None:
+                ended = (
+                    "fell",
+                    f"fell at t = {t:.4f} s: the {sw.kind} of {sw.contact} {unphysical}",
+                )
         # Many switches at one instant: the contacts chatter.
         self._instant = [x for x in self._instant if t - x < 1e-9] + [t]
         if ended is None and len(self._instant) > 8:
