@@ -4,9 +4,9 @@ Run: ``python benchmarks/bench_nlp_domains.py [--repeats 5] [--base fa491ef] [--
 
 The package of ``--base`` (a git revision, default ``fa491ef``: the last commit before
 the multi-domain transcription, so the point-foot code as it was) and of ``--new``
-(default ``HEAD``) are exported to temporary folders; every measurement runs in a fresh child process, alternating between the two
-codes ("old" and "new"),
-with a warm compile cache (each code has its own compiled NLPs, built by one warm-up
+(default ``HEAD``) are exported to temporary folders; every measurement runs in a
+fresh child process, alternating between the two codes ("old" and "new"), with a
+warm compile cache (each code has its own compiled NLPs, built by one warm-up
 child each). Per problem (the presets' default gaits: the five_link free trajectory
 of ``bench_gait.py`` (a), RABBIT's HZD gait (b), the compass gait):
 
