@@ -21,6 +21,7 @@ from scipy.optimize import brentq
 
 import gaitopt
 from gaitopt import problems
+from gaitopt._util.validate import WrongType
 from gaitopt.controllers import ComputedTorque
 from gaitopt.hybrid import HybridGait
 from gaitopt.sim.disturbances import JointTorque, PushForce
@@ -230,8 +231,10 @@ def test_domain_records_are_saved_and_loaded(seven, tmp_path) -> None:
 def test_bad_hybrid_arguments_are_refused_with_the_field_named(seven) -> None:
     x0 = np.r_[FLAT, np.zeros(seven.nq)]
     gait = HybridGait.heel_toe(seven)
-    with pytest.raises(TypeError, match="hybrid: expected a HybridGait"):
+    # WrongType: the project's ValueError for a wrong type, a TypeError too.
+    with pytest.raises(WrongType, match="hybrid: expected a HybridGait") as info:
         simulate(seven, x0=x0, t_final=0.01, hybrid="heel_toe")
+    assert isinstance(info.value, ValueError) and isinstance(info.value, TypeError)
     with pytest.raises(ValueError, match=r"start_domain: must be one of .*flat, toe, heel"):
         simulate(seven, x0=x0, t_final=0.01, hybrid=gait, start_domain="toes")
     with pytest.raises(ValueError, match="start_domain: needs a hybrid gait"):
@@ -289,3 +292,128 @@ def test_a_swing_toe_strike_ends_the_step_relabelled_at_the_struck_toe(seven) ->
     # The impulse pushes the struck toe up (named before the relabelling).
     k = d.contacts.index("sw_toe")
     assert d.impulse[2 * k + 1, 1] > 0
+
+
+# ------------------------------------------------- impacts and ground, checked
+#: A state on the stance toe (from a random search: every other contact point at least
+#: 3 mm up, the swing heel ahead of the stance toe), the swing heel coming down, whose
+#: heel strike would need the ground to
+#: pull the heel (a negative normal impulse) and release the stance toe upwards.
+PULL_Q = np.array([0.0782, 0.6328, -0.1274, -0.1051, -0.583, -0.1059, -0.064])
+PULL_DQ = np.array([1.8271, 1.1249, -0.1126, 0.3221, 0.8118, -1.7972, -1.8028])
+#: As PULL_Q, but a heel strike 6.8 N s up on the heel that leaves the released stance
+#: toe moving into the ground at 2.3 cm/s.
+RELEASE_Q = np.array([0.2957, 0.4152, 0.3333, 0.0356, -0.1187, 0.0205, -0.0606])
+RELEASE_DQ = np.array([0.0157, 0.6653, -0.3646, -2.4969, 2.2545, 3.615, -1.2051])
+#: On the stance toe, the swing foot flat 1.3 mm above the ground and 28.6 cm behind
+#: the stance toe (foot angle 0), both its contacts coming down.
+BEHIND_Q = np.array([0.3768, 0.3514, -0.486, -0.2412, -0.0677, 0.0856, 0.0])
+BEHIND_DQ = np.array([-2.3151, 0.5663, 0.6713, -1.3489, -1.7526, 0.8555, -0.6641])
+
+
+def _on_toe(model, q, dq, t_final=0.05):
+    return simulate(
+        model,
+        x0=np.r_[q, dq],
+        t_final=t_final,
+        hybrid=HybridGait.heel_toe(model, friction=10.0),
+        start_domain="toe",
+        disturbances=[JointTorque(amplitude=0.0, joints=("stance_ankle",))],
+    )
+
+
+def _height(model, contact: str, q: np.ndarray) -> float:
+    out = model.domain(("st_toe",)).functions["heights"](q=q, dq=np.zeros(model.nq))
+    return float(np.asarray(out["height"]).ravel()[list(model.robot.contact_points).index(contact)])
+
+
+def test_an_impact_that_needs_a_pulling_ground_ends_the_run(seven) -> None:
+    q = PULL_Q.copy()
+    q[6] = brentq(lambda a: _height(seven, "sw_heel", np.r_[q[:6], a]) - 2e-5, -0.5, 0.5)
+    res = _on_toe(seven, q, PULL_DQ)
+    assert res.status == "fell"
+    assert re.fullmatch(
+        r"fell at t = 0\.000\d s: the touchdown of sw_heel needs a pulling ground: a normal "
+        r"impulse of -0\.8\d+ N s at sw_heel \(a plastic impact's normal impulses are >= 0\)",
+        res.message,
+    ), res.message
+    assert res.domains.exit[0] == "touchdown sw_heel" and res.n_steps == 0
+    # The model's impact map at the run's pre-impact sample: the heel is pulled, the
+    # released toe leaves the ground.
+    i = int(np.flatnonzero(res.t == res.domains.t[1])[0])  # the pre-impact sample, the last
+    out = seven.impact_map(("st_toe",), ("sw_heel",)).function(res.q[:, i], res.dq[:, i])
+    impulse, v_released = (np.asarray(v, float).ravel() for v in out[2:4])
+    assert impulse[1] < -0.5 and v_released[0] > 0
+
+
+def test_an_impact_that_releases_a_contact_into_the_ground_ends_the_run(seven) -> None:
+    q = RELEASE_Q.copy()
+    q[6] = brentq(lambda a: _height(seven, "sw_heel", np.r_[q[:6], a]) - 2e-5, -0.5, 0.5)
+    res = _on_toe(seven, q, RELEASE_DQ)
+    assert res.domains.exit[0] == "touchdown sw_heel", res.message
+    assert res.status == "fell"
+    m = re.fullmatch(
+        r"fell at t = 0\.000\d s: the touchdown of sw_heel leaves the released st_toe moving "
+        r"into the ground at (-[\d.e-]+) m/s \(a contact the impact releases must not move "
+        r"into the ground\)",
+        res.message,
+    )
+    assert m, res.message
+    i = int(np.flatnonzero(res.t == res.domains.t[1])[0])  # the pre-impact sample, the last
+    out = seven.impact_map(("st_toe",), ("sw_heel",)).function(res.q[:, i], res.dq[:, i])
+    impulse, v_released = (np.asarray(v, float).ravel() for v in out[2:4])
+    assert impulse[1] > 1.0  # the struck heel is pushed: only the release is wrong
+    assert v_released[0] < -0.01 and float(m.group(1)) == pytest.approx(v_released[0], rel=1e-2)
+
+
+def test_a_swing_foot_that_reaches_the_ground_behind_the_stance_toe_does_not_sink(seven) -> None:
+    """Behind the anchor a swing contact's crossing is a scuff (the released foot of a
+    strike), not a touchdown; but one that goes on into the ground ends the run as a
+    fall naming it, once 0.1 mm below (it sank 36 mm unnoticed before)."""
+    toe = seven.domain(("st_toe",))
+    heel_x = float(np.asarray(toe.functions["points"](q=BEHIND_Q)["sw_heel"]).ravel()[0])
+    assert heel_x < -0.25  # 28.6 cm behind the anchor, the stance toe
+    for c in ("sw_heel", "sw_toe"):
+        assert 1e-3 < _height(seven, c, BEHIND_Q) < 2e-3
+    res = _on_toe(seven, BEHIND_Q, BEHIND_DQ)
+    assert res.status == "fell"
+    assert re.fullmatch(
+        r"fell at t = 0\.0\d\d\d s: sw_heel is 0\.\d+ mm below the ground without a touchdown "
+        r"\(more than 0\.1 mm: it sank through it\)",
+        res.message,
+    ), res.message
+    assert res.domains.exit == ("",)
+    # The samples it keeps (before the fall) are above the ground.
+    k = res.domains.contacts.index("sw_heel")
+    assert res.signals["contact_height"][k].min() > 0
+
+
+@pytest.mark.parametrize("contact", ["sw_toe", "sw_heel"])
+def test_a_contact_that_sinks_without_touching_down_ends_the_run(seven, contact) -> None:
+    """A swing contact that starts at the ground (0.5 um below: x0 is accepted within
+    1e-6 m), moving down, never crosses it from above: past 0.1 mm below it is a fall."""
+    q = BEHIND_Q.copy()
+    lo, hi = (0.0, 1.0) if contact == "sw_toe" else (-1.0, 0.0)
+    q[6] = brentq(lambda a: _height(seven, contact, np.r_[q[:6], a]) + 5e-7, lo, hi)
+    other = "sw_heel" if contact == "sw_toe" else "sw_toe"
+    assert _height(seven, other, q) > 1e-3
+    res = _on_toe(seven, q, BEHIND_DQ)
+    assert res.status == "fell"
+    assert re.fullmatch(
+        rf"fell at t = 0\.00\d\d s: {contact} is 0\.\d+ mm below the ground without a "
+        r"touchdown \(more than 0\.1 mm: it sank through it\)",
+        res.message,
+    ), res.message
+    assert res.domains.exit == ("",)
+
+
+def test_an_x0_with_a_contact_below_the_ground_is_refused(seven) -> None:
+    q = BEHIND_Q.copy()
+    q[6] = brentq(lambda a: _height(seven, "sw_toe", np.r_[q[:6], a]) + 0.0138, 0.0, 1.0)
+    with pytest.raises(
+        ValueError,
+        match=r"^x0: sw_toe is 0\.0138 m below the ground in the domain 'toe' \(a contact "
+        r"point off the domain's contacts \['st_toe'\] must be at or above the ground, "
+        r"within 1e-06 m\)$",
+    ):
+        _on_toe(seven, q, BEHIND_DQ)

@@ -256,6 +256,8 @@ class RunContext:
             hts = D[ds["point_heights"]]
             if hts.size:
                 falls |= np.any(hts < fall.ground_clearance, axis=0)
+            if self.cycle is not None:
+                falls |= np.any(D[ds["contact_height"]][self._off_ground()] < -STRIKE_TOL, axis=0)
             up = D[ds["upper_angles"]]
             if up.size:
                 falls |= np.any(up > fall.torso_angle, axis=0)
@@ -362,6 +364,8 @@ class RunContext:
                 else:
                     td = (D[h0 + i] > 0) & (D[h1 + i] <= 0) & (D[rate + i] < 0)
                     if cyc.links[c] not in links:
+                        # Behind the anchor, a scuff (the foot a strike released); one
+                        # deeper than STRIKE_TOL is a fall (fall_flags).
                         td &= D[dist + i] > self.guard
                     out.append(("touchdown", c, td, none))
         any_event = none.copy()
@@ -369,9 +373,23 @@ class RunContext:
             any_event |= a | b
         return any_event, out
 
+    def _off_ground(self) -> list[int]:
+        """The rows (in ``cycle.watched``) of the contacts off the current mode's."""
+        assert self.cycle is not None
+        here = self.cycle.modes[self.mode].contacts
+        return [i for i, c in enumerate(self.cycle.watched) if c not in here]
+
     def fall_reason(self, D: np.ndarray, k: int) -> str:
         """Why sample ``k`` (a column of ``D``) is a fall."""
         ds, fall = self.ds, self.fall
+        if self.cycle is not None:
+            for i in self._off_ground():
+                h = float(D[ds["contact_height"].start + i, k])
+                if h < -STRIKE_TOL:
+                    return (
+                        f"{self.cycle.watched[i]} is {-h * 1e3:.3g} mm below the ground without "
+                        f"a touchdown (more than {STRIKE_TOL * 1e3:g} mm: it sank through it)"
+                    )
         if D[ds["normal_force"], k][0] < 0:
             return "the stance foot lost contact (negative normal force)"
         if D[ds["hip_height"], k][0] < self.hip_min:

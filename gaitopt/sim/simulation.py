@@ -559,10 +559,12 @@ def _start(cycle: Cycle | None, name: Any) -> int:
     return planned.index(name)
 
 
-#: How far a hybrid gait's impact may be off physical: N s for a normal impulse (the
-#: ground only pushes), m/s for a released contact's normal velocity after it (into the
-#: ground is refused).
-IMPACT_TOL = 1e-6
+#: How far a hybrid gait's impact may be off physical: a normal impulse that pulls, N s
+#: (the ground only pushes), and a released contact's normal velocity after the impact
+#: into the ground, m/s (a speed below it is at rest; a contact that then sinks deeper
+#: than ``integrators.STRIKE_TOL`` ends the run too).
+IMPULSE_TOL = 1e-6
+RELEASE_SPEED_TOL = 1e-3
 
 
 def _unphysical_impact(
@@ -574,7 +576,7 @@ def _unphysical_impact(
     is not physical: a normal impulse that pulls, or a released contact that moves
     into the ground; None if it is (a release has no impulse and no ``v_released``)."""
     for c, n in zip(after, impulse[1::2]):
-        if n < -IMPACT_TOL:
+        if n < -IMPULSE_TOL:
             return (
                 f"needs a pulling ground: a normal impulse of {n:.3g} N s at {c} (a plastic "
                 f"impact's normal impulses are >= 0)"
@@ -583,7 +585,7 @@ def _unphysical_impact(
         return None
     released = [c for c in before if c not in after]
     for c, v in zip(released, v_released.ravel(), strict=True):
-        if v < -IMPACT_TOL:
+        if v < -RELEASE_SPEED_TOL:
             return (
                 f"leaves the released {c} moving into the ground at {v:.3g} m/s (a contact "
                 f"the impact releases must not move into the ground)"
