@@ -259,9 +259,39 @@ def test_a_bad_urdf_gets_one_clear_error(
             [("left_foot", (0.02, 0.0, 0.0)), ("right_foot", (0.03, 0.0, 0.0))],
             ["contacts['left_foot_contact']: has no mirror image", "normal 0.02"],
         ),
-        (["left_foot", "left_foot"], ["extra_contacts[1]: 'left_foot' names a contact twice"]),
+        (
+            [("left_foot", (0.02, 0.0, 0.0)), ("right_foot", (0.02, 0.0, 0.0))] * 2,
+            [
+                "extra_contacts[2]: 'left_foot' is at the place of extra_contacts[0] 'left_foot' "
+                "on link 'left_shin'; give each contact point once"
+            ],
+        ),
+        (
+            ["left_foot", "right_foot"],
+            [
+                "extra_contacts[0]: 'left_foot' is at the foot point 'left_foot' of link "
+                "'left_shin', which is a contact already"
+            ],
+        ),
+        (
+            [("left_foot", (0.0, 0.3, 0.0)), ("right_foot", (0.0, -0.3, 0.0))],
+            [
+                "extra_contacts[0]: the point (0.0, 0.3, 0.0) of 'left_foot' is 0.3 m off its "
+                "frame along y, out of the sagittal plane (x-z)"
+            ],
+        ),
     ],
-    ids=["a-string", "a-number", "two-coordinates", "nan", "beyond-the-shin", "no-mirror", "twice"],
+    ids=[
+        "a-string",
+        "a-number",
+        "two-coordinates",
+        "nan",
+        "beyond-the-shin",
+        "no-mirror",
+        "twice",
+        "the-foot",
+        "out-of-plane",
+    ],
 )
 def test_bad_extra_contacts_are_one_clear_error(extra, words: list[str]) -> None:
     with pytest.raises(ValueError) as info:

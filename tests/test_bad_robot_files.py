@@ -169,6 +169,34 @@ def test_a_json_file_of_the_seven_link_without_a_mirror_is_one_line(tmp_path, ca
     assert "contacts['sw_toe'].normal: must lie in [-100, 100] m or None" in _cli(capsys, path)
 
 
+def test_two_contact_points_at_one_place_are_refused_naming_both(tmp_path, capsys) -> None:
+    """Two names for one point would break the relabelling (the mirror of one of them is
+    the first found): a second heel at the heel's place, a contact at a foot point."""
+    path = tmp_path / "seven.json"
+    base = problems.get("seven_link").to_dict()
+    cases = [
+        (
+            [{**c, "name": c["name"] + "2"} for c in base["contacts"] if "heel" in c["name"]],
+            "contacts['st_heel2']: at the same place as the contact 'st_heel' on link "
+            "'stance_foot' (distance 0.",
+        ),
+        (
+            [
+                {"name": "st_mid", "link": "stance_foot"},
+                {"name": "sw_mid", "link": "swing_foot"},
+            ],
+            "contacts['st_mid']: at the same place as the foot 'stance_sole' on link "
+            "'stance_foot' (distance 0.",
+        ),
+    ]
+    for extra, want in cases:
+        data = {**base, "contacts": base["contacts"] + extra}
+        path.write_text(json.dumps(data), encoding="utf-8")
+        assert want in _api(path)
+        assert want in _cli(capsys, path)
+        assert "normal " in _api(path) and "two contact points at one place" in _api(path)
+
+
 def test_toml_nan_and_inf_are_refused(tmp_path, capsys) -> None:
     for value in ("nan", "inf", "-inf"):
         path = tmp_path / f"{value}.toml"

@@ -49,6 +49,24 @@ def test_passive_compass_gait_has_the_published_stable_limit_cycle(compass_cycle
     assert lc.period == pytest.approx(0.7347, abs=1e-3)
 
 
+def test_the_point_foot_hybrid_gait_has_the_same_limit_cycle_bit_for_bit(
+    compass, compass_cycle
+) -> None:
+    """The point foot as the one-domain hybrid gait is today's return map: the same
+    fixed point, Jacobian, eigenvalues and period, number for number."""
+    from gaitopt.hybrid import HybridGait
+
+    guess = np.array(problems.compass_gait.PASSIVE_GAIT_GUESS)
+    lc = find_limit_cycle(
+        compass, guess=guess, jacobian="fd", hybrid=HybridGait.point_foot(compass)
+    )
+    assert lc.status == compass_cycle.status == "converged", lc.message
+    np.testing.assert_array_equal(lc.state, compass_cycle.state)
+    np.testing.assert_array_equal(lc.jacobian, compass_cycle.jacobian)
+    np.testing.assert_array_equal(lc.eigenvalues, compass_cycle.eigenvalues)
+    assert lc.period == compass_cycle.period and lc.iterations == compass_cycle.iterations
+
+
 def test_eigenvalues_agree_between_jacobian_methods(compass, compass_cycle) -> None:
     sens = find_limit_cycle(compass, guess=compass_cycle.state, jacobian="sensitivity")
     assert sens.status == "converged"

@@ -660,7 +660,7 @@ def read_gait(fh: h5py.Group, path: Any = "<group>", model: Any = None) -> Gait:
             f"after t[{i}] = {t[i]}"
         )
     domains: list[GaitDomain] = []
-    k = 0  # the domain's first control point in /trajectory/t_u
+    first = 0  # the domain's first control point in /trajectory/t_u
     for i, d in enumerate(domain_meta):
         j = 0 if i == 0 else int(junctions[i - 1]) + 1
         if abs(t[j] - d["start"]) > tol:
@@ -675,14 +675,14 @@ def read_gait(fh: h5py.Group, path: Any = "<group>", model: Any = None) -> Gait:
                 f"{path}: /domains/{i}/t_u: must increase strictly, t_u[{b + 1}] = "
                 f"{own[b + 1]} after t_u[{b}] = {own[b]}"
             )
-        if np.any(np.abs(own - t_u[k : k + m]) > tol):
-            b = int(np.argmax(np.abs(own - t_u[k : k + m]) > tol))
+        if np.any(np.abs(own - t_u[first : first + m]) > tol):
+            b = int(np.argmax(np.abs(own - t_u[first : first + m]) > tol))
             raise ValueError(
-                f"{path}: /domains/{i}/t_u: must equal /trajectory/t_u[{k}:{k + m}] (the "
-                f"domain's control times), t_u[{b}] = {own[b]} but /trajectory/t_u[{k + b}] "
-                f"= {t_u[k + b]}"
+                f"{path}: /domains/{i}/t_u: must equal /trajectory/t_u[{first}:{first + m}] (the "
+                f"domain's control times), t_u[{b}] = {own[b]} but /trajectory/t_u[{first + b}] "
+                f"= {t_u[first + b]}"
             )
-        k += m
+        first += m
         domains.append(GaitDomain(**d))
     if np.any(np.diff(t_u) < 0) or t_u.min() < -tol or t_u.max() > duration + tol:
         raise ValueError(

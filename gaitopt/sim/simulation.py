@@ -28,7 +28,7 @@ import itertools
 import json
 import os
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -568,7 +568,7 @@ RELEASE_SPEED_TOL = 1e-3
 
 
 def _unphysical_impact(
-    before: tuple[str, ...], after: list[str], impulse: np.ndarray, v_released: np.ndarray
+    before: Sequence[str], after: Sequence[str], impulse: np.ndarray, v_released: np.ndarray
 ) -> str | None:
     """Why an impact from the contacts ``before`` into ``after`` (names before any
     relabelling; ``impulse`` ``(t, n)`` per contact of ``after``, N s; ``v_released``
