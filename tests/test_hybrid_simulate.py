@@ -391,7 +391,7 @@ def test_a_swing_foot_that_reaches_the_ground_behind_the_stance_toe_does_not_sin
 @pytest.mark.parametrize("contact", ["sw_toe", "sw_heel"])
 def test_a_contact_that_sinks_without_touching_down_ends_the_run(seven, contact) -> None:
     """A swing contact that starts at the ground (0.5 um below: x0 is accepted within
-    1e-6 m), moving down, never crosses it from above: past 0.1 mm below it is a fall."""
+    0.1 mm), moving down, never crosses it from above: past 0.1 mm below it is a fall."""
     q = BEHIND_Q.copy()
     lo, hi = (0.0, 1.0) if contact == "sw_toe" else (-1.0, 0.0)
     q[6] = brentq(lambda a: _height(seven, contact, np.r_[q[:6], a]) + 5e-7, lo, hi)
@@ -414,6 +414,6 @@ def test_an_x0_with_a_contact_below_the_ground_is_refused(seven) -> None:
         ValueError,
         match=r"^x0: sw_toe is 0\.0138 m below the ground in the domain 'toe' \(a contact "
         r"point off the domain's contacts \['st_toe'\] must be at or above the ground, "
-        r"within 1e-06 m\)$",
+        r"within 0\.0001 m\)$",
     ):
         _on_toe(seven, q, BEHIND_DQ)

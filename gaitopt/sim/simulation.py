@@ -428,8 +428,9 @@ def simulate(
     start_domain : str, optional
         The name of the hybrid gait's domain ``x0`` is in (default its
         first); ``x0`` must satisfy its contacts (on the ground, at rest,
-        within ``X0_CONTACT_TOL``) and have no other contact point below the
-        ground (a ``ValueError`` names the contact and its height).
+        within ``X0_CONTACT_TOL``) and have no other contact point more than
+        0.1 mm below the ground (a ``ValueError`` names the contact and its
+        height).
 
     Returns
     -------
@@ -610,12 +611,14 @@ def _check_in_domain(model: BipedModel, mode: Any, x0: np.ndarray) -> None:
                 f"(its contacts {list(mode.contacts)} must be on it within {X0_CONTACT_TOL} m)"
             )
     heights = np.asarray(dom.functions["heights"](q=q, dq=dq)["height"], float).ravel()
+    # As deep as a run's contact may go (the return map's perturbed states start there).
+    tol = integrators.STRIKE_TOL
     for c, h in zip(model.robot.contact_points, heights, strict=True):
-        if c not in mode.contacts and h < -X0_CONTACT_TOL:
+        if c not in mode.contacts and h < -tol:
             raise ValueError(
                 f"x0: {c} is {-h:.3g} m below the ground in the domain {mode.name!r} (a "
                 f"contact point off the domain's contacts {list(mode.contacts)} must be at or "
-                f"above the ground, within {X0_CONTACT_TOL} m)"
+                f"above the ground, within {tol} m)"
             )
     rate = np.asarray(dom.functions["J_c"](q), float) @ dq
     for (c, axis), v in zip(dom.rows, rate, strict=True):
