@@ -119,6 +119,14 @@ class Reference:
         """
         return None
 
+    def domain_phase(self, name: str) -> float | None:
+        """The phase (s from the step's start) at which the reference's step enters the
+        contact domain ``name``, or None (no such domain, or a reference without
+        domains: this default). At a planned switch into ``name`` that does not
+        relabel the legs, :func:`~gaitopt.sim.simulate` sets the phase to it, so
+        that the reference is on the same side of the reset as the robot."""
+        return None
+
     @property
     def duration(self) -> float:
         return float(self.gait.duration)
@@ -249,12 +257,25 @@ class TimeReference(Reference):
             "table": np.vstack([a, b, c, d, e, f, g]),
             "timing": np.array([dt, T, float(N)]),
         }
+        #: Where the step enters each of its domains, s from its start (a gait of
+        #: several domains; the same sums as the knots).
+        self._domain_starts: dict[str, float] = {}
         if self.knotted:
             self.data["knots"] = knots
+            start = 0.0
+            for i in step_domains(gait):
+                dom = gait.domains[i]
+                self._domain_starts.setdefault(dom.name, start)
+                start += float(dom.duration)
 
     @property
     def n_stage(self) -> int:
         return 4 * self.ny + 3 * self.nu + 2
+
+    def domain_phase(self, name: str) -> float | None:
+        """The step's time at the start of its domain ``name`` (the knot where that
+        domain's mesh begins), or None (no domain of that name, or a point-foot gait)."""
+        return self._domain_starts.get(name)
 
     def structure(self) -> str:
         out = super().structure()

@@ -1099,8 +1099,14 @@ class RunLoop:
             self.status, self.message = ended
             self.done = True
             return
-        self.X, self.t = X_plus, t
         ref = self.cl.reference
+        if sw.planned and not sw.relabel and ref is not None:
+            # The reference's phase at the domain's start: a reset a little early or
+            # late must not leave the reference on the other side of its jump.
+            phase = ref.domain_phase(target.name)
+            if phase is not None:
+                X_plus[self.cl.offsets["tau"].start] = phase
+        self.X, self.t = X_plus, t
         if sw.relabel and ref is not None and ref.switching:
             x = X_plus[self.cl.offsets["x"]].copy()
             new = ref.at_impact(len(book.events), t, x)
