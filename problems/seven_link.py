@@ -276,3 +276,64 @@ def default_gait(**changes: object) -> GaitSpec:
         hzd=HZD(bezier_degree=5, phase="hip_position"),
     )
     return spec.replace(**changes) if changes else spec
+
+
+def heel_toe_gait(robot_spec: RobotSpec | None = None, **changes: object) -> GaitSpec:
+    """seven_link's heel-toe gait problem: a foot that lands on its heel, rolls flat
+    and pushes off from its toe (``HybridGait.heel_toe``), posed so that its optimum
+    walks in closed loop.
+
+    The cycle, in the NLP's order: ``flat`` (the stance heel and toe on the
+    ground, 12 Hermite-Simpson intervals, 0.3 to 0.8 s), the heel's lift-off and
+    release into ``toe`` (on the toe alone, 8 intervals, 0.1 to 0.3 s), the
+    swing heel's strike with impact and relabelling into ``heel`` (on the heel
+    alone, 6 intervals, 0.05 to 0.15 s), the toe's strike with impact back into
+    ``flat``. Without the upper bounds on the toe and heel domains the optimum
+    walks on its toes (the foot flat for 0.2 s of 1.2 s), and the closed loop
+    drifts through the long under-actuated toe domain; without the lower ones the
+    heel domain is too short to track.
+
+    Every domain: friction coefficient 0.8, a least normal force of 20 N on each
+    contact on the ground, the swing heel and toe 1 cm above the ground. An
+    average 0.6 m/s over a step of 0.7 to 1.1 s (its length free), ``|u| <= 200``
+    N m (headroom below the 250 N m of :func:`default_gait`), joint rates within
+    3 rad/s, the knees within 0 to 2.5 rad, the ankles within +-0.4 rad, the
+    torso within +-0.3 rad, cost ``torque_squared_per_distance``; Ipopt at most
+    3000 iterations and 600 s of CPU time. From the generic guess the optimum
+    (about 1350 iterations) is a step of 0.615 m in 1.026 s: flat 0.726 s, toe
+    0.150 s, heel 0.150 s (at its bound), cost 5971, peak torque 160 N m.
+
+    Parameters
+    ----------
+    robot_spec : RobotSpec, optional
+        The robot whose contacts the cycle names (default: :func:`robot`).
+    **changes
+        Override any GaitSpec field.
+    """
+    import dataclasses
+
+    from gaitopt.hybrid import HybridGait
+
+    spec = default_gait(
+        hzd=None,
+        mid_step_clearance=None,
+        step_length=None,
+        speed=0.6,
+        duration_bounds=(0.7, 1.1),
+        torque_limit=200.0,
+        velocity_limit=3.0,
+        intervals=12,
+        domain_intervals=(12, 8, 6),
+        domain_durations=((0.3, 0.8), (0.1, 0.3), (0.05, 0.15)),
+        joint_limits={
+            "stance_knee": (0.0, 2.5),
+            "swing_knee": (0.0, 2.5),
+            "stance_ankle": (-0.4, 0.4),
+            "swing_ankle": (-0.4, 0.4),
+        },
+        hybrid=HybridGait.heel_toe(
+            robot() if robot_spec is None else robot_spec, min_normal_force=20.0, clearance=0.01
+        ),
+    )
+    spec = spec.replace(solver=dataclasses.replace(spec.solver, max_iter=3000, max_cpu_time=600.0))
+    return spec.replace(**changes) if changes else spec

@@ -40,7 +40,7 @@ from ..model.codegen import FastFunction
 from ..optim.gait import Gait
 from .closed_loop import closed_loop
 from .domains import cycle_for
-from .reference import Reference, reference_from_gait
+from .reference import Reference, reference_from_gait, step_start_state
 from .settings import SimSettings
 from .simulation import gait_hybrid, simulate, state_vector
 from .zero_dynamics import RestrictedMap, restricted_map
@@ -345,7 +345,7 @@ def _loop_and_start(
     if isinstance(reference, Gait):
         reference = reference_from_gait(model, reference)
     if isinstance(state, Gait):
-        state = state.x_plus
+        state = step_start_state(state)
     if state is None:
         if reference is None:
             raise ValueError(f"{name}: give a post-impact state (or a reference gait)")

@@ -362,6 +362,16 @@ def step_domains(gait: Gait) -> list[int]:
     return [(first + i) % n for i in range(n)]
 
 
+def step_start_state(gait: Gait) -> np.ndarray:
+    """The state at the start of a gait's step: a gait of several domains, the first
+    state of the domain its relabelling enters (:func:`step_domains`); else its
+    post-impact state."""
+    if not getattr(gait, "domains", ()) or step_domains(gait)[0] == 0:
+        return np.asarray(gait.x_plus, float)  # the first domain's state after the last reset
+    first = gait.domains[step_domains(gait)[0]]
+    return np.asarray(gait.state(np.array([first.start]))[:, 0], float)
+
+
 def step_samples(
     gait: Gait,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -396,8 +406,6 @@ def step_samples(
         U1.append(U[:, 1:])
         knots.extend(t + s[1:] * Ti)
         t += Ti
-    first = gait.domains[step_domains(gait)[0]]
-    x0 = gait.state(np.array([first.start]))[:, 0]
     return (
         np.array(knots),
         np.hstack(X0),
@@ -405,7 +413,7 @@ def step_samples(
         np.hstack(U0),
         np.hstack(Um),
         np.hstack(U1),
-        x0,
+        step_start_state(gait),
     )
 
 

@@ -205,6 +205,7 @@ def _hybrid_jacobian(
     section's free coordinates (:func:`gaitopt.sim.poincare.find_limit_cycle`),
     RK4 with 1 ms steps; ``jacobian`` is the free coordinates' Jacobian."""
     from .poincare import _HybridMap
+    from .reference import step_start_state
 
     if integrator not in ("auto", "rk4"):
         raise ValueError(
@@ -212,9 +213,11 @@ def _hybrid_jacobian(
         )
     if controller is not None and controller.initial_state(model).size:
         raise ValueError("controller: a gait of several domains needs a controller without states")
-    pm = _HybridMap(model, controller, reference, hybrid, np.asarray(gait.x_plus, float), 1e-3)
+    # The section is after the relabelling: the step's start, not the cycle's.
+    start = step_start_state(gait)
+    pm = _HybridMap(model, controller, reference, hybrid, start, 1e-3)
     eps = FD_STEP if eps is None else eps
-    x = np.asarray(gait.x_plus, float)[pm.free]
+    x = start[pm.free]
     P, info = pm(x)
     J = pm.jacobian_fd(x, eps)
     taken = 0
