@@ -17,10 +17,13 @@ import gaitopt
 from gaitopt import problems
 
 __all__ = [
+    "FLAT",
     "arr",
+    "domain_steps",
     "flat_compass_gait",
     "free_five_link",
     "random_states",
+    "sole_limits",
     "write_v1_library",
 ]
 
@@ -114,3 +117,41 @@ def write_v1_library(v2_path: str | os.PathLike[str], out_path: str | os.PathLik
             with h5py.File(src / "shards" / shard, "r") as sh:
                 sh.copy(sh["gaits"][key], gaits, name=key)
     return out
+
+
+#: A flat foot's contacts (the stance heel and toe of seven_link).
+FLAT = ("st_heel", "st_toe")
+
+
+def domain_steps(sim: Any) -> list[list[int]]:
+    """The domain visits of each complete step of a hybrid run (a step ends at a
+    relabelling, i.e. at the visits that begin at an impact time in ``sim.events``)."""
+    d = sim.domains
+    ends = list(np.asarray(sim.events["t"], float))
+    out, cur = [], []
+    for k in range(d.t.size):
+        if ends and d.t[k] >= ends[0] - 1e-12 and cur:
+            out.append(cur)
+            cur = []
+            ends.pop(0)
+        cur.append(k)
+    return out
+
+
+def sole_limits(
+    model: Any, sim: Any, friction: float, domain: str = "flat"
+) -> tuple[float, float, float]:
+    """Over every sample of a hybrid run in the flat-foot ``domain`` (on :data:`FLAT`):
+    the least CoP margin inside the sole (m), the least normal force (N), the largest
+    friction use ``|f_t| / (mu f_n)``."""
+    d = sim.domains
+    w = d.contacts
+    cf, dom = sim.signals["contact_force"], sim.signals["domain"]
+    k = np.flatnonzero(dom == d.names.index(domain))
+    f = np.vstack([cf[2 * w.index(c) : 2 * w.index(c) + 2, k] for c in FLAT])
+    out = model.domain(FLAT).functions["cop"].map(k.size)(q=sim.q[:, k], force=f)
+    c, lo, hi = (np.asarray(out[n]).ravel() for n in ("cop", "lower", "upper"))
+    margin = float(np.min(np.minimum(c - lo, hi - c)))
+    least = float(np.min(np.minimum(f[1], f[3])))
+    use = float(np.max(np.abs(f[0] + f[2]) / (friction * (f[1] + f[3]))))
+    return margin, least, use

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from helpers import domain_steps, sole_limits
 
 from gaitopt.controllers import ComputedTorque, SlidingMode
 from gaitopt.sim.poincare import find_limit_cycle
@@ -22,30 +23,13 @@ from gaitopt.sim.reference import TimeReference
 from gaitopt.sim.simulation import simulate
 from gaitopt.sim.stability import poincare_jacobian
 
-FLAT = ("st_heel", "st_toe")
-
-
-def _steps(sim: Any) -> list[list[int]]:
-    """The domain visits of each complete step (a step ends at a relabelling, i.e. at
-    the visits that begin at an impact time in ``sim.events``)."""
-    d = sim.domains
-    ends = list(np.asarray(sim.events["t"], float))
-    out, cur = [], []
-    for k in range(d.t.size):
-        if ends and d.t[k] >= ends[0] - 1e-12 and cur:
-            out.append(cur)
-            cur = []
-            ends.pop(0)
-        cur.append(k)
-    return out
-
 
 def _check_durations(sim: Any, gait: Any, n: int) -> list[tuple[float, float]]:
     """Each complete step's planned domains last as long as the gait's (1e-3 s), the
     unplanned ones (a foot that rolled for an instant) less than 1e-3 s in all; the
     step lasts the cycle's duration. Returns (planned duration error, unplanned time)."""
     d = sim.domains
-    steps = _steps(sim)
+    steps = domain_steps(sim)
     assert len(steps) >= n
     rows = []
     for visits in steps[:n]:
@@ -83,24 +67,6 @@ def test_a_gait_with_domains_walks_through_them_reproducing_its_durations(walk_f
     np.testing.assert_array_equal(same.x, sim.x)
 
 
-def _foot_limits(model: Any, sim: Any, friction: float) -> tuple[float, float, float]:
-    """Over every sample in the flat domain: the least CoP margin inside the sole (m),
-    the least normal force (N), the largest friction use ``|f_t| / (mu f_n)``."""
-    d = sim.domains
-    w = d.contacts
-    cf, dom = sim.signals["contact_force"], sim.signals["domain"]
-    cop = model.domain(FLAT).functions["cop"]
-    margin, least, use = np.inf, np.inf, 0.0
-    for k in np.flatnonzero(dom == d.names.index("flat")):
-        f = np.concatenate([cf[2 * w.index(c) : 2 * w.index(c) + 2, k] for c in FLAT])
-        out = cop(q=sim.q[:, k], force=f)
-        c, lo, hi = float(out["cop"]), float(out["lower"]), float(out["upper"])
-        margin = min(margin, c - lo, hi - c)
-        least = min(least, f[1], f[3])
-        use = max(use, abs(f[0] + f[2]) / (friction * (f[1] + f[3])))
-    return margin, least, use
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("law", ["computed_torque", "sliding_mode"])
 def test_the_flat_foot_walks_20_steps_within_its_foot_limits(walk_flat_gait, law):
@@ -118,7 +84,7 @@ def test_the_flat_foot_walks_20_steps_within_its_foot_limits(walk_flat_gait, law
     assert bool(np.all(sim.domains.planned[:-1]))
     rows = _check_durations(sim, gait, 20)
     assert all(other == 0.0 for _, other in rows)
-    margin, least, use = _foot_limits(model, sim, gait.hybrid.domains[0].friction)
+    margin, least, use = sole_limits(model, sim, gait.hybrid.domains[0].friction)
     # Measured: a CoP margin of 4.9 cm, 120 N, a friction use of 0.34 (0.27 of 0.8).
     assert margin > 0.02, margin
     assert least > 50.0, least
