@@ -180,7 +180,12 @@ def test_find_limit_cycle_after_the_heel_strike(heel_toe) -> None:
     assert lc.info["section_domain"] == "heel"
     assert lc.info["fixed"] == () and lc.info["ground"] == ("sw_toe",)
     err = np.abs(lc.state - ref.x0)
-    print(f"\nfixed point - gait: angles {err[:7].max():.1e} rad, rates {err[7:].max():.1e} rad/s")
+    print(
+        f"\n{lc.iterations} Newton iterations; fixed point - gait: angles {err[:7].max():.1e} "
+        f"rad, rates {err[7:].max():.1e} rad/s; period {lc.period:.4f} s "
+        f"(gait {gait.duration:.4f} s)\n|eigenvalues|: "
+        + np.array2string(np.abs(lc.eigenvalues), precision=2)
+    )
     assert err[:7].max() < 2e-3 and err[7:].max() < 0.1  # measured 1.2e-3, 6.0e-2
     assert lc.period == pytest.approx(gait.duration, abs=2e-3)
     eig = poincare_jacobian(model, ctrl, gait, newton=3, tol=1e-10)[0]
