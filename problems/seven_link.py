@@ -288,15 +288,15 @@ def heel_toe_gait(robot_spec: RobotSpec | None = None, **changes: object) -> Gai
     release into ``toe`` (on the toe alone, 8 intervals, 0.1 to 0.3 s), the
     swing heel's strike with impact and relabelling into ``heel`` (on the heel
     alone, 6 intervals, 0.05 to 0.15 s), the toe's strike with impact back into
-    ``flat``. Without the upper bounds on the toe and heel domains the optimum
-    walks on its toes (the foot flat for 0.2 s of 1.2 s), and the closed loop
-    drifts through the long under-actuated toe domain; without the lower ones the
-    heel domain is too short to track.
+    ``flat``. The bounds keep the under-actuated toe and heel domains short (with
+    looser ones the optimum spends most of the step on its toe, where the closed
+    loop drifts: its foot's rotation is not tracked) and the heel domain on a mesh
+    of its own.
 
     Every domain: friction coefficient 0.8, a least normal force of 20 N on each
     contact on the ground, the swing heel and toe 1 cm above the ground. An
     average 0.6 m/s over a step of 0.7 to 1.1 s (its length free), ``|u| <= 200``
-    N m (headroom below the 250 N m of :func:`default_gait`), joint rates within
+    N m (below the 250 N m of :func:`default_gait`: headroom for feedback), joint rates within
     3 rad/s, the knees within 0 to 2.5 rad, the ankles within +-0.4 rad, the
     torso within +-0.3 rad, cost ``torque_squared_per_distance``; Ipopt at most
     3000 iterations and 600 s of CPU time. From the generic guess the optimum

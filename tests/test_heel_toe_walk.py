@@ -168,12 +168,15 @@ def test_poincare_after_the_heel_strike(heel_toe) -> None:
 
 
 @pytest.mark.slow
-def test_find_limit_cycle_after_the_heel_strike(heel_toe) -> None:
+@pytest.mark.parametrize(("kp", "kd"), [(100.0, 20.0), (25.0, 10.0)])
+def test_find_limit_cycle_after_the_heel_strike(heel_toe, kp, kd) -> None:
     """find_limit_cycle (RK4 at 0.2 ms) on the heel-toe cycle: the section after the
-    relabelling, its fixed point next to the gait's step start, its period the gait's;
-    the eigenvalues agree with ``poincare_jacobian``'s (1 ms) to 2e-3. (Slow: 30 s.)"""
+    relabelling, its fixed point next to the gait's step start (the angles within 2
+    mrad, the rates within 0.1 rad/s), its period the gait's, stable. With the stiff
+    gains the eigenvalues are ``poincare_jacobian``'s (1 ms) to 2e-3; with the soft
+    ones the largest is well away from 0. (Slow: 30 to 60 s each.)"""
     model, gait = heel_toe
-    ctrl = ComputedTorque(kp=100.0, kd=20.0)
+    ctrl = ComputedTorque(kp=kp, kd=kd)
     ref = TimeReference(model, gait, outputs="joint")
     lc = find_limit_cycle(model, ctrl, ref, h=2e-4, eps=1e-6, tol=1e-10)
     assert lc.status == "converged", lc.message
@@ -181,16 +184,20 @@ def test_find_limit_cycle_after_the_heel_strike(heel_toe) -> None:
     assert lc.info["fixed"] == () and lc.info["ground"] == ("sw_toe",)
     err = np.abs(lc.state - ref.x0)
     print(
-        f"\n{lc.iterations} Newton iterations; fixed point - gait: angles {err[:7].max():.1e} "
-        f"rad, rates {err[7:].max():.1e} rad/s; period {lc.period:.4f} s "
-        f"(gait {gait.duration:.4f} s)\n|eigenvalues|: "
-        + np.array2string(np.abs(lc.eigenvalues), precision=2)
+        f"\nkp {kp:g}, kd {kd:g}: {lc.iterations} Newton iterations, residual "
+        f"{lc.residual:.1e}; fixed point - gait: angles {err[:7].max():.1e} rad, rates "
+        f"{err[7:].max():.1e} rad/s; period {lc.period:.4f} s (gait {gait.duration:.4f} s)"
+        "\n|eigenvalues|: " + np.array2string(np.abs(lc.eigenvalues), precision=2)
     )
-    assert err[:7].max() < 2e-3 and err[7:].max() < 0.1  # measured 1.2e-3, 6.0e-2
+    # Measured: 1.2e-3 rad and 6.0e-2 rad/s (kp 100), 4.8e-2 rad/s (kp 25).
+    assert err[:7].max() < 2e-3 and err[7:].max() < 0.1
     assert lc.period == pytest.approx(gait.duration, abs=2e-3)
-    eig = poincare_jacobian(model, ctrl, gait, newton=3, tol=1e-10)[0]
-    np.testing.assert_allclose(np.abs(lc.eigenvalues), np.abs(eig), atol=2e-3)
     assert lc.stable
+    if kp == 100.0:
+        eig = poincare_jacobian(model, ctrl, gait, newton=3, tol=1e-10)[0]
+        np.testing.assert_allclose(np.abs(lc.eigenvalues), np.abs(eig), atol=2e-3)
+    else:
+        assert 0.3 < np.abs(lc.eigenvalues).max() < 1.0  # measured 0.72
 
 
 def test_the_animation_shows_the_stance_foot_rolling(heel_toe, ct_walk) -> None:
