@@ -189,7 +189,7 @@ def test_find_limit_cycle_after_the_heel_strike(heel_toe, kp, kd) -> None:
         f"{err[7:].max():.1e} rad/s; period {lc.period:.4f} s (gait {gait.duration:.4f} s)"
         "\n|eigenvalues|: " + np.array2string(np.abs(lc.eigenvalues), precision=2)
     )
-    # Measured: 1.2e-3 rad and 6.0e-2 rad/s (kp 100), 4.8e-2 rad/s (kp 25).
+    # Measured: 1.2e-3 rad and 6.0e-2 rad/s (kp 100), 1.8e-3 rad and 4.8e-2 rad/s (kp 25).
     assert err[:7].max() < 2e-3 and err[7:].max() < 0.1
     assert lc.period == pytest.approx(gait.duration, abs=2e-3)
     assert lc.stable
