@@ -30,9 +30,8 @@ STEP = ("heel", "flat", "toe")
 
 
 @pytest.fixture(scope="module")
-def heel_toe() -> tuple[gaitopt.BipedModel, gaitopt.Gait]:
-    model = gaitopt.build_model(problems.get("seven_link"))
-    return model, gaitopt.load_gait(DATA, model)
+def heel_toe(seven: gaitopt.BipedModel) -> tuple[gaitopt.BipedModel, gaitopt.Gait]:
+    return seven, gaitopt.load_gait(DATA, seven)
 
 
 @pytest.fixture(scope="module")

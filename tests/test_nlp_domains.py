@@ -29,14 +29,19 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import gaitopt
-from gaitopt.hybrid import Domain, Guard, HybridGait, Reset
+from gaitopt.hybrid import HybridGait
 from gaitopt.optim.cycle import CycleResult, optimize_cycle
 from gaitopt.optim.guess import generic_guess
-from gaitopt.optim.transcription import Transcription
+from gaitopt.optim.transcription import Transcription, make_layout
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from helpers import flat_compass_gait, free_five_link  # noqa: E402
+from helpers import (  # noqa: E402
+    flat_compass_gait,
+    free_five_link,
+    seven_link_cycle,
+    two_point_foot_steps,
+)
 
 SNAPSHOT = HERE / "data" / "nlp_point_foot.json"
 
@@ -153,27 +158,6 @@ def test_point_foot_solution_is_todays(golden: dict[str, Any]) -> None:
 
 
 # ------------------------------------------------------------ several domains
-def _two_steps(spec: gaitopt.GaitSpec, intervals: tuple[int, int], robot: Any) -> gaitopt.GaitSpec:
-    """Two point-foot steps ``a``, ``b`` as one cycle (each ended by the swing foot's
-    touch-down, an impact and the relabelling), of twice the step and the duration."""
-    steps = tuple(
-        Domain(name, (robot.feet[0].name,), clearance=spec.min_clearance) for name in "ab"
-    )
-    cycle = HybridGait(
-        steps,
-        (Guard.touchdown(robot.feet[1].name),) * 2,
-        (Reset("impact", relabel=True),) * 2,
-    )
-    lo, hi = spec.duration_bounds
-    assert spec.step_length is not None
-    return spec.replace(
-        hybrid=cycle,
-        domain_intervals=intervals,
-        step_length=2 * spec.step_length,
-        duration_bounds=(2 * lo, 2 * hi),
-    )
-
-
 @pytest.fixture(scope="module")
 def compass() -> tuple[Any, gaitopt.BipedModel, gaitopt.GaitSpec, gaitopt.Gait]:
     robot, spec = _cases()["compass-hs"]
@@ -187,7 +171,7 @@ def compass() -> tuple[Any, gaitopt.BipedModel, gaitopt.GaitSpec, gaitopt.Gait]:
 def uneven(compass: Any) -> CycleResult:
     """The two-step cycle with meshes of 8 and 6 intervals."""
     robot, model, spec, _ = compass
-    res = optimize_cycle(model, _two_steps(spec, (8, 6), robot))
+    res = optimize_cycle(model, two_point_foot_steps(spec, (8, 6), robot))
     assert res.success, res.message
     return res
 
@@ -205,7 +189,7 @@ def test_two_equal_steps_are_todays_step(compass: Any) -> None:
     """On equal meshes the two-step cycle's optimum is today's gait twice: each domain's
     duration, states and torques, and the cost per distance."""
     robot, model, spec, gait = compass
-    res = optimize_cycle(model, _two_steps(spec, (8, 8), robot))
+    res = optimize_cycle(model, two_point_foot_steps(spec, (8, 8), robot))
     assert res.success, res.message
     assert res.cost == pytest.approx(gait.cost, rel=1e-9)
     assert res.step == pytest.approx(2 * spec.step_length, rel=1e-12)
@@ -267,7 +251,7 @@ def test_cycle_resimulates(compass: Any) -> None:
     are 1.1e-4 and 6.0e-4 of the states' ranges; at 8 and 6, 9e-3 and 8e-2)."""
     robot, model, spec, _ = compass
     meshes = (16, 12)
-    res = optimize_cycle(model, _two_steps(spec, meshes, robot))
+    res = optimize_cycle(model, two_point_foot_steps(spec, meshes, robot))
     assert res.success, res.message
     nq = model.nq
     sch = spec.scheme
@@ -334,7 +318,7 @@ def test_optimize_gait_solves_a_cycle(compass: Any, uneven: CycleResult) -> None
     NLP from the same start: the same iterations, cost and solution), returned as a
     Gait with each domain's duration and the cycle's advance."""
     robot, model, spec, _ = compass
-    gait = gaitopt.optimize_gait(model, _two_steps(spec, (8, 6), robot))
+    gait = gaitopt.optimize_gait(model, two_point_foot_steps(spec, (8, 6), robot))
     assert gait.success, gait.message
     assert gait.iterations == uneven.iterations and gait.cost == uneven.cost
     np.testing.assert_array_equal(gait.solver_state["w"], uneven.solver_state["w"])
@@ -356,16 +340,44 @@ def test_cycle_fields_are_checked(two_steps: bool, changes: dict[str, Any], mess
     """Bad cycle fields: one line naming the field."""
     robot, spec = _cases()["compass-hs"]
     if two_steps:
-        spec = _two_steps(spec, (8, 8), robot)
+        spec = two_point_foot_steps(spec, (8, 8), robot)
     with pytest.raises(ValueError, match=message):
         spec.replace(**changes)
+
+
+def test_fields_a_cycle_does_not_use_are_refused_naming_them() -> None:
+    """domain_durations on the explicit one-domain point-foot cycle (today's step, whose
+    duration duration_bounds bounds) and mid_step_clearance on a cycle of contact
+    domains alone (it bounds a point-foot step's swing foot) are refused by
+    optimize_gait, the field named, before any solve; a cycle of point-foot steps
+    keeps mid_step_clearance."""
+    robot, spec = free_five_link(intervals=8)
+    model = gaitopt.build_model(robot)
+    one = spec.replace(
+        hybrid=HybridGait.point_foot(robot, clearance=spec.min_clearance),
+        domain_durations=((0.3, 0.9),),
+    )
+    with pytest.raises(
+        ValueError,
+        match=r"^domain_durations: the one-domain point-foot cycle .*duration_bounds=\(0.3, 0.9\)$",
+    ):
+        gaitopt.optimize_gait(model, one)
+    # Without domain_durations the same cycle is today's layout.
+    assert make_layout(model, one.replace(domain_durations=None)).domains == ()
+    seven, flat = seven_link_cycle("flat_foot", walkable=False, mid_step_clearance=0.05)
+    with pytest.raises(ValueError, match=r"^mid_step_clearance: .*\(flat\) are contact domains"):
+        gaitopt.optimize_gait(seven, flat)
+    two = two_point_foot_steps(spec.replace(mid_step_clearance=0.05), (8, 8), robot)
+    assert [m.kind for m in make_layout(model, two).domains] == ["pinned", "pinned"]
 
 
 def test_cycle_fields_round_trip(compass: Any) -> None:
     """A spec with a cycle, meshes and durations: plain data and back, equal; a spec
     without them writes none of the new keys."""
     robot, _, spec, _ = compass
-    two = _two_steps(spec, (8, 6), robot).replace(domain_durations=((0.3, 2.0), (0.4, 2.0)))
+    two = two_point_foot_steps(spec, (8, 6), robot).replace(
+        domain_durations=((0.3, 2.0), (0.4, 2.0))
+    )
     assert gaitopt.GaitSpec.from_dict(two.to_dict()) == two
     assert not {"hybrid", "domain_intervals", "domain_durations"} & set(spec.to_dict())
 

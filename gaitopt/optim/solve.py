@@ -41,7 +41,7 @@ from .._util.validate import WrongType
 from ..model import codegen
 from ..model.biped import BipedModel
 from .assemble import Solution, gait_from_solution
-from .gait import Gait
+from .gait import Gait, SolveStatus
 from .guess import check_guess, generic_guess, guess_from_gait
 from .ipopt import NEIGHBOUR_MAX_ITER, WARM_MAX_ITER, Mode, ipopt_options, map_status
 from .spec import HZD, GaitSpec, StabilityCheck, check_cost
@@ -346,6 +346,45 @@ def _solver(
     return entry.transcription, solver, compiled
 
 
+def call_solver(
+    solver: ca.Function, args: dict[str, Any], n_w: int, n_g: int
+) -> tuple[dict[str, Any], np.ndarray, np.ndarray, float, np.ndarray, np.ndarray, str]:
+    """One Ipopt solve from ``args`` (``x0``, ``p``, the bounds, optionally the
+    multipliers): ``(stats, w, g, cost, lam_x, lam_g, raw)``, ``raw`` Ipopt's return
+    status. An evaluation error inside the solver is ``raw = "exception: ..."``,
+    with the start point, NaN constraints and cost and zero multipliers."""
+    try:
+        sol = solver(**args)
+        stats = solver.stats()
+        w = np.asarray(sol["x"], float).ravel()
+        g = np.asarray(sol["g"], float).ravel()
+        cost = float(sol["f"])
+        lam_x = np.asarray(sol["lam_x"], float).ravel()
+        lam_g = np.asarray(sol["lam_g"], float).ravel()
+        raw = str(stats.get("return_status", "unknown"))
+    except RuntimeError as exc:  # evaluation errors inside the solver
+        stats = {}
+        w = args["x0"]
+        g = np.full(n_g, np.nan)
+        cost = math.nan
+        lam_x = np.zeros(n_w)
+        lam_g = np.zeros(n_g)
+        raw = f"exception: {exc}"
+    return stats, w, g, cost, lam_x, lam_g, raw
+
+
+def solve_outcome(raw: str, cv: float) -> tuple[SolveStatus, bool, str]:
+    """``(status, success, message)`` of a solve whose Ipopt return status is ``raw``
+    (:func:`call_solver`) and largest constraint violation ``cv``: a success is an
+    optimal or acceptable point within 1e-6 of the constraints."""
+    status, meaning = map_status(raw)
+    success = status in ("optimal", "acceptable") and cv <= 1e-6
+    message = f"{raw}: {meaning}" if not raw.startswith("exception") else raw
+    if status in ("optimal", "acceptable") and not success:
+        message += f"; but the constraint violation is {cv:.2e} > 1e-6"
+    return status, success, message
+
+
 def _violation(x: np.ndarray, g: np.ndarray, b: dict[str, np.ndarray]) -> float:
     with np.errstate(invalid="ignore"):
         parts = [
@@ -519,31 +558,11 @@ def _attempt(model: BipedModel, spec: GaitSpec, mode: Mode, guess: Gait | None) 
         )
         args["x0"] = np.clip(L.pack(blocks), b["lbx"], b["ubx"])
     t_setup = time.perf_counter() - t0
-    try:
-        sol = solver(**args)
-        stats = solver.stats()
-        w = np.asarray(sol["x"], float).ravel()
-        g = np.asarray(sol["g"], float).ravel()
-        cost = float(sol["f"])
-        lam_x = np.asarray(sol["lam_x"], float).ravel()
-        lam_g = np.asarray(sol["lam_g"], float).ravel()
-        raw = str(stats.get("return_status", "unknown"))
-    except RuntimeError as exc:  # evaluation errors inside the solver
-        stats = {}
-        w = args["x0"]
-        g = np.full(L.n_g, np.nan)
-        cost = math.nan
-        lam_x = np.zeros(L.n_w)
-        lam_g = np.zeros(L.n_g)
-        raw = f"exception: {exc}"
+    stats, w, g, cost, lam_x, lam_g, raw = call_solver(solver, args, L.n_w, L.n_g)
     t_solve = float(stats.get("t_wall_total", time.perf_counter() - t0 - t_setup))
     t_eval = float(sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_")))
     cv = _violation(w, g, b)
-    status, meaning = map_status(raw)
-    success = status in ("optimal", "acceptable") and cv <= 1e-6
-    message = f"{raw}: {meaning}" if not raw.startswith("exception") else raw
-    if status in ("optimal", "acceptable") and not success:
-        message += f"; but the constraint violation is {cv:.2e} > 1e-6"
+    status, success, message = solve_outcome(raw, cv)
     timing = {
         "setup": t_setup,
         "solve": t_solve,
