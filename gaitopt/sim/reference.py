@@ -119,6 +119,14 @@ class Reference:
         """
         return None
 
+    def domain_phase(self, name: str) -> float | None:
+        """The phase (s from the step's start) at which the reference's step enters the
+        contact domain ``name``, or None (no such domain, or a reference without
+        domains: this default). At a planned switch into ``name`` that does not
+        relabel the legs, :func:`~gaitopt.sim.simulate` sets the phase to it, so
+        that the reference is on the same side of the reset as the robot."""
+        return None
+
     @property
     def duration(self) -> float:
         return float(self.gait.duration)
@@ -249,12 +257,25 @@ class TimeReference(Reference):
             "table": np.vstack([a, b, c, d, e, f, g]),
             "timing": np.array([dt, T, float(N)]),
         }
+        #: Where the step enters each of its domains, s from its start (a gait of
+        #: several domains; the same sums as the knots).
+        self._domain_starts: dict[str, float] = {}
         if self.knotted:
             self.data["knots"] = knots
+            start = 0.0
+            for i in step_domains(gait):
+                dom = gait.domains[i]
+                self._domain_starts.setdefault(dom.name, start)
+                start += float(dom.duration)
 
     @property
     def n_stage(self) -> int:
         return 4 * self.ny + 3 * self.nu + 2
+
+    def domain_phase(self, name: str) -> float | None:
+        """The step's time at the start of its domain ``name`` (the knot where that
+        domain's mesh begins), or None (no domain of that name, or a point-foot gait)."""
+        return self._domain_starts.get(name)
 
     def structure(self) -> str:
         out = super().structure()
@@ -341,6 +362,16 @@ def step_domains(gait: Gait) -> list[int]:
     return [(first + i) % n for i in range(n)]
 
 
+def step_start_state(gait: Gait) -> np.ndarray:
+    """The state at the start of a gait's step: a gait of several domains, the first
+    state of the domain its relabelling enters (:func:`step_domains`); else its
+    post-impact state."""
+    if not getattr(gait, "domains", ()) or step_domains(gait)[0] == 0:
+        return np.asarray(gait.x_plus, float)  # the first domain's state after the last reset
+    first = gait.domains[step_domains(gait)[0]]
+    return np.asarray(gait.state(np.array([first.start]))[:, 0], float)
+
+
 def step_samples(
     gait: Gait,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -375,8 +406,6 @@ def step_samples(
         U1.append(U[:, 1:])
         knots.extend(t + s[1:] * Ti)
         t += Ti
-    first = gait.domains[step_domains(gait)[0]]
-    x0 = gait.state(np.array([first.start]))[:, 0]
     return (
         np.array(knots),
         np.hstack(X0),
@@ -384,7 +413,7 @@ def step_samples(
         np.hstack(U0),
         np.hstack(Um),
         np.hstack(U1),
-        x0,
+        step_start_state(gait),
     )
 
 
