@@ -18,6 +18,7 @@ from gaitopt import problems
 
 __all__ = [
     "arr",
+    "check_demo_outputs",
     "flat_compass_gait",
     "free_five_link",
     "random_states",
@@ -55,6 +56,40 @@ def process_group(pgid: int) -> list[int]:
             if fields[0] not in ("Z", "X") and int(fields[2]) == pgid:
                 out.append(int(d))
     return out
+
+
+def check_demo_outputs(out: Path, text: str) -> None:
+    """Assert what ``gaitopt demo --quick`` promises: its five stages in ``text`` (what
+    it printed), every figure, the animation, the summary tables (two configurations x
+    scenarios A, B (+30 %), C x five controllers), the gait and the speed change's
+    per-step table, plot, animation and five-gait library in the folder ``out``."""
+    from PIL import Image
+
+    from gaitopt.apps.demo import FIGURES
+
+    for stage in ("[1/5]", "[2/5]", "[3/5]", "[4/5]", "[5/5]"):
+        assert stage in text
+    for name in FIGURES:
+        with Image.open(out / f"{name}.png") as im:
+            assert im.format == "PNG"
+    with Image.open(out / "walk.gif") as im:
+        assert im.n_frames > 10
+    csv = (out / "summary.csv").read_text().splitlines()
+    assert len(csv) == 1 + 2 * 3 * 5
+    assert {line.split(",")[0] for line in csv[1:]} == {"as published", "tuned"}
+    md = (out / "summary.md").read_text()
+    assert "adaptive-smc+rnn" in md and "Tuned gains" in md
+    gait = gaitopt.load_gait(out / "gait.h5")
+    assert gait.success
+    assert "stable" in text and "adaptive-smc+rnn" in text
+    md = (out / "speed_change.md").read_text()
+    assert md.splitlines()[0].startswith("| step |") and md.split("\n\n")[0] in text
+    assert "steps to within 5%" in md and "run: max_steps" in md
+    with Image.open(out / "speed_profile.png") as im:
+        assert im.format == "PNG"
+    with Image.open(out / "speed_change.gif") as im:
+        assert im.n_frames > 10
+    assert len(gaitopt.GaitLibrary(out / "speed_library")) == 5
 
 
 def free_five_link(**changes: Any) -> tuple[Any, gaitopt.GaitSpec]:

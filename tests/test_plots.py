@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import flat_compass_gait
+from helpers import check_demo_outputs, flat_compass_gait
 from PIL import Image
 
 import gaitopt
@@ -472,38 +472,15 @@ def test_filmstrip_of_two_gaits_is_one_figure_a_row_each_on_one_scale(runs) -> N
 
 
 # --------------------------------------------------------------------- demo
+@pytest.mark.slow
 def test_demo_writes_every_promised_file(tmp_path, capsys) -> None:
+    """The demo run in-process (slow: the default run checks the same outputs of the
+    README's ``gaitopt demo --quick`` in tests/test_readme.py::test_shell_commands_run)."""
     from gaitopt.apps.cli import main
-    from gaitopt.apps.demo import FIGURES
 
     out = tmp_path / "results"
     assert main(["demo", "--out", str(out), "--quick", "--states", "200"]) == 0
-    text = capsys.readouterr().out
-    for stage in ("[1/5]", "[2/5]", "[3/5]", "[4/5]", "[5/5]"):
-        assert stage in text
-    for name in FIGURES:
-        with Image.open(out / f"{name}.png") as im:
-            assert im.format == "PNG"
-    with Image.open(out / "walk.gif") as im:
-        assert im.n_frames > 10
-    csv = (out / "summary.csv").read_text().splitlines()
-    # Two configurations x scenarios A, B (+30 %), C x five controllers.
-    assert len(csv) == 1 + 2 * 3 * 5
-    assert {line.split(",")[0] for line in csv[1:]} == {"as published", "tuned"}
-    md = (out / "summary.md").read_text()
-    assert "adaptive-smc+rnn" in md and "Tuned gains" in md
-    gait = gaitopt.load_gait(out / "gait.h5")
-    assert gait.success
-    assert "stable" in text and "adaptive-smc+rnn" in text
-    # The speed change: the per-step table printed and written, its plot and animation.
-    md = (out / "speed_change.md").read_text()
-    assert md.splitlines()[0].startswith("| step |") and md.split("\n\n")[0] in text
-    assert "steps to within 5%" in md and "run: max_steps" in md
-    with Image.open(out / "speed_profile.png") as im:
-        assert im.format == "PNG"
-    with Image.open(out / "speed_change.gif") as im:
-        assert im.n_frames > 10
-    assert len(gaitopt.GaitLibrary(out / "speed_library")) == 5
+    check_demo_outputs(out, capsys.readouterr().out)
 
 
 DATA = Path(__file__).parent / "data" / "pre_refactor"

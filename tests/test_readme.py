@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import check_demo_outputs
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -404,6 +405,7 @@ def test_shell_commands_run(tmp_path: Path) -> None:
     assert same(claims["steps"].group(2), printed["speed"].group(1))
     for name in ("summary.md", "summary.csv", "gait.h5", "walk.gif", "filmstrip.png"):
         assert (tmp_path / "results" / name).stat().st_size > 0
+    check_demo_outputs(tmp_path / "results", out)
 
 
 # ----------------------------------------------------------- robot files
