@@ -109,6 +109,13 @@ RANGES: dict[str, Param] = {
     "slope": SLOPE,
 }
 
+#: The default gait's least normal force of each contact (the heel, the toe), N.
+MIN_NORMAL_FORCE = 100.0
+#: The default gait's torque bound, N m: below the evaluation plant's 150 N m.
+TORQUE_LIMIT = 120.0
+#: The default gait's least height of the swing heel and toe before the strike, m.
+SWING_CLEARANCE = 0.02
+
 #: The default robot's leg length (thigh + shin + ankle height), m.
 LEG_LENGTH = 0.42875 + 0.4305 + 0.06825
 
@@ -234,45 +241,51 @@ def seven_link_robot(
 
 
 def default_gait(**changes: object) -> GaitSpec:
-    """The interim default gait problem of the seven-link biped: the stance foot
-    pivots on the sole point under the ankle, like a point foot.
+    """The default gait problem of the seven-link biped: a flat-foot walking cycle.
 
-    It is the kind of problem ``examples/robots/seven_link.urdf`` gets from its
-    scaled default, and a stopgap: the heel and toe are free (nothing keeps
-    them above the ground), and the foot pivots on a point the real foot could
-    not balance on; the optimum turns the stance foot through 1 rad at the
-    10 rad/s velocity bound. It solves (optimal in about 3 s, cost 1057), but
-    today's point-foot simulation does not walk it: under computed torque the
-    stance heel touches the ground at once (the simulation counts the
-    contacts as points that must stay off the ground), and without the
-    contacts the stance foot loses contact at once. That is why the
-    seven-link presets are not in :func:`gaitopt.problems.names`. The
-    multi-domain heel-toe and flat-foot gaits replace it.
+    One contact domain, ``"flat"``: the stance heel and toe on the ground
+    (:meth:`gaitopt.hybrid.HybridGait.flat_foot`), until the swing heel and toe
+    touch down together (a sole strike), the impact and the relabelling. On
+    it the robot is fully actuated (six torques for the six angles the flat
+    foot leaves free), so the joint-space laws apply as they are
+    (:mod:`gaitopt.controllers.joint_space`).
 
-    Hybrid zero dynamics with Bezier virtual constraints of degree 5 on the
-    six actuated joints (phase: the hip's position along the ground), 0.6
-    m steps at an average 1.0 m/s (0.6 s), ``|u| <= 250`` N m, every link
-    within +-pi/2 of vertical and +-10 rad/s, the torso within +-0.3 rad,
-    knees never hyperextended, friction coefficient 0.8, the swing sole above
-    the ground at every collocation point and at least
-    :func:`gaitopt.problems.mid_step_clearance` of the default legs (1/16 of
-    0.9275 m, 5.8 cm) above it at mid-step, cost
-    ``torque_squared_per_distance``, 16 Hermite-Simpson intervals.
+    The gait is posed with margins, so that it walks under a real plant (the
+    evaluation's 150 N m actuator limit, sensor noise, 1 kHz sampled
+    controllers): each contact's normal force at least
+    :data:`MIN_NORMAL_FORCE` (100 N, against the 1 N of a bare solve, so that
+    a torque error does not lift the heel or the toe), ``|u| <=``
+    :data:`TORQUE_LIMIT` (120 N m: headroom below the plant's limit for the
+    feedback), the swing heel and toe at least :data:`SWING_CLEARANCE` (2 cm)
+    above the ground until the strike, every link within +-pi/2 of vertical
+    and the torso within +-0.3 rad, rates within 3 rad/s, knees never
+    hyperextended, ankles within +-0.4 rad, friction coefficient 0.8. An
+    average 0.4 m/s, the step's duration free in [0.6, 1.2] s, cost
+    ``torque_squared_per_distance``, 24 Hermite-Simpson intervals.
     ``changes`` override any GaitSpec field.
     """
+    from gaitopt.hybrid import HybridGait
+
+    hybrid = HybridGait.flat_foot(
+        robot(), min_normal_force=MIN_NORMAL_FORCE, clearance=SWING_CLEARANCE
+    )
     spec = GaitSpec(
-        step_length=0.6,
-        speed=1.0,
-        torque_limit=250.0,
+        speed=0.4,
+        duration_bounds=(0.6, 1.2),
+        torque_limit=TORQUE_LIMIT,
         default_angle_limits=(-math.pi / 2, math.pi / 2),
         angle_limits={"torso": (-0.3, 0.3)},
-        velocity_limit=10.0,
-        joint_limits={"stance_knee": (0.0, 2.5), "swing_knee": (0.0, 2.5)},
+        velocity_limit=3.0,
+        joint_limits={
+            "stance_knee": (0.0, 2.5),
+            "swing_knee": (0.0, 2.5),
+            "stance_ankle": (-0.4, 0.4),
+            "swing_ankle": (-0.4, 0.4),
+        },
         mu=0.8,
-        mid_step_clearance=mid_step_clearance(LEG_LENGTH),
         cost="torque_squared_per_distance",
         transcription="hermite-simpson",
-        intervals=16,
-        hzd=HZD(bezier_degree=5, phase="hip_position"),
+        intervals=24,
+        hybrid=hybrid,
     )
     return spec.replace(**changes) if changes else spec

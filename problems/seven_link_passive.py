@@ -10,17 +10,22 @@ ankles: hips and knees actuated, 7 DOF, 4 inputs. Coordinates, in order:
 swing_foot``.
 
 The default gait problem (:func:`default_gait`) is an interim one that
-pivots on the sole point under the ankle, like a point foot; the
-multi-domain heel-toe and flat-foot gaits replace it.
+pivots on the sole point under the ankle, like a point foot. It is not in
+:func:`gaitopt.problems.names`: the seven-link biped walks its flat-foot
+cycle (:func:`gaitopt.problems.seven_link.default_gait`) with the ankles
+actuated, and with passive ankles a flat foot is not fully actuated (six
+free angles, four torques).
 """
 
 from __future__ import annotations
 
+import math
+
 from gaitopt.model.robot import RobotSpec
 from gaitopt.optim.spec import GaitSpec
 
-from .seven_link import PARAMETERS, RANGES, seven_link_robot
-from .seven_link import default_gait as _actuated_default_gait
+from ._chain import mid_step_clearance
+from .seven_link import LEG_LENGTH, PARAMETERS, RANGES, seven_link_robot
 
 __all__ = ["PARAMETERS", "RANGES", "default_gait", "robot"]
 
@@ -59,14 +64,41 @@ def robot(
 
 
 def default_gait(**changes: object) -> GaitSpec:
-    """The interim default gait problem: :func:`gaitopt.problems.seven_link.default_gait`'s
-    step, pivoting on the sole point under the ankle, as a free trajectory
-    (no virtual constraints: with the ankles passive, the hips and knees are
-    too few inputs for them). It solves (optimal in about 3 s, cost 2124, at
+    """The interim default gait problem: a step that pivots on the sole point under
+    the ankle, like a point foot, as a free trajectory (no virtual constraints:
+    with the ankles passive, the hips and knees are too few inputs for them).
+
+    0.6 m steps at an average 1.0 m/s (0.6 s), ``|u| <= 250`` N m, every link
+    within +-pi/2 of vertical and +-10 rad/s, the torso within +-0.3 rad, knees
+    never hyperextended, friction coefficient 0.8, the swing sole above the
+    ground at every collocation point and at least
+    :func:`gaitopt.problems.mid_step_clearance` of the default legs (5.8 cm)
+    above it at mid-step, cost ``torque_squared_per_distance``, 16
+    Hermite-Simpson intervals. It solves (optimal in about 3 s, cost 2124, at
     the friction bound), but computed torque cannot track it on a robot with
     three unactuated degrees of freedom: the stance foot loses contact at
-    once. The multi-domain heel-toe and flat-foot gaits replace it.
+    once.
+
+    It stays interim because the seven-link biped's walking default, the
+    flat-foot cycle (:func:`gaitopt.problems.seven_link.default_gait`), needs
+    the ankles: on a flat foot the stance foot's angle is fixed and six
+    angles are free, but with passive ankles only four torques drive them,
+    so the flat foot is not fully actuated and the joint-space law
+    (:func:`gaitopt.controllers.joint_space.joint_space`) refuses it.
     ``changes`` override any GaitSpec field.
     """
-    spec = _actuated_default_gait(hzd=None)
+    spec = GaitSpec(
+        step_length=0.6,
+        speed=1.0,
+        torque_limit=250.0,
+        default_angle_limits=(-math.pi / 2, math.pi / 2),
+        angle_limits={"torso": (-0.3, 0.3)},
+        velocity_limit=10.0,
+        joint_limits={"stance_knee": (0.0, 2.5), "swing_knee": (0.0, 2.5)},
+        mu=0.8,
+        mid_step_clearance=mid_step_clearance(LEG_LENGTH),
+        cost="torque_squared_per_distance",
+        transcription="hermite-simpson",
+        intervals=16,
+    )
     return spec.replace(**changes) if changes else spec

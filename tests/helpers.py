@@ -12,17 +12,35 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 import gaitopt
 from gaitopt import problems
 
 __all__ = [
+    "POINT_FOOT_PRESETS",
     "arr",
     "flat_compass_gait",
     "free_five_link",
+    "preset_params",
     "random_states",
     "write_v1_library",
 ]
+
+
+#: The presets of ``problems.names()`` whose default gait problem is a point-foot step
+#: (the others' are cycles of contact domains: seven_link's flat foot).
+POINT_FOOT_PRESETS = tuple(n for n in problems.names() if problems.default_gait(n).hybrid is None)
+
+
+def preset_params() -> list[Any]:
+    """``problems.names()`` as pytest parameters, those whose default gait problem is a
+    cycle of contact domains marked slow (its solve takes minutes on two cores, the
+    point-foot presets' seconds)."""
+    return [
+        n if n in POINT_FOOT_PRESETS else pytest.param(n, marks=pytest.mark.slow)
+        for n in problems.names()
+    ]
 
 
 def random_states(

@@ -87,6 +87,7 @@ __all__ = [
     "ablation_controllers",
     "as_published",
     "default_tuning",
+    "experiment_reference",
     "held_out_cases",
     "learning_report",
     "load_tuning",
@@ -538,10 +539,18 @@ def run_cases(
     equal to a :func:`~gaitopt.simulate` call), whose ``progress`` lines (runs
     done) go where ``progress`` says (:mod:`gaitopt._util.progress`). A case's own
     plant options (sensing) replace ``plant``'s, whose torque limit they keep.
+
+    A gait of several contact domains (``gait.domains``: seven_link's flat
+    foot) walks them, so its runs go one by one through
+    :func:`~gaitopt.simulate` (the batched runner has no contact domains),
+    tracking :func:`experiment_reference`: the joint-space outputs in a fully
+    actuated domain.
     """
     from ..sim.batch import Rollout, rollouts
     from ..sim.settings import SimSettings
 
+    if getattr(gait, "domains", ()):
+        return _run_serial(model, gait, items, steps=steps, plant=plant, h=h, keep=keep, say=progress)
     runs = []
     for k, (controller, case) in enumerate(items):
         sc = case.scenario
@@ -576,14 +585,76 @@ def run_cases(
 
 def _case_metrics(run: Any, model: Any) -> dict[str, Any]:
     """The metrics of a run of :func:`run_cases` (its label holds the case's event)."""
+    label = run.info["label"]
+    return _run_metrics(run, model, label["event_time"], label["required"])
+
+
+def _run_metrics(run: Any, model: Any, event_time: float, required: int) -> dict[str, Any]:
+    """:func:`~gaitopt.sim.metrics.tracking_metrics` from ``event_time``, and ``rms_error``."""
     from ..sim.metrics import tracking_metrics
 
-    label = run.info["label"]
-    m = tracking_metrics(
-        run, model, event_time=label["event_time"], steps_required=label["required"]
-    )
+    m = tracking_metrics(run, model, event_time=event_time, steps_required=required)
     m["rms_error"] = _rms_all(run)
     return m
+
+
+def experiment_reference(model: Any, gait: Any) -> Any:
+    """What the experiments' controllers track on ``gait``.
+
+    A gait of several contact domains: its time reference with joint-space
+    outputs (``TimeReference(model, gait, outputs="joint")``), so that in a
+    fully actuated domain (a flat foot) the laws are the joint-space ones,
+    ``u = g^-1 [...]`` with ``y = S (q - q_d)`` (:mod:`gaitopt.controllers.joint_space`);
+    a point-foot gait: the gait itself (its default reference).
+    """
+    if not getattr(gait, "domains", ()):
+        return gait
+    from ..sim.reference import TimeReference
+
+    return TimeReference(model, gait, outputs="joint")
+
+
+def _run_serial(
+    model: Any,
+    gait: Any,
+    items: Sequence[tuple[Controller, Case]],
+    *,
+    steps: int,
+    plant: Any,
+    h: float,
+    keep: bool,
+    say: Progress,
+) -> list[dict[str, Any]]:
+    """:func:`run_cases` one :func:`~gaitopt.simulate` call at a time (a gait of domains)."""
+    from ..sim.simulation import simulate
+
+    sink = line_sink(say)
+    reference = experiment_reference(model, gait)
+    rows = []
+    every = max(1, len(items) // 20)
+    t0 = time.perf_counter()
+    for k, (controller, case) in enumerate(items):
+        sc = case.scenario
+        run = simulate(
+            model,
+            controller,
+            reference,
+            t_final=_t_final(case, steps, gait),
+            h=h,
+            max_steps=steps,
+            disturbances=tuple(sc.disturbances),
+            faults=tuple(sc.faults),
+            plant=_combine(plant, getattr(sc, "plant", None)),
+        )
+        row = {"status": run.status, "message": run.message}
+        row.update(_run_metrics(run, model, case.event_time, steps))
+        if keep:
+            row["run"] = run
+        rows.append(row)
+        if sink is not None and ((k + 1) % every == 0 or k + 1 == len(items)):
+            wall = time.perf_counter() - t0
+            sink(f"runs: {k + 1}/{len(items)} runs, {(k + 1) / wall:.2f} runs/s")
+    return rows
 
 
 def _combine(base: Any, extra: Any) -> Any:

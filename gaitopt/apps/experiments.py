@@ -19,6 +19,15 @@ gait's 150 N m actuator limit, and tabulates the metrics of
 controllers by default (``sample_time = 1e-3``, zero-order hold; the RK4
 plant step is 1 ms as well).
 
+On seven_link (``paper(model_of_seven_link)``) the gait is its default
+problem, the flat-foot cycle: in its one domain the stance heel and toe are
+on the ground, the robot is fully actuated, and every controller tracks the
+joint-space outputs ``y = S (q - q_d)`` (the six angles but the stance
+foot's): the sliding-mode laws are the paper's joint-space law ``u = g^-1
+[...]`` (:mod:`gaitopt.controllers.joint_space`). The scenarios name the same
+parts (``stance_thigh.mass``, the ``hip``) and the same numbers; its runs go
+one by one (the batched runner has no contact domains).
+
 These scenarios are the tuning's training cases (:mod:`gaitopt.apps.evaluation`);
 :func:`comparison` runs both configurations (as published, and tuned by the
 evaluation's protocol) on held-out cases, and :func:`ablation` compares the
@@ -59,6 +68,7 @@ from ..sim.plant import Plant
 from ..sim.simulation import simulate
 
 __all__ = [
+    "ROBOTS",
     "SCENARIOS",
     "AblationResult",
     "ComparisonResult",
@@ -76,11 +86,37 @@ SCENARIOS = {"A": "paper-disturbance", "B": "mass-fault", "C": "push"}
 MASS_SCALES = (1.1, 1.2, 1.3, 1.4, 1.5)
 
 
+#: The presets the experiments run on, and the gait each tracks (:func:`paper_gait`).
+ROBOTS = ("five_link", "seven_link")
+
+
 def paper_gait(model: Any = None) -> Any:
-    """The five_link gait of the experiments (an HZD gait with 5 cm of clearance)."""
-    robot, spec = problems.default_problem("five_link")
+    """The gait of the experiments on ``model`` (default five_link).
+
+    five_link: its default problem as an HZD gait with 5 cm of clearance.
+    seven_link: its default problem, the flat-foot cycle
+    (:func:`gaitopt.problems.seven_link.default_gait`), on which the robot
+    is fully actuated and the controllers run the joint-space laws
+    (:func:`gaitopt.apps.evaluation.experiment_reference`).
+
+    Raises
+    ------
+    ValueError
+        For a model of another robot (the message names :data:`ROBOTS`).
+    RuntimeError
+        When the gait optimisation fails.
+    """
+    name = "five_link" if model is None else model.robot.name
+    if name not in ROBOTS:
+        raise ValueError(
+            f"model: the experiments' gaits are those of {', '.join(ROBOTS)}, got a model of "
+            f"{name!r} (pass its gait)"
+        )
+    robot, spec = problems.default_problem(name)
     model = build_model(robot) if model is None else model
-    gait = optimize_gait(model, spec.replace(hzd=HZD(5), mid_step_clearance=0.05))
+    if name == "five_link":
+        spec = spec.replace(hzd=HZD(5), mid_step_clearance=0.05)
+    gait = optimize_gait(model, spec)
     if not gait.success:
         raise RuntimeError(f"paper_gait: the gait optimisation failed: {gait.message}")
     return gait
@@ -292,9 +328,10 @@ def paper(
     Parameters
     ----------
     model : BipedModel, optional
-        The five_link model (built when omitted).
+        The robot (built when omitted: five_link; seven_link runs on its
+        flat-foot gait, see the module docstring).
     gait : Gait, optional
-        The gait to track (default :func:`paper_gait`).
+        The gait to track (default :func:`paper_gait` of ``model``).
     controllers : dict, optional
         Name to controller (default: the paper's own settings,
         :func:`gaitopt.apps.evaluation.as_published` with ``sample_time``).
@@ -338,8 +375,11 @@ def paper(
         model = build_model(problems.get("five_link"))
     if gait is None:
         if say is not None:
-            say("optimising the five_link HZD gait")
+            say(f"optimising the {model.robot.name} gait of the experiments")
         gait = paper_gait(model)
+    from .evaluation import experiment_reference
+
+    reference = experiment_reference(model, gait)
     if controllers is None:
         from .evaluation import as_published
 
@@ -370,7 +410,7 @@ def paper(
                 run = simulate(
                     model,
                     controller,
-                    gait,
+                    reference,
                     t_final=t_max,
                     h=h,
                     max_steps=steps,
@@ -606,7 +646,7 @@ def comparison(
     Parameters
     ----------
     model, gait
-        The five_link model and the gait (:func:`paper_gait`).
+        The robot and the gait (:func:`paper_gait`).
     tuning : Tuning
         The tuned gains (:func:`gaitopt.apps.evaluation.tune` or
         :func:`~gaitopt.apps.evaluation.load_tuning`); its protocol gives the
