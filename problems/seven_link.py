@@ -40,10 +40,10 @@ and the toe 0.216 m ahead of it (``contacts``: ``st_heel``, ``st_toe``,
 ``sw_heel``, ``sw_toe``). The foot's length is ``heel_length +
 toe_length``.
 
-The default gait problem (:func:`default_gait`) is an interim one: it
-pivots on the sole point under the ankle, like a point foot, with the heel
-and toe free (nothing keeps them above the ground). The multi-domain
-heel-toe and flat-foot gaits replace it.
+The default gait problem (:func:`default_gait`) is the flat-foot cycle: the
+stance heel and toe on the ground until the sole strike, a gait of one
+contact domain on which the robot is fully actuated, posed with margins (the
+least normal force, torque headroom, swing clearance) for a real plant.
 """
 
 from __future__ import annotations
@@ -111,10 +111,10 @@ RANGES: dict[str, Param] = {
 
 #: The default gait's least normal force of each contact (the heel, the toe), N.
 MIN_NORMAL_FORCE = 100.0
-#: The default gait's torque bound, N m: below the evaluation plant's 150 N m.
-TORQUE_LIMIT = 120.0
+#: The default gait's torque bound, N m: 20 N m below the evaluation plant's 150 N m.
+TORQUE_LIMIT = 130.0
 #: The default gait's least height of the swing heel and toe before the strike, m.
-SWING_CLEARANCE = 0.02
+SWING_CLEARANCE = 0.015
 
 #: The default robot's leg length (thigh + shin + ankle height), m.
 LEG_LENGTH = 0.42875 + 0.4305 + 0.06825
@@ -255,14 +255,18 @@ def default_gait(**changes: object) -> GaitSpec:
     controllers): each contact's normal force at least
     :data:`MIN_NORMAL_FORCE` (100 N, against the 1 N of a bare solve, so that
     a torque error does not lift the heel or the toe), ``|u| <=``
-    :data:`TORQUE_LIMIT` (120 N m: headroom below the plant's limit for the
-    feedback), the swing heel and toe at least :data:`SWING_CLEARANCE` (2 cm)
+    :data:`TORQUE_LIMIT` (130 N m: 20 N m of headroom below the plant's limit
+    for the feedback), the swing heel and toe at least :data:`SWING_CLEARANCE`
+    (1.5 cm)
     above the ground until the strike, every link within +-pi/2 of vertical
     and the torso within +-0.3 rad, rates within 3 rad/s, knees never
     hyperextended, ankles within +-0.4 rad, friction coefficient 0.8. An
     average 0.4 m/s, the step's duration free in [0.6, 1.2] s, cost
-    ``torque_squared_per_distance``, 24 Hermite-Simpson intervals.
-    ``changes`` override any GaitSpec field.
+    ``torque_squared_per_distance``, 24 Hermite-Simpson intervals. It solves
+    from the generic guess (optimal in about 6 s in the virtual machine: 0.48 m
+    in 1.2 s, the least normal force and the torque bound active). Under the
+    evaluation's plant no controller walks it yet (see "seven_link" in
+    ``docs/evaluation.md``). ``changes`` override any GaitSpec field.
     """
     from gaitopt.hybrid import HybridGait
 

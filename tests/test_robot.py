@@ -221,7 +221,7 @@ SEVEN = ("seven_link", "seven_link_passive")
 
 def test_seven_link_is_listed_with_its_flat_foot_default_and_the_passive_one_is_not() -> None:
     """seven_link's default problem is the flat-foot cycle (with margins: 100 N on the
-    heel and on the toe, 120 N m of the plant's 150, 2 cm of swing clearance), so it is
+    heel and on the toe, 130 N m of the plant's 150, 1.5 cm of swing clearance), so it is
     in names(); seven_link_passive's stays interim (point-foot style on the sole: with
     passive ankles a flat foot is not fully actuated), reachable but not listed."""
     assert "seven_link" in problems.names()
@@ -236,11 +236,13 @@ def test_seven_link_is_listed_with_its_flat_foot_default_and_the_passive_one_is_
     assert flat.hzd is None and flat.hybrid is not None
     (domain,) = flat.hybrid.domains
     assert domain.name == "flat" and domain.contacts == ("st_heel", "st_toe")
-    assert domain.min_normal_force == 100.0 and domain.clearance == 0.02
-    assert flat.torque_limit == 120.0
+    assert domain.min_normal_force == 100.0 and domain.clearance == 0.015
+    assert flat.torque_limit == 130.0
     passive = problems.default_gait("seven_link_passive")
     assert passive.hzd is None and passive.hybrid is None
-    assert "not fully actuated" in (problems.module("seven_link_passive").default_gait.__doc__ or "")
+    assert "not fully actuated" in (
+        problems.module("seven_link_passive").default_gait.__doc__ or ""
+    )
     with pytest.raises(
         ValueError, match=r"known problems: .*rabbit, seven_link, seven_link_passive"
     ):

@@ -93,10 +93,12 @@ __all__ = [
     "load_tuning",
     "replace_compensator",
     "run_cases",
+    "runnable",
     "training_cases",
     "tune",
     "tuning_mismatch",
     "uncertainty_bound",
+    "unsupported",
 ]
 
 #: Version of the tuning file's schema (``format = "gaitopt.tuning"``).
@@ -550,7 +552,9 @@ def run_cases(
     from ..sim.settings import SimSettings
 
     if getattr(gait, "domains", ()):
-        return _run_serial(model, gait, items, steps=steps, plant=plant, h=h, keep=keep, say=progress)
+        return _run_serial(
+            model, gait, items, steps=steps, plant=plant, h=h, keep=keep, say=progress
+        )
     runs = []
     for k, (controller, case) in enumerate(items):
         sc = case.scenario
@@ -612,6 +616,38 @@ def experiment_reference(model: Any, gait: Any) -> Any:
     from ..sim.reference import TimeReference
 
     return TimeReference(model, gait, outputs="joint")
+
+
+def unsupported(gait: Any, scenario: Scenario) -> str:
+    """Why ``scenario`` cannot run on ``gait`` ("" when it can).
+
+    The simulation of a gait of several contact domains applies joint torques
+    (:class:`~gaitopt.sim.disturbances.JointTorque`) but no force at a point
+    (:class:`~gaitopt.sim.disturbances.PushForce`: the point's Jacobian is
+    taken from the point foot, which moves in the domains of other anchors),
+    so the pushes do not run on seven_link's flat foot.
+    """
+    if not getattr(gait, "domains", ()):
+        return ""
+    for d in scenario.disturbances:
+        if not isinstance(d, JointTorque):
+            return (
+                f"{scenario.name}: not run, a {type(d).__name__} is not supported on a gait of "
+                "contact domains (the hybrid simulation applies joint torques only)"
+            )
+    return ""
+
+
+def runnable(gait: Any, cases: Sequence[Case]) -> tuple[tuple[Case, ...], dict[str, str]]:
+    """The cases that run on ``gait``, and why each other one does not (:func:`unsupported`)."""
+    keep, skipped = [], {}
+    for case in cases:
+        why = unsupported(gait, case.scenario)
+        if why:
+            skipped[case.name] = why
+        else:
+            keep.append(case)
+    return tuple(keep), skipped
 
 
 def _run_serial(
@@ -687,6 +723,7 @@ def uncertainty_bound(
     """
     protocol = Protocol() if protocol is None else protocol
     cases = training_cases(protocol.event_time) if cases is None else tuple(cases)
+    cases = runnable(gait, cases)[0]
     ct = ComputedTorque(sample_time=protocol.sample_time)
     rows = run_cases(
         model,
@@ -988,6 +1025,12 @@ def tune(
         if n not in FAMILIES:
             raise ValueError(f"families: unknown family {n!r}; known: {', '.join(FAMILIES)}")
     cases = training_cases(protocol.event_time) if cases is None else tuple(cases)
+    cases, skipped = runnable(gait, cases)
+    if say is not None:
+        for why in skipped.values():
+            say(f"training case {why}")
+    if not cases:
+        raise ValueError("cases: none of the training cases runs on this gait")
     t0 = time.perf_counter()
     if say is not None:
         say("measuring the uncertainty bound on the training cases")

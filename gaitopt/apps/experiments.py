@@ -377,7 +377,7 @@ def paper(
         if say is not None:
             say(f"optimising the {model.robot.name} gait of the experiments")
         gait = paper_gait(model)
-    from .evaluation import experiment_reference
+    from .evaluation import experiment_reference, unsupported
 
     reference = experiment_reference(model, gait)
     if controllers is None:
@@ -402,8 +402,16 @@ def paper(
     }
     rows = []
     runs: dict[tuple[str, ...], Any] = {}
+    skipped: dict[str, str] = {}
+    settings["skipped"] = skipped
     for letter in scenarios:
         for variant, scenario in _variants(letter, mass_scales, event_time):
+            why = unsupported(gait, scenario)
+            if why:
+                skipped[f"{letter} {variant}".strip()] = why
+                if say is not None:
+                    say(f"{letter}: {why}")
+                continue
             for name, controller in controllers.items():
                 if say is not None:
                     say(f"{letter} {variant} {name}".replace("  ", " "))
@@ -670,6 +678,10 @@ def comparison(
             raise ValueError(f"configurations: unknown {conf!r}; known: 'as published', 'tuned'")
     protocol = tuning.protocol
     cases = evaluation.held_out_cases() if cases is None else tuple(cases)
+    cases, skipped = evaluation.runnable(gait, cases)
+    if say is not None:
+        for why in skipped.values():
+            say(f"held-out case {why}")
     sets = {
         "as published": evaluation.as_published(protocol.sample_time),
         "tuned": tuning.controllers(),
@@ -708,6 +720,7 @@ def comparison(
         "sample_time": protocol.sample_time,
         "torque_limit": protocol.torque_limit,
         "case_descriptions": {c.name: c.scenario.description for c in cases},
+        "skipped": skipped,
     }
     return ComparisonResult(rows=rows, settings=settings, runs=runs)
 
@@ -808,6 +821,7 @@ def ablation(
     say = line_sink(progress)
     steps = integer("steps", steps, lo=1)
     cases = evaluation.held_out_cases() if cases is None else tuple(cases)
+    cases = evaluation.runnable(gait, cases)[0]
     if say is not None:
         say("ablation: measuring the network's effective gain")
     ctrls, numbers = evaluation.ablation_controllers(model, gait, tuning)
