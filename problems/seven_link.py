@@ -51,9 +51,8 @@ from __future__ import annotations
 import math
 
 from gaitopt.model.robot import Contact, Link, RobotSpec
-from gaitopt.optim.spec import HZD, GaitSpec
+from gaitopt.optim.spec import GaitSpec
 
-from ._chain import mid_step_clearance
 from ._params import GRAVITY, INERTIA, LENGTH, MASS, SLOPE, Param, check_parameters
 
 PARAMETERS: dict[str, object] = {

@@ -35,8 +35,8 @@ def seven_flat() -> tuple[gaitopt.BipedModel, gaitopt.Gait]:
 def test_the_stored_gait_is_seven_links_default_problem_with_its_margins(seven_flat) -> None:
     """The file is the optimum of ``problems.default_problem("seven_link")``: the same
     robot and spec, optimal, each contact's normal force at least 100 N, the torques
-    within 120 N m (30 N m below the evaluation plant's limit)."""
-    model, gait = seven_flat
+    within 130 N m (20 N m below the evaluation plant's limit)."""
+    _, gait = seven_flat
     robot, spec = problems.default_problem("seven_link")
     assert gait.robot == robot and gait.spec == spec
     assert gait.status == "optimal", gait.message

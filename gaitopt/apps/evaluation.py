@@ -682,7 +682,7 @@ def _run_serial(
             faults=tuple(sc.faults),
             plant=_combine(plant, getattr(sc, "plant", None)),
         )
-        row = {"status": run.status, "message": run.message}
+        row: dict[str, Any] = {"status": run.status, "message": run.message}
         row.update(_run_metrics(run, model, case.event_time, steps))
         if keep:
             row["run"] = run
