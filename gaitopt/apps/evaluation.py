@@ -718,8 +718,9 @@ def uncertainty_bound(
 
     The largest ``|delta_i(t)|`` (the true uncertainty of the outputs'
     acceleration that the loop records) over the training runs under the
-    default computed-torque controller, after each case's event. Eq. 13 of
-    the paper needs ``rho >= ||delta||`` for the sliding condition.
+    default computed-torque controller, after each case's event (over the
+    whole run when it fell before the event). Eq. 13 of the paper needs ``rho
+    >= ||delta||`` for the sliding condition.
     """
     protocol = Protocol() if protocol is None else protocol
     cases = training_cases(protocol.event_time) if cases is None else tuple(cases)
@@ -737,6 +738,9 @@ def uncertainty_bound(
     for row, case in zip(rows, cases):
         run = row["run"]
         after = run.t >= case.event_time
+        if not after.any():
+            # The run fell before the event: its whole run is all there is to measure.
+            after = np.ones(run.t.size, bool)
         d = np.abs(np.atleast_2d(run.signals["delta"])[:, after])
         if d.size:
             peak = np.maximum(peak, d.max(axis=1))
