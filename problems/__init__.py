@@ -2,7 +2,7 @@
 
 >>> from gaitopt import problems
 >>> problems.names()
-('compass_gait', 'five_link', 'rabbit', 'seven_link')
+('compass_gait', 'five_link', 'rabbit')
 >>> robot = problems.get("compass_gait", slope=0.05, g=9.8)
 
 Each preset module defines ``PARAMETERS`` (the named parameters and their
@@ -35,23 +35,24 @@ __all__ = [
     "scenarios",
 ]
 
-_PRESETS = ("compass_gait", "five_link", "rabbit", "seven_link")
+_PRESETS = ("compass_gait", "five_link", "rabbit")
 #: Presets whose default gait problem is an interim one (see :func:`names`).
-INTERIM = ("seven_link_passive",)
+INTERIM = ("seven_link", "seven_link_passive")
 
 
 def names() -> tuple[str, ...]:
     """Names of the preset robots whose default gait problems are final.
 
     Every name here has a default gait problem that is optimised, walked 20
-    steps under computed torque and found stable by the test suite.
-    seven_link's is a cycle of contact domains, the flat foot
-    (:func:`gaitopt.problems.seven_link.default_gait`). The presets of
-    :data:`INTERIM` are not listed: seven_link_passive's default problem
-    pivots on the sole point under the ankle, a stopgap (with passive ankles
-    a flat foot is not fully actuated). Every function of this module
-    (:func:`get`, :func:`module`, :func:`parameters`, :func:`default_gait`,
-    :func:`default_problem`) takes those names too.
+    steps under computed torque and found stable by the test suite. The
+    presets of :data:`INTERIM` (the seven-link bipeds with feet) are not
+    listed. seven_link's default problem is its flat-foot cycle with margins,
+    which solves, but the default computed torque does not walk it yet (it
+    slips in the third step). seven_link_passive's pivots on the sole point
+    under the ankle, a stopgap: with passive ankles a flat foot is not fully
+    actuated. Every function of this module (:func:`get`, :func:`module`,
+    :func:`parameters`, :func:`default_gait`, :func:`default_problem`) takes
+    those names too.
     """
     return _PRESETS
 

@@ -10,11 +10,11 @@ ankles: hips and knees actuated, 7 DOF, 4 inputs. Coordinates, in order:
 swing_foot``.
 
 The default gait problem (:func:`default_gait`) is an interim one that
-pivots on the sole point under the ankle, like a point foot. It is not in
-:func:`gaitopt.problems.names`: the seven-link biped walks its flat-foot
-cycle (:func:`gaitopt.problems.seven_link.default_gait`) with the ankles
-actuated, and with passive ankles a flat foot is not fully actuated (six
-free angles, four torques).
+pivots on the sole point under the ankle, like a point foot. The
+seven-link biped's flat-foot cycle
+(:func:`gaitopt.problems.seven_link.default_gait`) needs the ankles: with
+passive ankles a flat foot is not fully actuated (six free angles, four
+torques).
 """
 
 from __future__ import annotations

@@ -53,10 +53,8 @@ def test_problems_lists_presets(capsys) -> None:
     assert main(["problems"]) == 0
     out = capsys.readouterr().out
     assert "five_link: torso_length=0.204" in out
-    # seven_link (its default the flat-foot cycle) is listed like the others; the
-    # passive-ankle one, marked as having an interim default problem.
-    assert "\nseven_link: torso_length=0.504" in out
-    assert "seven_link (interim" not in out
+    # The presets with feet are listed, marked as having an interim default problem.
+    assert "seven_link (interim default problem): " in out
     assert "seven_link_passive (interim default problem): " in out
 
 

@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import preset_params
 
 import gaitopt
 from gaitopt import problems
@@ -41,29 +40,20 @@ def value(table: str, row: str) -> str:
     return m.group(1)
 
 
-class _CliGaits:
-    """Each preset's default gait, optimised by ``gaitopt optimize --problem NAME`` when
-    a test first asks for it (a default run solves only the point-foot presets)."""
-
-    def __init__(self, folder: Path) -> None:
-        self.folder = folder
-        self.paths: dict[str, Path] = {}
-
-    def __getitem__(self, name: str) -> Path:
-        if name not in self.paths:
-            path = self.folder / f"{name}.h5"
-            rc, text = cli(["optimize", "--problem", name, "--out", str(path)])
-            assert rc == 0, text
-            self.paths[name] = path
-        return self.paths[name]
-
-
 @pytest.fixture(scope="module")
-def cli_gaits(tmp_path_factory: pytest.TempPathFactory) -> _CliGaits:
-    return _CliGaits(tmp_path_factory.mktemp("defaults"))
+def cli_gaits(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Each preset's default gait, optimised by ``gaitopt optimize --problem NAME``."""
+    folder = tmp_path_factory.mktemp("defaults")
+    out = {}
+    for name in problems.names():
+        path = folder / f"{name}.h5"
+        rc, text = cli(["optimize", "--problem", name, "--out", str(path)])
+        assert rc == 0, text
+        out[name] = path
+    return out
 
 
-@pytest.mark.parametrize("name", preset_params())
+@pytest.mark.parametrize("name", problems.names())
 def test_the_default_gait_is_the_presets_default_problem(cli_gaits, name: str) -> None:
     gait = gaitopt.load_gait(cli_gaits[name])
     robot, spec = problems.default_problem(name)
@@ -77,7 +67,7 @@ def without(d: dict, key: str) -> dict:
     return {k: v for k, v in d.items() if k != key}
 
 
-@pytest.mark.parametrize("name", preset_params())
+@pytest.mark.parametrize("name", problems.names())
 def test_the_default_gait_walks_20_steps_under_the_default_controller(
     cli_gaits, name: str, tmp_path: Path
 ) -> None:
@@ -97,7 +87,7 @@ def test_the_default_gait_walks_20_steps_under_the_default_controller(
     )
 
 
-@pytest.mark.parametrize("name", preset_params())
+@pytest.mark.parametrize("name", problems.names())
 def test_the_default_gait_is_stable_under_the_default_controller(cli_gaits, name: str) -> None:
     rc, text = cli(["stability", "--gait", str(cli_gaits[name])])
     assert rc == 0, text

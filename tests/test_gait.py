@@ -8,7 +8,7 @@ import time
 import h5py
 import numpy as np
 import pytest
-from helpers import POINT_FOOT_PRESETS, flat_compass_gait, free_five_link
+from helpers import flat_compass_gait, free_five_link
 
 import gaitopt
 from gaitopt import GaitSpec, SolverOptions, load_gait, optimize_gait, problems
@@ -22,17 +22,16 @@ VM = SolverOptions(compile="no")
 
 @pytest.fixture(scope="module")
 def default_gaits() -> dict[str, tuple[gaitopt.BipedModel, gaitopt.Gait]]:
-    """Each point-foot preset's default gait from the generic guess (compiled NLP where
-    possible); seven_link's flat-foot cycle is checked in test_defaults.py."""
+    """Each preset's default gait from the generic guess (compiled NLP where possible)."""
     out = {}
-    for name in POINT_FOOT_PRESETS:
+    for name in problems.names():
         robot, spec = problems.default_problem(name)
         model = gaitopt.build_model(robot)
         out[name] = (model, optimize_gait(model, spec))
     return out
 
 
-@pytest.mark.parametrize("name", POINT_FOOT_PRESETS)
+@pytest.mark.parametrize("name", problems.names())
 def test_default_gait_solves_and_satisfies_the_physics(default_gaits, name: str) -> None:
     model, gait = default_gaits[name]
     assert gait.success, gait.message

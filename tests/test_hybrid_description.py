@@ -72,7 +72,7 @@ def heel_toe_data() -> dict[str, Any]:
 
 # ------------------------------------------------------------ constructors
 #: Every preset: those of problems.names() and the robots with feet.
-PRESETS = (*problems.names(), *problems.INTERIM)
+PRESETS = (*problems.names(), "seven_link", "seven_link_passive")
 
 
 @pytest.mark.parametrize("name", PRESETS)

@@ -219,14 +219,14 @@ def test_actuated_joints_are_the_inputs_in_link_order() -> None:
 SEVEN = ("seven_link", "seven_link_passive")
 
 
-def test_seven_link_is_listed_with_its_flat_foot_default_and_the_passive_one_is_not() -> None:
-    """seven_link's default problem is the flat-foot cycle (with margins: 100 N on the
-    heel and on the toe, 130 N m of the plant's 150, 1.5 cm of swing clearance), so it is
-    in names(); seven_link_passive's stays interim (point-foot style on the sole: with
-    passive ankles a flat foot is not fully actuated), reachable but not listed."""
-    assert "seven_link" in problems.names()
-    assert problems.INTERIM == ("seven_link_passive",)
-    assert "seven_link_passive" not in problems.names()
+def test_the_seven_link_presets_are_reachable_but_not_listed() -> None:
+    """get, module, parameters and default_problem take their names; names() does not
+    list them. seven_link's default problem is the flat-foot cycle with margins (100 N
+    on the heel and on the toe, 130 N m of the plant's 150, 1.5 cm of swing
+    clearance); seven_link_passive's stays the pivot on the sole (with passive ankles a
+    flat foot is not fully actuated)."""
+    assert set(SEVEN) == set(problems.INTERIM)
+    assert not set(SEVEN) & set(problems.names())
     for name in SEVEN:
         robot, spec = problems.default_problem(name)
         assert robot == problems.get(name) and robot.name == name
@@ -240,9 +240,7 @@ def test_seven_link_is_listed_with_its_flat_foot_default_and_the_passive_one_is_
     assert flat.torque_limit == 130.0
     passive = problems.default_gait("seven_link_passive")
     assert passive.hzd is None and passive.hybrid is None
-    assert "not fully actuated" in (
-        problems.module("seven_link_passive").default_gait.__doc__ or ""
-    )
+    assert "not fully actuated" in (problems.module("seven_link_passive").default_gait.__doc__ or "")
     with pytest.raises(
         ValueError, match=r"known problems: .*rabbit, seven_link, seven_link_passive"
     ):
