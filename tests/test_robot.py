@@ -240,7 +240,9 @@ def test_the_seven_link_presets_are_reachable_but_not_listed() -> None:
     assert flat.torque_limit == 130.0
     passive = problems.default_gait("seven_link_passive")
     assert passive.hzd is None and passive.hybrid is None
-    assert "not fully actuated" in (problems.module("seven_link_passive").default_gait.__doc__ or "")
+    assert "not fully actuated" in (
+        problems.module("seven_link_passive").default_gait.__doc__ or ""
+    )
     with pytest.raises(
         ValueError, match=r"known problems: .*rabbit, seven_link, seven_link_passive"
     ):
