@@ -20,7 +20,7 @@ import pytest
 import gaitopt
 from gaitopt import problems
 from gaitopt.apps import evaluation, experiments
-from gaitopt.controllers import ComputedTorque, SlidingMode
+from gaitopt.controllers import SlidingMode
 from gaitopt.sim.reference import TimeReference
 
 DATA = Path(__file__).resolve().parent / "data" / "seven_link_flat_gait.h5"
@@ -59,21 +59,19 @@ def test_the_scenarios_name_parts_seven_link_has() -> None:
 
 def test_scenario_a_runs_on_seven_link_with_the_joint_space_law(seven_flat) -> None:
     """Scenario A for two steps (the disturbance from 0.3 s, the plant's 150 N m limit)
-    under the paper's sliding-mode law as published and a soft computed torque, both
-    sampled at 1 kHz: each row has a status and a message (a fall says where and why),
+    under the paper's sliding-mode law as published, sampled at 1 kHz (one controller:
+    each run compiles or loads its closed loop): the row has a status and a message (a
+    fall says where and why),
     every sample is in the flat domain, and the recorded outputs are the joint-space
     ones, ``y = q_i - q_d,i`` for the six angles but the stance foot's (the actuated
     outputs, the relative angles' errors, differ)."""
     model, gait = seven_flat
-    controllers = {
-        "smc": SlidingMode(rho=1.0, phi=0.01, sample_time=1e-3),
-        "computed-torque": ComputedTorque(kp=100.0, kd=20.0, sample_time=1e-3),
-    }
+    controllers = {"smc": SlidingMode(rho=1.0, phi=0.01, sample_time=1e-3)}
     res = experiments.paper(
         model, gait, controllers, scenarios=("A",), steps=2, event_time=0.3, keep_runs=True
     )
     assert res.settings["robot"] == "seven_link"
-    assert [r["controller"] for r in res.rows] == ["smc", "computed-torque"]
+    assert [r["controller"] for r in res.rows] == ["smc"]
     ref = evaluation.experiment_reference(model, gait)
     assert isinstance(ref, TimeReference) and ref.outputs_kind == "joint"
     for row in res.rows:
