@@ -90,3 +90,18 @@ def test_scenario_a_runs_on_seven_link_with_the_joint_space_law(seven_flat) -> N
         gap = np.abs(y - joint).max()
         assert gap < 1e-4, gap
         assert np.abs(y - actuated).max() > 10 * gap
+
+
+def test_pushes_are_not_run_on_a_gait_of_domains_and_say_so(seven_flat) -> None:
+    """The hybrid simulation applies joint torques only: scenario C (a push at the hip)
+    gives no row, and the result names it with the reason; the held-out pushes are left
+    out of the runnable cases alike, the other cases kept in order."""
+    model, gait = seven_flat
+    res = experiments.paper(model, gait, {"smc": SlidingMode(sample_time=1e-3)}, scenarios=("C",))
+    assert res.rows == []
+    assert "PushForce is not supported on a gait of contact domains" in res.settings["skipped"]["C"]
+    cases = evaluation.held_out_cases()
+    kept, skipped = evaluation.runnable(gait, cases)
+    assert sorted(skipped) == ["push -60 N", "push 80 N early", "torso push 40 N late"]
+    assert [c.name for c in kept] == [c.name for c in cases if c.name not in skipped]
+    assert evaluation.runnable(object(), cases) == (cases, {})  # a point-foot gait: all
