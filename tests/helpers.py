@@ -17,17 +17,10 @@ import gaitopt
 from gaitopt import problems
 
 __all__ = [
-    "SEVEN_LINK_JOINT_LIMITS",
     "arr",
-    "cli_ok",
-    "cli_refused",
     "flat_compass_gait",
     "free_five_link",
-    "made_up_heel_toe",
     "random_states",
-    "seven_link_cycle",
-    "seven_link_heel_toe",
-    "two_point_foot_steps",
     "write_v1_library",
 ]
 
@@ -47,31 +40,6 @@ def random_states(
 def arr(x: Any) -> np.ndarray:
     """A CasADi DM (or anything array-like) as a squeezed float array."""
     return np.asarray(x, dtype=float).squeeze()
-
-
-def cli_ok(capsys: Any, argv: list[str]) -> str:
-    """Run the command line ``gaitopt <argv>`` (``capsys``: pytest's fixture), assert it
-    exits 0 and return its standard output."""
-    from gaitopt.apps.cli import main
-
-    assert main(argv) == 0, capsys.readouterr().err
-    return capsys.readouterr().out
-
-
-def cli_refused(capsys: Any, argv: list[str], *needles: str) -> str:
-    """Run ``gaitopt <argv>``, assert it is refused as a user error (exit 2, one line
-    ``gaitopt: error: ...`` on standard error holding each of ``needles``, no
-    traceback, nothing on standard output) and return that line."""
-    from gaitopt.apps.cli import main
-
-    assert main(argv) == 2
-    cap = capsys.readouterr()
-    lines = cap.err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("gaitopt: error: "), cap.err
-    assert "Traceback" not in cap.err and cap.out == ""
-    for n in needles:
-        assert n in lines[0], lines[0]
-    return lines[0]
 
 
 def process_group(pgid: int) -> list[int]:
@@ -101,114 +69,6 @@ def flat_compass_gait(**changes: Any) -> tuple[Any, gaitopt.GaitSpec]:
     problem before the default moved to the passive gait's slope and step)."""
     robot = problems.get("compass_gait", actuated=True, slope=0.0)
     return robot, problems.default_gait("compass_gait", step_length=0.5, **changes)
-
-
-#: The joint ranges of seven_link's walkable cycles, rad: knees without hyperextension,
-#: ankles within 0.4 rad.
-SEVEN_LINK_JOINT_LIMITS = {
-    "stance_knee": (0.0, 2.5),
-    "swing_knee": (0.0, 2.5),
-    "stance_ankle": (-0.4, 0.4),
-    "swing_ankle": (-0.4, 0.4),
-}
-
-
-def seven_link_cycle(
-    kind: str,
-    *,
-    walkable: bool = True,
-    hybrid_options: dict[str, Any] | None = None,
-    **changes: Any,
-) -> tuple[gaitopt.BipedModel, gaitopt.GaitSpec]:
-    """seven_link and a gait problem over its cycle ``HybridGait.<kind>(robot,
-    **hybrid_options)`` (``"flat_foot"``, ``"heel_toe"``): the default gait without its
-    virtual constraints, mid-step clearance and step length; ``walkable`` adds the
-    bounds of the cycles the tests solve (0.4 m/s, the duration in [0.6, 1.2] s, rates
-    within 3 rad/s, :data:`SEVEN_LINK_JOINT_LIMITS`); ``changes`` override any field.
-    Returns ``(model, spec)``."""
-    from gaitopt.hybrid import HybridGait
-
-    robot = problems.get("seven_link")
-    fields: dict[str, Any] = {
-        "hzd": None,
-        "mid_step_clearance": None,
-        "step_length": None,
-        "hybrid": getattr(HybridGait, kind)(robot, **(hybrid_options or {})),
-    }
-    if walkable:
-        fields.update(
-            speed=0.4,
-            duration_bounds=(0.6, 1.2),
-            velocity_limit=3.0,
-            joint_limits=SEVEN_LINK_JOINT_LIMITS,
-        )
-    fields.update(changes)
-    return gaitopt.build_model(robot), problems.default_gait("seven_link", **fields)
-
-
-def seven_link_heel_toe() -> tuple[gaitopt.BipedModel, gaitopt.GaitSpec]:
-    """seven_link's walkable heel-toe cycle (flat, toe, heel) on meshes of 12, 8 and 6
-    intervals, each domain with a least duration (0.2, 0.1 and 0.05 s), Ipopt allowed
-    1000 iterations: ``(model, spec)``."""
-    import dataclasses
-
-    model, spec = seven_link_cycle(
-        "heel_toe",
-        intervals=12,
-        domain_intervals=(12, 8, 6),
-        domain_durations=((0.2, 1.0), (0.1, 1.0), (0.05, 0.5)),
-    )
-    return model, spec.replace(solver=dataclasses.replace(spec.solver, max_iter=1000))
-
-
-def made_up_heel_toe(seed: int) -> tuple[gaitopt.BipedModel, gaitopt.GaitSpec, list[Any]]:
-    """A heel-toe cycle of made-up numbers (no solve): seven_link, its heel-toe problem
-    on meshes of 4, 3 and 2 intervals, and one ``gaitopt.optim.cycle.Segment`` a domain
-    (flat, toe, heel; 0.3, 0.5 and 0.1 s long), its states, accelerations, inputs and
-    contact forces drawn from ``numpy.random.default_rng(seed)``:
-    ``(model, spec, segments)``."""
-    from gaitopt.optim.cycle import Segment
-
-    model, spec = seven_link_cycle(
-        "heel_toe", walkable=False, intervals=4, domain_intervals=(4, 3, 2)
-    )
-    assert spec.hybrid is not None
-    rng = np.random.default_rng(seed)
-    segments = []
-    for dom, N, T in zip(spec.hybrid.domains, (4, 3, 2), (0.3, 0.5, 0.1), strict=True):
-        n = 2 * N + 1
-        q, dq, ddq = (0.1 * rng.standard_normal((model.nq, n)) for _ in range(3))
-        lam = rng.standard_normal((model.domain(dom.contacts).n_rows, n))
-        t = np.linspace(0.0, T, n)
-        u = rng.standard_normal((model.nu, n))
-        segments.append(Segment(dom.name, dom.contacts, T, t, q, dq, ddq, t, u, lam, ddq, N))
-    return model, spec, segments
-
-
-def two_point_foot_steps(
-    spec: gaitopt.GaitSpec, intervals: tuple[int, int], robot: Any
-) -> gaitopt.GaitSpec:
-    """Two point-foot steps ``a``, ``b`` of ``spec`` as one cycle (each ended by the swing
-    foot's touch-down, an impact and the relabelling), on meshes of ``intervals``, of
-    twice the step and the duration."""
-    from gaitopt.hybrid import Domain, Guard, HybridGait, Reset
-
-    steps = tuple(
-        Domain(name, (robot.feet[0].name,), clearance=spec.min_clearance) for name in "ab"
-    )
-    cycle = HybridGait(
-        steps,
-        (Guard.touchdown(robot.feet[1].name),) * 2,
-        (Reset("impact", relabel=True),) * 2,
-    )
-    lo, hi = spec.duration_bounds
-    assert spec.step_length is not None
-    return spec.replace(
-        hybrid=cycle,
-        domain_intervals=intervals,
-        step_length=2 * spec.step_length,
-        duration_bounds=(2 * lo, 2 * hi),
-    )
 
 
 #: The root attributes of a version-1 library file, in the order it wrote them.
