@@ -46,9 +46,11 @@ def names() -> tuple[str, ...]:
     Every name here has a default gait problem that is optimised, walked 20
     steps under computed torque and found stable by the test suite. The
     presets of :data:`INTERIM` (the seven-link bipeds with feet) are not
-    listed: their default problems pivot on the sole point under the ankle,
-    a stopgap until the multi-domain heel-toe and flat-foot gaits replace
-    them. Every function of this module (:func:`get`, :func:`module`,
+    listed. seven_link's default problem is its flat-foot cycle with margins,
+    which solves, but the default computed torque does not walk it yet (it
+    slips in the third step). seven_link_passive's pivots on the sole point
+    under the ankle, a stopgap: with passive ankles a flat foot is not fully
+    actuated. Every function of this module (:func:`get`, :func:`module`,
     :func:`parameters`, :func:`default_gait`, :func:`default_problem`) takes
     those names too.
     """

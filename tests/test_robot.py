@@ -220,8 +220,11 @@ SEVEN = ("seven_link", "seven_link_passive")
 
 
 def test_the_seven_link_presets_are_reachable_but_not_listed() -> None:
-    """Their default problems are interim (point-foot style on the sole): get, module,
-    parameters and default_problem take the names; names() does not list them."""
+    """get, module, parameters and default_problem take their names; names() does not
+    list them. seven_link's default problem is the flat-foot cycle with margins (100 N
+    on the heel and on the toe, 130 N m of the plant's 150, 1.5 cm of swing
+    clearance); seven_link_passive's stays the pivot on the sole (with passive ankles a
+    flat foot is not fully actuated)."""
     assert set(SEVEN) == set(problems.INTERIM)
     assert not set(SEVEN) & set(problems.names())
     for name in SEVEN:
@@ -229,9 +232,17 @@ def test_the_seven_link_presets_are_reachable_but_not_listed() -> None:
         assert robot == problems.get(name) and robot.name == name
         assert spec == problems.default_gait(name)
         assert problems.parameters(name)["ankle_height"] == 0.06825
-        assert "multi-domain" in (problems.module(name).default_gait.__doc__ or "")
-    assert problems.default_gait("seven_link").hzd is not None
-    assert problems.default_gait("seven_link_passive").hzd is None
+    flat = problems.default_gait("seven_link")
+    assert flat.hzd is None and flat.hybrid is not None
+    (domain,) = flat.hybrid.domains
+    assert domain.name == "flat" and domain.contacts == ("st_heel", "st_toe")
+    assert domain.min_normal_force == 100.0 and domain.clearance == 0.015
+    assert flat.torque_limit == 130.0
+    passive = problems.default_gait("seven_link_passive")
+    assert passive.hzd is None and passive.hybrid is None
+    assert "not fully actuated" in (
+        problems.module("seven_link_passive").default_gait.__doc__ or ""
+    )
     with pytest.raises(
         ValueError, match=r"known problems: .*rabbit, seven_link, seven_link_passive"
     ):

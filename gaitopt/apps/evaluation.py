@@ -87,15 +87,18 @@ __all__ = [
     "ablation_controllers",
     "as_published",
     "default_tuning",
+    "experiment_reference",
     "held_out_cases",
     "learning_report",
     "load_tuning",
     "replace_compensator",
     "run_cases",
+    "runnable",
     "training_cases",
     "tune",
     "tuning_mismatch",
     "uncertainty_bound",
+    "unsupported",
 ]
 
 #: Version of the tuning file's schema (``format = "gaitopt.tuning"``).
@@ -538,10 +541,20 @@ def run_cases(
     equal to a :func:`~gaitopt.simulate` call), whose ``progress`` lines (runs
     done) go where ``progress`` says (:mod:`gaitopt._util.progress`). A case's own
     plant options (sensing) replace ``plant``'s, whose torque limit they keep.
+
+    A gait of several contact domains (``gait.domains``: seven_link's flat
+    foot) walks them, so its runs go one by one through
+    :func:`~gaitopt.simulate` (the batched runner has no contact domains),
+    tracking :func:`experiment_reference`: the joint-space outputs in a fully
+    actuated domain.
     """
     from ..sim.batch import Rollout, rollouts
     from ..sim.settings import SimSettings
 
+    if getattr(gait, "domains", ()):
+        return _run_serial(
+            model, gait, items, steps=steps, plant=plant, h=h, keep=keep, say=progress
+        )
     runs = []
     for k, (controller, case) in enumerate(items):
         sc = case.scenario
@@ -576,14 +589,108 @@ def run_cases(
 
 def _case_metrics(run: Any, model: Any) -> dict[str, Any]:
     """The metrics of a run of :func:`run_cases` (its label holds the case's event)."""
+    label = run.info["label"]
+    return _run_metrics(run, model, label["event_time"], label["required"])
+
+
+def _run_metrics(run: Any, model: Any, event_time: float, required: int) -> dict[str, Any]:
+    """:func:`~gaitopt.sim.metrics.tracking_metrics` from ``event_time``, and ``rms_error``."""
     from ..sim.metrics import tracking_metrics
 
-    label = run.info["label"]
-    m = tracking_metrics(
-        run, model, event_time=label["event_time"], steps_required=label["required"]
-    )
+    m = tracking_metrics(run, model, event_time=event_time, steps_required=required)
     m["rms_error"] = _rms_all(run)
     return m
+
+
+def experiment_reference(model: Any, gait: Any) -> Any:
+    """What the experiments' controllers track on ``gait``.
+
+    A gait of several contact domains: its time reference with joint-space
+    outputs (``TimeReference(model, gait, outputs="joint")``), so that in a
+    fully actuated domain (a flat foot) the laws are the joint-space ones,
+    ``u = g^-1 [...]`` with ``y = S (q - q_d)`` (:mod:`gaitopt.controllers.joint_space`);
+    a point-foot gait: the gait itself (its default reference).
+    """
+    if not getattr(gait, "domains", ()):
+        return gait
+    from ..sim.reference import TimeReference
+
+    return TimeReference(model, gait, outputs="joint")
+
+
+def unsupported(gait: Any, scenario: Scenario) -> str:
+    """Why ``scenario`` cannot run on ``gait`` ("" when it can).
+
+    The simulation of a gait of several contact domains applies joint torques
+    (:class:`~gaitopt.sim.disturbances.JointTorque`) but no force at a point
+    (:class:`~gaitopt.sim.disturbances.PushForce`: the point's Jacobian is
+    taken from the point foot, which moves in the domains of other anchors),
+    so the pushes do not run on seven_link's flat foot.
+    """
+    if not getattr(gait, "domains", ()):
+        return ""
+    for d in scenario.disturbances:
+        if not isinstance(d, JointTorque):
+            return (
+                f"{scenario.name}: not run, a {type(d).__name__} is not supported on a gait of "
+                "contact domains (the hybrid simulation applies joint torques only)"
+            )
+    return ""
+
+
+def runnable(gait: Any, cases: Sequence[Case]) -> tuple[tuple[Case, ...], dict[str, str]]:
+    """The cases that run on ``gait``, and why each other one does not (:func:`unsupported`)."""
+    keep, skipped = [], {}
+    for case in cases:
+        why = unsupported(gait, case.scenario)
+        if why:
+            skipped[case.name] = why
+        else:
+            keep.append(case)
+    return tuple(keep), skipped
+
+
+def _run_serial(
+    model: Any,
+    gait: Any,
+    items: Sequence[tuple[Controller, Case]],
+    *,
+    steps: int,
+    plant: Any,
+    h: float,
+    keep: bool,
+    say: Progress,
+) -> list[dict[str, Any]]:
+    """:func:`run_cases` one :func:`~gaitopt.simulate` call at a time (a gait of domains)."""
+    from ..sim.simulation import simulate
+
+    sink = line_sink(say)
+    reference = experiment_reference(model, gait)
+    rows = []
+    every = max(1, len(items) // 20)
+    t0 = time.perf_counter()
+    for k, (controller, case) in enumerate(items):
+        sc = case.scenario
+        run = simulate(
+            model,
+            controller,
+            reference,
+            t_final=_t_final(case, steps, gait),
+            h=h,
+            max_steps=steps,
+            disturbances=tuple(sc.disturbances),
+            faults=tuple(sc.faults),
+            plant=_combine(plant, getattr(sc, "plant", None)),
+        )
+        row: dict[str, Any] = {"status": run.status, "message": run.message}
+        row.update(_run_metrics(run, model, case.event_time, steps))
+        if keep:
+            row["run"] = run
+        rows.append(row)
+        if sink is not None and ((k + 1) % every == 0 or k + 1 == len(items)):
+            wall = time.perf_counter() - t0
+            sink(f"runs: {k + 1}/{len(items)} runs, {(k + 1) / wall:.2f} runs/s")
+    return rows
 
 
 def _combine(base: Any, extra: Any) -> Any:
@@ -611,11 +718,13 @@ def uncertainty_bound(
 
     The largest ``|delta_i(t)|`` (the true uncertainty of the outputs'
     acceleration that the loop records) over the training runs under the
-    default computed-torque controller, after each case's event. Eq. 13 of
-    the paper needs ``rho >= ||delta||`` for the sliding condition.
+    default computed-torque controller, after each case's event (over the
+    whole run when it fell before the event). Eq. 13 of the paper needs ``rho
+    >= ||delta||`` for the sliding condition.
     """
     protocol = Protocol() if protocol is None else protocol
     cases = training_cases(protocol.event_time) if cases is None else tuple(cases)
+    cases = runnable(gait, cases)[0]
     ct = ComputedTorque(sample_time=protocol.sample_time)
     rows = run_cases(
         model,
@@ -629,6 +738,9 @@ def uncertainty_bound(
     for row, case in zip(rows, cases):
         run = row["run"]
         after = run.t >= case.event_time
+        if not after.any():
+            # The run fell before the event: its whole run is all there is to measure.
+            after = np.ones(run.t.size, bool)
         d = np.abs(np.atleast_2d(run.signals["delta"])[:, after])
         if d.size:
             peak = np.maximum(peak, d.max(axis=1))
@@ -917,6 +1029,12 @@ def tune(
         if n not in FAMILIES:
             raise ValueError(f"families: unknown family {n!r}; known: {', '.join(FAMILIES)}")
     cases = training_cases(protocol.event_time) if cases is None else tuple(cases)
+    cases, skipped = runnable(gait, cases)
+    if say is not None:
+        for why in skipped.values():
+            say(f"training case {why}")
+    if not cases:
+        raise ValueError("cases: none of the training cases runs on this gait")
     t0 = time.perf_counter()
     if say is not None:
         say("measuring the uncertainty bound on the training cases")
