@@ -17,6 +17,7 @@ import gaitopt
 from gaitopt import problems
 
 __all__ = [
+    "CYCLE_BASE",
     "FLAT",
     "SEVEN_LINK_JOINT_LIMITS",
     "arr",
@@ -151,6 +152,19 @@ SEVEN_LINK_JOINT_LIMITS = {
 }
 
 
+#: The bounds the seven_link cycle tests were measured on (those of seven_link's earlier
+#: pivot-gait default, not of its flat-foot default with margins): the tests' numbers
+#: (durations, fixed points, iterations) are of these problems.
+CYCLE_BASE: dict[str, Any] = {
+    "speed": 1.0,
+    "duration_bounds": (0.2, 2.0),
+    "torque_limit": 250.0,
+    "velocity_limit": 10.0,
+    "joint_limits": {"stance_knee": (0.0, 2.5), "swing_knee": (0.0, 2.5)},
+    "intervals": 16,
+}
+
+
 def seven_link_cycle(
     kind: str,
     *,
@@ -160,7 +174,8 @@ def seven_link_cycle(
 ) -> tuple[gaitopt.BipedModel, gaitopt.GaitSpec]:
     """seven_link and a gait problem over its cycle ``HybridGait.<kind>(robot,
     **hybrid_options)`` (``"flat_foot"``, ``"heel_toe"``): the default gait without its
-    virtual constraints, mid-step clearance and step length; ``walkable`` adds the
+    virtual constraints, mid-step clearance and step length, with :data:`CYCLE_BASE`'s
+    bounds; ``walkable`` adds the
     bounds of the cycles the tests solve (0.4 m/s, the duration in [0.6, 1.2] s, rates
     within 3 rad/s, :data:`SEVEN_LINK_JOINT_LIMITS`); ``changes`` override any field.
     Returns ``(model, spec)``."""
@@ -172,6 +187,7 @@ def seven_link_cycle(
         "mid_step_clearance": None,
         "step_length": None,
         "hybrid": getattr(HybridGait, kind)(robot, **(hybrid_options or {})),
+        **CYCLE_BASE,
     }
     if walkable:
         fields.update(
