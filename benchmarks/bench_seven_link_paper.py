@@ -1,10 +1,10 @@
-"""The paper's experiments A, B and C on seven_link's flat-foot gait, by the fair protocol.
+"""The paper's experiments A and B on seven_link's flat-foot gait, by the fair protocol.
 
 Run: ``python benchmarks/bench_seven_link_paper.py [--budget 8] [--gait FILE] [--out DIR]``
 
 The gait is seven_link's default problem, the flat-foot cycle
 (:func:`gaitopt.problems.seven_link.default_gait`: 100 N on the heel and on
-the toe at least, ``|u| <= 120`` N m, 2 cm of swing clearance), solved here
+the toe at least, ``|u| <= 130`` N m, 1.5 cm of swing clearance), solved here
 unless ``--gait`` gives a file of it. On its one domain the robot is fully
 actuated and every controller tracks the joint-space outputs ``y = S (q -
 q_d)``: the sliding-mode laws are the joint-space law ``u = g^-1 [...]``
@@ -13,9 +13,12 @@ q_d)``: the sliding-mode laws are the joint-space law ``u = g^-1 [...]``
 The protocol of :mod:`gaitopt.apps.evaluation`, the same for every family:
 the plant's 150 N m torque limit, sensor noise, 1 kHz zero-order-hold
 controllers; ``--budget`` objective evaluations per family (each runs the
-three training cases, 12 steps), half a Sobol sample and half Nelder-Mead;
-then every family, as published and tuned, on the paper's scenarios A, B
-(+10 ... +50 %) and C and on the 14 held-out cases (20 steps each). The
+training cases A and B +30 %, 12 steps), half a Sobol sample and half
+Nelder-Mead; then every family, as published and tuned, on the paper's
+scenarios A and B (+10 ... +50 %) and on the 11 held-out cases without a push
+(20 steps each). Scenario C, the training push and the three pushed held-out
+cases are skipped and said so: the simulation of a gait of contact domains
+takes joint torques but no force at a point. The
 runs of a gait of domains go one by one (the batched runner has no contact
 domains), so the full budget of 40 does not fit a short run: the budget
 printed in the tables is the one every family got.

@@ -249,9 +249,9 @@ def default_gait(**changes: object) -> GaitSpec:
     foot leaves free), so the joint-space laws apply as they are
     (:mod:`gaitopt.controllers.joint_space`).
 
-    The gait is posed with margins, so that it walks under a real plant (the
-    evaluation's 150 N m actuator limit, sensor noise, 1 kHz sampled
-    controllers): each contact's normal force at least
+    The gait is posed with margins meant for a real plant (the evaluation's
+    150 N m actuator limit, sensor noise, 1 kHz sampled controllers; they are
+    not enough yet, see below): each contact's normal force at least
     :data:`MIN_NORMAL_FORCE` (100 N, against the 1 N of a bare solve, so that
     a torque error does not lift the heel or the toe), ``|u| <=``
     :data:`TORQUE_LIMIT` (130 N m: 20 N m of headroom below the plant's limit
@@ -312,7 +312,7 @@ def heel_toe_gait(robot_spec: RobotSpec | None = None, **changes: object) -> Gai
     Every domain: friction coefficient 0.8, a least normal force of 20 N on each
     contact on the ground, the swing heel and toe 1 cm above the ground. An
     average 0.6 m/s over a step of 0.7 to 1.1 s (its length free), ``|u| <= 200``
-    N m (below the 250 N m of :func:`default_gait`: headroom for feedback), joint rates within
+    N m (headroom for feedback below the peak a looser bound lets it use), joint rates within
     3 rad/s, the knees within 0 to 2.5 rad, the ankles within +-0.4 rad, the
     torso within +-0.3 rad, cost ``torque_squared_per_distance``; Ipopt at most
     3000 iterations and 600 s of CPU time. From the generic guess the optimum

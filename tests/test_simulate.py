@@ -49,11 +49,46 @@ def test_passive_compass_gait_has_the_published_stable_limit_cycle(compass_cycle
     assert lc.period == pytest.approx(0.7347, abs=1e-3)
 
 
+#: The passive compass gait's fixed point, period, eigenvalues and Newton iterations as
+#: the code before the contact domains and the hybrid gaits found them (float.hex; the
+#: refactored Newton loop and the hybrid path reproduce them bit for bit on the VM).
+BEFORE_HYBRID = {
+    "state": (
+        "-0x1.bfd56dea44a12p-3",
+        "0x1.4b265ec311fffp-2",
+        "0x1.1781f400bc1c2p+0",
+        "0x1.823be1e7f08f6p-2",
+    ),
+    "period": "0x1.782d58904a6c5p-1",
+    "eigenvalues": (
+        ("-0x1.990a02f5d5c8ep-3", "0x1.16c59108cd1d0p-1"),
+        ("-0x1.990a02f5d5c8ep-3", "-0x1.16c59108cd1d0p-1"),
+        ("0x1.0d75f2b1c1e34p-3", "0x0.0p+0"),
+    ),
+    "iterations": 3,
+}
+
+
+def test_the_passive_limit_cycle_is_the_one_found_before_the_hybrid_gaits(compass_cycle) -> None:
+    """The point-foot return map and its Newton search give what they gave before the
+    hybrid work (stored numbers, :data:`BEFORE_HYBRID`; measured identical bit for bit,
+    asserted to 1e-13)."""
+    lc = compass_cycle
+    want = [float.fromhex(x) for x in BEFORE_HYBRID["state"]]
+    np.testing.assert_allclose(lc.state, want, rtol=0.0, atol=1e-13)
+    assert lc.period == pytest.approx(float.fromhex(BEFORE_HYBRID["period"]), abs=1e-13)
+    eig = [complex(float.fromhex(a), float.fromhex(b)) for a, b in BEFORE_HYBRID["eigenvalues"]]
+    np.testing.assert_allclose(np.sort_complex(lc.eigenvalues), np.sort_complex(eig), atol=1e-12)
+    assert lc.iterations == BEFORE_HYBRID["iterations"]
+
+
 def test_the_point_foot_hybrid_gait_has_the_same_limit_cycle_bit_for_bit(
     compass, compass_cycle
 ) -> None:
     """The point foot as the one-domain hybrid gait is today's return map: the same
-    fixed point, Jacobian, eigenvalues and period, number for number."""
+    fixed point, Jacobian, eigenvalues and period, number for number (the dispatch of a
+    point-foot ``hybrid`` to the point-foot map; the map itself is checked against the
+    numbers before the hybrid work by the test above)."""
     from gaitopt.hybrid import HybridGait
 
     guess = np.array(problems.compass_gait.PASSIVE_GAIT_GUESS)

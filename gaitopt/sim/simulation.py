@@ -426,8 +426,9 @@ def simulate(
         in :func:`~gaitopt.sim.batch.rollouts`), the signal
         ``domain`` (each sample's mode, an index into ``domains.names``), the
         per-contact signals ``contact_force`` (``(t, n)`` per watched contact,
-        N), ``contact_height`` (m; both at each sample's own state) and no
-        signal ``delta``.
+        N), ``contact_height`` (m; both at each sample's own state) and
+        ``delta`` (the outputs' acceleration uncertainty, on the domain's
+        nominal dynamics).
     start_domain : str, optional
         The name of the hybrid gait's domain ``x0`` is in (default its
         first); ``x0`` must satisfy its contacts (on the ground, at rest,
