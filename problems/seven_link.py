@@ -114,6 +114,14 @@ MIN_NORMAL_FORCE = 100.0
 TORQUE_LIMIT = 130.0
 #: The default gait's least height of the swing heel and toe before the strike, m.
 SWING_CLEARANCE = 0.015
+#: The seven-link gaits' joint limits, rad: knees never hyperextended (0 to 2.5),
+#: ankles within +-0.4.
+JOINT_LIMITS: dict[str, tuple[float, float]] = {
+    "stance_knee": (0.0, 2.5),
+    "swing_knee": (0.0, 2.5),
+    "stance_ankle": (-0.4, 0.4),
+    "swing_ankle": (-0.4, 0.4),
+}
 
 #: The default robot's leg length (thigh + shin + ankle height), m.
 LEG_LENGTH = 0.42875 + 0.4305 + 0.06825
@@ -279,12 +287,7 @@ def default_gait(**changes: object) -> GaitSpec:
         default_angle_limits=(-math.pi / 2, math.pi / 2),
         angle_limits={"torso": (-0.3, 0.3)},
         velocity_limit=3.0,
-        joint_limits={
-            "stance_knee": (0.0, 2.5),
-            "swing_knee": (0.0, 2.5),
-            "stance_ankle": (-0.4, 0.4),
-            "swing_ankle": (-0.4, 0.4),
-        },
+        joint_limits=JOINT_LIMITS,
         mu=0.8,
         cost="torque_squared_per_distance",
         transcription="hermite-simpson",
@@ -331,22 +334,13 @@ def heel_toe_gait(robot_spec: RobotSpec | None = None, **changes: object) -> Gai
     from gaitopt.hybrid import HybridGait
 
     spec = default_gait(
-        hzd=None,
-        mid_step_clearance=None,
-        step_length=None,
         speed=0.6,
         duration_bounds=(0.7, 1.1),
         torque_limit=200.0,
-        velocity_limit=3.0,
         intervals=12,
         domain_intervals=(12, 8, 6),
         domain_durations=((0.3, 0.8), (0.1, 0.3), (0.05, 0.15)),
-        joint_limits={
-            "stance_knee": (0.0, 2.5),
-            "swing_knee": (0.0, 2.5),
-            "stance_ankle": (-0.4, 0.4),
-            "swing_ankle": (-0.4, 0.4),
-        },
+        joint_limits=JOINT_LIMITS,
         hybrid=HybridGait.heel_toe(
             robot() if robot_spec is None else robot_spec, min_normal_force=20.0, clearance=0.01
         ),

@@ -15,6 +15,7 @@ import numpy as np
 
 import gaitopt
 from gaitopt import problems
+from gaitopt.problems import seven_link
 
 __all__ = [
     "CYCLE_BASE",
@@ -144,12 +145,7 @@ def flat_compass_gait(**changes: Any) -> tuple[Any, gaitopt.GaitSpec]:
 
 #: The joint ranges of seven_link's walkable cycles, rad: knees without hyperextension,
 #: ankles within 0.4 rad.
-SEVEN_LINK_JOINT_LIMITS = {
-    "stance_knee": (0.0, 2.5),
-    "swing_knee": (0.0, 2.5),
-    "stance_ankle": (-0.4, 0.4),
-    "swing_ankle": (-0.4, 0.4),
-}
+SEVEN_LINK_JOINT_LIMITS = seven_link.JOINT_LIMITS
 
 
 #: The bounds the seven_link cycle tests were measured on (those of seven_link's earlier
