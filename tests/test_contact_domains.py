@@ -576,16 +576,16 @@ def test_bad_contact_sets(seven) -> None:
         seven.impact_map(("heel",), TOE_DOMAIN)
     with pytest.raises(ValueError, match=r"^S_plus: need at least one contact"):
         seven.impact_map(TOE_DOMAIN, ())
-    # Two names for one point of a link.
+    # Two names for one point of a link: the robot itself is refused, so no domain
+    # can hold one point twice.
     extra = (
         Contact("st_mid", "st_foot", distance=ANKLE_HEIGHT),
         Contact("sw_mid", "sw_foot", distance=ANKLE_HEIGHT),
     )
-    other = gaitopt.build_model(seven_link_robot(extra=extra))
     with pytest.raises(
-        ValueError, match=r"^contacts: contacts 'st_sole' and 'st_mid' are at the same place"
+        ValueError, match=r"^contacts\['st_mid'\]: at the same place as the foot 'st_sole'"
     ):
-        other.domain(("st_sole", "st_heel", "st_mid"))
+        seven_link_robot(extra=extra)
 
 
 def test_compiled_equals_sx(seven, five) -> None:

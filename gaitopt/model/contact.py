@@ -78,8 +78,7 @@ def check_contacts(robot: RobotSpec, contacts: Any, what: str = "contacts") -> t
     WrongType
         If ``contacts`` is not a list or tuple of strings (a bare string is refused).
     ValueError
-        If it is empty, names an unknown contact, repeats one, or holds two
-        contacts at the same place on one link.
+        If it is empty, names an unknown contact or repeats one.
     """
     known = robot.contact_points
     if not isinstance(contacts, (list, tuple)):
@@ -104,18 +103,7 @@ def check_contacts(robot: RobotSpec, contacts: Any, what: str = "contacts") -> t
         if c in seen:
             raise ValueError(f"{what}: contact {c!r} appears twice in {list(contacts)}")
         seen.add(c)
-    by_name = robot.link_map
-    places: dict[tuple[str, float, float], str] = {}
-    for c in contacts:
-        spec = known[c]
-        dist = by_name[spec.link].length if spec.distance is None else spec.distance
-        key = (spec.link, round(dist, 12), round(spec.normal or 0.0, 12))
-        if key in places:
-            raise ValueError(
-                f"{what}: contacts {places[key]!r} and {c!r} are at the same place on link "
-                f"{spec.link!r}; a domain holds each point once"
-            )
-        places[key] = c
+    # Two names for one place cannot occur: RobotSpec refuses them.
     return tuple(contacts)
 
 
