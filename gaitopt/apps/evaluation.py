@@ -71,7 +71,8 @@ from ..controllers import (
     SlidingMode,
 )
 from ..problems.scenarios import Scenario
-from ..sim.disturbances import JointTorque, ParameterFault, PushForce
+from ..sim.disturbances import JointTorque, ParameterFault, PushForce, unsupported_on_domains
+from ..sim.simulation import gait_hybrid
 
 __all__ = [
     "FAMILIES",
@@ -551,7 +552,7 @@ def run_cases(
     from ..sim.batch import Rollout, rollouts
     from ..sim.settings import SimSettings
 
-    if getattr(gait, "domains", ()):
+    if gait_hybrid(gait) is not None:
         return _run_serial(
             model, gait, items, steps=steps, plant=plant, h=h, keep=keep, say=progress
         )
@@ -611,7 +612,7 @@ def experiment_reference(model: Any, gait: Any) -> Any:
     ``u = g^-1 [...]`` with ``y = S (q - q_d)`` (:mod:`gaitopt.controllers.joint_space`);
     a point-foot gait: the gait itself (its default reference).
     """
-    if not getattr(gait, "domains", ()):
+    if gait_hybrid(gait) is None:
         return gait
     from ..sim.reference import TimeReference
 
@@ -627,10 +628,10 @@ def unsupported(gait: Any, scenario: Scenario) -> str:
     taken from the point foot, which moves in the domains of other anchors),
     so the pushes do not run on seven_link's flat foot.
     """
-    if not getattr(gait, "domains", ()):
+    if gait_hybrid(gait) is None:
         return ""
     for d in scenario.disturbances:
-        if not isinstance(d, JointTorque):
+        if unsupported_on_domains(d):
             return (
                 f"{scenario.name}: not run, a {type(d).__name__} is not supported on a gait of "
                 "contact domains (the hybrid simulation applies joint torques only)"

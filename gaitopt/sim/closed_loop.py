@@ -72,7 +72,7 @@ from ..controllers.base import ControlContext, Controller
 from ..model import codegen
 from ..model.biped import BipedModel
 from ..optim.gait import Gait
-from .disturbances import Disturbance, JointTorque, ParameterFault
+from .disturbances import Disturbance, ParameterFault, unsupported_on_domains
 from .domains import Cycle, ModePhysics
 from .plant import LCG_MODULUS, LCG_MULTIPLIER, Plant, input_relabelling
 from .reference import Reference, reference_from_gait
@@ -1253,13 +1253,9 @@ class ClosedLoop:
             if not isinstance(d, Disturbance):
                 raise WrongType(f"disturbances: unknown disturbance {d!r}")
             d.check(model)
-            if cycle is not None and not cycle.point_foot and not isinstance(d, JointTorque):
-                # A force at a point acts through the point's Jacobian from feet[0],
-                # which moves in the domains of other anchors.
-                raise ValueError(
-                    f"disturbances: {type(d).__name__} is not supported with a hybrid gait of "
-                    "several domains (JointTorque is)"
-                )
+            why = "" if cycle is None or cycle.point_foot else unsupported_on_domains(d)
+            if why:
+                raise ValueError(f"disturbances: {why} (JointTorque is)")
         for f in self.faults:
             if not isinstance(f, ParameterFault):
                 raise WrongType(f"faults: expected ParameterFault, got {show(f)}")

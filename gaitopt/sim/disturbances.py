@@ -42,7 +42,7 @@ import numpy as np
 
 from .._util.validate import WrongType, is_number, number, sequence, show
 
-__all__ = ["Disturbance", "JointTorque", "ParameterFault", "PushForce"]
+__all__ = ["Disturbance", "JointTorque", "ParameterFault", "PushForce", "unsupported_on_domains"]
 
 
 @runtime_checkable
@@ -345,3 +345,16 @@ class ParameterFault:
 
     def structure(self) -> str:
         return self.param
+
+
+def unsupported_on_domains(d: object) -> str:
+    """Why the disturbance ``d`` cannot act in a run of a hybrid gait of several
+    domains ("" when it can).
+
+    Such a run applies joint torques (:class:`JointTorque`) but no force at a point
+    (:class:`PushForce`): a point's Jacobian is taken from the point foot
+    ``feet[0]``, which moves in the domains of other anchors.
+    """
+    if isinstance(d, JointTorque):
+        return ""
+    return f"{type(d).__name__} is not supported with a hybrid gait of several domains"
