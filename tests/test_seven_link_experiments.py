@@ -105,3 +105,6 @@ def test_pushes_are_not_run_on_a_gait_of_domains_and_say_so(seven_flat) -> None:
     assert sorted(skipped) == ["push -60 N", "push 80 N early", "torso push 40 N late"]
     assert [c.name for c in kept] == [c.name for c in cases if c.name not in skipped]
     assert evaluation.runnable(object(), cases) == (cases, {})  # a point-foot gait: all
+    pushes = [c for c in cases if c.name in skipped]
+    with pytest.raises(ValueError, match=r"^cases: none of the cases runs on this gait \(push"):
+        evaluation.uncertainty_bound(model, gait, cases=pushes)  # no bound of zeros

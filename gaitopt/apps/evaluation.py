@@ -725,7 +725,11 @@ def uncertainty_bound(
     """
     protocol = Protocol() if protocol is None else protocol
     cases = training_cases(protocol.event_time) if cases is None else tuple(cases)
-    cases = runnable(gait, cases)[0]
+    cases, skipped = runnable(gait, cases)
+    if not cases:
+        raise ValueError(
+            f"cases: none of the cases runs on this gait ({'; '.join(skipped.values())})"
+        )
     ct = ComputedTorque(sample_time=protocol.sample_time)
     rows = run_cases(
         model,
