@@ -14,6 +14,7 @@ JointTorque on the stance ankle: its amplitude and the gait's friction are numbe
 from __future__ import annotations
 
 import re
+from typing import Any
 
 import numpy as np
 import pytest
@@ -409,6 +410,18 @@ def test_an_impact_that_releases_a_contact_into_the_ground_ends_the_run(seven) -
     assert v_released[0] < -0.01 and float(m.group(1)) == pytest.approx(v_released[0], rel=1e-2)
 
 
+def _assert_sank(res: Any, contact: str, t: str) -> None:
+    """The run fell, at a time matching the pattern ``t``, when ``contact`` went more than
+    0.1 mm below the ground without a touchdown; its last domain has no exit."""
+    assert res.status == "fell"
+    assert re.fullmatch(
+        rf"fell at t = {t} s: {contact} is 0\.\d+ mm below the ground without a touchdown "
+        r"\(more than 0\.1 mm: it sank through it\)",
+        res.message,
+    ), res.message
+    assert res.domains.exit == ("",)
+
+
 def test_a_swing_foot_that_reaches_the_ground_behind_the_stance_toe_does_not_sink(seven) -> None:
     """Behind the anchor a swing contact's crossing is a scuff (the released foot of a
     strike), not a touchdown; but one that goes on into the ground ends the run as a
@@ -419,13 +432,7 @@ def test_a_swing_foot_that_reaches_the_ground_behind_the_stance_toe_does_not_sin
     for c in ("sw_heel", "sw_toe"):
         assert 1e-3 < _height(seven, c, BEHIND_Q) < 2e-3
     res = _on_toe(seven, BEHIND_Q, BEHIND_DQ)
-    assert res.status == "fell"
-    assert re.fullmatch(
-        r"fell at t = 0\.0\d\d\d s: sw_heel is 0\.\d+ mm below the ground without a touchdown "
-        r"\(more than 0\.1 mm: it sank through it\)",
-        res.message,
-    ), res.message
-    assert res.domains.exit == ("",)
+    _assert_sank(res, "sw_heel", r"0\.0\d\d\d")
     # The samples it keeps (before the fall) are above the ground.
     k = res.domains.contacts.index("sw_heel")
     assert res.signals["contact_height"][k].min() > 0
@@ -441,13 +448,7 @@ def test_a_contact_that_sinks_without_touching_down_ends_the_run(seven, contact)
     other = "sw_heel" if contact == "sw_toe" else "sw_toe"
     assert _height(seven, other, q) > 1e-3
     res = _on_toe(seven, q, BEHIND_DQ)
-    assert res.status == "fell"
-    assert re.fullmatch(
-        rf"fell at t = 0\.00\d\d s: {contact} is 0\.\d+ mm below the ground without a "
-        r"touchdown \(more than 0\.1 mm: it sank through it\)",
-        res.message,
-    ), res.message
-    assert res.domains.exit == ("",)
+    _assert_sank(res, contact, r"0\.00\d\d")
 
 
 def test_an_x0_with_a_contact_below_the_ground_is_refused(seven) -> None:
