@@ -19,6 +19,14 @@ from gaitopt.model import codegen
 # them (the virtual machine and the C agree to rounding, not bit for bit). The
 # background compile has its own tests (test_first_touch.py), which unset this.
 os.environ.setdefault("GAITOPT_NLP_COMPILE", "yes")
+# The suite compiles its generated C at -O1 unless GAITOPT_CFLAGS says otherwise: a cold
+# run spends most of its time in the compiler, which is several times faster at -O1 than at
+# the default -O3. Neither level lets the compiler reorder or fuse floating-point
+# operations, so the compiled functions give the same bits
+# (test_codegen.py::test_the_test_flags_give_the_default_flags_bits checks this). The
+# tests of the flags themselves run with the defaults (the `fresh` fixture).
+TEST_CFLAGS = "-O1 -ffp-contract=off"
+os.environ.setdefault("GAITOPT_CFLAGS", TEST_CFLAGS)
 
 PRESETS = problems.names()
 #: Robot files whose models the physics tests check too (a URDF import: a foot link, a

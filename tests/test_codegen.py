@@ -304,3 +304,40 @@ def test_batched_evaluation_matches_single(model) -> None:
         np.testing.assert_allclose(out[:, k], single, rtol=1e-12, atol=1e-12)
     with pytest.raises(ValueError, match="n: must be >= 1"):
         codegen.batched(model.functions["M"], 0)
+
+
+def test_the_test_flags_give_the_default_flags_bits(fresh, monkeypatch, models, seven) -> None:
+    """The suite compiles at -O1 (conftest.TEST_CFLAGS) for speed: the model functions
+    and a contact domain's dynamics compiled at -O1 and at the default flags give the
+    same bits on random inputs (neither level reorders or fuses floating-point
+    operations)."""
+    from conftest import TEST_CFLAGS
+
+    from gaitopt.model.biped import _renamed
+
+    flat = seven.domain(("st_heel", "st_toe")).parametric
+    functions = [
+        *(_renamed(models["five_link"].functions[n], f"flags_{n}") for n in ("M", "impact", "grf")),
+        *(_renamed(flat[n], f"flags_flat_{n}") for n in ("dynamics_ext", "wrench", "cop")),
+    ]
+    built = {}
+    for label, flags in (("default", None), ("test", TEST_CFLAGS)):
+        if flags is None:
+            monkeypatch.delenv("GAITOPT_CFLAGS", raising=False)
+        else:
+            monkeypatch.setenv("GAITOPT_CFLAGS", flags)
+        monkeypatch.setenv("GAITOPT_CACHE_DIR", str(fresh.parent / label))
+        built[label] = codegen.compile_functions(functions, name=f"flags_{label}")
+        assert all(codegen.is_compiled(f) for f in built[label])
+    assert codegen._cflags() == TEST_CFLAGS.split()
+    rng = np.random.default_rng(3)
+    compared = 0
+    for f_def, f_test in zip(built["default"], built["test"], strict=True):
+        for _ in range(20):
+            ins = [rng.uniform(-2, 2, f_def.size_in(i)) for i in range(f_def.n_in())]
+            a, b = f_def(*ins), f_test(*ins)
+            a, b = (a,) if f_def.n_out() == 1 else a, (b,) if f_def.n_out() == 1 else b
+            for x, y in zip(a, b, strict=True):
+                assert np.asarray(x).tobytes() == np.asarray(y).tobytes(), f_def.name()
+                compared += np.asarray(x).size
+    assert compared > 1000
