@@ -79,14 +79,16 @@ def fresh(monkeypatch, tmp_path) -> Path:
 
 
 @pytest.fixture(scope="session")
-def flat_foot_cycle() -> tuple[gaitopt.BipedModel, gaitopt.GaitSpec, object]:
+def flat_foot_cycle(
+    seven: gaitopt.BipedModel,
+) -> tuple[gaitopt.BipedModel, gaitopt.GaitSpec, object]:
     """seven_link's flat-foot cycle (``HybridGait.flat_foot``: 24 Hermite-Simpson
     intervals, 0.4 m/s, the duration free in [0.6, 1.2] s, rates within 3 rad/s, ankles
     within 0.4 rad), solved once per session in the virtual machine: ``(model, spec,
     CycleResult)`` (the Gait is ``gaitopt.optim.cycle.cycle_gait(model, result)``)."""
     from gaitopt.optim.cycle import optimize_cycle
 
-    model, spec = seven_link_cycle("flat_foot", intervals=24)
+    model, spec = seven_link_cycle("flat_foot", intervals=24, model=seven)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("GAITOPT_NLP_COMPILE", "no")  # one solve: the virtual machine
         res = optimize_cycle(model, spec)
@@ -95,11 +97,13 @@ def flat_foot_cycle() -> tuple[gaitopt.BipedModel, gaitopt.GaitSpec, object]:
 
 
 @pytest.fixture(scope="session")
-def walk_flat_gait() -> tuple[gaitopt.BipedModel, gaitopt.Gait]:
+def walk_flat_gait(seven: gaitopt.BipedModel) -> tuple[gaitopt.BipedModel, gaitopt.Gait]:
     """seven_link's flat-foot cycle as ``flat_foot_cycle`` poses it but with 1 cm of
     swing clearance (walkable: the swing toe does not scuff the ground), solved by
     ``optimize_gait`` into a Gait with domains: ``(model, gait)``."""
-    model, spec = seven_link_cycle("flat_foot", hybrid_options={"clearance": 0.01}, intervals=24)
+    model, spec = seven_link_cycle(
+        "flat_foot", hybrid_options={"clearance": 0.01}, intervals=24, model=seven
+    )
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("GAITOPT_NLP_COMPILE", "no")  # one solve: the virtual machine
         gait = gaitopt.optimize_gait(model, spec)

@@ -166,6 +166,7 @@ def seven_link_cycle(
     *,
     walkable: bool = True,
     hybrid_options: dict[str, Any] | None = None,
+    model: gaitopt.BipedModel | None = None,
     **changes: Any,
 ) -> tuple[gaitopt.BipedModel, gaitopt.GaitSpec]:
     """seven_link and a gait problem over its cycle ``HybridGait.<kind>(robot,
@@ -174,7 +175,8 @@ def seven_link_cycle(
     bounds; ``walkable`` adds the
     bounds of the cycles the tests solve (0.4 m/s, the duration in [0.6, 1.2] s, rates
     within 3 rad/s, :data:`SEVEN_LINK_JOINT_LIMITS`); ``changes`` override any field.
-    Returns ``(model, spec)``."""
+    ``model``: seven_link's model when the caller has it (the session fixture
+    ``seven``), else built. Returns ``(model, spec)``."""
     from gaitopt.hybrid import HybridGait
 
     robot = problems.get("seven_link")
@@ -193,7 +195,9 @@ def seven_link_cycle(
             joint_limits=SEVEN_LINK_JOINT_LIMITS,
         )
     fields.update(changes)
-    return gaitopt.build_model(robot), problems.default_gait("seven_link", **fields)
+    if model is None:
+        model = gaitopt.build_model(robot)
+    return model, problems.default_gait("seven_link", **fields)
 
 
 def seven_link_heel_toe() -> tuple[gaitopt.BipedModel, gaitopt.GaitSpec]:

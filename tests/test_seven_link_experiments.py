@@ -27,9 +27,8 @@ DATA = Path(__file__).resolve().parent / "data" / "seven_link_flat_gait.h5"
 
 
 @pytest.fixture(scope="module")
-def seven_flat() -> tuple[gaitopt.BipedModel, gaitopt.Gait]:
-    model = gaitopt.build_model(problems.get("seven_link"))
-    return model, gaitopt.load_gait(DATA, model=model)
+def seven_flat(seven: gaitopt.BipedModel) -> tuple[gaitopt.BipedModel, gaitopt.Gait]:
+    return seven, gaitopt.load_gait(DATA, model=seven)
 
 
 def test_the_stored_gait_is_seven_links_default_problem_with_its_margins(seven_flat) -> None:
@@ -46,11 +45,10 @@ def test_the_stored_gait_is_seven_links_default_problem_with_its_margins(seven_f
     assert gait.metrics["speed"] == pytest.approx(0.4, rel=1e-6)
 
 
-def test_the_scenarios_name_parts_seven_link_has() -> None:
+def test_the_scenarios_name_parts_seven_link_has(seven) -> None:
     """Scenario B faults ``stance_thigh.mass``, C pushes the ``hip``; the tuning's and the
     held-out cases name the torso and the stance shin: seven_link has every one."""
-    model = gaitopt.build_model(problems.get("seven_link"))
-    assert experiments.missing_for(model) == {"parameters": [], "points": []}
+    assert experiments.missing_for(seven) == {"parameters": [], "points": []}
     assert "seven_link" in experiments.ROBOTS
     compass = gaitopt.build_model(problems.get("compass_gait"))
     with pytest.raises(ValueError, match="model: the experiments' gaits are those of five_link"):

@@ -127,14 +127,14 @@ SEVEN_POINTS = {
 HEEL_TOE = ["left_heel", "left_toe", "right_heel", "right_toe"]
 
 
-def test_the_seven_link_preset_is_the_imported_urdf_to_1e_12() -> None:
+def test_the_seven_link_preset_is_the_imported_urdf_to_1e_12(seven) -> None:
     """The seven_link preset (hand-written from Winter's table) and the import of
     seven_link.urdf with its heel and toe frames as extra contacts: the same M, C, G, B,
     impact map and contact points after the coordinate map, at random states. The
     URDF's frames differ from the model's only by name (the links are the same
     segments, the feet's centre of mass off the line by the same com_normal)."""
     imported = build_model(import_urdf(SEVEN_LINK, extra_contacts=HEEL_TOE).robot)
-    preset = build_model(problems.get("seven_link"))
+    preset = seven
     P = _permutation(imported, preset, SEVEN_ROLES)
     assert sorted(SEVEN_ROLES) == sorted(imported.coordinate_names)
     assert list(imported.robot.contact_points) == list(SEVEN_POINTS)

@@ -220,25 +220,22 @@ def test_viewer_in_chromium(tmp_path: Path) -> None:
     assert not [m for m in console if m[0] in ("error", "warning")], console
 
 
-def test_the_soles_of_a_robot_with_feet_are_drawn(tmp_path: Path) -> None:
+def test_the_soles_of_a_robot_with_feet_are_drawn(tmp_path: Path, seven) -> None:
     """A seven-link gait (made-up angles) in the page: each sole is a polygon of the
     exported frames' points, in its leg's colour, with a dot per contact."""
     from test_viz_feet import fake_seven_gait
 
-    from gaitopt import problems
-    from gaitopt.model.biped import build_model
     from gaitopt.viz.animation import link_roles
 
-    model = build_model(problems.get("seven_link"))
-    gait = fake_seven_gait(model)
+    gait = fake_seven_gait(seven)
     data = viewer.library_data(V1)
     point = data["points"][data["first"]]
-    point["animation"] = viewer._animation(gait, model)
+    point["animation"] = viewer._animation(gait, seven)
     point["gait"] = viewer._trajectories(gait)
     data.update(
-        links=[lk.name for lk in model.robot.links],
-        roles=link_roles(model.robot),
-        inputs=list(model.input_names),
+        links=[lk.name for lk in seven.robot.links],
+        roles=link_roles(seven.robot),
+        inputs=list(seven.input_names),
     )
     out = tmp_path / "feet.html"
     out.write_text(viewer.render(data), "utf-8")

@@ -300,7 +300,7 @@ class LoopStructure:
         o = self.offsets
         #: The rows of ``X`` the ``delta`` function reads: x, tau, parity, latch.
         self.delta_rows = np.r_[
-            np.arange(self.nx),
+            np.arange(o["x"].start, o["x"].stop),
             o["tau"].start,
             o["parity"].start,
             np.arange(o["latch"].start, o["latch"].stop),
@@ -804,13 +804,14 @@ class LoopStructure:
             if self._controller is None or self.nz == 0
             else ca.vec(ca.SX(self._controller.reset(z, model)))
         )
-        parts = [
-            ca.vertcat(q_plus, dq_plus),
-            z_plus,
-            ca.SX(0),
-            1 - parity,
-            X[o["latch"]],
-        ]
+        # The blocks by name, stacked in the layout's order (``offsets``).
+        parts = {
+            "x": ca.vertcat(q_plus, dq_plus),
+            "z": z_plus,
+            "tau": ca.SX(0),
+            "parity": 1 - parity,
+            "latch": X[o["latch"]],
+        }
         if self.sampled:
             late = 0 if self.plant is None else self.plant.late_impact
             if late:
@@ -818,10 +819,11 @@ class LoopStructure:
                 # then it holds its torques on the same physical motors.
                 Pu = ca.DM(input_relabelling(model))
                 Ts = float(self.sample_time)  # type: ignore[arg-type]
-                parts += [ca.mtimes(Pu, X[o["u_held"]]), ca.SX((1 - late) * Ts)]
+                parts["u_held"] = ca.mtimes(Pu, X[o["u_held"]])
+                parts["s_c"] = ca.SX((1 - late) * Ts)
             else:
                 # The impact is an event the controller sees: it samples at once.
-                parts += [X[o["u_held"]], ca.SX(1e9)]
+                parts["u_held"], parts["s_c"] = X[o["u_held"]], ca.SX(1e9)
             R = ca.DM(model.R)
 
             def relabel(block: ca.SX) -> ca.SX:
@@ -835,10 +837,10 @@ class LoopStructure:
 
             for name in ("x_meas", "buf"):
                 if name in o:
-                    parts.append(relabel(X[o[name]]))
+                    parts[name] = relabel(X[o[name]])
             if "rng" in o:
-                parts.append(X[o["rng"]])
-        return ca.vertcat(*parts)
+                parts["rng"] = X[o["rng"]]
+        return ca.vertcat(*(parts[name] for name in o))
 
     def _switch_fn(self, k: int, i: int, j: int, kind: str, relabel: bool) -> ca.Function:
         """The reset of a switch from mode ``i`` to mode ``j`` of the hybrid gait:
@@ -850,7 +852,9 @@ class LoopStructure:
         model = self.model
         nq = model.nq
         syms, X, t, p_plant = self._reset_inputs()
-        q, dq = X[:nq], X[nq : 2 * nq]
+        ox = self.offsets["x"]
+        x = X[ox]
+        q, dq = x[:nq], x[nq:]
         src, dst = self.physics[i], self.physics[j]
         # The reset acts on the contacts as named before the relabelling.
         mirror = self.cycle.mirror  # type: ignore[union-attr]
@@ -859,7 +863,7 @@ class LoopStructure:
         kin_minus = src.energy(q, dq, p_plant)[0]
         kin_plus = model.domain(target).parametric["energy"](q=q, dq=dq_plus, p=p_plant)["kinetic"]
         if not relabel:
-            X_plus = ca.vertcat(q, dq_plus, X[self.offsets["x"].stop :])
+            X_plus = ca.vertcat(X[: ox.start], q, dq_plus, X[ox.stop :])
         else:
             R = ca.DM(model.R)
             X_plus = self._relabelled_state(X, R @ q, R @ dq_plus)
@@ -899,7 +903,8 @@ class LoopStructure:
         nq = model.nq
         P = model.parametric
         syms, X, t, p_plant = self._reset_inputs()
-        q, dq = X[:nq], X[nq : 2 * nq]
+        x = X[self.offsets["x"]]
+        q, dq = x[:nq], x[nq:]
         imp = P["impact"](q=q, dq=dq, p=p_plant)
         en_minus = P["energy"](q=q, dq=dq, p=p_plant)["kinetic"]
         # After the impact the legs have swapped: the parameters are mirrored.

@@ -114,6 +114,11 @@ class RunContext:
             for f in self._switches:
                 f(np.zeros(cl.n_X), 0.0, self.faults)
             self.n_delta = 0
+            #: Per mode, the rows (in ``cycle.watched``) of the contacts off it.
+            self._off_rows = [
+                [i for i, c in enumerate(self.cycle.watched) if c not in m.contacts]
+                for m in self.cycle.modes
+            ]
         self.ds = cl.diag_slices()
         self.n_d = sum(n for _, n in cl.diag_names)
         self._delta_fn: FastFunction | None = None  # made on the first use
@@ -374,10 +379,10 @@ class RunContext:
         return any_event, out
 
     def _off_ground(self) -> list[int]:
-        """The rows (in ``cycle.watched``) of the contacts off the current mode's."""
+        """The rows (in ``cycle.watched``) of the contacts off the current mode's (made
+        once per run for every mode)."""
         assert self.cycle is not None
-        here = self.cycle.modes[self.mode].contacts
-        return [i for i, c in enumerate(self.cycle.watched) if c not in here]
+        return self._off_rows[self.mode]
 
     def fall_reason(self, D: np.ndarray, k: int) -> str:
         """Why sample ``k`` (a column of ``D``) is a fall."""

@@ -521,8 +521,36 @@ def find_limit_cycle(
         return _failed(x, res, J, message, it, jacobian, names)
     J = jac(x, " at the fixed point" if status == "converged" else " at the last iterate")
     eig = _section_eigenvalues(pm.section_basis(x), J)
+    return _found(x, info, eig, res, J, status, message, it, jacobian, names)
+
+
+def _section_eigenvalues(V: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """The eigenvalues of the return map's Jacobian ``J`` restricted to the section
+    (``V``: an orthonormal basis of its tangent space, one column a direction), by
+    decreasing modulus."""
+    eig = np.linalg.eigvals(V.T @ J @ V)
+    return eig[np.argsort(-np.abs(eig))]
+
+
+def _found(
+    state: np.ndarray,
+    info: dict[str, float],
+    eig: np.ndarray,
+    res: float,
+    J: np.ndarray,
+    status: LimitCycleStatus,
+    message: str,
+    it: int,
+    method: str,
+    names: tuple[str, ...],
+    extra: dict[str, Any] | None = None,
+) -> LimitCycle:
+    """The LimitCycle of a search that did not fail (``status`` ``"converged"`` or
+    ``"not_converged"``) at ``state``: the period and step length from the map's
+    ``info`` (NaN when missing), stable when every eigenvalue ``eig`` is inside the
+    unit circle; ``extra`` its :attr:`LimitCycle.info`."""
     return LimitCycle(
-        state=x,
+        state=state,
         period=info.get("period", np.nan),
         step_length=info.get("step_length", np.nan),
         eigenvalues=eig,
@@ -532,17 +560,10 @@ def find_limit_cycle(
         status=status,
         message=message,
         iterations=it,
-        method=jacobian,
+        method=method,
+        info={} if extra is None else extra,
         state_names=names,
     )
-
-
-def _section_eigenvalues(V: np.ndarray, J: np.ndarray) -> np.ndarray:
-    """The eigenvalues of the return map's Jacobian ``J`` restricted to the section
-    (``V``: an orthonormal basis of its tangent space, one column a direction), by
-    decreasing modulus."""
-    eig = np.linalg.eigvals(V.T @ J @ V)
-    return eig[np.argsort(-np.abs(eig))]
 
 
 def _failed(
@@ -777,26 +798,13 @@ def _hybrid_limit_cycle(
     if status == "failed":
         return _failed(pm.embed(xi), res, J, message, it, "fd", all_names)
     eig = _section_eigenvalues(pm.section_basis(xi), J)
-    return LimitCycle(
-        state=pm.embed(xi),
-        period=info.get("period", np.nan),
-        step_length=info.get("step_length", np.nan),
-        eigenvalues=eig,
-        stable=bool(np.abs(eig).max() < 1.0),
-        residual=res,
-        jacobian=J,
-        status=status,
-        message=message,
-        iterations=it,
-        method="fd",
-        info={
-            "section_domain": pm.domain_name,
-            "free": names,
-            "fixed": tuple(all_names[j] for j in range(model.nx) if j not in pm.free),
-            "ground": pm.ground,
-            "off_section": info.get("off_section", np.nan),
-            "eps": eps,
-            "h": h,
-        },
-        state_names=all_names,
-    )
+    extra = {
+        "section_domain": pm.domain_name,
+        "free": names,
+        "fixed": tuple(all_names[j] for j in range(model.nx) if j not in pm.free),
+        "ground": pm.ground,
+        "off_section": info.get("off_section", np.nan),
+        "eps": eps,
+        "h": h,
+    }
+    return _found(pm.embed(xi), info, eig, res, J, status, message, it, "fd", all_names, extra)

@@ -226,7 +226,7 @@ class TimeReference(Reference):
         #: step from the relabelling (see :func:`step_samples`).
         self.knotted = bool(getattr(gait, "domains", ()))
         if self.knotted:
-            knots, X0, X1, U0, Um, U1, self._x0 = step_samples(gait)
+            knots, X0, X1, U0, Um, U1, self._x0, starts = step_samples(gait)
             h = np.diff(knots)
         else:
             h = np.full(N, dt)
@@ -258,15 +258,11 @@ class TimeReference(Reference):
             "timing": np.array([dt, T, float(N)]),
         }
         #: Where the step enters each of its domains, s from its start (a gait of
-        #: several domains; the same sums as the knots).
+        #: several domains: :func:`step_samples`' knots at the domains' starts).
         self._domain_starts: dict[str, float] = {}
         if self.knotted:
             self.data["knots"] = knots
-            start = 0.0
-            for i in step_domains(gait):
-                dom = gait.domains[i]
-                self._domain_starts.setdefault(dom.name, start)
-                start += float(dom.duration)
+            self._domain_starts = starts
 
     @property
     def n_stage(self) -> int:
@@ -374,21 +370,34 @@ def step_start_state(gait: Gait) -> np.ndarray:
 
 def step_samples(
     gait: Gait,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    dict[str, float],
+]:
     """A gait of several domains sampled at its domains' mesh knots, the step from the
     relabelling (:func:`step_domains`): the knot times from the step's start (s), the
     states at each interval's start and end (an interval in one domain: the end state
     before a reset, the next interval's start after it), the torques at each
-    interval's start, middle and end, and the step's first state."""
+    interval's start, middle and end, the step's first state, and the time at which
+    the step enters each of its domains (s from its start, by name: the knot where
+    the domain's mesh begins; a domain visited twice, its first visit)."""
     from ..optim.schemes import make_scheme
 
     scheme = make_scheme(gait.scheme, gait.degree)
     pts, ctl = gait.domain_slices()
     knots = [0.0]
     X0, X1, U0, Um, U1 = [], [], [], [], []
+    starts: dict[str, float] = {}
     t = 0.0
     for i in step_domains(gait):
         dom = gait.domains[i]
+        starts.setdefault(dom.name, t)
         Xi, Ui = gait.x[:, pts[i]], gait.u[:, ctl[i]]
         Fi = np.vstack([gait.dq[:, pts[i]], gait.ddq[:, pts[i]]])
         Ni, Ti = int(dom.intervals), float(dom.duration)
@@ -414,6 +423,7 @@ def step_samples(
         np.hstack(Um),
         np.hstack(U1),
         step_start_state(gait),
+        starts,
     )
 
 
