@@ -532,6 +532,32 @@ def _section_eigenvalues(V: np.ndarray, J: np.ndarray) -> np.ndarray:
     return eig[np.argsort(-np.abs(eig))]
 
 
+def _failed(
+    state: np.ndarray,
+    res: float,
+    J: np.ndarray,
+    message: str,
+    it: int,
+    method: str,
+    names: tuple[str, ...],
+) -> LimitCycle:
+    """The LimitCycle of a failed search (``message``: why), at its last state."""
+    return LimitCycle(
+        state,
+        np.nan,
+        np.nan,
+        np.zeros(0),
+        False,
+        res,
+        J,
+        "failed",
+        message,
+        it,
+        method,
+        state_names=names,
+    )
+
+
 def _found(
     state: np.ndarray,
     info: dict[str, float],
@@ -562,32 +588,6 @@ def _found(
         iterations=it,
         method=method,
         info={} if extra is None else extra,
-        state_names=names,
-    )
-
-
-def _failed(
-    state: np.ndarray,
-    res: float,
-    J: np.ndarray,
-    message: str,
-    it: int,
-    method: str,
-    names: tuple[str, ...],
-) -> LimitCycle:
-    """The LimitCycle of a failed search (``message``: why), at its last state."""
-    return LimitCycle(
-        state,
-        np.nan,
-        np.nan,
-        np.zeros(0),
-        False,
-        res,
-        J,
-        "failed",
-        message,
-        it,
-        method,
         state_names=names,
     )
 
