@@ -356,8 +356,15 @@ class LoopStructure:
         P0v = ca.vertcat(*P0)
         return ca.if_else(parity < 0.5, P0v, P0v[[int(k) for k in mirror]])
 
-    def _external(self, q: ca.SX, t: ca.SX, p_plant: ca.SX, dist: ca.SX) -> tuple[ca.SX, ca.SX]:
-        """Generalised disturbance force and the joint-torque disturbance (on the inputs)."""
+    def _external(
+        self, q: ca.SX, t: ca.SX, p_plant: ca.SX, dist: ca.SX, mode: int | None = None
+    ) -> tuple[ca.SX, ca.SX]:
+        """Generalised disturbance force and the joint-torque disturbance (on the inputs).
+
+        In a hybrid gait's ``mode`` each disturbance's forces at points
+        (:meth:`~gaitopt.sim.disturbances.PointForces.point_forces`) act through
+        the points' Jacobians about the mode's anchor, in place of the point-foot
+        ``Q`` of its ``generalized_force`` (whose ``tau_d`` is kept)."""
         model = self.model
         nq, nu = model.nq, model.nu
         Q = ca.SX.zeros(nq)
@@ -365,6 +372,9 @@ class LoopStructure:
         k = 0
         for d, n in zip(self._disturbances, self._dist_sizes):
             Qd, td = d.generalized_force(model, q, t, p_plant, dist[k : k + n])
+            if mode is not None:
+                forces = _point_forces(model, d, t, dist[k : k + n])
+                Qd = self.physics[mode].point_load(forces, q, p_plant)[0]
             Qd, td = ca.vec(ca.SX(Qd)), ca.vec(ca.SX(td))
             if Qd.numel() != nq or td.numel() != nu:
                 raise ValueError(
@@ -377,6 +387,17 @@ class LoopStructure:
         if nu:
             Q += ca.DM(model.B) @ tau_d
         return Q, tau_d
+
+    def _push_sum(self, t: ca.SX, dist: ca.SX) -> ca.SX:
+        """The sum of the disturbances' forces at points (world frame, N), which the
+        contacts do not carry (a hybrid gait's modes)."""
+        F = ca.SX.zeros(2)
+        k = 0
+        for d, n in zip(self._disturbances, self._dist_sizes):
+            for _, f in _point_forces(self.model, d, t, dist[k : k + n]):
+                F += f
+            k += n
+        return F
 
     def _plant_data(self, syms: dict[str, ca.SX]) -> dict[str, ca.SX]:
         """The plant's numbers (the ``plant`` input, see :meth:`Plant.pack`) by name."""
@@ -573,7 +594,7 @@ class LoopStructure:
 
         def accel(xx: ca.SX, u: ca.SX, tt: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
             qq, dqq = xx[:nq], xx[nq:]
-            Q, tau_d = self._external(qq, tt, p_plant, syms["dist"])
+            Q, tau_d = self._external(qq, tt, p_plant, syms["dist"], mode)
             tau_f = self._friction(dqq, pd)
             if tau_f is not None:
                 Q = Q + ca.mtimes(ca.DM(model.B), tau_f)
@@ -722,13 +743,23 @@ class LoopStructure:
         phys = self.physics[mode]
         assert self.cycle is not None
 
+        slope = p_plant[model.param_names.index("slope")]
+        t_g = ca.vertcat(ca.cos(slope), -ca.sin(slope))
+        n_g = ca.vertcat(ca.sin(slope), ca.cos(slope))
+
         def forces(xx: ca.SX, u: ca.SX, tt: ca.SX) -> ca.SX:
             qq, dqq = xx[:nq], xx[nq:]
-            Q, _ = self._external(qq, tt, p_plant, syms["dist"])
+            Q, _ = self._external(qq, tt, p_plant, syms["dist"], mode)
             tau_f = self._friction(dqq, pd)
             if tau_f is not None:
                 Q = Q + ca.mtimes(ca.DM(model.B), tau_f)
-            return phys.dynamics(qq, dqq, self._saturate(u, pd), Q, p_plant)[1]
+            f = phys.dynamics(qq, dqq, self._saturate(u, pd), Q, p_plant)[1]
+            if not self._disturbances:
+                return f
+            # The wrench's anchor carries what the other contacts do not of the whole
+            # robot's m (a_com - g); the pushes carry their part.
+            F = self._push_sum(tt, syms["dist"])
+            return ca.vertcat(f[0] - ca.dot(t_g, F), f[1] - ca.dot(n_g, F), f[2:])
 
         f0 = forces(x, u0, t)
         f1 = forces(x_next, u_end, t + h)
@@ -747,8 +778,6 @@ class LoopStructure:
         sw_i = phys.track.index(model.robot.feet[1].name)
         h0 = phys.heights(q0, dq0, p_plant)[0]
         h1, r1, d1 = phys.heights(qn, dqn, p_plant)
-        slope = p_plant[model.param_names.index("slope")]
-        n_g = ca.vertcat(ca.sin(slope), ca.cos(slope))
         rel = phys.relative(qn, p_plant)
         nc = len(phys.contacts)
         values = {
@@ -1255,7 +1284,7 @@ class ClosedLoop:
             d.check(model)
             why = "" if cycle is None or cycle.point_foot else unsupported_on_domains(d)
             if why:
-                raise ValueError(f"disturbances: {why} (JointTorque is)")
+                raise ValueError(f"disturbances: {why}")
         for f in self.faults:
             if not isinstance(f, ParameterFault):
                 raise WrongType(f"faults: expected ParameterFault, got {show(f)}")
@@ -1441,6 +1470,24 @@ def _fall_points(model: BipedModel) -> list[str]:
             continue
         out.append(name)
     return out
+
+
+def _point_forces(
+    model: BipedModel, d: Disturbance, t: ca.SX, data: ca.SX
+) -> tuple[tuple[str, ca.SX], ...]:
+    """``d``'s forces at points (:class:`~gaitopt.sim.disturbances.PointForces`), checked."""
+    out = []
+    for item in d.point_forces(model, t, data):  # type: ignore[attr-defined]
+        name, f = item
+        f = ca.vec(ca.SX(f))
+        if name not in model.point_names or f.numel() != 2:
+            raise ValueError(
+                f"disturbances: {type(d).__name__}.point_forces must give (point, (Fx, Fy)) "
+                f"pairs with a point of {list(model.point_names)}, got {name!r} and "
+                f"{f.numel()} numbers"
+            )
+        out.append((name, f))
+    return tuple(out)
 
 
 def _needs_reference(controller: Controller) -> bool:

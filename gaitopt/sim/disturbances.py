@@ -9,7 +9,9 @@ Disturbances add generalised forces to the plant's equations of motion:
     torques, ``B (u + tau_d)``.
 :class:`PushForce`
     a Cartesian force ``(Fx, Fy)`` (N, world frame) at a named point of the
-    model for ``start <= t < start + duration``; it enters as ``J_p(q)^T F``.
+    model for ``start <= t < start + duration``; it enters as ``J_p(q)^T F``,
+    ``J_p`` the point's Jacobian relative to the pinned contact (the point foot
+    ``feet[0]``, or the anchor of the current contact domain, see below).
 
 Every disturbance follows one protocol, :class:`Disturbance`: it checks
 itself against a model, packs its numbers into a flat list (inputs of the
@@ -18,6 +20,19 @@ and names its breakpoints (times where it switches, for the adaptive
 integrator) and its structure (what the generated code depends on). A new
 kind of disturbance is one class written against that protocol; the closed
 loop and the simulator need no change.
+
+A run of a hybrid gait of several contact domains pins another point in each
+domain (the domain's anchor, e.g. a heel or a toe): a point's velocity is then
+``(J_P - J_A) dq``, ``A`` the anchor, not ``J_P dq``. A disturbance acts there
+if it also follows :class:`PointForces`: it names its Cartesian forces by
+point (:meth:`PointForces.point_forces`), and in each domain the closed loop
+applies ``sum_P (J_P - J_A)^T F_P`` plus the torques ``tau_d`` of its
+:meth:`~Disturbance.generalized_force` (whose ``Q`` is the point-foot model's
+and is not used there), and takes ``sum_P F_P`` off the anchor's contact
+force. Both kinds here do (:class:`JointTorque` names no point force); a
+disturbance that does not is refused on such a run, naming why
+(:func:`unsupported_on_domains`, the one rule of the closed loop and of the
+experiments).
 
 Faults change the plant while the controller keeps its nominal model:
 
@@ -42,7 +57,14 @@ import numpy as np
 
 from .._util.validate import WrongType, is_number, number, sequence, show
 
-__all__ = ["Disturbance", "JointTorque", "ParameterFault", "PushForce", "unsupported_on_domains"]
+__all__ = [
+    "Disturbance",
+    "JointTorque",
+    "ParameterFault",
+    "PointForces",
+    "PushForce",
+    "unsupported_on_domains",
+]
 
 
 @runtime_checkable
@@ -100,6 +122,37 @@ class Disturbance(Protocol):
 
     def structure(self) -> str:
         """What the generated code depends on besides the packed numbers."""
+        ...
+
+
+@runtime_checkable
+class PointForces(Protocol):
+    """What a disturbance needs besides :class:`Disturbance` to act in a contact domain.
+
+    Its generalised force must be ``B tau_d + sum_P J_P(q)^T F_P``: the joint
+    torques of :meth:`Disturbance.generalized_force` and the Cartesian forces
+    :meth:`point_forces` names. In a domain of a hybrid gait the closed loop
+    takes each ``J_P`` relative to the domain's anchor (see the module
+    docstring).
+    """
+
+    def point_forces(self, model: Any, t: ca.SX, data: ca.SX) -> tuple[tuple[str, ca.SX], ...]:
+        """The forces at named points at time ``t``: ``(point, F)`` pairs.
+
+        Parameters
+        ----------
+        model : BipedModel
+        t : SX
+            Time since the start of the run, s.
+        data : SX (size(model),)
+            The numbers of :meth:`Disturbance.pack`, as symbols.
+
+        Returns
+        -------
+        tuple of (str, SX (2,))
+            A point of ``model.point_names`` and its force ``(Fx, Fy)``, N, world
+            frame (zero while the disturbance is off); empty for none.
+        """
         ...
 
 
@@ -211,6 +264,9 @@ class JointTorque:
         tau_d = ca.if_else(on, amp * ca.exp(-decay * t), ca.SX.zeros(nu))
         return ca.SX.zeros(model.nq), tau_d
 
+    def point_forces(self, model: Any, t: ca.SX, data: ca.SX) -> tuple[tuple[str, ca.SX], ...]:
+        return ()
+
     def breakpoints(self) -> tuple[float, ...]:
         return (self.start, self.stop)
 
@@ -270,6 +326,10 @@ class PushForce:
         J = model.parametric["point_jacobians"](q=q, p=p_plant)[self.point]
         Q = ca.if_else(on, J.T @ ca.vertcat(fx, fy), ca.SX.zeros(nq))
         return Q, ca.SX.zeros(model.nu)
+
+    def point_forces(self, model: Any, t: ca.SX, data: ca.SX) -> tuple[tuple[str, ca.SX], ...]:
+        on = ca.logic_and(t >= data[0], t < data[1])
+        return ((self.point, ca.if_else(on, ca.vertcat(data[2], data[3]), ca.SX.zeros(2))),)
 
     def breakpoints(self) -> tuple[float, ...]:
         return (self.start, self.start + self.duration)
@@ -351,10 +411,17 @@ def unsupported_on_domains(d: object) -> str:
     """Why the disturbance ``d`` cannot act in a run of a hybrid gait of several
     domains ("" when it can).
 
-    Such a run applies joint torques (:class:`JointTorque`) but no force at a point
-    (:class:`PushForce`): a point's Jacobian is taken from the point foot
-    ``feet[0]``, which moves in the domains of other anchors.
+    It can when it follows :class:`PointForces` (as :class:`JointTorque` and
+    :class:`PushForce` do): its forces at points then act through the points'
+    Jacobians about each domain's anchor. Another one's generalised force is
+    the point-foot model's only (taken about ``feet[0]``, which moves in the
+    domains of other anchors).
     """
-    if isinstance(d, JointTorque):
+    if isinstance(d, PointForces):
         return ""
-    return f"{type(d).__name__} is not supported with a hybrid gait of several domains"
+    return (
+        f"{type(d).__name__} is not supported with a hybrid gait of several domains: its "
+        "generalised force is taken about the point foot feet[0]; a disturbance acts in a "
+        "contact domain when it names its forces by point_forces(model, t, data) "
+        "(the PointForces protocol, as JointTorque and PushForce do)"
+    )

@@ -325,6 +325,42 @@ class ModePhysics:
         self.track = self.watched + tuple(f for f in (robot.feet[1].name,) if f not in self.watched)
         self.domain = model.domain(self.contacts)
         self._order = [list(robot.contact_points).index(c) for c in self.track]
+        self._jacobians: ca.Function | None = None
+
+    def point_jacobians(self, q: ca.SX, p: ca.SX) -> dict[str, ca.SX]:
+        """Every named point's Jacobian relative to the anchor, ``J_P - J_A`` (``2 x nq``):
+        the point's world velocity is ``(J_P - J_A) dq`` while the anchor is pinned."""
+        if self.point_foot:
+            return self.model.parametric["point_jacobians"](q=q, p=p)
+        if self._jacobians is None:
+            qs = ca.SX.sym("q", self.model.nq)
+            ps = ca.SX.sym("p", len(self.model.param_names))
+            pts = self.domain.parametric["points"](q=qs, p=ps)
+            names = list(pts)
+            self._jacobians = ca.Function(
+                "point_jacobians",
+                [qs, ps],
+                [ca.jacobian(pts[n], qs) for n in names],
+                ["q", "p"],
+                names,
+            )
+        return self._jacobians(q=q, p=p)
+
+    def point_load(
+        self, forces: tuple[tuple[str, ca.SX], ...], q: ca.SX, p: ca.SX
+    ) -> tuple[ca.SX, ca.SX]:
+        """``(Q, F)`` of forces at named points (``(point, (Fx, Fy))`` pairs, world
+        frame, N): the generalised force ``sum_P (J_P - J_A)^T F_P`` (:meth:`point_jacobians`)
+        and their sum ``F``, which the ground does not carry."""
+        nq = self.model.nq
+        if not forces:
+            return ca.SX.zeros(nq), ca.SX.zeros(2)
+        J = self.point_jacobians(q, p)
+        Q, F = ca.SX.zeros(nq), ca.SX.zeros(2)
+        for name, f in forces:
+            Q += J[name].T @ f
+            F += f
+        return Q, F
 
     def relative(self, q: ca.SX, p: ca.SX) -> dict[str, ca.SX]:
         """Every point of the model relative to the anchor."""

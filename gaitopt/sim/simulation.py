@@ -421,9 +421,11 @@ def simulate(
         point foot, today's loop, whose results are the same number for number
         (with the gait, ``domains`` records its domain per step, and a
         friction coefficient of its domain is checked). With several domains:
-        fixed-step RK4 only, ``JointTorque`` disturbances only (another
-        integrator or a ``PushForce`` is refused, naming it; so is such a gait
-        in :func:`~gaitopt.sim.batch.rollouts`), the signal
+        fixed-step RK4 only (another integrator is refused, naming it; so is
+        such a gait in :func:`~gaitopt.sim.batch.rollouts`), disturbances of
+        the :class:`~gaitopt.sim.disturbances.PointForces` protocol (a
+        ``PushForce`` acts through the point's Jacobian about each domain's
+        anchor, and the contact forces are what the ground carries), the signal
         ``domain`` (each sample's mode, an index into ``domains.names``), the
         per-contact signals ``contact_force`` (``(t, n)`` per watched contact,
         N), ``contact_height`` (m; both at each sample's own state) and
