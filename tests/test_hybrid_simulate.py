@@ -267,8 +267,8 @@ def test_bad_hybrid_arguments_are_refused_with_the_field_named(seven) -> None:
     rolling[seven.nq] = 0.3  # the stance foot turning
     with pytest.raises(ValueError, match="x0: not at rest in the domain 'flat': st_"):
         simulate(seven, x0=rolling, t_final=0.01, hybrid=gait)
-    with pytest.raises(ValueError, match="disturbances: PushForce is not supported"):
-        simulate(seven, x0=x0, t_final=0.01, hybrid=gait, disturbances=[PushForce()])
+    with pytest.raises(ValueError, match=r"PushForce\.point: unknown point 'head'"):
+        simulate(seven, x0=x0, t_final=0.01, hybrid=gait, disturbances=[PushForce(point="head")])
 
 
 def test_rollouts_refuse_a_gait_of_several_domains_naming_the_option() -> None:

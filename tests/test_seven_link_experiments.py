@@ -14,11 +14,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
 import gaitopt
-from gaitopt import problems
+from gaitopt import Plant, PushForce, problems, simulate
 from gaitopt.apps import evaluation, experiments
 from gaitopt.controllers import SlidingMode
 from gaitopt.sim.reference import TimeReference
@@ -92,19 +93,65 @@ def test_scenario_a_runs_on_seven_link_with_the_joint_space_law(seven_flat) -> N
         assert np.abs(y - actuated).max() > 10 * gap
 
 
-def test_pushes_are_not_run_on_a_gait_of_domains_and_say_so(seven_flat) -> None:
-    """The hybrid simulation applies joint torques only: scenario C (a push at the hip)
-    gives no row, and the result names it with the reason; the held-out pushes are left
-    out of the runnable cases alike, the other cases kept in order."""
+def test_scenario_c_pushes_the_flat_foot_gait_from_its_start_only(seven_flat) -> None:
+    """Scenario C (50 N at the hip for 0.1 s) runs on the gait of domains, none skipped; the
+    held-out cases all run. A run with the push is the run without it before the push
+    begins (the state, the torques and every signal of the steps that end before it;
+    the same compiled loop for any force), and departs from it after; the push is no
+    joint torque (``tau_d`` zero), and the recorded uncertainty ``delta`` is the push's
+    own acceleration of the outputs, ``S (ddq(Q) - ddq(0))`` with ``Q = (J_hip -
+    J_heel)^T F`` from the flat domain's points, derived here."""
     model, gait = seven_flat
-    res = experiments.paper(model, gait, {"smc": SlidingMode(sample_time=1e-3)}, scenarios=("C",))
-    assert res.rows == []
-    assert "PushForce is not supported on a gait of contact domains" in res.settings["skipped"]["C"]
+    smc = SlidingMode(rho=1.0, phi=0.01, sample_time=1e-3)
+    res = experiments.paper(
+        model, gait, {"smc": smc}, scenarios=("C",), steps=1, event_time=0.3, keep_runs=True
+    )
+    assert res.settings["skipped"] == {}
+    [row] = res.rows
+    assert row["scenario"] == "C" and row["status"] in ("max_steps", "fell", "slipped")
+    assert row["message"]
     cases = evaluation.held_out_cases()
-    kept, skipped = evaluation.runnable(gait, cases)
-    assert sorted(skipped) == ["push -60 N", "push 80 N early", "torso push 40 N late"]
-    assert [c.name for c in kept] == [c.name for c in cases if c.name not in skipped]
-    assert evaluation.runnable(object(), cases) == (cases, {})  # a point-foot gait: all
-    pushes = [c for c in cases if c.name in skipped]
-    with pytest.raises(ValueError, match=r"^cases: none of the cases runs on this gait \(push"):
-        evaluation.uncertainty_bound(model, gait, cases=pushes)  # no bound of zeros
+    assert evaluation.runnable(gait, cases) == (cases, {})
+    h = res.settings["h"]
+    ref = evaluation.experiment_reference(model, gait)
+    plant = Plant(torque_limit=res.settings["torque_limit"])
+    F = np.array([20.0, 0.0])  # a push it walks through (the loop of scenario C's)
+    push = PushForce("hip", tuple(F), start=0.3, duration=0.1)
+    runs = [
+        simulate(model, smc, ref, t_final=0.45, h=h, max_steps=1, plant=plant, disturbances=d)
+        for d in ([], [push])
+    ]
+    free, pushed = runs
+    assert pushed.info["loop"] == res.runs[("C", "", "smc")].info["loop"]
+    assert free.status == pushed.status == "completed", pushed.message
+    assert np.all(free.t == pushed.t)
+    before = free.t < push.start
+    ends_before = free.t + h < push.start - 1e-12
+    np.testing.assert_array_equal(pushed.x[:, before], free.x[:, before])
+    np.testing.assert_array_equal(pushed.u[:, before], free.u[:, before])
+    for name, value in free.signals.items():
+        a, b = (
+            np.asarray(pushed.signals[name])[..., ends_before],
+            np.asarray(value)[..., ends_before],
+        )
+        np.testing.assert_allclose(a, b, rtol=1e-15, atol=1e-12 * max(1.0, np.abs(b).max()))
+    after = free.t > push.start + 0.05
+    assert np.abs(pushed.x[:, after] - free.x[:, after]).max() > 1e-3
+    assert np.all(pushed.signals["tau_d"] == 0.0)
+    assert np.all(free.signals["delta"][:, before] == 0.0)  # the nominal plant
+    flat = model.domain(gait.domains[0].contacts)
+    q = ca.SX.sym("q", model.nq)
+    jac = ca.Function("J", [q], [ca.jacobian(flat.functions["points"](q=q)["hip"], q)])
+    dyn = flat.functions["dynamics_ext"]
+    u = pushed.signals["u_command"]
+    on = np.flatnonzero((pushed.t >= push.start) & (pushed.t < push.start + push.duration))
+    assert on.size >= 90
+    for k in on[::10]:
+        qk, dqk = pushed.q[:, k], pushed.dq[:, k]
+        Q = np.asarray(jac(qk)).T @ F
+        ddq = [
+            np.asarray(dyn(q=qk, dq=dqk, u=u[:, k], tau=tau)["ddq"]).ravel() for tau in (Q, 0 * Q)
+        ]
+        want = (ddq[0] - ddq[1])[1:]  # the outputs: every angle but the stance foot's
+        assert np.abs(want).max() > 0.1
+        np.testing.assert_allclose(pushed.signals["delta"][:, k], want, rtol=1e-9, atol=1e-9)

@@ -388,14 +388,14 @@ class LoopStructure:
             Q += ca.DM(model.B) @ tau_d
         return Q, tau_d
 
-    def _push_sum(self, t: ca.SX, dist: ca.SX) -> ca.SX:
+    def _push_sum(self, t: ca.SX, dist: ca.SX) -> ca.SX | None:
         """The sum of the disturbances' forces at points (world frame, N), which the
-        contacts do not carry (a hybrid gait's modes)."""
-        F = ca.SX.zeros(2)
+        contacts do not carry (a hybrid gait's modes); None when they name none."""
+        F: ca.SX | None = None
         k = 0
         for d, n in zip(self._disturbances, self._dist_sizes):
             for _, f in _point_forces(self.model, d, t, dist[k : k + n]):
-                F += f
+                F = f if F is None else F + f
             k += n
         return F
 
@@ -754,11 +754,11 @@ class LoopStructure:
             if tau_f is not None:
                 Q = Q + ca.mtimes(ca.DM(model.B), tau_f)
             f = phys.dynamics(qq, dqq, self._saturate(u, pd), Q, p_plant)[1]
-            if not self._disturbances:
+            F = self._push_sum(tt, syms["dist"])
+            if F is None:
                 return f
             # The wrench's anchor carries what the other contacts do not of the whole
             # robot's m (a_com - g); the pushes carry their part.
-            F = self._push_sum(tt, syms["dist"])
             return ca.vertcat(f[0] - ca.dot(t_g, F), f[1] - ca.dot(n_g, F), f[2:])
 
         f0 = forces(x, u0, t)

@@ -1,0 +1,176 @@
+"""Point forces (PushForce) in the contact domains of seven_link's heel-toe cycle.
+
+In a domain the point pinned at the origin is the domain's anchor (a heel, a toe), so
+a push at a point ``P`` does the work ``F . dr_P`` with ``r_P`` the point's world
+position (the anchor fixed), and the ground carries the whole robot's ``m a_com - m g``
+less the push. Each check derives its numbers here: the work from the domain's point
+positions, the centre of mass's acceleration and the angular momentum from the
+recorded states by finite differences (not from the loop's push code).
+
+All the runs share one compiled loop (pushes at the hip and the torso's top; their
+forces are numbers).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import pytest
+from test_contact_domains import Kinematics, cw, ground
+from test_hybrid_simulate import FLAT, _lean
+
+from gaitopt.hybrid import HybridGait
+from gaitopt.sim.disturbances import JointTorque, PushForce, unsupported_on_domains
+from gaitopt.sim.simulation import simulate
+
+CONTACTS = {"flat": ("st_heel", "st_toe"), "toe": ("st_toe",), "heel": ("st_heel",)}
+H = 1e-3
+
+
+def _pushed(model, start: str, hip=(0.0, 0.0), top=(0.0, 0.0)):
+    """A passive run from rest in the domain ``start`` (the swing thigh moving), pushed
+    at the hip and at the torso's top for the whole run; the samples inside the first
+    domain visit."""
+    q0 = {"flat": FLAT, "toe": _lean(model, 0.2, "st_toe"), "heel": _lean(model, -0.2, "st_heel")}
+    dq0 = np.zeros(model.nq)
+    dq0[4] = 0.5
+    res = simulate(
+        model,
+        x0=np.r_[q0[start], dq0],
+        t_final=0.08,
+        h=H,
+        hybrid=HybridGait.heel_toe(model, friction=10.0),
+        start_domain=start,
+        disturbances=[
+            PushForce("hip", hip, start=0.0, duration=1.0),
+            PushForce("torso_end", top, start=0.0, duration=1.0),
+        ],
+    )
+    d = res.domains
+    assert d.name[0] == start, res.message
+    end = d.t[1] if d.n > 1 else np.inf
+    inside = np.flatnonzero(res.t < end)
+    assert inside.size >= 40, res.message
+    return res, inside
+
+
+PUSHES = [((40.0, -25.0), (0.0, 0.0)), ((0.0, 0.0), (-30.0, 20.0))]
+
+
+@pytest.mark.parametrize("start", ["flat", "toe", "heel"])
+@pytest.mark.parametrize("push", PUSHES, ids=["hip", "torso_end"])
+def test_a_push_does_the_work_of_its_force_along_its_points_path(seven, start, push) -> None:
+    """Zero torque: the domain's energy changes by the push's work, ``dE/dt = F . v_P``,
+    with ``v_P`` the point's world velocity by finite differences of its position."""
+    hip, top = push
+    res, k = _pushed(seven, start, hip, top)
+    points = seven.domain(CONTACTS[start]).functions["points"]
+    pos = [points(q=q) for q in res.q[:, k].T]
+    r = {n: np.array([np.asarray(p[n]).ravel() for p in pos]) for n in ("hip", "torso_end")}
+    F = {"hip": np.array(hip), "torso_end": np.array(top)}
+    E = res.energy[k]
+    # The work of a constant force: F . (r_P(t) - r_P(0)), the anchor fixed.
+    work = sum((r[n] - r[n][0]) @ F[n] for n in r)
+    assert np.abs(E - E[0] - work).max() < 1e-8 * np.abs(E).max()
+    # The power balance at each inner sample, central differences of E and r_P.
+    dE = (E[2:] - E[:-2]) / (2 * H)
+    power = sum(((r[n][2:] - r[n][:-2]) / (2 * H)) @ F[n] for n in r)
+    assert np.abs(dE - power).max() < 1e-3 * np.abs(power).max()
+    # The push really works (orders of magnitude above the residual), and the balance
+    # tells the anchor's point from feet[0] in the domains that roll the foot.
+    assert np.abs(work).max() > 0.05
+    wrong = seven.domain((seven.robot.feet[0].name,)).functions["points"]
+    sole = np.array([np.asarray(wrong(q=q)[n]).ravel() for q in res.q[:, k].T for n in r])
+    if start != "flat":
+        sole = sole.reshape(len(k), 2, 2)
+        work_sole = sum((sole[:, i] - sole[0, i]) @ F[n] for i, n in enumerate(r))
+        assert np.abs(E - E[0] - work_sole).max() > 1e3 * np.abs(E - E[0] - work).max()
+
+
+def _diff(x: np.ndarray) -> np.ndarray:
+    """d/dt at the inner samples, fourth-order central differences (axis 0)."""
+    return (-x[4:] + 8 * x[3:-1] - 8 * x[1:-3] + x[:-4]) / (12 * H)
+
+
+@pytest.mark.parametrize("start", ["flat", "toe", "heel"])
+def test_contacts_and_push_balance_the_whole_robot(seven, start) -> None:
+    """Newton: the recorded contact forces + the pushes + m g = m a_com; Euler about the
+    anchor (at rest): dH/dt = the moments of gravity, the contact forces and the pushes."""
+    hip, top = np.array([40.0, -25.0]), np.array([-30.0, 20.0])
+    res, k = _pushed(seven, start, tuple(hip), tuple(top))
+    robot = seven.robot
+    kin = Kinematics(seven.domain(CONTACTS[start]), seven.nq)
+    t_g, n_g = ground(seven)
+    g = np.array([0.0, -robot.g])
+    masses = [(f"{lk.name}_com", lk.mass, lk.inertia, i) for i, lk in enumerate(robot.links)]
+    masses += [(pm.name, pm.mass, 0.0, None) for pm in robot.point_masses]
+    m_total = sum(m for _, m, _, _ in masses)
+    states = [kin(res.q[:, j], res.dq[:, j]) for j in k]
+    cf = res.signals["contact_force"][:, k]
+    watched = res.domains.contacts
+    F_c = [
+        [cf[2 * i, j] * t_g + cf[2 * i + 1, j] * n_g for i in range(len(watched))]
+        for j in range(len(k))
+    ]
+    v_com = np.array([v["com"] for _, v, _ in states])
+    a_com = _diff(v_com)
+    newton = np.array([sum(f) for f in F_c])[2:-2] + hip + top + m_total * g - m_total * a_com
+    assert np.abs(newton).max() < 1e-3 * m_total * robot.g
+    # Without the pushes' share the balance is off by their sum.
+    off = np.linalg.norm(newton - hip - top, axis=1)
+    assert off.min() > 0.9 * np.linalg.norm(hip + top)
+
+    def momentum(j: int) -> float:
+        p, v, _ = states[j]
+        dq = res.dq[:, k[j]]
+        return sum(
+            m * cw(p[n], v[n]) + (inertia * dq[i] if i is not None else 0.0)
+            for n, m, inertia, i in masses
+        )
+
+    dH = _diff(np.array([momentum(j) for j in range(len(k))]))
+    moment = []
+    for j in range(2, len(k) - 2):
+        p = states[j][0]
+        mo = sum(m * cw(p[n], g) for n, m, _, _ in masses)
+        mo += sum(cw(p[c], F_c[j][i]) for i, c in enumerate(watched))
+        mo += cw(p["hip"], hip) + cw(p["torso_end"], top)
+        moment.append(mo)
+    scale = m_total * robot.g * robot.leg_length
+    assert np.abs(dH - np.array(moment)).max() < 1e-5 * scale
+
+
+class _Gust:
+    """A disturbance of the Disturbance protocol only: a generalised force about the
+    point foot, with no point_forces."""
+
+    def check(self, model: Any) -> None:
+        pass
+
+    def size(self, model: Any) -> int:
+        return 0
+
+    def pack(self, model: Any) -> list[float]:
+        return []
+
+    def generalized_force(self, model: Any, q, t, p_plant, data) -> tuple[Any, Any]:
+        return ca.SX.zeros(model.nq), ca.SX.zeros(model.nu)
+
+    def breakpoints(self) -> tuple[float, ...]:
+        return ()
+
+    def structure(self) -> str:
+        return "Gust:"
+
+
+def test_a_disturbance_without_point_forces_is_refused_on_domains_naming_why(seven) -> None:
+    assert unsupported_on_domains(PushForce()) == unsupported_on_domains(JointTorque()) == ""
+    why = unsupported_on_domains(_Gust())
+    assert why.startswith("_Gust is not supported with a hybrid gait of several domains")
+    assert "point_forces" in why
+    x0 = np.r_[FLAT, np.zeros(seven.nq)]
+    gait = HybridGait.heel_toe(seven)
+    with pytest.raises(ValueError, match=r"^disturbances: _Gust is not supported .*point_forces"):
+        simulate(seven, x0=x0, t_final=0.01, hybrid=gait, disturbances=[_Gust()])
