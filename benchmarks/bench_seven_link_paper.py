@@ -1,4 +1,4 @@
-"""The paper's experiments A and B on seven_link's flat-foot gait, by the fair protocol.
+"""The paper's experiments A, B and C on seven_link's flat-foot gait, by the fair protocol.
 
 Run: ``python benchmarks/bench_seven_link_paper.py [--budget 8] [--gait FILE] [--out DIR]``
 
@@ -15,10 +15,9 @@ the plant's 150 N m torque limit, sensor noise, 1 kHz zero-order-hold
 controllers; ``--budget`` objective evaluations per family (each runs the
 training cases A and B +30 %, 12 steps), half a Sobol sample and half
 Nelder-Mead; then every family, as published and tuned, on the paper's
-scenarios A and B (+10 ... +50 %) and on the 11 held-out cases without a push
-(20 steps each). Scenario C, the training push and the three pushed held-out
-cases are skipped and said so: the simulation of a gait of contact domains
-takes joint torques but no force at a point. The
+scenarios A, B (+10 ... +50 %) and C (the push at the hip) and on the 14 held-out
+cases (20 steps each); the pushes act through the points' Jacobians about each
+contact domain's anchor. The
 runs of a gait of domains go one by one (the batched runner has no contact
 domains), so the full budget of 40 does not fit a short run: the budget
 printed in the tables is the one every family got.

@@ -622,20 +622,19 @@ def experiment_reference(model: Any, gait: Any) -> Any:
 def unsupported(gait: Any, scenario: Scenario) -> str:
     """Why ``scenario`` cannot run on ``gait`` ("" when it can).
 
-    The simulation of a gait of several contact domains applies joint torques
-    (:class:`~gaitopt.sim.disturbances.JointTorque`) but no force at a point
-    (:class:`~gaitopt.sim.disturbances.PushForce`: the point's Jacobian is
-    taken from the point foot, which moves in the domains of other anchors),
-    so the pushes do not run on seven_link's flat foot.
+    The simulation of a gait of several contact domains takes the disturbances
+    that name their forces at points
+    (:class:`~gaitopt.sim.disturbances.PointForces`: joint torques and pushes,
+    whose points' Jacobians it takes about each domain's anchor); another one
+    is not run, with the reason of
+    :func:`~gaitopt.sim.disturbances.unsupported_on_domains`.
     """
     if gait_hybrid(gait) is None:
         return ""
     for d in scenario.disturbances:
-        if unsupported_on_domains(d):
-            return (
-                f"{scenario.name}: not run, a {type(d).__name__} is not supported on a gait of "
-                "contact domains (the hybrid simulation applies joint torques only)"
-            )
+        why = unsupported_on_domains(d)
+        if why:
+            return f"{scenario.name}: not run, {why}"
     return ""
 
 
