@@ -106,6 +106,24 @@ def ground(model: gaitopt.BipedModel) -> tuple[np.ndarray, np.ndarray]:
     return np.array([np.cos(s), -np.sin(s)]), np.array([np.sin(s), np.cos(s)])
 
 
+def masses(robot: RobotSpec) -> list[tuple[str, float, float, int | None]]:
+    """Every mass of the robot: ``(point, mass, inertia, link index)`` (the links' centres
+    of mass, then the point masses, whose link index is None)."""
+    out: list[tuple[str, float, float, int | None]] = [
+        (f"{lk.name}_com", lk.mass, lk.inertia, i) for i, lk in enumerate(robot.links)
+    ]
+    return out + [(pm.name, pm.mass, 0.0, None) for pm in robot.point_masses]
+
+
+def momentum(robot: RobotSpec, p: dict, v: dict, dq: np.ndarray) -> float:
+    """The angular momentum about the origin (clockwise-positive) of the masses at the
+    positions ``p`` and velocities ``v`` (by point name), the links turning at ``dq``."""
+    return sum(
+        m * cw(p[name], v[name]) + (inertia * dq[i] if i is not None else 0.0)
+        for name, m, inertia, i in masses(robot)
+    )
+
+
 class Kinematics:
     """Positions, Jacobians and accelerations of a domain's named points, derived here by
     differentiating its ``points`` function (independent of the domain's own rows)."""
@@ -288,9 +306,7 @@ def test_contact_wrench_is_the_whole_robot_newton_euler(case) -> None:
     kin = Kinematics(D, model.nq)
     t, n = ground(model)
     g = np.array([0.0, -robot.g])
-    masses = [(f"{lk.name}_com", lk.mass, lk.inertia, i) for i, lk in enumerate(robot.links)]
-    masses += [(pm.name, pm.mass, 0.0, None) for pm in robot.point_masses]
-    m_total = sum(m for _, m, _, _ in masses)
+    m_total = sum(m for _, m, _, _ in masses(robot))
     rng = np.random.default_rng(4)
     h = 1e-5
     for seed in range(4):
@@ -305,13 +321,10 @@ def test_contact_wrench_is_the_whole_robot_newton_euler(case) -> None:
         # Euler about the anchor (at rest): dH/dt = moments of gravity and contact forces.
         def H(qq: np.ndarray, vv: np.ndarray) -> float:
             p, v, _ = kin(qq, vv)
-            return sum(
-                m * cw(p[name], v[name]) + (inertia * vv[i] if i is not None else 0.0)
-                for name, m, inertia, i in masses
-            )
+            return momentum(robot, p, v, vv)
 
         dH = (H(q + h * dq, dq + h * ddq) - H(q - h * dq, dq - h * ddq)) / (2 * h)
-        moment = sum(m * cw(pos[name], g) for name, m, _, _ in masses)
+        moment = sum(m * cw(pos[name], g) for name, m, _, _ in masses(robot))
         moment += sum(cw(pos[c], F[i]) for i, c in enumerate(D.contacts))
         scale = max(1.0, abs(moment), m_total * robot.g * robot.leg_length)
         assert abs(dH - moment) < 1e-6 * scale, (dH, moment)

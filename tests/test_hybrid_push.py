@@ -18,7 +18,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 import pytest
-from test_contact_domains import Kinematics, cw, ground
+from test_contact_domains import Kinematics, cw, ground, masses, momentum
 from test_hybrid_simulate import FLAT, _lean
 
 from gaitopt.hybrid import HybridGait
@@ -104,9 +104,7 @@ def test_contacts_and_push_balance_the_whole_robot(seven, start) -> None:
     kin = Kinematics(seven.domain(CONTACTS[start]), seven.nq)
     t_g, n_g = ground(seven)
     g = np.array([0.0, -robot.g])
-    masses = [(f"{lk.name}_com", lk.mass, lk.inertia, i) for i, lk in enumerate(robot.links)]
-    masses += [(pm.name, pm.mass, 0.0, None) for pm in robot.point_masses]
-    m_total = sum(m for _, m, _, _ in masses)
+    m_total = sum(m for _, m, _, _ in masses(robot))
     states = [kin(res.q[:, j], res.dq[:, j]) for j in k]
     cf = res.signals["contact_force"][:, k]
     watched = res.domains.contacts
@@ -122,19 +120,12 @@ def test_contacts_and_push_balance_the_whole_robot(seven, start) -> None:
     off = np.linalg.norm(newton - hip - top, axis=1)
     assert off.min() > 0.9 * np.linalg.norm(hip + top)
 
-    def momentum(j: int) -> float:
-        p, v, _ = states[j]
-        dq = res.dq[:, k[j]]
-        return sum(
-            m * cw(p[n], v[n]) + (inertia * dq[i] if i is not None else 0.0)
-            for n, m, inertia, i in masses
-        )
-
-    dH = _diff(np.array([momentum(j) for j in range(len(k))]))
+    H = [momentum(robot, p, v, res.dq[:, j]) for (p, v, _), j in zip(states, k, strict=True)]
+    dH = _diff(np.array(H))
     moment = []
     for j in range(2, len(k) - 2):
         p = states[j][0]
-        mo = sum(m * cw(p[n], g) for n, m, _, _ in masses)
+        mo = sum(m * cw(p[n], g) for n, m, _, _ in masses(robot))
         mo += sum(cw(p[c], F_c[j][i]) for i, c in enumerate(watched))
         mo += cw(p["hip"], hip) + cw(p["torso_end"], top)
         moment.append(mo)

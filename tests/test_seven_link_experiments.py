@@ -155,3 +155,24 @@ def test_scenario_c_pushes_the_flat_foot_gait_from_its_start_only(seven_flat) ->
         want = (ddq[0] - ddq[1])[1:]  # the outputs: every angle but the stance foot's
         assert np.abs(want).max() > 0.1
         np.testing.assert_allclose(pushed.signals["delta"][:, k], want, rtol=1e-9, atol=1e-9)
+
+
+def test_a_case_whose_disturbance_cannot_act_in_a_domain_is_left_out_naming_why(
+    seven_flat,
+) -> None:
+    """A disturbance without point forces (a generalised force about the point foot) is
+    not run on the gait of domains: the case is named with the reason, the others kept,
+    and a bound of such cases only is refused (not a bound of zeros)."""
+    from test_hybrid_push import _Gust
+
+    from gaitopt.problems.scenarios import Scenario
+
+    model, gait = seven_flat
+    gust = evaluation.Case("gust", Scenario("gust", "made up", disturbances=(_Gust(),)), "push")
+    cases = (*evaluation.held_out_cases()[:2], gust)
+    kept, skipped = evaluation.runnable(gait, cases)
+    assert kept == cases[:2] and list(skipped) == ["gust"]
+    assert skipped["gust"].startswith("gust: not run, _Gust is not supported with a hybrid")
+    assert evaluation.runnable(object(), cases) == (cases, {})  # a point-foot gait: all
+    with pytest.raises(ValueError, match=r"^cases: none of the cases runs on this gait \(gust"):
+        evaluation.uncertainty_bound(model, gait, cases=[gust])
