@@ -165,3 +165,19 @@ def test_a_disturbance_without_point_forces_is_refused_on_domains_naming_why(sev
     gait = HybridGait.heel_toe(seven)
     with pytest.raises(ValueError, match=r"^disturbances: _Gust is not supported .*point_forces"):
         simulate(seven, x0=x0, t_final=0.01, hybrid=gait, disturbances=[_Gust()])
+
+
+class _Stray(_Gust):
+    """Names its force at a point the model does not have."""
+
+    def point_forces(self, model: Any, t, data) -> tuple[tuple[str, Any], ...]:
+        return (("head", ca.SX.zeros(2)),)
+
+
+def test_point_forces_at_an_unknown_point_are_refused_naming_the_point(seven) -> None:
+    x0 = np.r_[FLAT, np.zeros(seven.nq)]
+    assert unsupported_on_domains(_Stray()) == ""
+    with pytest.raises(ValueError, match=r"^disturbances: _Stray\.point_forces must give .*'head'"):
+        simulate(
+            seven, x0=x0, t_final=0.01, hybrid=HybridGait.heel_toe(seven), disturbances=[_Stray()]
+        )
