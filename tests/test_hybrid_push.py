@@ -66,27 +66,30 @@ def test_a_push_does_the_work_of_its_force_along_its_points_path(seven, start, p
     with ``v_P`` the point's world velocity by finite differences of its position."""
     hip, top = push
     res, k = _pushed(seven, start, hip, top)
-    points = seven.domain(CONTACTS[start]).functions["points"]
-    pos = [points(q=q) for q in res.q[:, k].T]
-    r = {n: np.array([np.asarray(p[n]).ravel() for p in pos]) for n in ("hip", "torso_end")}
     F = {"hip": np.array(hip), "torso_end": np.array(top)}
+
+    def work_about(contacts: tuple[str, ...]) -> np.ndarray:
+        """The work of the constant forces, F . (r_P(t) - r_P(0)), with the points'
+        positions relative to ``contacts[0]`` (fixed in the world when it is the anchor)."""
+        points = seven.domain(contacts).functions["points"]
+        pos = [points(q=q) for q in res.q[:, k].T]
+        r = {n: np.array([np.asarray(p[n]).ravel() for p in pos]) for n in F}
+        return sum((r[n] - r[n][0]) @ F[n] for n in F)
+
     E = res.energy[k]
-    # The work of a constant force: F . (r_P(t) - r_P(0)), the anchor fixed.
-    work = sum((r[n] - r[n][0]) @ F[n] for n in r)
+    work = work_about(CONTACTS[start])
     assert np.abs(E - E[0] - work).max() < 1e-8 * np.abs(E).max()
     # The power balance at each inner sample, central differences of E and r_P.
     dE = (E[2:] - E[:-2]) / (2 * H)
-    power = sum(((r[n][2:] - r[n][:-2]) / (2 * H)) @ F[n] for n in r)
+    power = (work[2:] - work[:-2]) / (2 * H)
     assert np.abs(dE - power).max() < 1e-3 * np.abs(power).max()
     # The push really works (orders of magnitude above the residual), and the balance
-    # tells the anchor's point from feet[0] in the domains that roll the foot.
+    # tells the anchor from feet[0] in the domains that roll the foot (the point
+    # foot's Jacobian would be wrong there).
     assert np.abs(work).max() > 0.05
-    wrong = seven.domain((seven.robot.feet[0].name,)).functions["points"]
-    sole = np.array([np.asarray(wrong(q=q)[n]).ravel() for q in res.q[:, k].T for n in r])
     if start != "flat":
-        sole = sole.reshape(len(k), 2, 2)
-        work_sole = sum((sole[:, i] - sole[0, i]) @ F[n] for i, n in enumerate(r))
-        assert np.abs(E - E[0] - work_sole).max() > 1e3 * np.abs(E - E[0] - work).max()
+        wrong = work_about((seven.robot.feet[0].name,))
+        assert np.abs(E - E[0] - wrong).max() > 1e3 * np.abs(E - E[0] - work).max()
 
 
 def _diff(x: np.ndarray) -> np.ndarray:
