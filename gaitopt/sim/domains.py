@@ -52,6 +52,11 @@ class Mode:
         force reaches this, N.
     planned : bool
         Whether the hybrid gait's cycle has this domain.
+    parent : int or None
+        An unplanned mode's planned mode (its index in :attr:`Cycle.modes`), the one
+        it was reached from by a roll of the stance foot; None for a planned mode.
+        The controller's law in an unplanned mode is the parent's
+        (:meth:`Cycle.law_mode`).
     """
 
     name: str
@@ -59,6 +64,7 @@ class Mode:
     friction: float | None = None
     min_normal_force: float = 0.0
     planned: bool = True
+    parent: int | None = None
 
 
 @dataclass(frozen=True)
@@ -138,6 +144,33 @@ class Cycle:
         j = self.index((self.mirror.get(contact, contact),))
         return None if j is None else Switch("touchdown", contact, "impact", True, j, False)
 
+    def law_mode(self, i: int) -> int:
+        """The mode whose domain the controller's law in mode ``i`` is built for: ``i``
+        itself when planned, else its planned parent (:attr:`Mode.parent`).
+
+        A controller does not sense the stance foot's unplanned roll: it keeps
+        the plan's model (the domain it was in). Its torques are then the same
+        function of the state on both sides of a release, so the contact
+        decision is consistent: a contact whose normal force under those
+        torques falls below zero is, under the same torques released, lifted
+        by them (for one contact released the two have opposite signs),
+        instead of a law of the released domain that drives it back into the
+        ground (a chattering release and touchdown).
+        """
+        parent = self.modes[i].parent
+        return i if parent is None else parent
+
+    def liftoff_level(self, i: int, contact: str) -> float:
+        """The normal force, N, at which ``contact`` of mode ``i`` lifts off: the
+        mode's ``min_normal_force`` when its planned switch is that liftoff (the
+        plan's guard), else 0 (an unplanned release: the ground lets a contact go
+        only when it would have to pull; the plan's least force is a margin, and
+        releasing a contact that still presses the ground would drive it into
+        the ground in the released mode)."""
+        if any(s.kind == "liftoff" and s.contact == contact for s in self.planned[i]):
+            return self.modes[i].min_normal_force
+        return 0.0
+
     def new_contacts(self, i: int, s: Switch) -> list[str]:
         """The contacts that switch ``s`` out of mode ``i`` puts on the ground besides
         its guard's contact (names before any relabelling)."""
@@ -161,7 +194,10 @@ class Cycle:
     def key(self) -> str:
         """What the compiled loop depends on (not the friction coefficients and least
         normal forces: the loop's checks, outside the compiled code)."""
-        parts = [f"{m.name}:{','.join(m.contacts)}" for m in self.modes]
+        parts = [
+            f"{m.name}:{','.join(m.contacts)}" + ("" if m.parent is None else f"<{m.parent}")
+            for m in self.modes
+        ]
         parts += [
             f"{i}>{s.kind}:{s.contact}:{s.reset}:{int(s.relabel)}:{s.target}"
             for i, sw in enumerate(self.planned)
@@ -260,6 +296,7 @@ def cycle_for(model: BipedModel, gait: Any) -> Cycle:
     k = 0
     while k < len(modes):
         m = modes[k]
+        parent = k if m.planned else m.parent
         sets = []
         links: dict[str, list[str]] = {}
         for c in m.contacts:
@@ -280,6 +317,7 @@ def cycle_for(model: BipedModel, gait: Any) -> Cycle:
                         base.friction,
                         base.min_normal_force,
                         planned=False,
+                        parent=parent,
                     )
                 )
         k += 1

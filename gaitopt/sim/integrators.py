@@ -347,7 +347,6 @@ class RunContext:
         assert self.cycle is not None
         cyc, ds = self.cycle, self.ds
         mode = cyc.modes[self.mode]
-        fmin = mode.min_normal_force
         links = {cyc.links[c] for c in mode.contacts}
         out: list[tuple[str, str, np.ndarray, np.ndarray]] = []
         none = np.zeros(D.shape[1:], bool)
@@ -359,6 +358,7 @@ class RunContext:
                 if c in mode.contacts:
                     if len(mode.contacts) < 2:
                         continue
+                    fmin = cyc.liftoff_level(self.mode, c)
                     n0, n1 = D[f0 + 2 * i + 1], D[f1 + 2 * i + 1]
                     out.append(("liftoff", c, (n0 > fmin) & (n1 <= fmin), n0 <= fmin))
                 else:
@@ -592,7 +592,7 @@ class FixedStepRK4:
                     level = 0.0
                 else:
                     row = ds["contact_force_end"].start + 2 * i + 1
-                    level = ctx.cycle.modes[ctx.mode].min_normal_force
+                    level = ctx.cycle.liftoff_level(ctx.mode, c)
 
                 def g(delta: float, row: int = row, level: float = level) -> float:
                     calls[0] += 1
