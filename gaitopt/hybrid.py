@@ -196,7 +196,9 @@ class Domain:
         Least normal force of every contact of the domain, N, >= 0 (default
         1, as :attr:`GaitSpec.min_normal_force <gaitopt.GaitSpec>`). A liftoff
         guard ends the domain when its contact's normal force falls to this
-        value.
+        value. In simulation a contact the domain keeps on the ground that
+        lifts off unplanned does so at 0 N: this bound is the plan's margin,
+        not the ground's.
     clearance : float or None
         The least height above the ground, m, >= 0, of the domain's *swing
         contacts* (:meth:`swing_contacts`: every contact point of the robot

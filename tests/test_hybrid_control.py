@@ -186,8 +186,10 @@ def test_a_posture_beyond_the_toe_rolls_the_foot_and_the_toe_domains_law_runs(se
     assert 0.1 < t_roll < 0.35
     i, j = (int(x) for x in np.flatnonzero(res.t == t_roll))
     cop, lo, hi, f = _sole(seven, res, i)
-    assert hi - 2e-3 < cop <= hi  # the centre of pressure reached the toe
-    assert f[1] == pytest.approx(1.0, abs=1e-6)  # the heel's force at the least, 1 N
+    # An unplanned release is at zero force (not the domain's least, 1 N): the heel's
+    # force is 0 and the centre of pressure is at the toe.
+    assert f[1] == pytest.approx(0.0, abs=1e-6)
+    assert cop == pytest.approx(hi, abs=1e-8)
     cop0 = _sole(seven, res, 0)[0]
     assert lo < cop0 < hi - 0.02  # from inside the sole
     np.testing.assert_array_equal(res.x[:, j], res.x[:, i])  # a release: state unchanged

@@ -570,8 +570,6 @@ class LoopStructure:
         latch = X[o["latch"]]
         p_plant = self._plant_params(self._p_nom(), syms["faults"], parity, latch, t)
         pd = self._plant_data(syms)
-        # The mode whose domain the law is built for (an unplanned mode's parent).
-        law = None if mode is None or self.cycle is None else self.cycle.law_mode(mode)
 
         def accel(xx: ca.SX, u: ca.SX, tt: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
             qq, dqq = xx[:nq], xx[nq:]
@@ -598,7 +596,7 @@ class LoopStructure:
                     plant_next.append(ca.if_else(sample, buf_next, X[o["buf"]]))
                 if rng_next is not None:
                     plant_next.append(ca.if_else(sample, rng_next, X[o["rng"]]))
-            u_new, dz0, signals = self._law(x_seen, z, t, st0, syms, law)
+            u_new, dz0, signals = self._law(x_seen, z, t, st0, syms, mode)
             u_use = ca.if_else(sample, u_new, X[o["u_held"]])
             z_next = ca.if_else(sample, z + Ts * dz0, z)
             s_next = ca.if_else(sample, 0, X[o["s_c"]]) + h
@@ -610,7 +608,7 @@ class LoopStructure:
         else:
 
             def f(xx: ca.SX, zz: ca.SX, tt: ca.SX, st: ca.SX) -> tuple[ca.SX, ...]:
-                u, dz, sig = self._law(xx, zz, tt, st, syms, law)
+                u, dz, sig = self._law(xx, zz, tt, st, syms, mode)
                 ddq, _Q, tau_d = accel(xx, u, tt)
                 return ca.vertcat(xx[nq:], ddq), dz, u, ddq, tau_d, sig
 
@@ -656,7 +654,7 @@ class LoopStructure:
         # The tracking error at the true state. The uncertainty ``delta`` (a
         # nominal forward dynamics more per step) is not a diagnostic of the
         # step: the ``delta`` function computes it on the kept samples.
-        y_true, delta0 = self._uncertainty(q0, dq0, u0, ddq0, st0, syms, law)
+        y_true, delta0 = self._uncertainty(q0, dq0, u0, ddq0, st0, syms, mode)
         diag = [
             ("u", self._saturate(u0, pd)),
             ("tau_d", tau_d0),
@@ -686,7 +684,7 @@ class LoopStructure:
             diag.append((f"signal_{name}", v))
         if mode is not None:
             # The torques at the step's end, for the contact forces there.
-            u_end = u_use if self.sampled else self._law(x_next, z_out, t + h, st1, syms, law)[0]
+            u_end = u_use if self.sampled else self._law(x_next, z_out, t + h, st1, syms, mode)[0]
             diag = self._mode_diagnostics(mode, diag, x, u0, x_next, u_end, t, h, syms, pd, p_plant)
         self.diag_names = [(n, int(v.numel())) for n, v in diag]
         inputs = [X, t, h, *syms.values(), st0, sth, st1]

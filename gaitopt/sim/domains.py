@@ -48,15 +48,12 @@ class Mode:
     friction : float or None
         The friction coefficient of the friction cone check (None: no check).
     min_normal_force : float
-        A contact of a domain with several contacts lifts off when its normal
-        force reaches this, N.
+        The least normal force of the plan, N: a planned liftoff (the domain's
+        guard) happens when its contact's normal force reaches it; an unplanned
+        one (a contact the plan keeps on the ground) at 0 N
+        (:meth:`Cycle.liftoff_level`).
     planned : bool
         Whether the hybrid gait's cycle has this domain.
-    parent : int or None
-        An unplanned mode's planned mode (its index in :attr:`Cycle.modes`), the one
-        it was reached from by a roll of the stance foot; None for a planned mode.
-        The controller's law in an unplanned mode is the parent's
-        (:meth:`Cycle.law_mode`).
     """
 
     name: str
@@ -64,7 +61,6 @@ class Mode:
     friction: float | None = None
     min_normal_force: float = 0.0
     planned: bool = True
-    parent: int | None = None
 
 
 @dataclass(frozen=True)
@@ -144,22 +140,6 @@ class Cycle:
         j = self.index((self.mirror.get(contact, contact),))
         return None if j is None else Switch("touchdown", contact, "impact", True, j, False)
 
-    def law_mode(self, i: int) -> int:
-        """The mode whose domain the controller's law in mode ``i`` is built for: ``i``
-        itself when planned, else its planned parent (:attr:`Mode.parent`).
-
-        A controller does not sense the stance foot's unplanned roll: it keeps
-        the plan's model (the domain it was in). Its torques are then the same
-        function of the state on both sides of a release, so the contact
-        decision is consistent: a contact whose normal force under those
-        torques falls below zero is, under the same torques released, lifted
-        by them (for one contact released the two have opposite signs),
-        instead of a law of the released domain that drives it back into the
-        ground (a chattering release and touchdown).
-        """
-        parent = self.modes[i].parent
-        return i if parent is None else parent
-
     def liftoff_level(self, i: int, contact: str) -> float:
         """The normal force, N, at which ``contact`` of mode ``i`` lifts off: the
         mode's ``min_normal_force`` when its planned switch is that liftoff (the
@@ -194,10 +174,7 @@ class Cycle:
     def key(self) -> str:
         """What the compiled loop depends on (not the friction coefficients and least
         normal forces: the loop's checks, outside the compiled code)."""
-        parts = [
-            f"{m.name}:{','.join(m.contacts)}" + ("" if m.parent is None else f"<{m.parent}")
-            for m in self.modes
-        ]
+        parts = [f"{m.name}:{','.join(m.contacts)}" for m in self.modes]
         parts += [
             f"{i}>{s.kind}:{s.contact}:{s.reset}:{int(s.relabel)}:{s.target}"
             for i, sw in enumerate(self.planned)
@@ -296,7 +273,6 @@ def cycle_for(model: BipedModel, gait: Any) -> Cycle:
     k = 0
     while k < len(modes):
         m = modes[k]
-        parent = k if m.planned else m.parent
         sets = []
         links: dict[str, list[str]] = {}
         for c in m.contacts:
@@ -317,7 +293,6 @@ def cycle_for(model: BipedModel, gait: Any) -> Cycle:
                         base.friction,
                         base.min_normal_force,
                         planned=False,
-                        parent=parent,
                     )
                 )
         k += 1

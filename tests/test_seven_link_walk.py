@@ -1,0 +1,82 @@
+"""seven_link's default flat-foot gait walks in closed loop: the contact decisions.
+
+The stored gait is seven_link's default problem (``tests/data/seven_link_flat_gait.h5``,
+see test_seven_link_experiments.py). Two rules of the simulation make it walk:
+
+- an unplanned release (a contact of the flat foot that the plan keeps on the ground)
+  happens at zero normal force, not at the plan's least force (a margin of the NLP:
+  100 N on seven_link's default gait);
+- a sole strike whose plastic impact would pull at one of its contacts is the impact
+  into the other alone (the foot lands tilted and rolls down).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import gaitopt
+from gaitopt import problems
+from gaitopt.controllers import ComputedTorque
+from gaitopt.hybrid import HybridGait
+from gaitopt.sim.domains import cycle_for
+from gaitopt.sim.reference import TimeReference
+from gaitopt.sim.simulation import simulate
+
+DATA = Path(__file__).resolve().parent / "data" / "seven_link_flat_gait.h5"
+
+
+@pytest.fixture(scope="module")
+def seven_flat() -> tuple[gaitopt.BipedModel, gaitopt.Gait]:
+    model = gaitopt.build_model(problems.get("seven_link"))
+    return model, gaitopt.load_gait(DATA, model=model)
+
+
+def test_unplanned_releases_are_at_zero_force() -> None:
+    """The flat-foot cycle: the heel and the toe of ``flat`` lift off (unplanned) at 0 N,
+    not at the domain's 100 N; the heel-toe cycle's planned liftoff of the heel stays at
+    its domain's least force (the plan's guard), its toe's unplanned one at 0."""
+    robot = problems.get("seven_link")
+    model = gaitopt.build_model(robot)
+    spec = problems.seven_link.default_gait()
+    cyc = cycle_for(model, spec.hybrid)
+    names = [m.name for m in cyc.modes]
+    assert names[0] == "flat" and cyc.modes[0].min_normal_force == 100.0
+    assert cyc.liftoff_level(0, "st_heel") == 0.0 and cyc.liftoff_level(0, "st_toe") == 0.0
+    unplanned = [i for i, m in enumerate(cyc.modes) if not m.planned]
+    assert sorted(cyc.modes[i].contacts for i in unplanned) == [("st_heel",), ("st_toe",)]
+    ht = cycle_for(model, HybridGait.heel_toe(robot, min_normal_force=20.0))
+    flat = [m.name for m in ht.modes].index("flat")
+    assert ht.liftoff_level(flat, "st_heel") == 20.0  # planned: flat -> toe
+    assert ht.liftoff_level(flat, "st_toe") == 0.0  # unplanned
+
+
+def test_the_default_computed_torque_walks_the_default_gait_on_the_ideal_plant(seven_flat) -> None:
+    """``ComputedTorque()`` (continuous, kp 400, kd 40) on the time reference of the
+    stored gait, the ideal plant: 20 steps. With the unplanned release at the
+    domain's 100 N the toe let go at t = 1.15 s (a knot of the reference, where the
+    command jumps and the toe's force dipped below 100 N while still pressing), its
+    released mode drove it into the ground, and the contacts chattered until the toe
+    sank. Now every step is the gait's: 1.2 s, 0.48 m, the stance toe and heel never
+    released before the last millisecond of the step."""
+    model, gait = seven_flat
+    ref = TimeReference(model, gait, outputs="joint")
+    res = simulate(model, ComputedTorque(), ref, t_final=20.5 * gait.duration, max_steps=20)
+    assert res.status == "max_steps", res.message
+    assert res.n_steps == 20
+    T, L = gait.duration, gait.metrics["step_length"]
+    durations = np.asarray(res.events["duration"], float)
+    lengths = np.asarray(res.events["step_length"], float)
+    assert np.abs(durations - T).max() < 2e-3, durations
+    assert np.abs(lengths - L).max() < 5e-3, lengths
+    d = res.domains
+    flat = [k for k in range(len(d.t)) if d.names[d.domain[k]] == "flat"]
+    # The flat foot holds for the whole step but its last millisecond.
+    assert all(d.duration[k] > T - 1e-3 for k in flat[:-1])
+    # The flat foot's toe and heel press the ground (>= 0 N) at every sample on it.
+    on_flat = res.signals["domain"] == 0
+    cf = res.signals["contact_force"]
+    normal = cf[[d.contacts.index("st_heel") * 2 + 1, d.contacts.index("st_toe") * 2 + 1]]
+    assert normal[:, on_flat].min() > 0.0
