@@ -271,9 +271,11 @@ def default_gait(**changes: object) -> GaitSpec:
     average 0.4 m/s, the step's duration free in [0.6, 1.2] s, cost
     ``torque_squared_per_distance``, 24 Hermite-Simpson intervals. It solves
     from the generic guess (optimal in about 6 s in the virtual machine: 0.48 m
-    in 1.2 s, the least normal force and the torque bound active). Under the
-    evaluation's plant no controller walks it yet (see "seven_link" in
-    ``docs/evaluation.md``). ``changes`` override any GaitSpec field.
+    in 1.2 s, the least normal force and the torque bound active). On the
+    ideal plant the default ``ComputedTorque()`` (continuous) walks it 20
+    steps (``tests/test_seven_link_walk.py``); under the evaluation's plant no
+    controller walks it yet (see "seven_link" in ``docs/evaluation.md``).
+    ``changes`` override any GaitSpec field.
     """
     from gaitopt.hybrid import HybridGait
 
