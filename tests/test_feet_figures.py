@@ -85,9 +85,10 @@ def test_the_contact_forces_are_the_runs_broken_off_the_ground(rolled) -> None:
     assert np.isnan(heel[:, ~flat]).all()
     np.testing.assert_array_equal(toe, raw[2:4])  # the toe throughout
     assert np.isnan(c.force[4:]).all()  # the swing foot never lands
-    # The heel unloads to its least normal force (1 N) just before the roll.
+    # The heel unloads to 0 N just before the roll (an unplanned release: at zero
+    # force, not at the domain's least).
     i = int(np.flatnonzero(rolled.t == d.t[1])[0])
-    assert heel[1, i] == pytest.approx(1.0, abs=1e-6)
+    assert heel[1, i] == pytest.approx(0.0, abs=1e-6)
 
     fig = plots.run_contact_forces(rolled)
     assert {"normal:st_heel", "normal:st_toe"} <= _gids(fig)
@@ -118,7 +119,7 @@ def test_the_centre_of_pressure_is_the_flat_foots_and_reaches_the_toe(rolled, se
     np.testing.assert_allclose(r["upper"][flat], 0.266, atol=1e-9)  # the sole, heel to toe
     assert np.isnan(r["cop"][~flat]).all() and np.isnan(r["upper"][~flat]).all()
     i = int(np.flatnonzero(rolled.t == rolled.domains.t[1])[0])
-    assert 0.266 - 2e-3 < r["cop"][i] <= 0.266  # at the toe's edge when the heel lifts
+    assert r["cop"][i] == pytest.approx(0.266, abs=1e-8)  # at the toe when the heel lifts
     assert r["cop"][0] < 0.266 - 0.02
     fig = plots.run_centre_of_pressure(rolled)
     np.testing.assert_array_equal(_line(fig, "cop").get_ydata(), r["cop"])
