@@ -6,8 +6,9 @@ see test_seven_link_experiments.py). Two rules of the simulation make it walk:
 - an unplanned release (a contact of the flat foot that the plan keeps on the ground)
   happens at zero normal force, not at the plan's least force (a margin of the NLP:
   100 N on seven_link's default gait);
-- a sole strike whose plastic impact would pull at one of its contacts is the impact
-  into the other alone (the foot lands tilted and rolls down).
+- a sole that strikes tilted, its other contact within 2 mm and coming down, whose
+  impact into the touching contact alone would need a pulling ground, strikes as a
+  whole sole (the planned strike) when that impact is physical.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from gaitopt import problems
 from gaitopt.controllers import ComputedTorque
 from gaitopt.hybrid import HybridGait
 from gaitopt.sim.domains import cycle_for
+from gaitopt.sim.plant import Plant
 from gaitopt.sim.reference import TimeReference
 from gaitopt.sim.simulation import simulate
 
@@ -80,3 +82,34 @@ def test_the_default_computed_torque_walks_the_default_gait_on_the_ideal_plant(s
     cf = res.signals["contact_force"]
     normal = cf[[d.contacts.index("st_heel") * 2 + 1, d.contacts.index("st_toe") * 2 + 1]]
     assert normal[:, on_flat].min() > 0.0
+
+
+def test_a_tilted_sole_strike_is_the_whole_soles_when_the_heel_alone_would_pull(
+    seven_flat,
+) -> None:
+    """``ComputedTorque(sample_time=1e-3)`` under the evaluation's plant (150 N m, noise
+    2e-4 rad and 2e-3 rad/s, seed 1): the swing heel lands 0.5 ms early, its toe about
+    1 mm up and coming down (more than the 0.1 mm of a sole strike). The impact into
+    the heel alone needs a pulling ground (the run used to end there, at t = 1.1995 s,
+    a normal impulse of -1.02 N s); the whole sole's impact is physical, and is the
+    strike: two steps, each ended by the planned sole strike, every normal impulse
+    of every strike >= 0."""
+    model, gait = seven_flat
+    ref = TimeReference(model, gait, outputs="joint")
+    plant = Plant(torque_limit=150.0, noise_q=2e-4, noise_dq=2e-3, seed=1)
+    ctrl = ComputedTorque(sample_time=1e-3)
+    res = simulate(model, ctrl, ref, t_final=2.5 * gait.duration, max_steps=2, plant=plant)
+    assert res.status == "max_steps", res.message
+    d = res.domains
+    strikes = [k for k, e in enumerate(d.exit) if e.startswith("touchdown sw_")]
+    assert len(strikes) == 2
+    first = strikes[0]
+    assert d.exit[first] == "touchdown sw_heel" and d.planned[first]
+    assert d.names[d.domain[first + 1]] == "flat"
+    assert 1.199 < d.t[first + 1] < 1.2
+    # The swing toe was more than 0.1 mm but within 2 mm up at the strike.
+    i = int(np.flatnonzero(res.t == d.t[first + 1])[0])  # the pre-impact sample
+    toe = res.signals["contact_height"][d.contacts.index("sw_toe"), i]
+    assert 1e-4 < toe < 2e-3, toe
+    for k in strikes:
+        assert d.impulse[1::2, k + 1].min() >= 0.0

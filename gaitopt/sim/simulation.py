@@ -572,6 +572,17 @@ IMPULSE_TOL = 1e-6
 RELEASE_SPEED_TOL = 1e-3
 
 
+#: How far above the ground the other contacts of a sole may be, m, for a tilted strike
+#: whose single-contact impact would pull to be the whole sole's (see _tilted_strike).
+SOLE_STRIKE_TOL = 2e-3
+
+
+def _struck(cycle: Cycle, sw: Switch) -> list[str]:
+    """The contacts on the ground after switch ``sw``, named before its relabelling."""
+    target = cycle.modes[sw.target].contacts
+    return [cycle.mirror[c] for c in target] if sw.relabel else list(target)
+
+
 def _unphysical_impact(
     before: Sequence[str], after: Sequence[str], impulse: np.ndarray, v_released: np.ndarray
 ) -> str | None:
@@ -1074,6 +1085,45 @@ class RunLoop:
         impulse = np.asarray(ev.impulse, float).ravel()
         self.visits.append(DomainRecord(0, t, self.anchor.copy(), np.r_[0.0, 0.0, impulse]))
 
+    def _tilted_strike(
+        self, X_minus: np.ndarray, t: float, sw: Switch, res: list[np.ndarray], D: np.ndarray
+    ) -> tuple[Switch, list[np.ndarray]]:
+        """The impact of a sole that strikes tilted, made consistent.
+
+        ``sw`` (with its reset ``res``; ``D`` the pre-impact diagnostics) is an
+        impact into one contact of a sole, the others more than ``STRIKE_TOL``
+        up (:meth:`~gaitopt.sim.integrators.FixedStepRK4._strike`). When that
+        impact needs a pulling ground (the contact would not stay down and the
+        gait has no other domain for it), while the sole's other contacts are
+        within :data:`SOLE_STRIKE_TOL` of the ground and coming down, and the
+        planned strike of the whole sole is physical at this state, the strike
+        is the whole sole's (the planned switch and its reset); else ``(sw,
+        res)`` unchanged (the run then ends on the unphysical impact)."""
+        ctx, cycle = self.ctx, self.cycle
+        assert cycle is not None
+        here = cycle.modes[self.mode].contacts
+
+        def physical(s: Switch, r: list[np.ndarray]) -> bool:
+            imp, v = np.asarray(r[1], float).ravel(), np.asarray(r[5], float)
+            return _unphysical_impact(here, _struck(cycle, s), imp, v) is None
+
+        if sw.kind != "touchdown" or sw.reset != "impact" or sw.planned or physical(sw, res):
+            return sw, res
+        whole = [
+            s for s in cycle.planned[self.mode] if (s.kind, s.contact) == (sw.kind, sw.contact)
+        ]
+        if not whole:
+            return sw, res
+        h, rate = D[ctx.ds["contact_height"]], D[ctx.ds["contact_height_rate"]]
+        for c in cycle.new_contacts(self.mode, whole[0]):
+            i = cycle.watched.index(c)
+            if not (h[i] <= SOLE_STRIKE_TOL and rate[i] < 0):
+                return sw, res
+        out = ctx.switch(X_minus, t, self.mode, whole[0])
+        if physical(whole[0], out):
+            return whole[0], out
+        return sw, ctx.switch(X_minus, t, self.mode, sw)
+
     def _switch(self, seg: integrators.Segment) -> None:
         """Apply a hybrid gait's switch: the reset, the records, the next mode."""
         ctx, book, cycle = self.ctx, self.book, self.cycle
@@ -1083,6 +1133,7 @@ class RunLoop:
         ds = ctx.ds
         D_minus = ctx.diagnostics_at(X_minus, t)
         res = ctx.switch(X_minus, t, self.mode, sw)
+        sw, res = self._tilted_strike(X_minus, t, sw, res, D_minus)
         X_plus = res[0].copy()
         impulse = np.asarray(res[1], float).ravel().copy()
         kin_minus, kin_plus = float(res[2][0]), float(res[3][0])
