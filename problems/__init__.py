@@ -48,8 +48,8 @@ def names() -> tuple[str, ...]:
     presets of :data:`INTERIM` (the seven-link bipeds with feet) are not
     listed. seven_link's default problem is its flat-foot cycle with margins,
     which solves and which the default computed torque walks 20 steps on the
-    ideal plant, but which no controller walks yet under the evaluation's
-    plant (torque limit, noise, 1 kHz sampling). seven_link_passive's pivots on the sole point
+    ideal plant; under the evaluation's plant (torque limit, noise, 1 kHz
+    sampling) only computed torque walks it yet. seven_link_passive's pivots on the sole point
     under the ankle, a stopgap: with passive ankles a flat foot is not fully
     actuated. Every function of this module (:func:`get`, :func:`module`,
     :func:`parameters`, :func:`default_gait`, :func:`default_problem`) takes

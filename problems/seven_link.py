@@ -258,9 +258,9 @@ def default_gait(**changes: object) -> GaitSpec:
     (:mod:`gaitopt.controllers.joint_space`).
 
     The gait is posed with margins meant for a real plant (the evaluation's
-    150 N m actuator limit, sensor noise, 1 kHz sampled controllers; they are
-    not enough yet, see below): each contact's normal force at least
-    :data:`MIN_NORMAL_FORCE` (100 N, against the 1 N of a bare solve, so that
+    150 N m actuator limit, sensor noise, 1 kHz sampled controllers; enough for
+    computed torque, not yet for the other families, see below): each
+    contact's normal force at least :data:`MIN_NORMAL_FORCE` (100 N, against the 1 N of a bare solve, so that
     a torque error does not lift the heel or the toe), ``|u| <=``
     :data:`TORQUE_LIMIT` (130 N m: 20 N m of headroom below the plant's limit
     for the feedback), the swing heel and toe at least :data:`SWING_CLEARANCE`
@@ -273,8 +273,9 @@ def default_gait(**changes: object) -> GaitSpec:
     from the generic guess (optimal in about 6 s in the virtual machine: 0.48 m
     in 1.2 s, the least normal force and the torque bound active). On the
     ideal plant the default ``ComputedTorque()`` (continuous) walks it 20
-    steps (``tests/test_seven_link_walk.py``); under the evaluation's plant no
-    controller walks it yet (see "seven_link" in ``docs/evaluation.md``).
+    steps (``tests/test_seven_link_walk.py``); under the evaluation's plant
+    computed torque sampled at 1 kHz walks it, the other families as
+    published fall (see "seven_link" in ``docs/evaluation.md``).
     ``changes`` override any GaitSpec field.
     """
     from gaitopt.hybrid import HybridGait
