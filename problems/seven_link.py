@@ -260,8 +260,9 @@ def default_gait(**changes: object) -> GaitSpec:
     The gait is posed with margins meant for a real plant (the evaluation's
     150 N m actuator limit, sensor noise, 1 kHz sampled controllers; enough for
     computed torque, not yet for the other families, see below): each
-    contact's normal force at least :data:`MIN_NORMAL_FORCE` (100 N, against the 1 N of a bare solve, so that
-    a torque error does not lift the heel or the toe), ``|u| <=``
+    contact's normal force at least :data:`MIN_NORMAL_FORCE` (100 N, against
+    the 1 N of a bare solve, so that a torque error does not lift the heel or
+    the toe), ``|u| <=``
     :data:`TORQUE_LIMIT` (130 N m: 20 N m of headroom below the plant's limit
     for the feedback), the swing heel and toe at least :data:`SWING_CLEARANCE`
     (1.5 cm)
