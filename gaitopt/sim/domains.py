@@ -48,8 +48,10 @@ class Mode:
     friction : float or None
         The friction coefficient of the friction cone check (None: no check).
     min_normal_force : float
-        A contact of a domain with several contacts lifts off when its normal
-        force reaches this, N.
+        The least normal force of the plan, N: a planned liftoff (the domain's
+        guard) happens when its contact's normal force reaches it; an unplanned
+        one (a contact the plan keeps on the ground) at 0 N
+        (:meth:`Cycle.liftoff_level`).
     planned : bool
         Whether the hybrid gait's cycle has this domain.
     """
@@ -137,6 +139,17 @@ class Cycle:
                     return Switch("touchdown", contact, s.reset, s.relabel, s.target, False)
         j = self.index((self.mirror.get(contact, contact),))
         return None if j is None else Switch("touchdown", contact, "impact", True, j, False)
+
+    def liftoff_level(self, i: int, contact: str) -> float:
+        """The normal force, N, at which ``contact`` of mode ``i`` lifts off: the
+        mode's ``min_normal_force`` when its planned switch is that liftoff (the
+        plan's guard), else 0 (an unplanned release: the ground lets a contact go
+        only when it would have to pull; the plan's least force is a margin, and
+        releasing a contact that still presses the ground would drive it into
+        the ground in the released mode)."""
+        if any(s.kind == "liftoff" and s.contact == contact for s in self.planned[i]):
+            return self.modes[i].min_normal_force
+        return 0.0
 
     def new_contacts(self, i: int, s: Switch) -> list[str]:
         """The contacts that switch ``s`` out of mode ``i`` puts on the ground besides
