@@ -916,7 +916,11 @@ class LoopStructure:
             ["X_plus", "impulse", "kinetic_minus", "kinetic_plus", "step_length", "v_liftoff"],
         )
 
-    def _lookup_inputs(self, data_mx: dict[str, ca.MX], tau: ca.MX, h: ca.MX) -> list[ca.MX]:
+    def _lookup_inputs(
+        self, data_mx: dict[str, ca.MX], tau: ca.MX, h: ca.MX, mode: int | None = None
+    ) -> list[ca.MX]:
+        """The reference's stage data at ``tau``, ``tau + h / 2`` and ``tau + h``; in a
+        hybrid gait's planned mode ``mode``, the reference's for that domain."""
         if self._reference is None or self._reference.n_stage == 0:
             return [ca.MX(0, 1)] * 3
         rd = {k[4:]: v for k, v in data_mx.items() if k.startswith("ref_")}
@@ -928,7 +932,11 @@ class LoopStructure:
             )
             for k, v in rd.items()
         }
-        return [self._reference.lookup(rd, tau + c * h) for c in (0.0, 0.5, 1.0)]
+        ref = self._reference
+        if mode is None or self.cycle is None or not self.cycle.modes[mode].planned:
+            return [ref.lookup(rd, tau + c * h) for c in (0.0, 0.5, 1.0)]
+        name = self.cycle.modes[mode].name
+        return [ref.lookup(rd, tau + c * h, name) for c in (0.0, 0.5, 1.0)]
 
     def functions(self) -> dict[str, ca.Function]:
         """The MX functions ``step``, ``impact``, ``delta`` and ``rhs`` (built once)."""
@@ -979,7 +987,7 @@ class LoopStructure:
             X = ca.MX.sym("X", self.n_X)
             t = ca.MX.sym("t")
             h = ca.MX.sym("h")
-            stages = self._lookup_inputs(dmx, X[self.offsets["tau"].start], h)
+            stages = self._lookup_inputs(dmx, X[self.offsets["tau"].start], h, i)
             X_next, diag = core(X, t, h, *dmx.values(), *stages)
             out[f"step_m{i}"] = ca.Function(
                 f"closed_loop_step_m{i}",

@@ -141,8 +141,9 @@ class Reference:
         """Size of the per-evaluation data the MX wrapper looks up (time-based)."""
         return 0
 
-    def lookup(self, data: dict[str, ca.MX], tau: ca.MX) -> ca.MX:
-        """Per-evaluation data at time-since-impact ``tau`` (MX)."""
+    def lookup(self, data: dict[str, ca.MX], tau: ca.MX, domain: str | None = None) -> ca.MX:
+        """Per-evaluation data at time-since-impact ``tau`` (MX), in the contact
+        domain named ``domain`` (None: outside a hybrid gait's modes)."""
         return ca.MX(0, 1)
 
     def outputs(
@@ -260,13 +261,36 @@ class TimeReference(Reference):
         #: Where the step enters each of its domains, s from its start (a gait of
         #: several domains; the same sums as the knots).
         self._domain_starts: dict[str, float] = {}
+        #: A domain's column of ``data["windows"]`` (a gait of several domains).
+        self._windows: dict[str, int] = {}
         if self.knotted:
             self.data["knots"] = knots
+            self.data["windows"] = self._domain_windows(gait, knots)
             start = 0.0
-            for i in step_domains(gait):
+            for j, i in enumerate(step_domains(gait)):
                 dom = gait.domains[i]
                 self._domain_starts.setdefault(dom.name, start)
+                self._windows.setdefault(dom.name, j)
                 start += float(dom.duration)
+
+    @staticmethod
+    def _domain_windows(gait: Gait, knots: np.ndarray) -> np.ndarray:
+        """Per domain of the step (:func:`step_domains`'s order): the phase (s) where
+        the reference's window in the domain ends, and the index of the last interval
+        it uses there; ``(2, n)``. A domain that ends in an impact ends its window at
+        its own end (past it the robot has not struck yet, and the next domain's knots
+        are the motion after the impact: their rates jumped); any other (a release:
+        the motion is continuous, and the next domain's torques lift the contact off)
+        has the whole step."""
+        T, last = float(knots[-1]), knots.size - 2
+        out = np.empty((2, len(gait.domains)))
+        end, k = 0.0, -1
+        for j, i in enumerate(step_domains(gait)):
+            end += float(gait.domains[i].duration)
+            k += int(gait.domains[i].intervals)
+            impact = gait.hybrid.resets[i].kind == "impact"
+            out[:, j] = (end, k) if impact else (T, last)
+        return out
 
     @property
     def n_stage(self) -> int:
@@ -289,7 +313,12 @@ class TimeReference(Reference):
             return self._x0.copy()
         return np.asarray(self.gait.x_plus, float)
 
-    def lookup(self, data: dict[str, ca.MX], tau: ca.MX) -> ca.MX:
+    def lookup(self, data: dict[str, ca.MX], tau: ca.MX, domain: str | None = None) -> ca.MX:
+        """The stage data at ``tau``; in the contact domain ``domain`` (a gait of
+        several domains) the reference stays in that domain's intervals (see
+        :meth:`_domain_windows`): past the window, its last interval's polynomials
+        continue, so the angles, rates, accelerations and torques it asks for stay
+        smooth until the robot leaves the domain."""
         table = data["table"]
         ncoef = 4 * self.ny + 3 * self.nu
         dt, T, N = data["timing"][0], data["timing"][1], data["timing"][2]
@@ -298,6 +327,8 @@ class TimeReference(Reference):
             knots = data["knots"]
             inner = knots[1 : knots.shape[0] - 1]
             k = ca.sum1(ca.le(inner, tau_c))
+            if domain in self._windows:
+                k = ca.fmin(k, data["windows"][1, self._windows[domain]])
             sigma = tau_c - knots[k]
         else:
             k = ca.fmin(ca.floor(tau_c / dt), N - 1)
@@ -444,8 +475,8 @@ class PhaseReference(Reference):
     def n_stage(self) -> int:
         return self._time.n_stage
 
-    def lookup(self, data: dict[str, ca.MX], tau: ca.MX) -> ca.MX:
-        return self._time.lookup(data, tau)
+    def lookup(self, data: dict[str, ca.MX], tau: ca.MX, domain: str | None = None) -> ca.MX:
+        return self._time.lookup(data, tau, domain)
 
     def theta(self, model: Any, q: ca.SX) -> ca.SX:
         """The phase variable (the model's, nominal parameters, the robot's slope)."""
