@@ -261,8 +261,14 @@ class LibraryReference(Reference):
     def n_stage(self) -> int:
         return self._template.n_stage
 
-    def lookup(self, data: dict[str, ca.MX], tau: ca.MX, domain: str | None = None) -> ca.MX:
-        return self._template.lookup(data, tau, domain)
+    def lookup(
+        self,
+        data: dict[str, ca.MX],
+        tau: ca.MX,
+        domain: str | None = None,
+        interval_at: ca.MX | None = None,
+    ) -> ca.MX:
+        return self._template.lookup(data, tau, domain, interval_at)
 
     def outputs(self, model: Any, q: ca.SX, dq: ca.SX, stage: ca.SX, data: dict[str, ca.SX]) -> Any:
         return self._template.outputs(model, q, dq, stage, data)

@@ -920,7 +920,9 @@ class LoopStructure:
         self, data_mx: dict[str, ca.MX], tau: ca.MX, h: ca.MX, mode: int | None = None
     ) -> list[ca.MX]:
         """The reference's stage data at ``tau``, ``tau + h / 2`` and ``tau + h``; in a
-        hybrid gait's planned mode ``mode``, the reference's for that domain."""
+        hybrid gait's mode ``mode``, each stage in the interval of the step's middle
+        (the fixed-step integrator ends its steps on the reference's knots), and in a
+        planned mode the reference's for that domain."""
         if self._reference is None or self._reference.n_stage == 0:
             return [ca.MX(0, 1)] * 3
         rd = {k[4:]: v for k, v in data_mx.items() if k.startswith("ref_")}
@@ -933,10 +935,10 @@ class LoopStructure:
             for k, v in rd.items()
         }
         ref = self._reference
-        if mode is None or self.cycle is None or not self.cycle.modes[mode].planned:
+        if mode is None or self.cycle is None:
             return [ref.lookup(rd, tau + c * h) for c in (0.0, 0.5, 1.0)]
-        name = self.cycle.modes[mode].name
-        return [ref.lookup(rd, tau + c * h, name) for c in (0.0, 0.5, 1.0)]
+        name = self.cycle.modes[mode].name if self.cycle.modes[mode].planned else None
+        return [ref.lookup(rd, tau + c * h, name, tau + h / 2) for c in (0.0, 0.5, 1.0)]
 
     def functions(self) -> dict[str, ca.Function]:
         """The MX functions ``step``, ``impact``, ``delta`` and ``rhs`` (built once)."""

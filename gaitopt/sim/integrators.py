@@ -429,6 +429,9 @@ class FixedStepRK4:
         #: A hybrid gait's chunk functions by mode, and whether each has the numbers.
         self._chunks: dict[int, FastFunction] = {}
         self._bound_modes: set[int] = set()
+        #: The row of the phase ``tau`` in the state (a hybrid gait's steps end on the
+        #: reference's knots, :meth:`_knot`).
+        self._tau_row = ctx.cl.offsets["tau"].start
         ds = ctx.ds
         self._rows = (
             ds["swing_height_start"].start,
@@ -512,6 +515,16 @@ class FixedStepRK4:
         else:
             guard = self.guard(D[:, :m])
         event = ctx.first_event(Xn[:, :m], D[:, :m], guard)
+        if event is not None and event[1] == "slipped" and candidates:
+            # A contact already below the minimum force at the sample lifts off there
+            # (its foot's wrench leaves the cone as it does): the switch comes first.
+            if any(now[event[0]] for _, _, _, now in candidates):
+                event = (event[0], "impact")
+        knot = self._knot(X, Xn, m) if ctx.cycle is not None else None
+        if knot is not None and (event is None or knot[0] <= event[0]):
+            cut = self._to_knot(X, tk, Xn, D, knot, event)
+            if cut is not None:
+                return cut
         if event is None:
             return self.continued(X, tk, Xn, D, m)
         k, kind = event
@@ -558,6 +571,59 @@ class FixedStepRK4:
         seg.X_end = step(Xk, tkk, delta)[0].copy()
         seg.t_end = float(tk[k] + delta)
         return seg
+
+    def _knot(self, X: np.ndarray, Xn: np.ndarray, m: int) -> tuple[int, float] | None:
+        """The first of a chunk's ``m`` steps (from ``X``, ending in ``Xn``) inside which
+        the phase crosses a knot of the reference (a gait of several domains: its
+        accelerations and torques jump there, and an RK4 step across one is first
+        order), and the step's length to that knot; None without one."""
+        knots = self.ctx.data_dict.get("ref_knots")
+        if knots is None or m == 0:
+            return None
+        row, h = self._tau_row, self.h
+        taus = np.concatenate([X[row : row + 1], Xn[row, : m - 1]])
+        eps = 1e-9 * h
+        nxt = np.searchsorted(knots, taus + eps, side="right")
+        ahead = np.where(nxt < knots.size, knots[np.minimum(nxt, knots.size - 1)], np.inf)
+        inside = ahead < taus + h - eps
+        if not inside.any():
+            return None
+        k = int(np.argmax(inside))
+        return k, float(ahead[k] - taus[k])
+
+    def _to_knot(
+        self,
+        X: np.ndarray,
+        tk: np.ndarray,
+        Xn: np.ndarray,
+        D: np.ndarray,
+        knot: tuple[int, float],
+        event: tuple[int, str] | None,
+    ) -> Segment | None:
+        """The chunk's segment up to the reference's knot inside step ``knot[0]`` (a
+        shorter last step, of ``knot[1]`` s; the next chunk starts on the knot), or
+        None when the chunk's first event comes first (in that step: a switch inside
+        the shorter step, or anything else)."""
+        k, delta = knot
+        same = event is not None and event[0] == k
+        if same and event is not None and event[1] != "impact":
+            return None
+        ctx = self.ctx
+        Xk = X if k == 0 else Xn[:, k - 1]
+        X_end, D_end = (a.copy() for a in ctx.step(Xk, float(tk[k]), delta))
+        if same:
+            guard, _ = ctx.switch_flags(D_end[:, None])
+            if ctx.first_event(X_end[:, None], D_end[:, None], guard) is not None:
+                return None
+        return Segment(
+            "continue",
+            X_end,
+            float(tk[k] + delta),
+            [tk[: k + 1]],
+            [X[:, None], Xn[:, :k]],
+            [D[:, : k + 1]],
+            n_rhs=4 * self.chunk + 4,
+        )
 
     def _locate_switch(
         self,

@@ -684,6 +684,8 @@ class _HybridMap:
         mirror = model.robot.contact_mirror
         self.ground = tuple(mirror[c] for c in hybrid.domains[last].contacts)
         self.contacts = contacts
+        #: The domains a step visits from the section, in order.
+        self.sequence = tuple(cycle.modes[(self.section + i) % n].name for i in range(n))
 
     def embed(self, xi: np.ndarray) -> np.ndarray:
         x = self.x_fixed.copy()
@@ -704,6 +706,15 @@ class _HybridMap:
         )
         if sim.status != "max_steps":
             raise RuntimeError(f"the return map failed: {sim.message}")
+        d = sim.domains
+        visited = tuple(d.names[k] for k in d.domain[:-1])
+        if visited != self.sequence or not bool(np.all(d.planned[:-1])):
+            raise RuntimeError(
+                "the return map changed the sequence of domains: the step from the section "
+                f"visited {', '.join(visited)} (the gait's: {', '.join(self.sequence)})"
+                + ("" if bool(np.all(d.planned[:-1])) else ", with an unplanned switch")
+                + "; the map is not smooth there (a Newton step or difference too large)"
+            )
         x_plus = sim.events["x_plus"][:, 0]
         fixed = [j for j in range(x_plus.size) if j not in self.free]
         off = x_plus[fixed] - self.x_fixed[fixed]
@@ -767,7 +778,9 @@ def _hybrid_limit_cycle(
         report(f"Jacobian{where} by finite differences, {pm.n} columns ...")
         return pm.jacobian_fd(x, eps)
 
-    nt = _newton(pm, pm.n, guess[pm.free].copy(), jac, tol=tol, max_iter=max_iter, report=report)
+    nt = _newton(
+        pm, pm.n, guess[pm.free].copy(), jac, tol=tol, max_iter=max_iter, report=report, damped=True
+    )
     xi, status, message, res, it, info, J = nt
     if status != "failed":
         try:

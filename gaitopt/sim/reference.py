@@ -141,9 +141,16 @@ class Reference:
         """Size of the per-evaluation data the MX wrapper looks up (time-based)."""
         return 0
 
-    def lookup(self, data: dict[str, ca.MX], tau: ca.MX, domain: str | None = None) -> ca.MX:
+    def lookup(
+        self,
+        data: dict[str, ca.MX],
+        tau: ca.MX,
+        domain: str | None = None,
+        interval_at: ca.MX | None = None,
+    ) -> ca.MX:
         """Per-evaluation data at time-since-impact ``tau`` (MX), in the contact
-        domain named ``domain`` (None: outside a hybrid gait's modes)."""
+        domain named ``domain`` (None: outside a hybrid gait's modes), the table's
+        interval the one at ``interval_at`` when given (a reference with knots)."""
         return ca.MX(0, 1)
 
     def outputs(
@@ -313,12 +320,21 @@ class TimeReference(Reference):
             return self._x0.copy()
         return np.asarray(self.gait.x_plus, float)
 
-    def lookup(self, data: dict[str, ca.MX], tau: ca.MX, domain: str | None = None) -> ca.MX:
+    def lookup(
+        self,
+        data: dict[str, ca.MX],
+        tau: ca.MX,
+        domain: str | None = None,
+        interval_at: ca.MX | None = None,
+    ) -> ca.MX:
         """The stage data at ``tau``; in the contact domain ``domain`` (a gait of
         several domains) the reference stays in that domain's intervals (see
         :meth:`_domain_windows`): past the window, its last interval's polynomials
         continue, so the angles, rates, accelerations and torques it asks for stay
-        smooth until the robot leaves the domain."""
+        smooth until the robot leaves the domain. With ``interval_at`` (a gait of
+        several domains) the interval is the one at that phase (the RK4 step's
+        middle: the stages of a step that ends on a knot use the interval it
+        ends, whose acceleration and torque jump there)."""
         table = data["table"]
         ncoef = 4 * self.ny + 3 * self.nu
         dt, T, N = data["timing"][0], data["timing"][1], data["timing"][2]
@@ -326,7 +342,8 @@ class TimeReference(Reference):
         if self.knotted:
             knots = data["knots"]
             inner = knots[1 : knots.shape[0] - 1]
-            k = ca.sum1(ca.le(inner, tau_c))
+            at = tau_c if interval_at is None else ca.fmin(ca.fmax(interval_at, 0), T)
+            k = ca.sum1(ca.le(inner, at))
             if domain in self._windows:
                 k = ca.fmin(k, data["windows"][1, self._windows[domain]])
             sigma = tau_c - knots[k]
@@ -475,8 +492,14 @@ class PhaseReference(Reference):
     def n_stage(self) -> int:
         return self._time.n_stage
 
-    def lookup(self, data: dict[str, ca.MX], tau: ca.MX, domain: str | None = None) -> ca.MX:
-        return self._time.lookup(data, tau, domain)
+    def lookup(
+        self,
+        data: dict[str, ca.MX],
+        tau: ca.MX,
+        domain: str | None = None,
+        interval_at: ca.MX | None = None,
+    ) -> ca.MX:
+        return self._time.lookup(data, tau, domain, interval_at)
 
     def theta(self, model: Any, q: ca.SX) -> ca.SX:
         """The phase variable (the model's, nominal parameters, the robot's slope)."""

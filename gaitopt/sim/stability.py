@@ -222,12 +222,17 @@ def _hybrid_jacobian(
     J = pm.jacobian_fd(x, eps)
     taken = 0
     while taken < newton and np.abs(P - x).max() > tol:
-        trial = x + np.linalg.solve(J - np.eye(pm.n), -(P - x))
-        try:
-            P_trial, info_trial = pm(trial)
-        except RuntimeError:
-            break
-        if np.abs(P_trial - trial).max() >= np.abs(P - x).max():
+        dx = np.linalg.solve(J - np.eye(pm.n), -(P - x))
+        # A full step may leave the map's domain sequence (a fall, a roll): halve it.
+        for lam in (1.0, 0.5, 0.25, 0.125):
+            trial = x + lam * dx
+            try:
+                P_trial, info_trial = pm(trial)
+            except RuntimeError:
+                continue
+            if np.abs(P_trial - trial).max() < np.abs(P - x).max():
+                break
+        else:
             break
         x, P, info = trial, P_trial, info_trial
         J = pm.jacobian_fd(x, eps)
