@@ -130,8 +130,9 @@ def test_the_reference_enters_each_domain_at_its_start(heel_toe) -> None:
     """A time reference of the gait gives each domain's start in the step (heel, flat,
     toe); the run sets its phase there at the toe strike, so that the controller does
     not track the heel domain's pre-impact rates after the strike. Without it (the
-    strike a fraction of a millisecond early) the heel lifts at once and the foot rolls
-    onto its toe where the gait has it flat."""
+    strike a fraction of a millisecond early) the flat domain starts with the joints'
+    rates 1.2 rad/s off the reference (its pre-impact rates, until the phase reaches
+    the knot), with it within 1e-3 rad/s."""
     model, gait = heel_toe
     ref = TimeReference(model, gait, outputs="joint")
     dur = {d.name: d.duration for d in gait.domains}
@@ -141,12 +142,18 @@ def test_the_reference_enters_each_domain_at_its_start(heel_toe) -> None:
     assert ref.domain_phase("sole") is None
     ctrl = ComputedTorque(kp=100.0, kd=20.0)
     t_final = dur["heel"] + 0.05
-    with_phase = simulate(model, ctrl, ref, t_final=t_final)
-    assert [with_phase.domains.names[i] for i in with_phase.domains.domain] == ["heel", "flat"]
+
+    def flat_rate_error(sim: Any) -> float:
+        assert [sim.domains.names[i] for i in sim.domains.domain] == ["heel", "flat"]
+        k = sim.signals["domain"] == sim.domains.names.index("flat")
+        return float(np.abs(sim.signals["signal_dy"][:, k]).max())
+
+    with_phase = flat_rate_error(simulate(model, ctrl, ref, t_final=t_final))
     ref.domain_phase = lambda name: None  # type: ignore[method-assign]
-    without = simulate(model, ctrl, ref, t_final=t_final)
-    assert not bool(np.all(without.domains.planned[:-1]))
-    assert "toe" in [without.domains.names[i] for i in without.domains.domain]
+    without = flat_rate_error(simulate(model, ctrl, ref, t_final=t_final))
+    print(f"\nlargest rate error in the flat domain: {with_phase:.1e} rad/s with the phase")
+    print(f"set at the strike, {without:.2f} rad/s without")
+    assert with_phase < 1e-3 and without > 0.5  # measured 6.2e-4 and 1.20
 
 
 def test_poincare_after_the_heel_strike(heel_toe) -> None:
@@ -160,20 +167,44 @@ def test_poincare_after_the_heel_strike(heel_toe) -> None:
     eig, J, residual, period, steps = poincare_jacobian(model, ctrl, gait, newton=1, tol=1e-10)
     assert J.shape == (14, 14) and eig.size == 13
     print(f"\nresidual after {steps} Newton step: {residual:.1e}")
-    assert residual < 1e-3 and steps == 1  # measured 7.9e-5 (6e-2 at the gait's state)
+    assert residual < 1e-3 and steps == 1  # measured 3.3e-8 (3.6e-3 at the gait's state)
     assert period == pytest.approx(gait.duration, abs=2e-3)
     print(f"\n|eigenvalues|: {np.array2string(np.abs(eig), precision=2)}")
-    assert np.abs(eig).max() < 0.1  # measured 7.4e-3
+    assert np.abs(eig).max() < 0.1  # measured 9.3e-3
+
+
+def test_one_step_of_the_heel_toe_cycle_agrees_across_step_sizes(heel_toe) -> None:
+    """One step of the closed loop at the soft gains (kp 25, kd 10) from the gait's step
+    start, RK4 at 1 ms and at 0.25 ms: the same post-impact state (to 1e-6) and strike
+    time (to 1e-8 s). The steps end on the reference's knots, where the accelerations
+    and torques it asks for jump (a step across one is first order: the two differed
+    by 0.1 rad/s), and in the heel domain the reference stays in its intervals past the
+    gait's toe strike (not the flat domain's, after the impact)."""
+    model, gait = heel_toe
+    ref = TimeReference(model, gait, outputs="joint")
+    ctrl = ComputedTorque(kp=25.0, kd=10.0)
+    runs = [
+        simulate(model, ctrl, ref, t_final=2 * gait.duration, max_steps=1, h=h)
+        for h in (1e-3, 2.5e-4)
+    ]
+    for sim in runs:
+        assert sim.status == "max_steps", sim.message
+        assert [sim.domains.names[i] for i in sim.domains.domain] == [*STEP, "heel"]
+    dx = float(np.abs(runs[0].events["x_plus"][:, 0] - runs[1].events["x_plus"][:, 0]).max())
+    dt = abs(float(runs[0].events["t"][0] - runs[1].events["t"][0]))
+    print(f"\n1 ms - 0.25 ms: post-impact state {dx:.1e}, strike time {dt:.1e} s")
+    assert dx < 1e-6 and dt < 1e-8  # measured 4.2e-8 and 2.8e-11 s
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("kp", "kd"), [(100.0, 20.0), (25.0, 10.0)])
 def test_find_limit_cycle_after_the_heel_strike(heel_toe, kp, kd) -> None:
     """find_limit_cycle (RK4 at 0.2 ms) on the heel-toe cycle: the section after the
-    relabelling, its fixed point next to the gait's step start (the angles within 2
-    mrad, the rates within 0.1 rad/s), its period the gait's, stable. With the stiff
-    gains the eigenvalues are ``poincare_jacobian``'s (1 ms) to 2e-3; with the soft
-    ones the largest is well away from 0. (Slow: 30 to 60 s each.)"""
+    relabelling, its fixed point next to the gait's step start (the angles within 2e-4
+    rad, the rates within 5e-3 rad/s, the largest in the stance foot's rate, which no
+    output tracks on the heel and the toe), its period the gait's, stable; and
+    ``poincare_jacobian`` (1 ms) converges to the same cycle from the gait's step start,
+    its eigenvalues within 1e-5 of these. (Slow: 30 to 90 s each.)"""
     model, gait = heel_toe
     ctrl = ComputedTorque(kp=kp, kd=kd)
     ref = TimeReference(model, gait, outputs="joint")
@@ -181,22 +212,27 @@ def test_find_limit_cycle_after_the_heel_strike(heel_toe, kp, kd) -> None:
     assert lc.status == "converged", lc.message
     assert lc.info["section_domain"] == "heel"
     assert lc.info["fixed"] == () and lc.info["ground"] == ("sw_toe",)
-    err = np.abs(lc.state - ref.x0)
+    err = lc.state - ref.x0
+    eig, _, residual, period, steps = poincare_jacobian(model, ctrl, gait, newton=5, tol=1e-10)
+    gap = float(np.abs(np.abs(lc.eigenvalues) - np.abs(eig)).max())
     print(
         f"\nkp {kp:g}, kd {kd:g}: {lc.iterations} Newton iterations, residual "
-        f"{lc.residual:.1e}; fixed point - gait: angles {err[:7].max():.1e} rad, rates "
-        f"{err[7:].max():.1e} rad/s; period {lc.period:.4f} s (gait {gait.duration:.4f} s)"
-        "\n|eigenvalues|: " + np.array2string(np.abs(lc.eigenvalues), precision=2)
+        f"{lc.residual:.1e}; fixed point - gait: angles {np.abs(err[:7]).max():.1e} rad, "
+        f"rates {np.abs(err[7:]).max():.1e} rad/s ({lc.state_names[7 + np.argmax(np.abs(err[7:]))]}"
+        f" {err[7 + np.argmax(np.abs(err[7:]))]:+.2e}); period {lc.period:.5f} s (gait "
+        f"{gait.duration:.5f} s)\n|eigenvalues|: "
+        + np.array2string(np.abs(lc.eigenvalues), precision=2)
+        + f"\npoincare_jacobian at 1 ms: {steps} Newton steps, residual {residual:.1e}, "
+        f"period {period:.5f} s, largest |eigenvalue| {np.abs(eig).max():.6f} "
+        f"(0.2 ms: {np.abs(lc.eigenvalues).max():.6f}; largest difference {gap:.1e})"
     )
-    # Measured: 1.2e-3 rad and 6.0e-2 rad/s (kp 100), 1.8e-3 rad and 4.8e-2 rad/s (kp 25).
-    assert err[:7].max() < 2e-3 and err[7:].max() < 0.1
-    assert lc.period == pytest.approx(gait.duration, abs=2e-3)
+    # Measured: 6.4e-5 rad and 3.6e-3 rad/s (kp 100), 9.7e-5 rad and 3.8e-3 rad/s (kp 25).
+    assert np.abs(err[:7]).max() < 2e-4 and np.abs(err[7:]).max() < 5e-3
+    assert int(np.argmax(np.abs(err))) == 7  # the stance foot's rate
+    assert lc.period == pytest.approx(gait.duration, abs=5e-4)
     assert lc.stable
-    if kp == 100.0:
-        eig = poincare_jacobian(model, ctrl, gait, newton=3, tol=1e-10)[0]
-        np.testing.assert_allclose(np.abs(lc.eigenvalues), np.abs(eig), atol=2e-3)
-    else:
-        assert 0.3 < np.abs(lc.eigenvalues).max() < 1.0  # measured 0.72
+    assert residual < 1e-10 and period == pytest.approx(lc.period, abs=1e-8)
+    assert gap < 1e-5  # measured 1e-7
 
 
 def test_the_animation_shows_the_stance_foot_rolling(heel_toe, ct_walk) -> None:

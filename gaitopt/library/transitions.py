@@ -266,9 +266,9 @@ class LibraryReference(Reference):
         data: dict[str, ca.MX],
         tau: ca.MX,
         domain: str | None = None,
-        interval_at: ca.MX | None = None,
+        step: tuple[ca.MX, ca.MX] | None = None,
     ) -> ca.MX:
-        return self._template.lookup(data, tau, domain, interval_at)
+        return self._template.lookup(data, tau, domain, step)
 
     def outputs(self, model: Any, q: ca.SX, dq: ca.SX, stage: ca.SX, data: dict[str, ca.SX]) -> Any:
         return self._template.outputs(model, q, dq, stage, data)

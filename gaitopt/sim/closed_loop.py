@@ -921,8 +921,9 @@ class LoopStructure:
     ) -> list[ca.MX]:
         """The reference's stage data at ``tau``, ``tau + h / 2`` and ``tau + h``; in a
         hybrid gait's mode ``mode``, each stage in the interval of the step's middle
-        (the fixed-step integrator ends its steps on the reference's knots), and in a
-        planned mode the reference's for that domain."""
+        (the fixed-step integrator ends its steps on the reference's knots; a
+        zero-length step's, the interval before ``tau``), and in a planned mode the
+        reference's for that domain."""
         if self._reference is None or self._reference.n_stage == 0:
             return [ca.MX(0, 1)] * 3
         rd = {k[4:]: v for k, v in data_mx.items() if k.startswith("ref_")}
@@ -938,7 +939,7 @@ class LoopStructure:
         if mode is None or self.cycle is None:
             return [ref.lookup(rd, tau + c * h) for c in (0.0, 0.5, 1.0)]
         name = self.cycle.modes[mode].name if self.cycle.modes[mode].planned else None
-        return [ref.lookup(rd, tau + c * h, name, tau + h / 2) for c in (0.0, 0.5, 1.0)]
+        return [ref.lookup(rd, tau + c * h, name, (tau, h)) for c in (0.0, 0.5, 1.0)]
 
     def functions(self) -> dict[str, ca.Function]:
         """The MX functions ``step``, ``impact``, ``delta`` and ``rhs`` (built once)."""

@@ -465,6 +465,18 @@ class FixedStepRK4:
         ctx, chunk = self.ctx, self.chunk
         tk = self.times(t)
         if ctx.cycle is not None:
+            n = self._steps_to_knot(X)
+            if n is not None and n < chunk:
+                # The next knot is nearer than a chunk: the steps to it one by one (the
+                # chunk's steps past the knot would be thrown away).
+                tk = tk[:n]
+                Xn, D = np.empty((ctx.cl.n_X, n), order="F"), np.empty((ctx.n_d, n), order="F")
+                Xi = X
+                for i in range(n):
+                    Xs, Ds = ctx.step(Xi, float(tk[i]), self.h)
+                    Xn[:, i], D[:, i] = Xs, Ds
+                    Xi = Xn[:, i]
+                return self.segment(X, t, tk, Xn, D)
             mode = ctx.mode
             f = self._chunks.get(mode)
             if f is None:
@@ -572,6 +584,18 @@ class FixedStepRK4:
         seg.t_end = float(tk[k] + delta)
         return seg
 
+    def _steps_to_knot(self, X: np.ndarray) -> int | None:
+        """How many steps from ``X`` reach the reference's next knot (the last one
+        across it; a gait of several domains), or None without a knot ahead."""
+        knots = self.ctx.data_dict.get("ref_knots")
+        if knots is None:
+            return None
+        tau, h = float(X[self._tau_row]), self.h
+        i = int(np.searchsorted(knots, tau + 1e-9 * h, side="right"))
+        if i >= knots.size:
+            return None
+        return max(1, int(np.ceil((knots[i] - tau) / h)))
+
     def _knot(self, X: np.ndarray, Xn: np.ndarray, m: int) -> tuple[int, float] | None:
         """The first of a chunk's ``m`` steps (from ``X``, ending in ``Xn``) inside which
         the phase crosses a knot of the reference (a gait of several domains: its
@@ -621,7 +645,9 @@ class FixedStepRK4:
             float(tk[k] + delta),
             [tk[: k + 1]],
             [X[:, None], Xn[:, :k]],
-            [D[:, : k + 1]],
+            # The last sample's diagnostics are the shorter step's (the full one's
+            # stages are in the next interval when the knot is in its first half).
+            [D[:, :k], D_end[:, None]],
             n_rhs=4 * self.chunk + 4,
         )
 

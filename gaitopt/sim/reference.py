@@ -146,11 +146,11 @@ class Reference:
         data: dict[str, ca.MX],
         tau: ca.MX,
         domain: str | None = None,
-        interval_at: ca.MX | None = None,
+        step: tuple[ca.MX, ca.MX] | None = None,
     ) -> ca.MX:
         """Per-evaluation data at time-since-impact ``tau`` (MX), in the contact
-        domain named ``domain`` (None: outside a hybrid gait's modes), the table's
-        interval the one at ``interval_at`` when given (a reference with knots)."""
+        domain named ``domain`` (None: outside a hybrid gait's modes), as a stage of
+        the RK4 step ``step`` (``(tau0, h)``, see :meth:`TimeReference.lookup`)."""
         return ca.MX(0, 1)
 
     def outputs(
@@ -325,16 +325,18 @@ class TimeReference(Reference):
         data: dict[str, ca.MX],
         tau: ca.MX,
         domain: str | None = None,
-        interval_at: ca.MX | None = None,
+        step: tuple[ca.MX, ca.MX] | None = None,
     ) -> ca.MX:
         """The stage data at ``tau``; in the contact domain ``domain`` (a gait of
         several domains) the reference stays in that domain's intervals (see
         :meth:`_domain_windows`): past the window, its last interval's polynomials
         continue, so the angles, rates, accelerations and torques it asks for stay
-        smooth until the robot leaves the domain. With ``interval_at`` (a gait of
-        several domains) the interval is the one at that phase (the RK4 step's
-        middle: the stages of a step that ends on a knot use the interval it
-        ends, whose acceleration and torque jump there)."""
+        smooth until the robot leaves the domain. With ``step``, ``(tau0, h)``: the
+        RK4 step from the phase ``tau0`` of length ``h`` whose stage this is (a gait
+        of several domains), the interval is the one of the step's middle (the
+        stages of a step that ends on a knot use the interval it ends: the
+        acceleration and torque jump there), of a zero-length step the one that
+        ends at ``tau0`` (the state's diagnostics before a switch on a knot)."""
         table = data["table"]
         ncoef = 4 * self.ny + 3 * self.nu
         dt, T, N = data["timing"][0], data["timing"][1], data["timing"][2]
@@ -342,8 +344,12 @@ class TimeReference(Reference):
         if self.knotted:
             knots = data["knots"]
             inner = knots[1 : knots.shape[0] - 1]
-            at = tau_c if interval_at is None else ca.fmin(ca.fmax(interval_at, 0), T)
-            k = ca.sum1(ca.le(inner, at))
+            if step is None:
+                k = ca.sum1(ca.le(inner, tau_c))
+            else:
+                tau0, h = step
+                middle = ca.fmin(ca.fmax(tau0 + h / 2, 0), T)
+                k = ca.if_else(h > 0, ca.sum1(ca.le(inner, middle)), ca.sum1(ca.lt(inner, tau0)))
             if domain in self._windows:
                 k = ca.fmin(k, data["windows"][1, self._windows[domain]])
             sigma = tau_c - knots[k]
@@ -497,9 +503,9 @@ class PhaseReference(Reference):
         data: dict[str, ca.MX],
         tau: ca.MX,
         domain: str | None = None,
-        interval_at: ca.MX | None = None,
+        step: tuple[ca.MX, ca.MX] | None = None,
     ) -> ca.MX:
-        return self._time.lookup(data, tau, domain, interval_at)
+        return self._time.lookup(data, tau, domain, step)
 
     def theta(self, model: Any, q: ca.SX) -> ca.SX:
         """The phase variable (the model's, nominal parameters, the robot's slope)."""
