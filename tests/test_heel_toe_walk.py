@@ -167,7 +167,7 @@ def test_poincare_after_the_heel_strike(heel_toe) -> None:
     eig, J, residual, period, steps = poincare_jacobian(model, ctrl, gait, newton=1, tol=1e-10)
     assert J.shape == (14, 14) and eig.size == 13
     print(f"\nresidual after {steps} Newton step: {residual:.1e}")
-    assert residual < 1e-3 and steps == 1  # measured 3.3e-8 (3.6e-3 at the gait's state)
+    assert residual < 1e-3 and steps == 1  # measured 3.3e-8
     assert period == pytest.approx(gait.duration, abs=2e-3)
     print(f"\n|eigenvalues|: {np.array2string(np.abs(eig), precision=2)}")
     assert np.abs(eig).max() < 0.1  # measured 9.3e-3

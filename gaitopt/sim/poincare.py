@@ -707,12 +707,14 @@ class _HybridMap:
         if sim.status != "max_steps":
             raise RuntimeError(f"the return map failed: {sim.message}")
         d = sim.domains
+        assert d is not None  # a run of several domains records them
         visited = tuple(d.names[k] for k in d.domain[:-1])
-        if visited != self.sequence or not bool(np.all(d.planned[:-1])):
+        planned = bool(np.all(d.planned[:-1]))
+        if visited != self.sequence or not planned:
             raise RuntimeError(
                 "the return map changed the sequence of domains: the step from the section "
                 f"visited {', '.join(visited)} (the gait's: {', '.join(self.sequence)})"
-                + ("" if bool(np.all(d.planned[:-1])) else ", with an unplanned switch")
+                + ("" if planned else ", with an unplanned switch")
                 + "; the map is not smooth there (a Newton step or difference too large)"
             )
         x_plus = sim.events["x_plus"][:, 0]

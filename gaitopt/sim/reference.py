@@ -290,6 +290,7 @@ class TimeReference(Reference):
         the motion is continuous, and the next domain's torques lift the contact off)
         has the whole step."""
         T, last = float(knots[-1]), knots.size - 2
+        assert gait.hybrid is not None  # a gait of several domains
         out = np.empty((2, len(gait.domains)))
         end, k = 0.0, -1
         for j, i in enumerate(step_domains(gait)):
