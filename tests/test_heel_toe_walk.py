@@ -196,6 +196,36 @@ def test_one_step_of_the_heel_toe_cycle_agrees_across_step_sizes(heel_toe) -> No
     assert dx < 1e-6 and dt < 1e-8  # measured 4.2e-8 and 2.8e-11 s
 
 
+def test_the_stance_foot_rate_off_the_gait_is_the_gaits_own(heel_toe) -> None:
+    """The closed loop's fixed point is off the gait's step start mostly in the stance
+    foot's rate, which no output tracks on the heel and the toe: a property of the gait
+    and its reference (its joints' motion, followed exactly, gives the foot that rate),
+    not of the loop's gains or a lag. One step from the gait's step start under
+    computed torque ends with the stance foot's rate the same amount off (-3.6e-3
+    rad/s) however stiff the gains: the same to 1e-5 at kp 400 and kp 1600, while the
+    joints' rates are within 5e-4 rad/s of the gait's."""
+    model, gait = heel_toe
+    ref = TimeReference(model, gait, outputs="joint")
+    off = []
+    for kp, kd in ((400.0, 40.0), (1600.0, 80.0)):
+        sim = simulate(
+            model, ComputedTorque(kp=kp, kd=kd), ref, t_final=2 * gait.duration, max_steps=1
+        )
+        assert sim.status == "max_steps", sim.message
+        off.append(sim.events["x_plus"][:, 0] - ref.x0)
+    names = model.coordinate_names
+    print(
+        f"\none step from the gait's start, post-impact state - gait: d{names[0]} "
+        f"{off[0][7]:+.3e} (kp 400), {off[1][7]:+.3e} (kp 1600) rad/s; the joints' rates "
+        f"within {max(np.abs(o[8:]).max() for o in off):.1e} rad/s, the angles "
+        f"{max(np.abs(o[:7]).max() for o in off):.1e} rad"
+    )
+    assert all(int(np.argmax(np.abs(o))) == 7 for o in off)  # the stance foot's rate
+    assert 1e-3 < abs(off[0][7]) < 1e-2  # measured 3.56e-3
+    assert abs(off[0][7] - off[1][7]) < 1e-5
+    assert max(np.abs(o[8:]).max() for o in off) < 5e-4  # measured 4.1e-4
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(("kp", "kd"), [(100.0, 20.0), (25.0, 10.0)])
 def test_find_limit_cycle_after_the_heel_strike(heel_toe, kp, kd) -> None:
