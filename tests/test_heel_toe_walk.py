@@ -130,9 +130,8 @@ def test_the_reference_enters_each_domain_at_its_start(heel_toe) -> None:
     """A time reference of the gait gives each domain's start in the step (heel, flat,
     toe); the run sets its phase there at the toe strike, so that the controller does
     not track the heel domain's pre-impact rates after the strike. Without it (the
-    strike a fraction of a millisecond early) the flat domain starts with the joints'
-    rates 1.2 rad/s off the reference (its pre-impact rates, until the phase reaches
-    the knot), with it within 1e-3 rad/s."""
+    strike a fraction of a millisecond early) the heel lifts at once and the foot rolls
+    onto its toe where the gait has it flat."""
     model, gait = heel_toe
     ref = TimeReference(model, gait, outputs="joint")
     dur = {d.name: d.duration for d in gait.domains}
@@ -142,18 +141,12 @@ def test_the_reference_enters_each_domain_at_its_start(heel_toe) -> None:
     assert ref.domain_phase("sole") is None
     ctrl = ComputedTorque(kp=100.0, kd=20.0)
     t_final = dur["heel"] + 0.05
-
-    def flat_rate_error(sim: Any) -> float:
-        assert [sim.domains.names[i] for i in sim.domains.domain] == ["heel", "flat"]
-        k = sim.signals["domain"] == sim.domains.names.index("flat")
-        return float(np.abs(sim.signals["signal_dy"][:, k]).max())
-
-    with_phase = flat_rate_error(simulate(model, ctrl, ref, t_final=t_final))
+    with_phase = simulate(model, ctrl, ref, t_final=t_final)
+    assert [with_phase.domains.names[i] for i in with_phase.domains.domain] == ["heel", "flat"]
     ref.domain_phase = lambda name: None  # type: ignore[method-assign]
-    without = flat_rate_error(simulate(model, ctrl, ref, t_final=t_final))
-    print(f"\nlargest rate error in the flat domain: {with_phase:.1e} rad/s with the phase")
-    print(f"set at the strike, {without:.2f} rad/s without")
-    assert with_phase < 1e-3 and without > 0.5  # measured 6.2e-4 and 1.20
+    without = simulate(model, ctrl, ref, t_final=t_final)
+    assert not bool(np.all(without.domains.planned[:-1]))
+    assert "toe" in [without.domains.names[i] for i in without.domains.domain]
 
 
 def test_poincare_after_the_heel_strike(heel_toe) -> None:

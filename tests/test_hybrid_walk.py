@@ -120,16 +120,17 @@ def test_poincare_at_the_sole_strike_has_the_gait_as_fixed_point(walk_flat_gait)
 
 def test_the_stability_check_of_a_gait_with_domains_is_the_sections_map(walk_flat_gait):
     """``poincare_jacobian`` (the optimiser's stability check) on a gait of several
-    domains: Newton steps from the gait's post-impact state reach the closed loop's
-    fixed point, and its eigenvalues are ``find_limit_cycle``'s there (the gait's
-    default reference, RK4 at 1 ms)."""
+    domains: Newton steps from the gait's post-impact state (already the closed loop's
+    fixed point to 1.1e-11: the steps end on the reference's knots) reach the closed
+    loop's fixed point to 1e-12, and its eigenvalues are ``find_limit_cycle``'s there
+    (the gait's default reference, RK4 at 1 ms)."""
     model, gait = walk_flat_gait
     ctrl = ComputedTorque(kp=9.0, kd=3.0)
-    eig, J, residual, period, steps = poincare_jacobian(model, ctrl, gait, newton=3, tol=1e-10)
+    eig, J, residual, period, steps = poincare_jacobian(model, ctrl, gait, newton=3, tol=1e-12)
     assert J.shape == (12, 12) and eig.size == 10
-    assert residual < 1e-10 and steps >= 1
+    assert residual < 1e-12 and steps >= 1
     assert period == pytest.approx(gait.duration, abs=1e-3)
-    lc = find_limit_cycle(model, ctrl, gait, tol=1e-10)
+    lc = find_limit_cycle(model, ctrl, gait, tol=1e-12)
     assert lc.status == "converged", lc.message
     np.testing.assert_allclose(eig, lc.eigenvalues, atol=1e-6)
     assert 0.05 < np.abs(eig).max() < 1.0

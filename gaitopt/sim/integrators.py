@@ -522,7 +522,21 @@ class FixedStepRK4:
         n_rhs = 4 * chunk
         m = self.n_valid(tk)
         candidates: list[tuple[str, str, np.ndarray, np.ndarray]] = []
+        #: The length of the last step kept (shorter when it ends on a knot).
+        h_last = h
         if ctx.cycle is not None:
+            knot = self._knot(X, Xn, m)
+            if knot is not None:
+                # The step across the reference's knot ends on it: its state and
+                # diagnostics are the shorter step's, and the chunk ends there.
+                m, h_last = knot[0] + 1, knot[1]
+                Xn, D = Xn[:, :m].copy(), D[:, :m].copy()
+                Xk = X if m == 1 else Xn[:, m - 2]
+                Xn[:, m - 1], D[:, m - 1] = ctx.step(Xk, float(tk[m - 1]), h_last)
+                # On the knot exactly (not an ulp before it: the next step's stages
+                # and its switches' location all in the next interval).
+                Xn[self._tau_row, m - 1] = knot[2]
+                n_rhs += 4
             guard, candidates = ctx.switch_flags(D[:, :m])
         else:
             guard = self.guard(D[:, :m])
@@ -532,11 +546,11 @@ class FixedStepRK4:
             # (its foot's wrench leaves the cone as it does): the switch comes first.
             if any(now[event[0]] for _, _, _, now in candidates):
                 event = (event[0], "impact")
-        knot = self._knot(X, Xn, m) if ctx.cycle is not None else None
-        if knot is not None and (event is None or knot[0] <= event[0]):
-            cut = self._to_knot(X, tk, Xn, D, knot, event)
-            if cut is not None:
-                return cut
+        if event is None and h_last < h:
+            seg = self.continued(X, tk, Xn, D, m)
+            seg.t_end = float(tk[m - 1] + h_last)
+            seg.n_rhs = n_rhs
+            return seg
         if event is None:
             return self.continued(X, tk, Xn, D, m)
         k, kind = event
@@ -565,7 +579,8 @@ class FixedStepRK4:
             seg.end, seg.message = "slipped", f"slipped at t = {tk[k]:.4f} s: {reason}"
             return seg
         if ctx.cycle is not None:
-            return self._locate_switch(seg, X, tk, Xn, k, candidates, at_start)
+            hk = h_last if k == m - 1 else h
+            return self._locate_switch(seg, X, tk, Xn, k, candidates, at_start, hk)
         # Locate the touchdown within step k.
         Xk = X if k == 0 else Xn[:, k - 1]
         tkk = float(tk[k])
@@ -596,11 +611,11 @@ class FixedStepRK4:
             return None
         return max(1, int(np.ceil((knots[i] - tau) / h)))
 
-    def _knot(self, X: np.ndarray, Xn: np.ndarray, m: int) -> tuple[int, float] | None:
-        """The first of a chunk's ``m`` steps (from ``X``, ending in ``Xn``) inside which
-        the phase crosses a knot of the reference (a gait of several domains: its
+    def _knot(self, X: np.ndarray, Xn: np.ndarray, m: int) -> tuple[int, float, float] | None:
+        """The first of a chunk's ``m`` steps (from ``X``, ending in ``Xn``) in which
+        the phase reaches a knot of the reference (a gait of several domains: its
         accelerations and torques jump there, and an RK4 step across one is first
-        order), and the step's length to that knot; None without one."""
+        order), the step's length to that knot and the knot; None without one."""
         knots = self.ctx.data_dict.get("ref_knots")
         if knots is None or m == 0:
             return None
@@ -609,47 +624,11 @@ class FixedStepRK4:
         eps = 1e-9 * h
         nxt = np.searchsorted(knots, taus + eps, side="right")
         ahead = np.where(nxt < knots.size, knots[np.minimum(nxt, knots.size - 1)], np.inf)
-        inside = ahead < taus + h - eps
+        inside = ahead <= taus + h + eps
         if not inside.any():
             return None
         k = int(np.argmax(inside))
-        return k, float(ahead[k] - taus[k])
-
-    def _to_knot(
-        self,
-        X: np.ndarray,
-        tk: np.ndarray,
-        Xn: np.ndarray,
-        D: np.ndarray,
-        knot: tuple[int, float],
-        event: tuple[int, str] | None,
-    ) -> Segment | None:
-        """The chunk's segment up to the reference's knot inside step ``knot[0]`` (a
-        shorter last step, of ``knot[1]`` s; the next chunk starts on the knot), or
-        None when the chunk's first event comes first (in that step: a switch inside
-        the shorter step, or anything else)."""
-        k, delta = knot
-        same = event is not None and event[0] == k
-        if same and event is not None and event[1] != "impact":
-            return None
-        ctx = self.ctx
-        Xk = X if k == 0 else Xn[:, k - 1]
-        X_end, D_end = (a.copy() for a in ctx.step(Xk, float(tk[k]), delta))
-        if same:
-            guard, _ = ctx.switch_flags(D_end[:, None])
-            if ctx.first_event(X_end[:, None], D_end[:, None], guard) is not None:
-                return None
-        return Segment(
-            "continue",
-            X_end,
-            float(tk[k] + delta),
-            [tk[: k + 1]],
-            [X[:, None], Xn[:, :k]],
-            # The last sample's diagnostics are the shorter step's (the full one's
-            # stages are in the next interval when the knot is in its first half).
-            [D[:, :k], D_end[:, None]],
-            n_rhs=4 * self.chunk + 4,
-        )
+        return k, float(ahead[k] - taus[k]), float(ahead[k])
 
     def _locate_switch(
         self,
@@ -660,11 +639,12 @@ class FixedStepRK4:
         k: int,
         candidates: list[tuple[str, str, np.ndarray, np.ndarray]],
         at_start: list[tuple[str, str]],
+        h: float,
     ) -> Segment:
-        """The earliest switch of a hybrid gait's mode in step ``k``: a normal force
-        already below the minimum at the step's start (a switch there), else the
-        first crossing inside the step, located by Brent's method."""
-        ctx, h = self.ctx, self.h
+        """The earliest switch of a hybrid gait's mode in step ``k`` (of length ``h``):
+        a normal force already below the minimum at the step's start (a switch
+        there), else the first crossing inside the step, located by Brent's method."""
+        ctx = self.ctx
         assert ctx.cycle is not None
         Xk = X if k == 0 else Xn[:, k - 1]
         tkk = float(tk[k])
@@ -690,9 +670,14 @@ class FixedStepRK4:
                     calls[0] += 1
                     return float(step(Xk, tkk, delta)[1][row]) - level
 
-                delta = brentq(
-                    g, 1e-15, h, xtol=ctx.settings.event_tol, rtol=4 * np.finfo(float).eps
-                )
+                if g(1e-15) <= 0.0:
+                    # Crossed at once: the reference's acceleration jumps at the step's
+                    # start (its end, where it continues along its tangent).
+                    delta = 1e-15
+                else:
+                    delta = brentq(
+                        g, 1e-15, h, xtol=ctx.settings.event_tol, rtol=4 * np.finfo(float).eps
+                    )
                 if best is None or delta < best[0]:
                     best = (delta, kind, c)
         assert best is not None

@@ -15,7 +15,10 @@ the control laws of :mod:`controllers`:
     several contact domains (``gait.domains``) the step starts where the
     relabelling enters (:func:`step_domains`; :attr:`Reference.x0` is the
     state there), and the knots are the domains' own mesh knots in the
-    step's order, each interval inside one domain.
+    step's order, each interval inside one domain; in a domain that ends in an
+    impact the reference stays in the domain's intervals: past its end (the
+    last domain's: the step's) its last interval's polynomials continue, so
+    that what it asks for stays smooth while the robot has not struck yet.
 :class:`PhaseReference`
     ``y_d = b(s(q))``: the HZD virtual constraints, Bezier polynomials in the
     normalised phase ``s = (theta(q) - theta+) / (theta- - theta+)``; the
@@ -330,9 +333,10 @@ class TimeReference(Reference):
     ) -> ca.MX:
         """The stage data at ``tau``; in the contact domain ``domain`` (a gait of
         several domains) the reference stays in that domain's intervals (see
-        :meth:`_domain_windows`): past the window, its last interval's polynomials
-        continue, so the angles, rates, accelerations and torques it asks for stay
-        smooth until the robot leaves the domain. With ``step``, ``(tau0, h)``: the
+        :meth:`_domain_windows`): past the window (for the step's last domain, past
+        the step's end), its last interval's polynomials continue, so the angles,
+        rates, accelerations and torques it asks for stay smooth until the robot
+        leaves the domain. With ``step``, ``(tau0, h)``: the
         RK4 step from the phase ``tau0`` of length ``h`` whose stage this is (a gait
         of several domains), the interval is the one of the step's middle (the
         stages of a step that ends on a knot use the interval it ends: the
@@ -341,7 +345,9 @@ class TimeReference(Reference):
         table = data["table"]
         ncoef = 4 * self.ny + 3 * self.nu
         dt, T, N = data["timing"][0], data["timing"][1], data["timing"][2]
-        tau_c = ca.fmin(ca.fmax(tau, 0), T)
+        windowed = self.knotted and domain in self._windows
+        # In a domain's window the polynomials continue past the step's end too.
+        tau_c = ca.fmax(tau, 0) if windowed else ca.fmin(ca.fmax(tau, 0), T)
         if self.knotted:
             knots = data["knots"]
             inner = knots[1 : knots.shape[0] - 1]
@@ -351,13 +357,13 @@ class TimeReference(Reference):
                 tau0, h = step
                 middle = ca.fmin(ca.fmax(tau0 + h / 2, 0), T)
                 k = ca.if_else(h > 0, ca.sum1(ca.le(inner, middle)), ca.sum1(ca.lt(inner, tau0)))
-            if domain in self._windows:
+            if windowed:
                 k = ca.fmin(k, data["windows"][1, self._windows[domain]])
             sigma = tau_c - knots[k]
         else:
             k = ca.fmin(ca.floor(tau_c / dt), N - 1)
             sigma = tau_c - k * dt
-        extra = ca.fmax(tau - T, 0)
+        extra = ca.MX(0) if windowed else ca.fmax(tau - T, 0)
         flat = ca.vec(table)
         idx = k * ncoef + ca.DM(np.arange(ncoef))
         return ca.vertcat(flat[idx], sigma, extra)
