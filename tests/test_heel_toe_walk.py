@@ -160,10 +160,10 @@ def test_poincare_after_the_heel_strike(heel_toe) -> None:
     eig, J, residual, period, steps = poincare_jacobian(model, ctrl, gait, newton=1, tol=1e-10)
     assert J.shape == (14, 14) and eig.size == 13
     print(f"\nresidual after {steps} Newton step: {residual:.1e}")
-    assert residual < 1e-3 and steps == 1  # measured 3.3e-8
+    assert residual < 1e-3 and steps == 1  # measured 2.0e-8
     assert period == pytest.approx(gait.duration, abs=2e-3)
     print(f"\n|eigenvalues|: {np.array2string(np.abs(eig), precision=2)}")
-    assert np.abs(eig).max() < 0.1  # measured 9.3e-3
+    assert np.abs(eig).max() < 0.1  # measured 9.5e-3
 
 
 def test_one_step_of_the_heel_toe_cycle_agrees_across_step_sizes(heel_toe) -> None:
@@ -186,7 +186,7 @@ def test_one_step_of_the_heel_toe_cycle_agrees_across_step_sizes(heel_toe) -> No
     dx = float(np.abs(runs[0].events["x_plus"][:, 0] - runs[1].events["x_plus"][:, 0]).max())
     dt = abs(float(runs[0].events["t"][0] - runs[1].events["t"][0]))
     print(f"\n1 ms - 0.25 ms: post-impact state {dx:.1e}, strike time {dt:.1e} s")
-    assert dx < 1e-6 and dt < 1e-8  # measured 4.2e-8 and 2.8e-11 s
+    assert dx < 1e-6 and dt < 1e-8  # measured 1.9e-8 and 2.7e-11 s
 
 
 def test_the_stance_foot_rate_off_the_gait_is_the_gaits_own(heel_toe) -> None:
@@ -194,7 +194,7 @@ def test_the_stance_foot_rate_off_the_gait_is_the_gaits_own(heel_toe) -> None:
     foot's rate, which no output tracks on the heel and the toe: a property of the gait
     and its reference (its joints' motion, followed exactly, gives the foot that rate),
     not of the loop's gains or a lag. One step from the gait's step start under
-    computed torque ends with the stance foot's rate the same amount off (-3.6e-3
+    computed torque ends with the stance foot's rate the same amount off (-2.4e-3
     rad/s) however stiff the gains: the same to 1e-5 at kp 400 and kp 1600, while the
     joints' rates are within 5e-4 rad/s of the gait's."""
     model, gait = heel_toe
@@ -214,9 +214,9 @@ def test_the_stance_foot_rate_off_the_gait_is_the_gaits_own(heel_toe) -> None:
         f"{max(np.abs(o[:7]).max() for o in off):.1e} rad"
     )
     assert all(int(np.argmax(np.abs(o))) == 7 for o in off)  # the stance foot's rate
-    assert 1e-3 < abs(off[0][7]) < 1e-2  # measured 3.56e-3
+    assert 1e-3 < abs(off[0][7]) < 1e-2  # measured 2.38e-3
     assert abs(off[0][7] - off[1][7]) < 1e-5
-    assert max(np.abs(o[8:]).max() for o in off) < 5e-4  # measured 4.1e-4
+    assert max(np.abs(o[8:]).max() for o in off) < 5e-4  # measured 3.7e-4
 
 
 @pytest.mark.slow
@@ -227,7 +227,7 @@ def test_find_limit_cycle_after_the_heel_strike(heel_toe, kp, kd) -> None:
     rad, the rates within 5e-3 rad/s, the largest in the stance foot's rate, which no
     output tracks on the heel and the toe), its period the gait's, stable; and
     ``poincare_jacobian`` (1 ms) converges to the same cycle from the gait's step start,
-    its eigenvalues within 1e-5 of these. (Slow: 30 to 90 s each.)"""
+    its eigenvalues within 1e-5 of these. (Slow: 10 to 30 s each.)"""
     model, gait = heel_toe
     ctrl = ComputedTorque(kp=kp, kd=kd)
     ref = TimeReference(model, gait, outputs="joint")
@@ -249,13 +249,13 @@ def test_find_limit_cycle_after_the_heel_strike(heel_toe, kp, kd) -> None:
         f"period {period:.5f} s, largest |eigenvalue| {np.abs(eig).max():.6f} "
         f"(0.2 ms: {np.abs(lc.eigenvalues).max():.6f}; largest difference {gap:.1e})"
     )
-    # Measured: 6.4e-5 rad and 3.6e-3 rad/s (kp 100), 9.7e-5 rad and 3.8e-3 rad/s (kp 25).
+    # Measured: 6.4e-5 rad and 2.4e-3 rad/s (kp 100), 9.0e-5 rad and 2.7e-3 rad/s (kp 25).
     assert np.abs(err[:7]).max() < 2e-4 and np.abs(err[7:]).max() < 5e-3
     assert int(np.argmax(np.abs(err))) == 7  # the stance foot's rate
     assert lc.period == pytest.approx(gait.duration, abs=5e-4)
     assert lc.stable
     assert residual < 1e-10 and period == pytest.approx(lc.period, abs=1e-8)
-    assert gap < 1e-5  # measured 1e-7
+    assert gap < 1e-5  # measured 2.2e-7 (kp 100), 3.4e-7 (kp 25)
 
 
 def test_the_animation_shows_the_stance_foot_rolling(heel_toe, ct_walk) -> None:
