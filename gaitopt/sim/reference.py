@@ -345,7 +345,8 @@ class TimeReference(Reference):
         table = data["table"]
         ncoef = 4 * self.ny + 3 * self.nu
         dt, T, N = data["timing"][0], data["timing"][1], data["timing"][2]
-        windowed = self.knotted and domain in self._windows
+        window = self._windows.get(domain) if self.knotted and domain is not None else None
+        windowed = window is not None
         # In a domain's window the polynomials continue past the step's end too.
         tau_c = ca.fmax(tau, 0) if windowed else ca.fmin(ca.fmax(tau, 0), T)
         if self.knotted:
@@ -357,8 +358,8 @@ class TimeReference(Reference):
                 tau0, h = step
                 middle = ca.fmin(ca.fmax(tau0 + h / 2, 0), T)
                 k = ca.if_else(h > 0, ca.sum1(ca.le(inner, middle)), ca.sum1(ca.lt(inner, tau0)))
-            if windowed:
-                k = ca.fmin(k, data["windows"][1, self._windows[domain]])
+            if window is not None:
+                k = ca.fmin(k, data["windows"][1, window])
             sigma = tau_c - knots[k]
         else:
             k = ca.fmin(ca.floor(tau_c / dt), N - 1)
