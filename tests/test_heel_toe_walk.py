@@ -160,20 +160,74 @@ def test_poincare_after_the_heel_strike(heel_toe) -> None:
     eig, J, residual, period, steps = poincare_jacobian(model, ctrl, gait, newton=1, tol=1e-10)
     assert J.shape == (14, 14) and eig.size == 13
     print(f"\nresidual after {steps} Newton step: {residual:.1e}")
-    assert residual < 1e-3 and steps == 1  # measured 7.9e-5 (6e-2 at the gait's state)
+    assert residual < 1e-3 and steps == 1  # measured 2.0e-8
     assert period == pytest.approx(gait.duration, abs=2e-3)
     print(f"\n|eigenvalues|: {np.array2string(np.abs(eig), precision=2)}")
-    assert np.abs(eig).max() < 0.1  # measured 7.4e-3
+    assert np.abs(eig).max() < 0.1  # measured 9.5e-3
+
+
+def test_one_step_of_the_heel_toe_cycle_agrees_across_step_sizes(heel_toe) -> None:
+    """One step of the closed loop at the soft gains (kp 25, kd 10) from the gait's step
+    start, RK4 at 1 ms and at 0.25 ms: the same post-impact state (to 1e-6) and strike
+    time (to 1e-8 s). The steps end on the reference's knots, where the accelerations
+    and torques it asks for jump (a step across one is first order: the two differed
+    by 0.1 rad/s), and in the heel domain the reference stays in its intervals past the
+    gait's toe strike (not the flat domain's, after the impact)."""
+    model, gait = heel_toe
+    ref = TimeReference(model, gait, outputs="joint")
+    ctrl = ComputedTorque(kp=25.0, kd=10.0)
+    runs = [
+        simulate(model, ctrl, ref, t_final=2 * gait.duration, max_steps=1, h=h)
+        for h in (1e-3, 2.5e-4)
+    ]
+    for sim in runs:
+        assert sim.status == "max_steps", sim.message
+        assert [sim.domains.names[i] for i in sim.domains.domain] == [*STEP, "heel"]
+    dx = float(np.abs(runs[0].events["x_plus"][:, 0] - runs[1].events["x_plus"][:, 0]).max())
+    dt = abs(float(runs[0].events["t"][0] - runs[1].events["t"][0]))
+    print(f"\n1 ms - 0.25 ms: post-impact state {dx:.1e}, strike time {dt:.1e} s")
+    assert dx < 1e-6 and dt < 1e-8  # measured 1.9e-8 and 2.7e-11 s
+
+
+def test_the_stance_foot_rate_off_the_gait_is_the_gaits_own(heel_toe) -> None:
+    """The closed loop's fixed point is off the gait's step start mostly in the stance
+    foot's rate, which no output tracks on the heel and the toe: a property of the gait
+    and its reference (its joints' motion, followed exactly, gives the foot that rate),
+    not of the loop's gains or a lag. One step from the gait's step start under
+    computed torque ends with the stance foot's rate the same amount off (-2.4e-3
+    rad/s) however stiff the gains: the same to 1e-5 at kp 400 and kp 1600, while the
+    joints' rates are within 5e-4 rad/s of the gait's."""
+    model, gait = heel_toe
+    ref = TimeReference(model, gait, outputs="joint")
+    off = []
+    for kp, kd in ((400.0, 40.0), (1600.0, 80.0)):
+        sim = simulate(
+            model, ComputedTorque(kp=kp, kd=kd), ref, t_final=2 * gait.duration, max_steps=1
+        )
+        assert sim.status == "max_steps", sim.message
+        off.append(sim.events["x_plus"][:, 0] - ref.x0)
+    names = model.coordinate_names
+    print(
+        f"\none step from the gait's start, post-impact state - gait: d{names[0]} "
+        f"{off[0][7]:+.3e} (kp 400), {off[1][7]:+.3e} (kp 1600) rad/s; the joints' rates "
+        f"within {max(np.abs(o[8:]).max() for o in off):.1e} rad/s, the angles "
+        f"{max(np.abs(o[:7]).max() for o in off):.1e} rad"
+    )
+    assert all(int(np.argmax(np.abs(o))) == 7 for o in off)  # the stance foot's rate
+    assert 1e-3 < abs(off[0][7]) < 1e-2  # measured 2.38e-3
+    assert abs(off[0][7] - off[1][7]) < 1e-5
+    assert max(np.abs(o[8:]).max() for o in off) < 5e-4  # measured 3.7e-4
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("kp", "kd"), [(100.0, 20.0), (25.0, 10.0)])
 def test_find_limit_cycle_after_the_heel_strike(heel_toe, kp, kd) -> None:
     """find_limit_cycle (RK4 at 0.2 ms) on the heel-toe cycle: the section after the
-    relabelling, its fixed point next to the gait's step start (the angles within 2
-    mrad, the rates within 0.1 rad/s), its period the gait's, stable. With the stiff
-    gains the eigenvalues are ``poincare_jacobian``'s (1 ms) to 2e-3; with the soft
-    ones the largest is well away from 0. (Slow: 30 to 60 s each.)"""
+    relabelling, its fixed point next to the gait's step start (the angles within 2e-4
+    rad, the rates within 5e-3 rad/s, the largest in the stance foot's rate, which no
+    output tracks on the heel and the toe), its period the gait's, stable; and
+    ``poincare_jacobian`` (1 ms) converges to the same cycle from the gait's step start,
+    its eigenvalues within 1e-5 of these. (Slow: 10 to 30 s each.)"""
     model, gait = heel_toe
     ctrl = ComputedTorque(kp=kp, kd=kd)
     ref = TimeReference(model, gait, outputs="joint")
@@ -181,22 +235,27 @@ def test_find_limit_cycle_after_the_heel_strike(heel_toe, kp, kd) -> None:
     assert lc.status == "converged", lc.message
     assert lc.info["section_domain"] == "heel"
     assert lc.info["fixed"] == () and lc.info["ground"] == ("sw_toe",)
-    err = np.abs(lc.state - ref.x0)
+    err = lc.state - ref.x0
+    eig, _, residual, period, steps = poincare_jacobian(model, ctrl, gait, newton=5, tol=1e-10)
+    gap = float(np.abs(np.abs(lc.eigenvalues) - np.abs(eig)).max())
     print(
         f"\nkp {kp:g}, kd {kd:g}: {lc.iterations} Newton iterations, residual "
-        f"{lc.residual:.1e}; fixed point - gait: angles {err[:7].max():.1e} rad, rates "
-        f"{err[7:].max():.1e} rad/s; period {lc.period:.4f} s (gait {gait.duration:.4f} s)"
-        "\n|eigenvalues|: " + np.array2string(np.abs(lc.eigenvalues), precision=2)
+        f"{lc.residual:.1e}; fixed point - gait: angles {np.abs(err[:7]).max():.1e} rad, "
+        f"rates {np.abs(err[7:]).max():.1e} rad/s ({lc.state_names[7 + np.argmax(np.abs(err[7:]))]}"
+        f" {err[7 + np.argmax(np.abs(err[7:]))]:+.2e}); period {lc.period:.5f} s (gait "
+        f"{gait.duration:.5f} s)\n|eigenvalues|: "
+        + np.array2string(np.abs(lc.eigenvalues), precision=2)
+        + f"\npoincare_jacobian at 1 ms: {steps} Newton steps, residual {residual:.1e}, "
+        f"period {period:.5f} s, largest |eigenvalue| {np.abs(eig).max():.6f} "
+        f"(0.2 ms: {np.abs(lc.eigenvalues).max():.6f}; largest difference {gap:.1e})"
     )
-    # Measured: 1.2e-3 rad and 6.0e-2 rad/s (kp 100), 1.8e-3 rad and 4.8e-2 rad/s (kp 25).
-    assert err[:7].max() < 2e-3 and err[7:].max() < 0.1
-    assert lc.period == pytest.approx(gait.duration, abs=2e-3)
+    # Measured: 6.4e-5 rad and 2.4e-3 rad/s (kp 100), 9.0e-5 rad and 2.7e-3 rad/s (kp 25).
+    assert np.abs(err[:7]).max() < 2e-4 and np.abs(err[7:]).max() < 5e-3
+    assert int(np.argmax(np.abs(err))) == 7  # the stance foot's rate
+    assert lc.period == pytest.approx(gait.duration, abs=5e-4)
     assert lc.stable
-    if kp == 100.0:
-        eig = poincare_jacobian(model, ctrl, gait, newton=3, tol=1e-10)[0]
-        np.testing.assert_allclose(np.abs(lc.eigenvalues), np.abs(eig), atol=2e-3)
-    else:
-        assert 0.3 < np.abs(lc.eigenvalues).max() < 1.0  # measured 0.72
+    assert residual < 1e-10 and period == pytest.approx(lc.period, abs=1e-8)
+    assert gap < 1e-5  # measured 2.2e-7 (kp 100), 3.4e-7 (kp 25)
 
 
 def test_the_animation_shows_the_stance_foot_rolling(heel_toe, ct_walk) -> None:

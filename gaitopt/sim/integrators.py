@@ -434,6 +434,9 @@ class FixedStepRK4:
         #: A hybrid gait's chunk functions by mode, and whether each has the numbers.
         self._chunks: dict[int, FastFunction] = {}
         self._bound_modes: set[int] = set()
+        #: The row of the phase ``tau`` in the state (a hybrid gait's steps end on the
+        #: reference's knots, :meth:`_knot`).
+        self._tau_row = ctx.cl.offsets["tau"].start
         ds = ctx.ds
         self._rows = (
             ds["swing_height_start"].start,
@@ -467,6 +470,18 @@ class FixedStepRK4:
         ctx, chunk = self.ctx, self.chunk
         tk = self.times(t)
         if ctx.cycle is not None:
+            n = self._steps_to_knot(X)
+            if n is not None and n < chunk:
+                # The next knot is nearer than a chunk: the steps to it one by one (the
+                # chunk's steps past the knot would be thrown away).
+                tk = tk[:n]
+                Xn, D = np.empty((ctx.cl.n_X, n), order="F"), np.empty((ctx.n_d, n), order="F")
+                Xi = X
+                for i in range(n):
+                    Xs, Ds = ctx.step(Xi, float(tk[i]), self.h)
+                    Xn[:, i], D[:, i] = Xs, Ds
+                    Xi = Xn[:, i]
+                return self.segment(X, t, tk, Xn, D)
             mode = ctx.mode
             f = self._chunks.get(mode)
             if f is None:
@@ -512,11 +527,35 @@ class FixedStepRK4:
         n_rhs = 4 * chunk
         m = self.n_valid(tk)
         candidates: list[tuple[str, str, np.ndarray, np.ndarray]] = []
+        #: The length of the last step kept (shorter when it ends on a knot).
+        h_last = h
         if ctx.cycle is not None:
+            knot = self._knot(X, Xn, m)
+            if knot is not None:
+                # The step across the reference's knot ends on it: its state and
+                # diagnostics are the shorter step's, and the chunk ends there.
+                m, h_last = knot[0] + 1, knot[1]
+                Xn, D = Xn[:, :m].copy(), D[:, :m].copy()
+                Xk = X if m == 1 else Xn[:, m - 2]
+                Xn[:, m - 1], D[:, m - 1] = ctx.step(Xk, float(tk[m - 1]), h_last)
+                # On the knot exactly (not an ulp before it: the next step's stages
+                # and its switches' location all in the next interval).
+                Xn[self._tau_row, m - 1] = knot[2]
+                n_rhs += 4
             guard, candidates = ctx.switch_flags(D[:, :m])
         else:
             guard = self.guard(D[:, :m])
         event = ctx.first_event(Xn[:, :m], D[:, :m], guard)
+        if event is not None and event[1] == "slipped" and candidates:
+            # A contact already below the minimum force at the sample lifts off there
+            # (its foot's wrench leaves the cone as it does): the switch comes first.
+            if any(now[event[0]] for _, _, _, now in candidates):
+                event = (event[0], "impact")
+        if event is None and h_last < h:
+            seg = self.continued(X, tk, Xn, D, m)
+            seg.t_end = float(tk[m - 1] + h_last)
+            seg.n_rhs = n_rhs
+            return seg
         if event is None:
             return self.continued(X, tk, Xn, D, m)
         k, kind = event
@@ -545,7 +584,8 @@ class FixedStepRK4:
             seg.end, seg.message = "slipped", f"slipped at t = {tk[k]:.4f} s: {reason}"
             return seg
         if ctx.cycle is not None:
-            return self._locate_switch(seg, X, tk, Xn, k, candidates, at_start)
+            hk = h_last if k == m - 1 else h
+            return self._locate_switch(seg, X, tk, Xn, k, candidates, at_start, hk)
         # Locate the touchdown within step k.
         Xk = X if k == 0 else Xn[:, k - 1]
         tkk = float(tk[k])
@@ -564,6 +604,37 @@ class FixedStepRK4:
         seg.t_end = float(tk[k] + delta)
         return seg
 
+    def _steps_to_knot(self, X: np.ndarray) -> int | None:
+        """How many steps from ``X`` reach the reference's next knot (the last one
+        across it; a gait of several domains), or None without a knot ahead."""
+        knots = self.ctx.data_dict.get("ref_knots")
+        if knots is None:
+            return None
+        tau, h = float(X[self._tau_row]), self.h
+        i = int(np.searchsorted(knots, tau + 1e-9 * h, side="right"))
+        if i >= knots.size:
+            return None
+        return max(1, int(np.ceil((knots[i] - tau) / h)))
+
+    def _knot(self, X: np.ndarray, Xn: np.ndarray, m: int) -> tuple[int, float, float] | None:
+        """The first of a chunk's ``m`` steps (from ``X``, ending in ``Xn``) in which
+        the phase reaches a knot of the reference (a gait of several domains: its
+        accelerations and torques jump there, and an RK4 step across one is first
+        order), the step's length to that knot and the knot; None without one."""
+        knots = self.ctx.data_dict.get("ref_knots")
+        if knots is None or m == 0:
+            return None
+        row, h = self._tau_row, self.h
+        taus = np.concatenate([X[row : row + 1], Xn[row, : m - 1]])
+        eps = 1e-9 * h
+        nxt = np.searchsorted(knots, taus + eps, side="right")
+        ahead = np.where(nxt < knots.size, knots[np.minimum(nxt, knots.size - 1)], np.inf)
+        inside = ahead <= taus + h + eps
+        if not inside.any():
+            return None
+        k = int(np.argmax(inside))
+        return k, float(ahead[k] - taus[k]), float(ahead[k])
+
     def _locate_switch(
         self,
         seg: Segment,
@@ -573,11 +644,12 @@ class FixedStepRK4:
         k: int,
         candidates: list[tuple[str, str, np.ndarray, np.ndarray]],
         at_start: list[tuple[str, str]],
+        h: float,
     ) -> Segment:
-        """The earliest switch of a hybrid gait's mode in step ``k``: a normal force
-        already below the minimum at the step's start (a switch there), else the
-        first crossing inside the step, located by Brent's method."""
-        ctx, h = self.ctx, self.h
+        """The earliest switch of a hybrid gait's mode in step ``k`` (of length ``h``):
+        a normal force already below the minimum at the step's start (a switch
+        there), else the first crossing inside the step, located by Brent's method."""
+        ctx = self.ctx
         assert ctx.cycle is not None
         Xk = X if k == 0 else Xn[:, k - 1]
         tkk = float(tk[k])
@@ -603,9 +675,14 @@ class FixedStepRK4:
                     calls[0] += 1
                     return float(step(Xk, tkk, delta)[1][row]) - level
 
-                delta = brentq(
-                    g, 1e-15, h, xtol=ctx.settings.event_tol, rtol=4 * np.finfo(float).eps
-                )
+                if g(1e-15) <= 0.0:
+                    # Crossed at once: the reference's acceleration jumps at the step's
+                    # start (its end, where it continues along its tangent).
+                    delta = 1e-15
+                else:
+                    delta = brentq(
+                        g, 1e-15, h, xtol=ctx.settings.event_tol, rtol=4 * np.finfo(float).eps
+                    )
                 if best is None or delta < best[0]:
                     best = (delta, kind, c)
         assert best is not None

@@ -15,7 +15,10 @@ the control laws of :mod:`controllers`:
     several contact domains (``gait.domains``) the step starts where the
     relabelling enters (:func:`step_domains`; :attr:`Reference.x0` is the
     state there), and the knots are the domains' own mesh knots in the
-    step's order, each interval inside one domain.
+    step's order, each interval inside one domain; in a domain that ends in an
+    impact the reference stays in the domain's intervals: past its end (the
+    last domain's: the step's) its last interval's polynomials continue, so
+    that what it asks for stays smooth while the robot has not struck yet.
 :class:`PhaseReference`
     ``y_d = b(s(q))``: the HZD virtual constraints, Bezier polynomials in the
     normalised phase ``s = (theta(q) - theta+) / (theta- - theta+)``; the
@@ -141,8 +144,16 @@ class Reference:
         """Size of the per-evaluation data the MX wrapper looks up (time-based)."""
         return 0
 
-    def lookup(self, data: dict[str, ca.MX], tau: ca.MX) -> ca.MX:
-        """Per-evaluation data at time-since-impact ``tau`` (MX)."""
+    def lookup(
+        self,
+        data: dict[str, ca.MX],
+        tau: ca.MX,
+        domain: str | None = None,
+        step: tuple[ca.MX, ca.MX] | None = None,
+    ) -> ca.MX:
+        """Per-evaluation data at time-since-impact ``tau`` (MX), in the contact
+        domain named ``domain`` (None: outside a hybrid gait's modes), as a stage of
+        the RK4 step ``step`` (``(tau0, h)``, see :meth:`TimeReference.lookup`)."""
         return ca.MX(0, 1)
 
     def outputs(
@@ -260,9 +271,34 @@ class TimeReference(Reference):
         #: Where the step enters each of its domains, s from its start (a gait of
         #: several domains: :func:`step_samples`' knots at the domains' starts).
         self._domain_starts: dict[str, float] = {}
+        #: A domain's column of ``data["windows"]`` (a gait of several domains).
+        self._windows: dict[str, int] = {}
         if self.knotted:
             self.data["knots"] = knots
+            self.data["windows"] = self._domain_windows(gait, knots)
             self._domain_starts = starts
+            for j, i in enumerate(step_domains(gait)):
+                self._windows.setdefault(gait.domains[i].name, j)
+
+    @staticmethod
+    def _domain_windows(gait: Gait, knots: np.ndarray) -> np.ndarray:
+        """Per domain of the step (:func:`step_domains`'s order): the phase (s) where
+        the reference's window in the domain ends, and the index of the last interval
+        it uses there; ``(2, n)``. A domain that ends in an impact ends its window at
+        its own end (past it the robot has not struck yet, and the next domain's knots
+        are the motion after the impact: their rates jumped); any other (a release:
+        the motion is continuous, and the next domain's torques lift the contact off)
+        has the whole step."""
+        T, last = float(knots[-1]), knots.size - 2
+        assert gait.hybrid is not None  # a gait of several domains
+        out = np.empty((2, len(gait.domains)))
+        end, k = 0.0, -1
+        for j, i in enumerate(step_domains(gait)):
+            end += float(gait.domains[i].duration)
+            k += int(gait.domains[i].intervals)
+            impact = gait.hybrid.resets[i].kind == "impact"
+            out[:, j] = (end, k) if impact else (T, last)
+        return out
 
     @property
     def n_stage(self) -> int:
@@ -285,20 +321,47 @@ class TimeReference(Reference):
             return self._x0.copy()
         return np.asarray(self.gait.x_plus, float)
 
-    def lookup(self, data: dict[str, ca.MX], tau: ca.MX) -> ca.MX:
+    def lookup(
+        self,
+        data: dict[str, ca.MX],
+        tau: ca.MX,
+        domain: str | None = None,
+        step: tuple[ca.MX, ca.MX] | None = None,
+    ) -> ca.MX:
+        """The stage data at ``tau``; in the contact domain ``domain`` (a gait of
+        several domains) the reference stays in that domain's intervals (see
+        :meth:`_domain_windows`): past the window (for the step's last domain, past
+        the step's end), its last interval's polynomials continue, so the angles,
+        rates, accelerations and torques it asks for stay smooth until the robot
+        leaves the domain. With ``step``, ``(tau0, h)``: the
+        RK4 step from the phase ``tau0`` of length ``h`` whose stage this is (a gait
+        of several domains), the interval is the one of the step's middle (the
+        stages of a step that ends on a knot use the interval it ends: the
+        acceleration and torque jump there), of a zero-length step the one that
+        ends at ``tau0`` (the state's diagnostics before a switch on a knot)."""
         table = data["table"]
         ncoef = 4 * self.ny + 3 * self.nu
         dt, T, N = data["timing"][0], data["timing"][1], data["timing"][2]
-        tau_c = ca.fmin(ca.fmax(tau, 0), T)
+        window = self._windows.get(domain) if self.knotted and domain is not None else None
+        windowed = window is not None
+        # In a domain's window the polynomials continue past the step's end too.
+        tau_c = ca.fmax(tau, 0) if windowed else ca.fmin(ca.fmax(tau, 0), T)
         if self.knotted:
             knots = data["knots"]
             inner = knots[1 : knots.shape[0] - 1]
-            k = ca.sum1(ca.le(inner, tau_c))
+            if step is None:
+                k = ca.sum1(ca.le(inner, tau_c))
+            else:
+                tau0, h = step
+                middle = ca.fmin(ca.fmax(tau0 + h / 2, 0), T)
+                k = ca.if_else(h > 0, ca.sum1(ca.le(inner, middle)), ca.sum1(ca.lt(inner, tau0)))
+            if window is not None:
+                k = ca.fmin(k, data["windows"][1, window])
             sigma = tau_c - knots[k]
         else:
             k = ca.fmin(ca.floor(tau_c / dt), N - 1)
             sigma = tau_c - k * dt
-        extra = ca.fmax(tau - T, 0)
+        extra = ca.MX(0) if windowed else ca.fmax(tau - T, 0)
         flat = ca.vec(table)
         idx = k * ncoef + ca.DM(np.arange(ncoef))
         return ca.vertcat(flat[idx], sigma, extra)
@@ -454,8 +517,14 @@ class PhaseReference(Reference):
     def n_stage(self) -> int:
         return self._time.n_stage
 
-    def lookup(self, data: dict[str, ca.MX], tau: ca.MX) -> ca.MX:
-        return self._time.lookup(data, tau)
+    def lookup(
+        self,
+        data: dict[str, ca.MX],
+        tau: ca.MX,
+        domain: str | None = None,
+        step: tuple[ca.MX, ca.MX] | None = None,
+    ) -> ca.MX:
+        return self._time.lookup(data, tau, domain, step)
 
     def theta(self, model: Any, q: ca.SX) -> ca.SX:
         """The phase variable (the model's, nominal parameters, the robot's slope)."""
