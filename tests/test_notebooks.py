@@ -231,11 +231,12 @@ def _check_09(text: str, images: int, saved: list[str]) -> None:
     # The lean beyond the toe rolls the foot: an unplanned liftoff of the heel ...
     assert "domains: ('flat', 'st_toe')" in text
     assert "exits: ('liftoff st_heel', '') | planned: [False, True]" in text
-    # ... with the centre of pressure at the toe's edge and the heel at its least force.
+    # ... with the centre of pressure at the toe's edge and the heel's force at zero (an
+    # unplanned release: the domain's least force is the plan's margin).
     m = re.search(r"([0-9.]+) mm short of the toe edge", text)
     assert m and 0.0 <= float(m.group(1)) < 2.0
-    m = re.search(r"heel normal force ([0-9.]+) N \(the domain's least: ([0-9.]+) N\)", text)
-    assert m and float(m.group(1)) == pytest.approx(float(m.group(2)), abs=1e-3)
+    m = re.search(r"heel normal force ([0-9.]+) N \(an unplanned release: at 0 N", text)
+    assert m and float(m.group(1)) == pytest.approx(0.0, abs=1e-3)
     heel = re.search(r"heel height \[mm\]:\s+\[(.*)\]", text)
     toe = re.search(r"toe height \[mm\]:\s+\[(.*)\]", text)
     assert heel and toe

@@ -113,3 +113,30 @@ def test_a_tilted_sole_strike_is_the_whole_soles_when_the_heel_alone_would_pull(
     assert 1e-4 < toe < 2e-3, toe
     for k in strikes:
         assert d.impulse[1::2, k + 1].min() >= 0.0
+
+
+def test_a_sampled_law_holds_its_command_across_a_switch_its_command_caused(
+    seven_flat,
+) -> None:
+    """The sliding-mode law as published, sampled at 1 kHz, under the evaluation's plant
+    (seed 1), for 0.3 s: its noisy commands rock the flat foot (releases and touchdowns
+    of the heel and the toe). A sample's command that releases a contact at once (a
+    switch at the step's start) holds until the next sample, across the switch: the
+    law is not sampled again at that instant in the released mode. Sampled again, its
+    command there drove the released toe back into the ground at t = 0.118 s (two
+    commands at one instant) and the toe sank through it (a fall at 0.146 s). Now the
+    command changes at most once per sample period (the samples at least Ts - h/2
+    apart) and the run completes."""
+    from gaitopt.apps.evaluation import as_published, experiment_reference
+
+    model, gait = seven_flat
+    ctrl = as_published(1e-3)["smc"]
+    plant = Plant(torque_limit=150.0, noise_q=2e-4, noise_dq=2e-3, seed=1)
+    res = simulate(model, ctrl, experiment_reference(model, gait), t_final=0.3, plant=plant)
+    assert res.status == "completed", res.message
+    d = res.domains
+    assert len(d.t) >= 3, "the foot did not rock: the test no longer sees the switch"
+    assert any(dur == 0.0 for dur in d.duration[:-1])  # a switch at a step's start
+    u = res.u
+    changes = res.t[np.flatnonzero(np.any(u[:, 1:] != u[:, :-1], axis=0)) + 1]
+    assert np.diff(changes).min() >= 0.5 * 1e-3 - 1e-12

@@ -691,6 +691,8 @@ class FixedStepRK4:
         sw = ctx.cycle.resolve(ctx.mode, kind, c)
         t_end = float(tk[k] + delta)
         X_end = Xk.copy() if delta == 0.0 else step(Xk, tkk, delta)[0].copy()
+        if delta == 0.0:
+            self._take_sample(X_end, Xk, tkk, h)
         if sw is not None and sw.kind == "touchdown" and sw.reset == "impact":
             sw = self._strike(sw, X_end, t_end)
         if sw is None:
@@ -708,6 +710,25 @@ class FixedStepRK4:
         seg.switch = sw
         seg.X_end, seg.t_end = X_end, t_end
         return seg
+
+    def _take_sample(self, X_end: np.ndarray, Xk: np.ndarray, t: float, h: float) -> None:
+        """A switch at the start of a step of length ``h`` from ``Xk`` that takes a
+        controller's sample: the sample is taken (in ``X_end``, in place), as the
+        step did when its command decided the switch. The command holds until the
+        next sample, across the switch: the law, sampled in the mode before it, is
+        not sampled again at once in the mode after it (where its command could
+        decide the switch back: chatter at one instant)."""
+        o = self.ctx.cl.offsets
+        if "s_c" not in o:
+            return
+        Xs = self.ctx.step(Xk, t, h)[0]
+        sc = o["s_c"].start
+        if Xs[sc] != h or Xk[sc] == 0.0:
+            return  # no sample at the step's start
+        for name in ("u_held", "z", "x_meas", "buf", "rng"):
+            if name in o:
+                X_end[o[name]] = Xs[o[name]]
+        X_end[sc] = 0.0
 
     def _strike(self, sw: Switch, X: np.ndarray, t: float) -> Switch:
         """A touchdown's switch, checked: an impact into contacts that are not all on
