@@ -139,3 +139,33 @@ def walk_flat_gait(seven: gaitopt.BipedModel) -> tuple[gaitopt.BipedModel, gaito
         gait = gaitopt.optimize_gait(model, spec)
     assert gait.success, gait.message
     return model, gait
+
+
+#: The test files that take longest (CPU time of a cold run, the most first). They run
+#: first: pytest-xdist hands out whole files (``--dist loadfile``) in collection order,
+#: so that a long file last would leave the other workers idle while it runs.
+LONGEST_FIRST = (
+    "test_notebooks.py",
+    "test_docs_code.py",
+    "test_readme.py",
+    "test_evaluation.py",
+    "test_controllers.py",
+    "test_library.py",
+    "test_stability_check.py",
+    "test_example_robots.py",
+    "test_gait.py",
+    "test_store.py",
+    "test_hybrid_walk.py",
+    "test_plant.py",
+    "test_dask_cluster.py",
+    "test_seven_link_experiments.py",
+    "test_heel_toe_walk.py",
+    "test_cli_robot.py",
+)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The files of :data:`LONGEST_FIRST` first, in its order; the others after them, in
+    their order (each file's tests in theirs)."""
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
