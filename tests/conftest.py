@@ -82,6 +82,14 @@ def seven() -> gaitopt.BipedModel:
 
 
 @pytest.fixture(scope="session")
+def seven_flat(seven: gaitopt.BipedModel) -> tuple[gaitopt.BipedModel, gaitopt.Gait]:
+    """seven_link's model and its default gait (the flat-foot cycle), solved once and
+    stored in ``tests/data/seven_link_flat_gait.h5``."""
+    path = Path(__file__).resolve().parent / "data" / "seven_link_flat_gait.h5"
+    return seven, gaitopt.load_gait(path, model=seven)
+
+
+@pytest.fixture(scope="session")
 def five_link_hzd() -> tuple[gaitopt.BipedModel, gaitopt.Gait]:
     """five_link and the paper experiments' HZD gait (5 cm of clearance)."""
     from gaitopt.apps.experiments import paper_gait

@@ -12,8 +12,6 @@ actuated and the experiments' controllers track the joint-space outputs
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import casadi as ca
 import numpy as np
 import pytest
@@ -23,13 +21,6 @@ from gaitopt import Plant, PushForce, problems, simulate
 from gaitopt.apps import evaluation, experiments
 from gaitopt.controllers import SlidingMode
 from gaitopt.sim.reference import TimeReference
-
-DATA = Path(__file__).resolve().parent / "data" / "seven_link_flat_gait.h5"
-
-
-@pytest.fixture(scope="module")
-def seven_flat(seven: gaitopt.BipedModel) -> tuple[gaitopt.BipedModel, gaitopt.Gait]:
-    return seven, gaitopt.load_gait(DATA, model=seven)
 
 
 def test_the_stored_gait_is_seven_links_default_problem_with_its_margins(seven_flat) -> None:

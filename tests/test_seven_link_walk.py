@@ -13,12 +13,8 @@ see test_seven_link_experiments.py). Two rules of the simulation make it walk:
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
-import pytest
 
-import gaitopt
 from gaitopt import problems
 from gaitopt.controllers import ComputedTorque
 from gaitopt.hybrid import HybridGait
@@ -27,21 +23,12 @@ from gaitopt.sim.plant import Plant
 from gaitopt.sim.reference import TimeReference
 from gaitopt.sim.simulation import simulate
 
-DATA = Path(__file__).resolve().parent / "data" / "seven_link_flat_gait.h5"
 
-
-@pytest.fixture(scope="module")
-def seven_flat() -> tuple[gaitopt.BipedModel, gaitopt.Gait]:
-    model = gaitopt.build_model(problems.get("seven_link"))
-    return model, gaitopt.load_gait(DATA, model=model)
-
-
-def test_unplanned_releases_are_at_zero_force() -> None:
+def test_unplanned_releases_are_at_zero_force(seven) -> None:
     """The flat-foot cycle: the heel and the toe of ``flat`` lift off (unplanned) at 0 N,
     not at the domain's 100 N; the heel-toe cycle's planned liftoff of the heel stays at
     its domain's least force (the plan's guard), its toe's unplanned one at 0."""
-    robot = problems.get("seven_link")
-    model = gaitopt.build_model(robot)
+    robot, model = seven.robot, seven
     spec = problems.seven_link.default_gait()
     cyc = cycle_for(model, spec.hybrid)
     names = [m.name for m in cyc.modes]
