@@ -1,11 +1,13 @@
 """seven_link's default flat-foot gait walks in closed loop: the contact decisions.
 
 The stored gait is seven_link's default problem (``tests/data/seven_link_flat_gait.h5``,
-see test_seven_link_experiments.py). Two rules of the simulation make it walk:
+see test_seven_link_experiments.py). These rules of the simulation make it walk:
 
 - an unplanned release (a contact of the flat foot that the plan keeps on the ground)
   happens at zero normal force, not at the plan's least force (a margin of the NLP:
   100 N on seven_link's default gait);
+- a contact released on the ground (its height the constraint drift) touches down where
+  it comes back down to its height at the release;
 - a sole that strikes tilted, its other contact within 2 mm and coming down, whose
   impact into the touching contact alone would need a pulling ground, strikes as a
   whole sole (the planned strike) when that impact is physical.
@@ -14,6 +16,7 @@ see test_seven_link_experiments.py). Two rules of the simulation make it walk:
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from gaitopt import problems
 from gaitopt.controllers import ComputedTorque
@@ -127,3 +130,87 @@ def test_a_sampled_law_holds_its_command_across_a_switch_its_command_caused(
     u = res.u
     changes = res.t[np.flatnonzero(np.any(u[:, 1:] != u[:, :-1], axis=0)) + 1]
     assert np.diff(changes).min() >= 0.5 * 1e-3 - 1e-12
+
+
+def test_a_contact_released_on_the_ground_touches_down_within_the_step(seven_flat) -> None:
+    """The sliding-mode law as published under the evaluation's plant (seed 4) rocks the
+    flat foot: at t = 0.169 s the toe comes down onto the ground, and the impact leaves
+    its normal force a little below zero (it would have to pull), so it is released at
+    once. Released with almost no force, it rises a fraction of a nanometre and comes
+    back down within 0.3 ms. Its height at the release is the contact's constraint
+    drift, just below the ground, so no step starts above the ground: with a touchdown
+    guard at height 0, a 1 ms step misses the touchdown, and the toe sank through the
+    ground (a fall at 0.188 s). The guard of a contact released on the ground is its
+    height at the release: the 1 ms run finds the touchdown where a 0.1 ms run does (to
+    1e-6 s), and goes on walking."""
+    from gaitopt.apps.evaluation import as_published, experiment_reference
+
+    model, gait = seven_flat
+    ctrl = as_published(1e-3)["smc"]
+    ref = experiment_reference(model, gait)
+    runs = {}
+    for h in (1e-3, 1e-4):
+        plant = Plant(torque_limit=150.0, noise_q=2e-4, noise_dq=2e-3, seed=4)
+        runs[h] = simulate(model, ctrl, ref, t_final=0.25, h=h, plant=plant)
+    coarse, fine = runs[1e-3], runs[1e-4]
+    assert coarse.status == "completed", coarse.message
+
+    def touchdown_after_instant_release(res):
+        d = res.domains
+        for k in range(len(d.t) - 1):
+            if d.duration[k] == 0.0 and d.exit[k] == "liftoff st_toe":
+                assert d.exit[k + 1] == "touchdown st_toe", d.exit[k + 1]
+                return d.t[k], d.t[k + 1] + d.duration[k + 1]
+        raise AssertionError("no release at an impact's instant: the test no longer sees it")
+
+    t_rel, t_td = touchdown_after_instant_release(coarse)
+    t_rel_fine, t_td_fine = touchdown_after_instant_release(fine)
+    assert abs(t_rel - t_rel_fine) < 1e-6
+    assert 0.0 < t_td - t_rel < 1e-3  # back on the ground within the 1 ms step
+    assert abs(t_td - t_td_fine) < 1e-6, (t_td, t_td_fine)
+    # The case a guard at height 0 misses: the toe released below the ground (its drift),
+    # and above it only between samples of the 1 ms run.
+    toe = cycle_for(model, gait.hybrid).watched.index("st_toe")
+    hts = coarse.signals["contact_height"][toe]
+    at = np.flatnonzero(coarse.t == t_rel)
+    assert at.size and hts[at].max() <= 0.0
+    inside = (fine.t > t_rel) & (fine.t < t_td)
+    assert 0.0 < fine.signals["contact_height"][toe][inside].max() < 1e-9
+
+
+def test_a_foot_that_comes_down_at_rest_has_impulses_of_rounding_size(seven_flat) -> None:
+    """The sliding-mode law as published under the evaluation's plant (seed 2): at
+    t = 0.339 s the rocking foot's toe comes down onto the ground at rest (its normal
+    speed a fraction of a mm/s) and the impact into the whole sole has normal impulses
+    of 1e-5 N s, one of them a little below zero. An impulse that changes the robot's
+    momentum by less than its mass times 1 mm/s (the speed below which a contact is at
+    rest, `RELEASE_SPEED_TOL`) does not count as a pull: the run walks on (it ended
+    there, at the old 1e-6 N s). A strike that would pull -0.6 N s and more still ends
+    the run."""
+    from gaitopt.apps.evaluation import as_published, experiment_reference
+    from gaitopt.sim.simulation import RELEASE_SPEED_TOL, impulse_tol
+
+    model, gait = seven_flat
+    tol = impulse_tol(model)
+    assert tol == pytest.approx(model.total_mass * RELEASE_SPEED_TOL)
+    plant = Plant(torque_limit=150.0, noise_q=2e-4, noise_dq=2e-3, seed=2)
+    ctrl = as_published(1e-3)["smc"]
+    res = simulate(model, ctrl, experiment_reference(model, gait), t_final=0.4, plant=plant)
+    assert res.status == "completed", res.message
+    d = res.domains
+    toe = cycle_for(model, gait.hybrid).watched.index("st_toe")
+    rate = res.signals["contact_height_rate"][toe]
+    grazes = []
+    for k in range(len(d.t) - 1):
+        if d.exit[k] != "touchdown st_toe":
+            continue
+        t_td = d.t[k + 1]
+        n = d.impulse[1::2, k + 1]
+        before = np.flatnonzero(res.t >= t_td)[0]  # the sample before the impact
+        if n.min() < -1e-6:
+            grazes.append((t_td, n.min(), rate[before]))
+    assert grazes, "no touchdown with a pulling impulse: the test no longer sees the case"
+    for t_td, n_min, v in grazes:
+        assert -tol < n_min < 0.0
+        assert abs(n_min) < 1e-3  # rounding's size, against a strike's 1 to 5 N s
+        assert abs(v) < RELEASE_SPEED_TOL, (t_td, v)  # it came down at rest

@@ -119,6 +119,11 @@ class RunContext:
                 [i for i, c in enumerate(self.cycle.watched) if c not in m.contacts]
                 for m in self.cycle.modes
             ]
+            #: Per watched contact, the height its touchdown guard crosses, m, and
+            #: whether the contact lay on the ground at the mode's start (see
+            #: :meth:`set_mode`).
+            self.levels = np.zeros(len(self.cycle.watched))
+            self.at_level = np.zeros(len(self.cycle.watched), bool)
         self.ds = cl.diag_slices()
         self.n_d = sum(n for _, n in cl.diag_names)
         self._delta_fn: FastFunction | None = None  # made on the first use
@@ -162,10 +167,37 @@ class RunContext:
         else:
             self.history.append((first_sample, self.data))
 
-    def set_mode(self, mode: int) -> None:
-        """Integrate the hybrid gait's mode ``mode`` from now on."""
+    def set_mode(
+        self,
+        mode: int,
+        X: np.ndarray | None = None,
+        t: float = 0.0,
+        released: tuple[str, ...] = (),
+    ) -> None:
+        """Integrate the hybrid gait's mode ``mode`` from now on, entered at the
+        state ``X`` at ``t`` by a switch that released the contacts ``released``
+        (their names in the mode's labels).
+
+        A released contact that lies on the ground as the mode starts (its height
+        within :data:`STRIKE_TOL` below the ground, or 0) touches down where it
+        comes back down to that height, not to 0: its height at the release is
+        the contact's constraint drift, a little below the ground or on it, and a
+        contact released with almost no force rises a fraction of a nanometre and
+        comes back within one step (a touchdown whose steps never start above the
+        ground, which a guard at 0 would miss).
+        """
         self.mode = mode
         self._step = self._steps[mode]
+        self.levels[:] = 0.0
+        self.at_level[:] = False
+        if X is None or not released:
+            return
+        hts = self.diagnostics_at(X, t)[self.ds["contact_height"]]
+        assert self.cycle is not None
+        for c in released:
+            i = self.cycle.watched.index(c)
+            if -STRIKE_TOL <= hts[i] <= 0.0:
+                self.levels[i], self.at_level[i] = hts[i], True
 
     def switch(self, X_minus: np.ndarray, t: float, mode: int, s: Switch) -> list[np.ndarray]:
         """The compiled reset of switch ``s`` out of mode ``mode``: ``(X_plus, impulse,
@@ -367,7 +399,13 @@ class RunContext:
                     n0, n1 = D[f0 + 2 * i + 1], D[f1 + 2 * i + 1]
                     out.append(("liftoff", c, (n0 > fmin) & (n1 <= fmin), n0 <= fmin))
                 else:
-                    td = (D[h0 + i] > 0) & (D[h1 + i] <= 0) & (D[rate + i] < 0)
+                    level = self.levels[i]
+                    if self.at_level[i]:
+                        # From the ground it lay on: down through that height.
+                        td = (D[h0 + i] >= level) & (D[h1 + i] < level)
+                    else:
+                        td = (D[h0 + i] > 0) & (D[h1 + i] <= 0)
+                    td &= D[rate + i] < 0
                     if cyc.links[c] not in links:
                         # Behind the anchor, a scuff (the foot a strike released); one
                         # deeper than STRIKE_TOL is a fall (fall_flags).
@@ -666,7 +704,7 @@ class FixedStepRK4:
                 i = ctx.cycle.watched.index(c)
                 if kind == "touchdown":
                     row = ds["contact_height"].start + i
-                    level = 0.0
+                    level = float(ctx.levels[i])
                 else:
                     row = ds["contact_force_end"].start + 2 * i + 1
                     level = ctx.cycle.liftoff_level(ctx.mode, c)
@@ -675,13 +713,18 @@ class FixedStepRK4:
                     calls[0] += 1
                     return float(step(Xk, tkk, delta)[1][row]) - level
 
-                if g(1e-15) <= 0.0:
+                lo = 1e-15
+                if kind == "touchdown" and ctx.at_level[i] and g(lo) <= 0.0:
+                    # From the height it lay on: where it is above that height inside
+                    # the step (it rose first), if anywhere.
+                    lo = next((d for d in h * 0.5 ** np.arange(1, 41) if g(d) > 0.0), lo)
+                if g(lo) <= 0.0:
                     # Crossed at once: the reference's acceleration jumps at the step's
                     # start (its end, where it continues along its tangent).
                     delta = 1e-15
                 else:
                     delta = brentq(
-                        g, 1e-15, h, xtol=ctx.settings.event_tol, rtol=4 * np.finfo(float).eps
+                        g, lo, h, xtol=ctx.settings.event_tol, rtol=4 * np.finfo(float).eps
                     )
                 if best is None or delta < best[0]:
                     best = (delta, kind, c)

@@ -566,12 +566,20 @@ def _start(cycle: Cycle | None, name: Any) -> int:
     return planned.index(name)
 
 
-#: How far a hybrid gait's impact may be off physical: a normal impulse that pulls, N s
-#: (the ground only pushes), and a released contact's normal velocity after the impact
-#: into the ground, m/s (a speed below it is at rest; a contact that then sinks deeper
-#: than ``integrators.STRIKE_TOL`` ends the run too).
-IMPULSE_TOL = 1e-6
+#: How far a hybrid gait's impact may be off physical: a released contact's normal
+#: velocity after the impact into the ground, m/s (a speed below it is at rest; a
+#: contact that then sinks deeper than ``integrators.STRIKE_TOL`` ends the run too),
+#: and a normal impulse that pulls: at most the impulse that changes the robot's
+#: momentum by its mass times this speed, N s (the ground only pushes; a foot that
+#: comes down at rest, at a fraction of a mm/s, has impulses of 1e-5 N s whose signs
+#: are rounding's, against the 1 to 5 N s of a strike).
 RELEASE_SPEED_TOL = 1e-3
+
+
+def impulse_tol(model: BipedModel) -> float:
+    """The most a hybrid gait's impact's normal impulse may pull, N s: the robot's mass
+    times :data:`RELEASE_SPEED_TOL`."""
+    return float(model.total_mass) * RELEASE_SPEED_TOL
 
 
 #: How far above the ground the other contacts of a sole may be, m, for a tilted strike
@@ -586,7 +594,11 @@ def _struck(cycle: Cycle, sw: Switch) -> list[str]:
 
 
 def _unphysical_impact(
-    before: Sequence[str], after: Sequence[str], impulse: np.ndarray, v_released: np.ndarray
+    before: Sequence[str],
+    after: Sequence[str],
+    impulse: np.ndarray,
+    v_released: np.ndarray,
+    tol: float,
 ) -> str | None:
     """Why an impact from the contacts ``before`` into ``after`` (names before any
     relabelling; ``impulse`` ``(t, n)`` per contact of ``after``, N s; ``v_released``
@@ -594,7 +606,7 @@ def _unphysical_impact(
     is not physical: a normal impulse that pulls, or a released contact that moves
     into the ground; None if it is (a release has no impulse and no ``v_released``)."""
     for c, n in zip(after, impulse[1::2]):
-        if n < -IMPULSE_TOL:
+        if n < -tol:
             return (
                 f"needs a pulling ground: a normal impulse of {n:.3g} N s at {c} (a plastic "
                 f"impact's normal impulses are >= 0)"
@@ -1021,6 +1033,8 @@ class RunLoop:
         self.visits: list[DomainRecord] = []
         self.mode_starts: list[tuple[int, int]] = [(0, 0)]
         self._instant: list[float] = []
+        #: The most an impact's normal impulse may pull, N s (:func:`impulse_tol`).
+        self.impulse_tol = impulse_tol(cl.model)
         if cycle is not None:
             if self.ctx.cycle is not None:
                 # The run's numbers (friction, least normal forces) with the loop's modes.
@@ -1107,7 +1121,7 @@ class RunLoop:
 
         def physical(s: Switch, r: list[np.ndarray]) -> bool:
             imp, v = np.asarray(r[1], float).ravel(), np.asarray(r[5], float)
-            return _unphysical_impact(here, _struck(cycle, s), imp, v) is None
+            return _unphysical_impact(here, _struck(cycle, s), imp, v, self.impulse_tol) is None
 
         if sw.kind != "touchdown" or sw.reset != "impact" or sw.planned or physical(sw, res):
             return sw, res
@@ -1162,7 +1176,11 @@ class RunLoop:
             )
         else:
             unphysical = _unphysical_impact(
-                cycle.modes[self.mode].contacts, names, impulse, np.asarray(res[5], float)
+                cycle.modes[self.mode].contacts,
+                names,
+                impulse,
+                np.asarray(res[5], float),
+                self.impulse_tol,
             )
             if unphysical is not None:
                 ended = (
@@ -1204,8 +1222,14 @@ class RunLoop:
                 max_steps = ctx.settings.max_steps
                 if max_steps is not None and len(book.events) >= max_steps:
                     ended = ("max_steps", f"completed {max_steps} steps at t = {t:.4f} s")
+        struck = _struck(cycle, sw)
+        released = tuple(
+            cycle.mirror[c] if sw.relabel else c
+            for c in cycle.modes[self.mode].contacts
+            if c not in struck
+        )
         self.mode = sw.target
-        ctx.set_mode(sw.target)
+        ctx.set_mode(sw.target, X_plus, t, released)
         ctx.friction = target.friction
         self.mode_starts.append((book.n, sw.target))
         self.visits.append(DomainRecord(sw.target, t, self.anchor.copy(), imp))
