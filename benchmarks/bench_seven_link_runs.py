@@ -64,7 +64,8 @@ def main() -> None:
 
     flat = gaitopt.load_gait(args.flat, model=model)
     steps20 = {"t_final": 20.5 * flat.duration, "max_steps": 20}
-    runs: list[tuple] = [("ComputedTorque() (continuous)", ComputedTorque(), "ideal", None, steps20)]
+    continuous = ("ComputedTorque() (continuous)", ComputedTorque(), "ideal", None, steps20)
+    runs: list[tuple] = [continuous]
     for name, ctrl in published.items():
         runs.append((f"{name} (1 kHz)", ctrl, "ideal", None, {"t_final": 10.0}))
         runs.append((f"{name} (1 kHz)", ctrl, "evaluation, seed 1", _plant(1), {"t_final": 10.0}))
