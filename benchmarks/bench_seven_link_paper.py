@@ -1,19 +1,23 @@
-"""The paper's experiments A, B and C on seven_link's flat-foot gait, by the fair protocol.
+"""The paper's experiments A, B and C on seven_link's gaits with feet, by the fair protocol.
 
-Run: ``python benchmarks/bench_seven_link_paper.py [--budget 8] [--gait FILE] [--out DIR]``
+Run: ``python benchmarks/bench_seven_link_paper.py [--budget 8] [--cycle flat|heel-toe]
+[--gait FILE] [--out DIR]``
 
 The gait is seven_link's default problem, the flat-foot cycle
 (:func:`gaitopt.problems.seven_link.default_gait`: 100 N on the heel and on
-the toe at least, ``|u| <= 130`` N m, 1.5 cm of swing clearance), solved here
-unless ``--gait`` gives a file of it. On its one domain the robot is fully
-actuated and every controller tracks the joint-space outputs ``y = S (q -
-q_d)``: the sliding-mode laws are the joint-space law ``u = g^-1 [...]``
-(:func:`gaitopt.apps.evaluation.experiment_reference`).
+the toe at least, ``|u| <= 130`` N m, 1.5 cm of swing clearance), or with
+``--cycle heel-toe`` its heel-toe cycle
+(:func:`gaitopt.problems.seven_link.heel_toe_gait`: flat, toe, the heel
+strike, heel), solved here unless ``--gait`` gives a file of it. Every
+controller tracks the joint-space outputs ``y = S (q - q_d)``
+(:func:`gaitopt.apps.evaluation.experiment_reference`); on the flat foot the
+robot is fully actuated and the sliding-mode laws are the joint-space law
+``u = g^-1 [...]``.
 
 The protocol of :mod:`gaitopt.apps.evaluation`, the same for every family:
 the plant's 150 N m torque limit, sensor noise, 1 kHz zero-order-hold
 controllers; ``--budget`` objective evaluations per family (each runs the
-training cases A and B +30 %, 12 steps), half a Sobol sample and half
+training cases A, B +30 % and C at 2 s, 12 steps), half a Sobol sample and half
 Nelder-Mead; then every family, as published and tuned, on the paper's
 scenarios A, B (+10 ... +50 %) and C (the push at the hip) and on the 14 held-out
 cases (20 steps each); the pushes act through the points' Jacobians about each
@@ -40,7 +44,13 @@ from gaitopt.apps import evaluation, experiments
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--budget", type=int, default=8, help="evaluations per family (>= 4)")
-    ap.add_argument("--gait", help="a file of seven_link's default gait (else solved here)")
+    ap.add_argument(
+        "--cycle",
+        choices=("flat", "heel-toe"),
+        default="flat",
+        help="the gait problem: the default flat-foot cycle, or heel_toe_gait()",
+    )
+    ap.add_argument("--gait", help="a file of the cycle's gait (else solved here)")
     ap.add_argument("--steps", type=int, default=20, help="steps of the paper's and held-out runs")
     ap.add_argument("--no-held-out", action="store_true", help="skip the held-out cases")
     ap.add_argument("--out", help="folder for the tables and the tuning")
@@ -48,11 +58,15 @@ def main() -> None:
 
     t0 = time.perf_counter()
     robot, spec = problems.default_problem("seven_link")
+    if args.cycle == "heel-toe":
+        spec = problems.module("seven_link").heel_toe_gait()
     model = gaitopt.build_model(robot)
     if args.gait:
         gait = gaitopt.load_gait(args.gait, model=model)
         if gait.spec != spec:
-            raise SystemExit(f"--gait {args.gait}: not seven_link's default gait problem")
+            raise SystemExit(f"--gait {args.gait}: not the gait problem of --cycle {args.cycle}")
+    elif args.cycle == "heel-toe":
+        gait = gaitopt.optimize_gait(model, spec)
     else:
         gait = experiments.paper_gait(model)
     m = gait.metrics
