@@ -714,11 +714,16 @@ class FixedStepRK4:
                     return float(step(Xk, tkk, delta)[1][row]) - level
 
                 lo = 1e-15
-                if kind == "touchdown" and ctx.at_level[i] and g(lo) <= 0.0:
+                g_lo = g(lo)
+                if kind == "touchdown" and ctx.at_level[i] and g_lo <= 0.0:
                     # From the height it lay on: where it is above that height inside
                     # the step (it rose first), if anywhere.
-                    lo = next((d for d in h * 0.5 ** np.arange(1, 41) if g(d) > 0.0), lo)
-                if g(lo) <= 0.0:
+                    for d in h * 0.5 ** np.arange(1, 41):
+                        g_d = g(d)
+                        if g_d > 0.0:
+                            lo, g_lo = float(d), g_d
+                            break
+                if g_lo <= 0.0:
                     # Crossed at once: the reference's acceleration jumps at the step's
                     # start (its end, where it continues along its tangent).
                     delta = 1e-15

@@ -1162,7 +1162,7 @@ class RunLoop:
         v.exit = f"{sw.kind} {sw.contact}"
         v.planned = sw.planned
         target = cycle.modes[sw.target]
-        names = [cycle.mirror[c] for c in target.contacts] if sw.relabel else target.contacts
+        names = _struck(cycle, sw)
         imp = np.zeros(2 * len(cycle.watched))
         for i, c in enumerate(names):
             j = cycle.watched.index(c)
@@ -1222,11 +1222,10 @@ class RunLoop:
                 max_steps = ctx.settings.max_steps
                 if max_steps is not None and len(book.events) >= max_steps:
                     ended = ("max_steps", f"completed {max_steps} steps at t = {t:.4f} s")
-        struck = _struck(cycle, sw)
         released = tuple(
             cycle.mirror[c] if sw.relabel else c
             for c in cycle.modes[self.mode].contacts
-            if c not in struck
+            if c not in names
         )
         self.mode = sw.target
         ctx.set_mode(sw.target, X_plus, t, released)
