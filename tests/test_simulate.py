@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ import gaitopt
 from gaitopt import problems
 from gaitopt.apps.cli import main
 from gaitopt.controllers import PD, ComputedTorque
+from gaitopt.model import codegen
 from gaitopt.problems import scenarios
 from gaitopt.sim.closed_loop import ClosedLoop
 from gaitopt.sim.disturbances import JointTorque, ParameterFault, PushForce
@@ -138,6 +140,20 @@ def test_compiled_rk4_agrees_with_the_adaptive_integrator(compass, compass_cycle
     np.testing.assert_allclose(rk4.events["t"], ada.events["t"], atol=1e-4)
     # The perturbation decays: a stable cycle attracts.
     assert np.abs(rk4.events["x_plus"][:, -1] - compass_cycle.state).max() < 5e-3
+
+
+def test_the_rk4_stages_call_one_generated_law_and_dynamics(five_link_hzd) -> None:
+    """The step's four RK4 stages call one generated function (the law and the dynamics
+    at a state) instead of carrying four copies of its code; the step it makes is the
+    RK4 step (test_compiled_rk4_agrees_with_the_adaptive_integrator)."""
+    model, gait = five_link_hzd
+    loop = ClosedLoop(model, ComputedTorque(), reference_from_gait(model, gait)).loop
+    src = codegen.generate_sources([loop.functions()["step"]], "step")["step.c"]
+    stage = re.search(r"^/\* closed_loop_stage:\(.*\n(?:static )?int (casadi_f\d+)\(", src, re.M)
+    assert stage, "no closed_loop_stage function in the step's C"
+    core = src[src.index("/* closed_loop_core:(") : src.index("/* closed_loop_step:(")]
+    assert core.count(f"if ({stage.group(1)}(") == 4
+    assert src.count("/* closed_loop_stage:(") == 1
 
 
 def test_five_link_gait_tracked_by_computed_torque_walks_20_steps(five_link_hzd) -> None:

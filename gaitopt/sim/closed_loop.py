@@ -21,7 +21,9 @@ The functions of a structure:
     one fixed-step RK4 step of the single-support dynamics, with the
     controller evaluated at every stage (continuous-time laws) or once per
     sample and held (sampled laws), and diagnostics at the step's start and
-    end;
+    end; the stages call one generated function of a state (the law and the
+    dynamics, ``closed_loop_stage``; the dynamics alone, ``closed_loop_accel``,
+    under a sampled law), so its code is compiled once, not four times;
 ``chunk(X, t_k, h, data...)``
     ``K`` steps by ``mapaccum`` (the loop runs in C);
 ``impact(X_minus, t, faults) -> (X_plus, impulse, ...)``
@@ -60,6 +62,7 @@ from __future__ import annotations
 
 import hashlib
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -592,19 +595,24 @@ class LoopStructure:
         p_plant = self._plant_params(self._p_nom(), syms["faults"], parity, latch, t)
         pd = self._plant_data(syms)
 
-        def accel(xx: ca.SX, u: ca.SX, tt: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+        def accel(xx: ca.SX, u: ca.SX, tt: ca.SX) -> list[ca.SX]:
+            """``[ddq, tau_d, force]`` (``force``: a mode's contact wrench, else empty)."""
             qq, dqq = xx[:nq], xx[nq:]
             Q, tau_d = self._external(qq, tt, p_plant, syms["dist"], mode)
             tau_f = self._friction(dqq, pd)
             if tau_f is not None:
                 Q = Q + ca.mtimes(ca.DM(model.B), tau_f)
             if mode is not None:
-                ddq = self.physics[mode].dynamics(qq, dqq, self._saturate(u, pd), Q, p_plant)[0]
-                return ddq, Q, tau_d
+                ddq, force = self.physics[mode].dynamics(qq, dqq, self._saturate(u, pd), Q, p_plant)
+                return [ddq, tau_d, force]
             ddq = P["forward_dynamics_ext"](qq, dqq, self._saturate(u, pd), Q, p_plant)
-            return ddq, Q, tau_d
+            return [ddq, tau_d, ca.SX(0, 1)]
 
+        # Each RK4 stage calls one generated function (the law and the dynamics at a
+        # state) instead of repeating its code four times: a quarter of the code to
+        # compile, the same operations in the same order.
         plant_next: list[ca.SX] = []
+        sig_names: list[str] = []
         if self.sampled:
             Ts = float(self.sample_time)  # type: ignore[arg-type]
             sample = X[o["s_c"]] >= Ts - 0.5 * h
@@ -621,20 +629,40 @@ class LoopStructure:
             u_use = ca.if_else(sample, u_new, X[o["u_held"]])
             z_next = ca.if_else(sample, z + Ts * dz0, z)
             s_next = ca.if_else(sample, 0, X[o["s_c"]]) + h
+            plant_accel = _outline(
+                "closed_loop_accel", accel, [(self.nx, 1), (model.nu, 1), (1, 1)]
+            )
 
             def f(xx: ca.SX, zz: ca.SX, tt: ca.SX, st: ca.SX) -> tuple[ca.SX, ...]:
-                ddq, _Q, tau_d = accel(xx, u_use, tt)
-                return ca.vertcat(xx[nq:], ddq), ca.SX.zeros(nz), u_use, ddq, tau_d, signals
+                ddq, tau_d, force = plant_accel(xx, u_use, tt)
+                return ca.vertcat(xx[nq:], ddq), ca.SX.zeros(nz), u_use, ddq, tau_d, signals, force
 
         else:
 
-            def f(xx: ca.SX, zz: ca.SX, tt: ca.SX, st: ca.SX) -> tuple[ca.SX, ...]:
+            def stage(xx: ca.SX, zz: ca.SX, tt: ca.SX, st: ca.SX) -> list[ca.SX]:
                 u, dz, sig = self._law(xx, zz, tt, st, syms, mode)
-                ddq, _Q, tau_d = accel(xx, u, tt)
-                return ca.vertcat(xx[nq:], ddq), dz, u, ddq, tau_d, sig
+                sig_names[:] = sorted(sig)
+                ddq, tau_d, force = accel(xx, u, tt)
+                return [
+                    ca.vertcat(xx[nq:], ddq),
+                    dz,
+                    u,
+                    ddq,
+                    tau_d,
+                    force,
+                    *(sig[k] for k in sig_names),
+                ]
+
+            law_accel = _outline(
+                "closed_loop_stage", stage, [(self.nx, 1), (nz, 1), (1, 1), (ns, 1)]
+            )
+
+            def f(xx: ca.SX, zz: ca.SX, tt: ca.SX, st: ca.SX) -> tuple[ca.SX, ...]:
+                k, dz, u, ddq, tau_d, force, *sig = law_accel(xx, zz, tt, st)
+                return k, dz, u, ddq, tau_d, dict(zip(sig_names, sig)), force
 
         # u0: the commanded torques at the step's start (the applied ones saturated).
-        k1x, k1z, u0, ddq0, tau_d0, sig0 = f(x, z, t, st0)
+        k1x, k1z, u0, ddq0, tau_d0, sig0, force0 = f(x, z, t, st0)
         xa, za = x + h / 2 * k1x, z + h / 2 * k1z
         k2x, k2z, *_ = f(xa, za, t + h / 2, sth)
         xb, zb = x + h / 2 * k2x, z + h / 2 * k2z
@@ -704,9 +732,11 @@ class LoopStructure:
         for name, v in sorted(sig0.items()):
             diag.append((f"signal_{name}", v))
         if mode is not None:
-            # The torques at the step's end, for the contact forces there.
-            u_end = u_use if self.sampled else self._law(x_next, z_out, t + h, st1, syms, mode)[0]
-            diag = self._mode_diagnostics(mode, diag, x, u0, x_next, u_end, t, h, syms, pd, p_plant)
+            # The contact forces at the step's end, under the torques there.
+            force1 = f(x_next, z_out, t + h, st1)[6]
+            diag = self._mode_diagnostics(
+                mode, diag, x, x_next, force0, force1, t, h, syms, p_plant
+            )
         self.diag_names = [(n, int(v.numel())) for n, v in diag]
         inputs = [X, t, h, *syms.values(), st0, sth, st1]
         names = ["X", "t", "h", *syms.keys(), "stage0", "stage_half", "stage1"]
@@ -724,20 +754,20 @@ class LoopStructure:
         mode: int,
         diag: list[tuple[str, ca.SX]],
         x: ca.SX,
-        u0: ca.SX,
         x_next: ca.SX,
-        u_end: ca.SX,
+        force0: ca.SX,
+        force1: ca.SX,
         t: ca.SX,
         h: ca.SX,
         syms: dict[str, ca.SX],
-        pd: dict[str, ca.SX],
         p_plant: ca.SX,
     ) -> list[tuple[str, ca.SX]]:
         """A mode's diagnostics: today's names with the mode's values (forces summed
         over its contacts, heights and energy from its anchor), then per watched
         contact its force ``(t, n)`` at the step's start and end (zeros off the
         ground), its height at the start and end, height rate and distance along
-        the ground from the anchor at the end."""
+        the ground from the anchor at the end. ``force0`` and ``force1`` are the
+        mode's contact wrenches (its ``dynamics``) at the step's start and end."""
         model = self.model
         nq = model.nq
         phys = self.physics[mode]
@@ -747,13 +777,7 @@ class LoopStructure:
         t_g = ca.vertcat(ca.cos(slope), -ca.sin(slope))
         n_g = ca.vertcat(ca.sin(slope), ca.cos(slope))
 
-        def forces(xx: ca.SX, u: ca.SX, tt: ca.SX) -> ca.SX:
-            qq, dqq = xx[:nq], xx[nq:]
-            Q, _ = self._external(qq, tt, p_plant, syms["dist"], mode)
-            tau_f = self._friction(dqq, pd)
-            if tau_f is not None:
-                Q = Q + ca.mtimes(ca.DM(model.B), tau_f)
-            f = phys.dynamics(qq, dqq, self._saturate(u, pd), Q, p_plant)[1]
+        def forces(f: ca.SX, tt: ca.SX) -> ca.SX:
             F = self._push_sum(tt, syms["dist"])
             if F is None:
                 return f
@@ -761,8 +785,8 @@ class LoopStructure:
             # robot's m (a_com - g); the pushes carry their part.
             return ca.vertcat(f[0] - ca.dot(t_g, F), f[1] - ca.dot(n_g, F), f[2:])
 
-        f0 = forces(x, u0, t)
-        f1 = forces(x_next, u_end, t + h)
+        f0 = forces(force0, t)
+        f1 = forces(force1, t + h)
         where = {c: i for i, c in enumerate(phys.contacts)}
 
         def spread(f: ca.SX) -> ca.SX:
@@ -1508,3 +1532,34 @@ def _point_forces(
 
 def _needs_reference(controller: Controller) -> bool:
     return getattr(controller, "needs_reference", True)
+
+
+def _outline(
+    name: str, fn: Callable[..., list[ca.SX]], shapes: list[tuple[int, int]]
+) -> Callable[..., list[ca.SX]]:
+    """``fn`` as a generated function that its callers call rather than copy.
+
+    ``fn`` is evaluated once on symbols of ``shapes``; the symbols of the
+    caller's scope that its outputs depend on besides those (gains, tables,
+    parameters) become one more input, passed on at each call. Inside an SX
+    function the call stays a call (CasADi's ``never_inline``): its code is
+    generated once however often it is called, and each call does the
+    operations of ``fn`` in the same order.
+    """
+    args = [ca.SX.sym(f"_{name}_{i}", *shape) for i, shape in enumerate(shapes)]
+    outs = [ca.SX(o) for o in fn(*args)]
+    own = {s.name() for a in args for s in ca.symvar(a)}
+    used = ca.symvar(ca.vertcat(*[ca.vec(o) for o in outs])) if outs else []
+    free = [s for s in used if s.name() not in own]
+    scope = ca.vertcat(*free) if free else ca.SX(0, 1)
+    inner = ca.SX.sym(f"_{name}_scope", scope.numel())
+    body = ca.Function(name, [*args, scope], outs)
+    # Rebuild on a symbol of its own, so that the generated function's inputs
+    # are its arguments and one scope vector.
+    sub = ca.Function(name, [*args, inner], body(*args, inner), {"never_inline": True, "cse": True})
+
+    def call(*values: ca.SX) -> list[ca.SX]:
+        res = sub(*values, scope)
+        return list(res) if isinstance(res, (list, tuple)) else [res]
+
+    return call
