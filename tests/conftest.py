@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import importlib.util
 import os
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -22,33 +21,15 @@ from gaitopt.model import codegen
 os.environ.setdefault("GAITOPT_NLP_COMPILE", "yes")
 
 
-def _test_cflags() -> str:
-    """The flags the suite compiles its generated C with (see below)."""
-    cc = codegen.compiler()
-    try:
-        version = (
-            subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
-            if cc
-            else ""
-        )
-    except (OSError, subprocess.SubprocessError):
-        version = ""
-    # GCC's passes that cost the most on the long straight-line functions CasADi
-    # generates, and that gain nothing on code that is already free of common
-    # subexpressions: partial and full redundancy elimination, dominator
-    # optimisations, loop header copying.
-    gcc = " -fno-tree-pre -fno-tree-fre -fno-tree-dominator-opts -fno-tree-ch"
-    return "-O1" + (gcc if "Free Software Foundation" in version else "") + " -ffp-contract=off"
-
-
-# A cold run spends about a third of its time in the C compiler. Unless GAITOPT_CFLAGS
-# says otherwise the suite compiles at -O1 (with GCC, without its costliest passes):
-# about half the default -O3's compile time, and the same run time for the suite's
-# simulations. No level here lets the compiler reorder or fuse floating-point
-# operations, so the compiled functions give the default flags' bits
+# A cold run spent about a third of its time in the C compiler. Unless GAITOPT_CFLAGS
+# says otherwise the suite compiles at -O0: less than half of -O1's compile time on CasADi's
+# long straight-line functions, for code that runs about 30 % slower, which the suite's
+# short runs do not notice (over a whole run, 145 s less CPU than -O1). No level here
+# lets the compiler reorder or fuse floating-point operations, so the compiled
+# functions give the default flags' bits
 # (test_codegen.py::test_the_test_flags_give_the_default_flags_bits). The tests of the
 # flags themselves run with the defaults (the `fresh` fixture).
-TEST_CFLAGS = os.environ.setdefault("GAITOPT_CFLAGS", _test_cflags())
+TEST_CFLAGS = os.environ.setdefault("GAITOPT_CFLAGS", "-O0 -ffp-contract=off")
 
 PRESETS = problems.names()
 #: Robot files whose models the physics tests check too (a URDF import: a foot link, a

@@ -307,8 +307,8 @@ def test_batched_evaluation_matches_single(model) -> None:
 
 
 def test_the_test_flags_give_the_default_flags_bits(fresh, monkeypatch, models, seven) -> None:
-    """The suite compiles at -O1 (conftest.TEST_CFLAGS) for speed: the model functions
-    and a contact domain's dynamics compiled at -O1 and at the default flags give the
+    """The suite compiles at -O0 (conftest.TEST_CFLAGS) for speed: the model functions
+    and a contact domain's dynamics compiled at -O0 and at the default flags give the
     same bits on random inputs (neither level reorders or fuses floating-point
     operations)."""
     from conftest import TEST_CFLAGS
