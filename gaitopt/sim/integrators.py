@@ -33,8 +33,6 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
 import numpy as np
-from scipy.integrate import solve_ivp
-from scipy.optimize import brentq
 
 from .._util.validate import WrongType
 from ..model.codegen import FastFunction
@@ -635,6 +633,8 @@ class FixedStepRK4:
             calls[0] += 1
             return float(step(Xk, tkk, delta)[1][hs])
 
+        from scipy.optimize import brentq  # imported when first needed (half a second)
+
         delta = brentq(g, 1e-15, h, xtol=ctx.settings.event_tol, rtol=4 * np.finfo(float).eps)
         seg.n_rhs += 4 * calls[0]
         seg.end = "impact"
@@ -728,6 +728,8 @@ class FixedStepRK4:
                     # start (its end, where it continues along its tangent).
                     delta = 1e-15
                 else:
+                    from scipy.optimize import brentq
+
                     delta = brentq(
                         g, lo, h, xtol=ctx.settings.event_tol, rtol=4 * np.finfo(float).eps
                     )
@@ -851,6 +853,9 @@ class AdaptiveDOP853:
 
         touchdown.terminal = True  # type: ignore[attr-defined]
         touchdown.direction = -1 if self.armed else 1  # type: ignore[attr-defined]
+        # Imported when first needed: scipy.integrate takes half a second to import.
+        from scipy.integrate import solve_ivp
+
         sol = solve_ivp(
             f_rhs,
             (t, t_stop),

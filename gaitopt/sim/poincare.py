@@ -29,7 +29,6 @@ from typing import Any, Literal, get_args
 
 import casadi as ca
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .._util.progress import Progress, line_sink
 from .._util.tables import format_table
@@ -288,6 +287,9 @@ class _Map:
         armed = True
         while True:
             touch.direction = -1 if armed else 1  # type: ignore[attr-defined]
+            # Imported when first needed: scipy.integrate takes half a second to import.
+            from scipy.integrate import solve_ivp
+
             sol = solve_ivp(
                 aug, (t, t + 50.0), y, method="DOP853", rtol=self.rtol, atol=self.atol, events=touch
             )
