@@ -309,3 +309,30 @@ def test_switches_inside_a_step_keep_the_controllers_states_and_the_phase(seven)
             np.testing.assert_array_equal(X_plus[o["x"]][: seven.nq], X[o["x"]][: seven.nq])
         kinds.add((kind, relabel))
     assert kinds == {("impact", True), ("impact", False), ("release", False)}
+
+
+def test_the_resets_are_shared_by_the_loops_of_every_controller_on_a_cycle(seven) -> None:
+    """A switch is the robot's reset (of the model and the cycle alone) and then the loop's
+    state: two controllers' loops on one cycle share the resets (one compiled library), and
+    their ``switch_<k>`` is exactly the reset followed by the state function."""
+    from gaitopt.sim.closed_loop import closed_loop
+    from gaitopt.sim.domains import cycle_for
+
+    cycle = cycle_for(seven, HybridGait.flat_foot(seven))
+    ref = PostureReference(seven, _posture(0.0))
+    a = closed_loop(seven, SlidingMode(alpha_i=2.0), ref, cycle=cycle)
+    b = closed_loop(seven, ComputedTorque(), ref, cycle=cycle)
+    assert a.loop is not b.loop and a.nz != b.nz
+    assert a.loop.resets() is b.loop.resets()
+    assert len(a.loop.resets()) == len(a.loop.switches()) > 0
+    assert not a.loop.resets_take_p  # no faults, a symmetric robot: nominal constants
+    fns = a.functions()
+    X = a.initial_state(np.r_[_posture(0.1), np.random.default_rng(2).uniform(-0.5, 0.5, 7)])
+    x = X[a.offsets["x"]]
+    for k, (_i, _j, _kind, relabel) in enumerate(a.loop.switches()):
+        whole = [np.asarray(v).ravel() for v in fns[f"switch_{k}"](X, 0.5, a.data()["faults"])]
+        reset = [np.asarray(v).ravel() for v in a.loop.resets()[k](x[: seven.nq], x[seven.nq :])]
+        state = fns["switch_relabel" if relabel else "switch_keep"](X, reset[0])
+        np.testing.assert_array_equal(whole[0], np.asarray(state).ravel())
+        for w, r in zip(whole[1:], reset[1:], strict=True):
+            np.testing.assert_array_equal(w, r)

@@ -61,6 +61,7 @@ the state.
 from __future__ import annotations
 
 import hashlib
+import re
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -139,6 +140,21 @@ DELTA_BLOCK = 250
 
 #: The built and compiled structures, by :func:`structure_key` (bounded, locked).
 LOOP_CACHE: LRUCache[LoopStructure] = LRUCache(maxsize=32)
+
+
+class _Resets:
+    """A set of a cycle's resets (:meth:`LoopStructure.resets`) and, once compiled, their
+    compiled functions."""
+
+    def __init__(self, functions: list[ca.Function]) -> None:
+        self.functions = functions
+        self.compiled: list[ca.Function] | None = None
+        self.lock = threading.Lock()
+
+
+#: The resets of the cycles of gaits of several domains, by (model hash, cycle key,
+#: whether they take the plant's parameters): shared by the loops on them.
+RESET_CACHE: LRUCache[_Resets] = LRUCache(maxsize=16)
 
 
 def _pack(
@@ -895,35 +911,100 @@ class LoopStructure:
                 parts["rng"] = X[o["rng"]]
         return ca.vertcat(*(parts[name] for name in o))
 
-    def _switch_fn(self, k: int, i: int, j: int, kind: str, relabel: bool) -> ca.Function:
-        """The reset of a switch from mode ``i`` to mode ``j`` of the hybrid gait:
-        ``(X, t, faults) -> (X_plus, impulse, kinetic_minus, kinetic_plus, shift,
-        v_released)`` (``shift``: the world displacement of the anchor, m;
-        ``v_released``: the normal velocity after the reset of each contact of
-        mode ``i`` not in mode ``j``, m/s). With ``relabel`` the legs swap names,
-        the controller is reset and the phase restarts, as at today's impact."""
+    @property
+    def resets_take_p(self) -> bool:
+        """Whether the resets of :meth:`resets` take the plant's parameters ``p`` (faults,
+        or a model whose parameters the labelling mirrors); else they are the nominal
+        ones, constants of the resets' code."""
+        return bool(self._faults) or not self.model.symmetric
+
+    def resets(self) -> list[ca.Function]:
+        """Per switch of :meth:`switches`, the robot's reset ``(q, dq[, p]) -> (dq_plus,
+        impulse, kinetic_minus, kinetic_plus, shift, v_released)`` (``p`` with
+        :attr:`resets_take_p`; ``shift``: the world displacement of the anchor, m;
+        ``v_released``: the normal velocity after the reset of each contact of the
+        switch's mode not in its target, m/s). They depend on the model and the cycle
+        alone: one set (and one compiled library) serves the loops of every controller
+        and plant on them (:data:`RESET_CACHE`)."""
+        assert self.cycle is not None
+        key = (self.model.hash, self.cycle.key(), self.resets_take_p)
+        return RESET_CACHE.get_or_build(key, lambda: _Resets(self._build_resets())).functions
+
+    def _build_resets(self) -> list[ca.Function]:
         model = self.model
         nq = model.nq
-        syms, X, t, p_plant = self._reset_inputs()
-        ox = self.offsets["x"]
-        x = X[ox]
-        q, dq = x[:nq], x[nq:]
-        src, dst = self.physics[i], self.physics[j]
+        q, dq = ca.SX.sym("q", nq), ca.SX.sym("dq", nq)
+        p = ca.SX.sym("p", model.p_nominal.size) if self.resets_take_p else self._p_nom()
         # The reset acts on the contacts as named before the relabelling.
         mirror = self.cycle.mirror  # type: ignore[union-attr]
-        target = tuple(mirror[c] for c in dst.contacts) if relabel else dst.contacts
-        dq_plus, impulse, shift, v_rel = src.reset(target, kind, q, dq, p_plant)
-        kin_minus = src.energy(q, dq, p_plant)[0]
-        kin_plus = model.domain(target).parametric["energy"](q=q, dq=dq_plus, p=p_plant)["kinetic"]
-        if not relabel:
-            X_plus = ca.vertcat(X[: ox.start], q, dq_plus, X[ox.stop :])
-        else:
-            R = ca.DM(model.R)
+        out = []
+        for k, (i, j, kind, relabel) in enumerate(self.switches()):
+            src, dst = self.physics[i], self.physics[j]
+            target = tuple(mirror[c] for c in dst.contacts) if relabel else dst.contacts
+            dq_plus, impulse, shift, v_rel = src.reset(target, kind, q, dq, p)
+            kin_minus = src.energy(q, dq, p)[0]
+            kin_plus = model.domain(target).parametric["energy"](q=q, dq=dq_plus, p=p)["kinetic"]
+            ins, names = (
+                ([q, dq, p], ["q", "dq", "p"]) if self.resets_take_p else ([q, dq], ["q", "dq"])
+            )
+            out.append(
+                ca.Function(
+                    f"closed_loop_reset_{k}",
+                    ins,
+                    [dq_plus, impulse, kin_minus, kin_plus, shift, v_rel],
+                    names,
+                    ["dq_plus", "impulse", "kinetic_minus", "kinetic_plus", "shift", "v_released"],
+                )
+            )
+        return out
+
+    def compiled_resets(self) -> list[ca.Function]:
+        """:meth:`resets` compiled (once per set, in a library of their own)."""
+        assert self.cycle is not None
+        key = (self.model.hash, self.cycle.key(), self.resets_take_p)
+        entry = RESET_CACHE.get_or_build(key, lambda: _Resets(self._build_resets()))
+        with entry.lock:
+            if entry.compiled is None:
+                digest = hashlib.sha256(repr(key).encode()).hexdigest()[:16]
+                entry.compiled = codegen.compile_functions(
+                    entry.functions, name=f"closed_loop_resets_{digest}"
+                )
+            return entry.compiled
+
+    def _switch_state_fn(self, relabel: bool) -> ca.Function:
+        """The loop's state after a reset, ``(X, dq_plus) -> X_plus``: the velocities
+        replaced; with ``relabel`` the legs swap names, the controller is reset and the
+        phase restarts, as at today's impact."""
+        nq = self.model.nq
+        X = ca.SX.sym("X", self.n_X)
+        dq_plus = ca.SX.sym("dq_plus", nq)
+        ox = self.offsets["x"]
+        q = X[ox][:nq]
+        if relabel:
+            R = ca.DM(self.model.R)
             X_plus = self._relabelled_state(X, R @ q, R @ dq_plus)
+        else:
+            X_plus = ca.vertcat(X[: ox.start], q, dq_plus, X[ox.stop :])
+        name = "closed_loop_switch_relabel" if relabel else "closed_loop_switch_keep"
+        return ca.Function(name, [X, dq_plus], [X_plus], ["X", "dq_plus"], ["X_plus"])
+
+    def _switch_fn(self, k: int, relabel: bool, state: ca.Function) -> ca.Function:
+        """The reset of switch ``k`` on the loop's state, ``(X, t, faults) -> (X_plus,
+        impulse, kinetic_minus, kinetic_plus, shift, v_released)``: :meth:`resets`
+        then ``state`` (:meth:`_switch_state_fn`); what the run does, in two calls."""
+        nq = self.model.nq
+        X = ca.MX.sym("X", self.n_X)
+        t = ca.MX.sym("t")
+        faults = ca.MX.sym("faults", self.data_sizes["faults"])
+        x = X[self.offsets["x"]]
+        args = [x[:nq], x[nq:]]
+        if self.resets_take_p:
+            args.append(self.plant_params()(X, t, faults))
+        dq_plus, *rest = self.resets()[k](*args)
         return ca.Function(
             f"closed_loop_switch_{k}",
-            [X, t, syms["faults"]],
-            [X_plus, impulse, kin_minus, kin_plus, shift, v_rel],
+            [X, t, faults],
+            [state(X, dq_plus), *rest],
             ["X", "t", "faults"],
             ["X_plus", "impulse", "kinetic_minus", "kinetic_plus", "shift", "v_released"],
         )
@@ -1031,10 +1112,13 @@ class LoopStructure:
         return out
 
     def _build_mode_functions(self) -> dict[str, ca.Function]:
-        """A hybrid gait's functions: ``step_m<i>`` per mode and ``switch_<k>`` per
-        reset (see :meth:`switches`); no ``delta`` function (each mode's step records the
-        diagnostic ``delta``) and no ``rhs``. Each mode's law is built for the mode's
-        contact domain (``ControlContext.domain``, the reference's
+        """A hybrid gait's functions: ``step_m<i>`` per mode, ``switch_keep`` and
+        ``switch_relabel`` (the loop's state after a reset, :meth:`_switch_state_fn`) and
+        ``switch_<k>`` per reset (see :meth:`switches`: the reset of :meth:`resets`, then
+        the state; a run calls the two, and compiles the resets in a library of their
+        own, shared by the loops on the model and cycle); no ``delta`` function (each
+        mode's step records the diagnostic ``delta``) and no ``rhs``. Each mode's law is
+        built for the mode's contact domain (``ControlContext.domain``, the reference's
         :meth:`~gaitopt.sim.reference.Reference.domain_outputs`)."""
         assert self.cycle is not None
         dmx = {k: ca.MX.sym(k, n) for k, n in self.data_sizes.items()}
@@ -1057,8 +1141,11 @@ class LoopStructure:
                 ["X", "t", "h", *dmx.keys()],
                 ["X_next", "diag"],
             )
-        for k, (i, j, kind, relabel) in enumerate(self.switches()):
-            out[f"switch_{k}"] = self._switch_fn(k, i, j, kind, relabel)
+        out["switch_keep"] = self._switch_state_fn(False)
+        out["switch_relabel"] = self._switch_state_fn(True)
+        for k, (_i, _j, _kind, relabel) in enumerate(self.switches()):
+            state = out["switch_relabel" if relabel else "switch_keep"]
+            out[f"switch_{k}"] = self._switch_fn(k, relabel, state)
         return out
 
     def _delta_block(self, dmx: dict[str, ca.MX]) -> ca.Function:
@@ -1200,7 +1287,8 @@ class LoopStructure:
         self, fns: dict[str, ca.Function], plant: ca.Function, chunk: int
     ) -> dict[str, ca.Function]:
         """:meth:`compiled` of a hybrid gait: ``chunk_m<i>`` per mode too."""
-        todo = dict(fns)
+        # ``switch_<k>`` is a reset (compiled on its own, shared) and a state function.
+        todo = {n: f for n, f in fns.items() if not re.fullmatch(r"switch_\d+", n)}
         for name, step in fns.items():
             if not name.startswith("step_m"):
                 continue
@@ -1217,7 +1305,8 @@ class LoopStructure:
         compiled = codegen.compile_functions(
             list(todo.values()), name=f"closed_loop_{self.key}_{chunk}"
         )
-        self._compiled[chunk] = dict(zip(todo, compiled))
+        resets = {f"reset_{k}": f for k, f in enumerate(self.compiled_resets())}
+        self._compiled[chunk] = {**dict(zip(todo, compiled)), **resets}
         return self._compiled[chunk]
 
     def mapped_chunk(self, chunk: int, n: int, threads: int = 1) -> ca.Function:

@@ -106,11 +106,20 @@ class RunContext:
                 f(np.zeros(cl.n_X), 0.0, 0.0, *self.data)
             self._step = self._steps[0]
             self.switch_keys = {k: i for i, k in enumerate(cl.loop.switches())}
-            self._switches = [
-                FastFunction(fns[f"switch_{i}"]) for i in range(len(self.switch_keys))
-            ]
-            for f in self._switches:
-                f(np.zeros(cl.n_X), 0.0, self.faults)
+            # A switch: the robot's reset (of the model and the cycle), then the loop's state.
+            self._resets = [FastFunction(fns[f"reset_{i}"]) for i in range(len(self.switch_keys))]
+            self._reset_p = cl.loop.resets_take_p
+            self._plant_p = FastFunction(fns["plant"])
+            self._switch_state = {
+                False: FastFunction(fns["switch_keep"]),
+                True: FastFunction(fns["switch_relabel"]),
+            }
+            nq = cl.model.nq
+            zeros_p = [np.zeros(cl.model.p_nominal.size)] if self._reset_p else []
+            for f in self._resets:
+                f(np.zeros(nq), np.zeros(nq), *zeros_p)
+            for f in self._switch_state.values():
+                f(np.zeros(cl.n_X), np.zeros(nq))
             self.n_delta = 0
             #: Per mode, the rows (in ``cycle.watched``) of the contacts off it.
             self._off_rows = [
@@ -201,7 +210,11 @@ class RunContext:
         """The compiled reset of switch ``s`` out of mode ``mode``: ``(X_plus, impulse,
         kinetic_minus, kinetic_plus, shift, v_released)`` (views of buffers)."""
         k = self.switch_keys[(mode, s.target, s.reset, s.relabel)]
-        return self._switches[k](X_minus, t)
+        nq = self.cl.model.nq
+        x = X_minus[self.cl.offsets["x"]]
+        p = [self._plant_p(X_minus, t, self.faults)[0]] if self._reset_p else []
+        dq_plus, *rest = self._resets[k](x[:nq], x[nq:], *p)
+        return [self._switch_state[s.relabel](X_minus, dq_plus)[0], *rest]
 
     def step(self, X: np.ndarray, t: float, h: float) -> list[np.ndarray]:
         """One compiled RK4 step ``(X_next, diag)`` (views of buffers: copy to keep)."""
