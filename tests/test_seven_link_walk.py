@@ -74,6 +74,51 @@ def test_the_default_computed_torque_walks_the_default_gait_on_the_ideal_plant(s
     assert normal[:, on_flat].min() > 0.0
 
 
+def test_a_fault_reaches_the_resets_through_the_plants_parameters(seven_flat) -> None:
+    """A parameter fault (stance thigh 30 % heavier from 0.3 s): the resets then take the
+    plant's parameters. At the first strike of a computed-torque run the run's compiled
+    reset (the plant's parameters, the reset, the state) gives the recorded impulse and
+    post-impact state of one of the loop's strikes out of the mode before it, written as
+    one function (the virtual machine), at the faulted parameters; the nominal ones give
+    another impulse."""
+    from gaitopt.sim.closed_loop import closed_loop
+    from gaitopt.sim.disturbances import ParameterFault
+
+    model, gait = seven_flat
+    ref = TimeReference(model, gait, outputs="joint")
+    fault = ParameterFault(param="stance_thigh.mass", scale=1.3, start=0.3)
+    res = simulate(model, ComputedTorque(), ref, faults=(fault,), t_final=3.0, max_steps=1)
+    assert res.status == "max_steps", res.message
+    cl = closed_loop(
+        model, ComputedTorque(), ref, faults=(fault,), cycle=cycle_for(model, gait.spec.hybrid)
+    )
+    assert cl.loop.resets_take_p
+    fns = cl.functions()
+    faults = cl.data()["faults"]
+    t_imp = float(res.events["t"][0])
+    X = cl.initial_state(res.events["x_minus"][:, 0])
+    p = np.asarray(cl.loop.plant_params()(X, t_imp, faults)).ravel()
+    i = model.param_names.index("stance_thigh.mass")
+    assert p[i] == pytest.approx(1.3 * model.p_nominal[i], rel=1e-15)
+    mode = res.domains.domain[0]
+    matched = 0
+    for k, (src, _dst, kind, relabel) in enumerate(cl.loop.switches()):
+        if src != mode or kind != "impact" or not relabel:
+            continue
+        out = [np.asarray(v).ravel() for v in fns[f"switch_{k}"](X, t_imp, faults)]
+        # The event's impulse is the strike's summed over its contacts, (t, n).
+        total = out[1].reshape(-1, 2).sum(axis=0)
+        if np.allclose(total, res.events["impulse"][:, 0], rtol=1e-9, atol=1e-9):
+            matched += 1
+            np.testing.assert_allclose(
+                out[0][cl.offsets["x"]], res.events["x_plus"][:, 0], rtol=1e-9, atol=1e-9
+            )
+            x = res.events["x_minus"][:, 0]
+            nominal = cl.loop.resets()[k](x[: model.nq], x[model.nq :], model.p_nominal)
+            assert np.abs(np.asarray(nominal[1]).ravel() - out[1]).max() > 1e-3, out[1]
+    assert matched == 1
+
+
 def test_a_tilted_sole_strike_is_the_whole_soles_when_the_heel_alone_would_pull(
     seven_flat,
 ) -> None:
