@@ -22,8 +22,9 @@ The functions of a structure:
     controller evaluated at every stage (continuous-time laws) or once per
     sample and held (sampled laws), and diagnostics at the step's start and
     end; the stages call one generated function of a state (the law and the
-    dynamics, ``closed_loop_stage``; the dynamics alone, ``closed_loop_accel``,
-    under a sampled law), so its code is compiled once, not four times;
+    dynamics, ``closed_loop_stage``; under a sampled law the dynamics alone,
+    ``closed_loop_accel``, for the last three stages, the first sharing the law's
+    terms), so its code is compiled once, not four times;
 ``chunk(X, t_k, h, data...)``
     ``K`` steps by ``mapaccum`` (the loop runs in C);
 ``impact(X_minus, t, faults) -> (X_plus, impulse, ...)``
@@ -649,8 +650,12 @@ class LoopStructure:
                 "closed_loop_accel", accel, [(self.nx, 1), (model.nu, 1), (1, 1)]
             )
 
-            def f(xx: ca.SX, zz: ca.SX, tt: ca.SX, st: ca.SX) -> tuple[ca.SX, ...]:
-                ddq, tau_d, force = plant_accel(xx, u_use, tt)
+            def f(
+                xx: ca.SX, zz: ca.SX, tt: ca.SX, st: ca.SX, first: bool = False
+            ) -> tuple[ca.SX, ...]:
+                # The first stage's dynamics stay inline: at the sampled state they share
+                # the law's terms (its M, C, G at the same q).
+                ddq, tau_d, force = (accel if first else plant_accel)(xx, u_use, tt)
                 return ca.vertcat(xx[nq:], ddq), ca.SX.zeros(nz), u_use, ddq, tau_d, signals, force
 
         else:
@@ -673,12 +678,14 @@ class LoopStructure:
                 "closed_loop_stage", stage, [(self.nx, 1), (nz, 1), (1, 1), (ns, 1)]
             )
 
-            def f(xx: ca.SX, zz: ca.SX, tt: ca.SX, st: ca.SX) -> tuple[ca.SX, ...]:
+            def f(
+                xx: ca.SX, zz: ca.SX, tt: ca.SX, st: ca.SX, first: bool = False
+            ) -> tuple[ca.SX, ...]:
                 k, dz, u, ddq, tau_d, force, *sig = law_accel(xx, zz, tt, st)
                 return k, dz, u, ddq, tau_d, dict(zip(sig_names, sig)), force
 
         # u0: the commanded torques at the step's start (the applied ones saturated).
-        k1x, k1z, u0, ddq0, tau_d0, sig0, force0 = f(x, z, t, st0)
+        k1x, k1z, u0, ddq0, tau_d0, sig0, force0 = f(x, z, t, st0, first=True)
         xa, za = x + h / 2 * k1x, z + h / 2 * k1z
         k2x, k2z, *_ = f(xa, za, t + h / 2, sth)
         xb, zb = x + h / 2 * k2x, z + h / 2 * k2z
