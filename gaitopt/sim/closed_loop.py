@@ -147,7 +147,8 @@ class _Resets:
     """A set of a cycle's resets (:meth:`LoopStructure.resets`) and, once compiled, their
     compiled functions."""
 
-    def __init__(self, functions: list[ca.Function]) -> None:
+    def __init__(self, key: tuple[str, str, bool], functions: list[ca.Function]) -> None:
+        self.key = key
         self.functions = functions
         self.compiled: list[ca.Function] | None = None
         self.lock = threading.Lock()
@@ -681,6 +682,7 @@ class LoopStructure:
             def f(
                 xx: ca.SX, zz: ca.SX, tt: ca.SX, st: ca.SX, first: bool = False
             ) -> tuple[ca.SX, ...]:
+                # Every stage calls: the law and the dynamics share their terms inside.
                 k, dz, u, ddq, tau_d, force, *sig = law_accel(xx, zz, tt, st)
                 return k, dz, u, ddq, tau_d, dict(zip(sig_names, sig)), force
 
@@ -933,9 +935,13 @@ class LoopStructure:
         switch's mode not in its target, m/s). They depend on the model and the cycle
         alone: one set (and one compiled library) serves the loops of every controller
         and plant on them (:data:`RESET_CACHE`)."""
+        return self._reset_entry().functions
+
+    def _reset_entry(self) -> _Resets:
+        """This loop's entry of :data:`RESET_CACHE` (built on first use)."""
         assert self.cycle is not None
         key = (self.model.hash, self.cycle.key(), self.resets_take_p)
-        return RESET_CACHE.get_or_build(key, lambda: _Resets(self._build_resets())).functions
+        return RESET_CACHE.get_or_build(key, lambda: _Resets(key, self._build_resets()))
 
     def _build_resets(self) -> list[ca.Function]:
         model = self.model
@@ -967,12 +973,10 @@ class LoopStructure:
 
     def compiled_resets(self) -> list[ca.Function]:
         """:meth:`resets` compiled (once per set, in a library of their own)."""
-        assert self.cycle is not None
-        key = (self.model.hash, self.cycle.key(), self.resets_take_p)
-        entry = RESET_CACHE.get_or_build(key, lambda: _Resets(self._build_resets()))
+        entry = self._reset_entry()
         with entry.lock:
             if entry.compiled is None:
-                digest = hashlib.sha256(repr(key).encode()).hexdigest()[:16]
+                digest = hashlib.sha256(repr(entry.key).encode()).hexdigest()[:16]
                 entry.compiled = codegen.compile_functions(
                     entry.functions, name=f"closed_loop_resets_{digest}"
                 )
