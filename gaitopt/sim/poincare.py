@@ -285,11 +285,11 @@ class _Map:
         y = np.concatenate([X[:nc], np.eye(nc).ravel(order="F")])
         t = 0.0
         armed = True
+        # Imported when first needed: scipy.integrate takes half a second to import.
+        from scipy.integrate import solve_ivp
+
         while True:
             touch.direction = -1 if armed else 1  # type: ignore[attr-defined]
-            # Imported when first needed: scipy.integrate takes half a second to import.
-            from scipy.integrate import solve_ivp
-
             sol = solve_ivp(
                 aug, (t, t + 50.0), y, method="DOP853", rtol=self.rtol, atol=self.atol, events=touch
             )
